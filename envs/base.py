@@ -4,6 +4,8 @@ Observations are dicts with
     "pixels"  uint8 [H, W, 3]   rendered at ``resolution`` (default 224, 64 for cpu presets)
     "state"   float64 [S]        full simulator state (enough for ``set_state``)
     "proprio" float64 [P]        proprioception (a subset of the state)
+    "goal_state" float64 [G]     the current success target (what ``set_goal_state`` takes); scripted
+                                 data policies read it, the world model never does
 ``info`` always carries ``"is_success"`` (bool) and ``"outcome"`` (float, the normalised outcome scalar
 of ENVIRONMENTS.md: 1.0 is the success boundary, lower is better).
 
