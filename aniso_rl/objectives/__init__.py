@@ -1,0 +1,32 @@
+"""Objectives: the Epps-Pulley statistic, SIGReg / Lambda-Reg regularisers and TorchRL losses."""
+
+from .functional import (
+    Quadrature,
+    epps_pulley_statistic,
+    expected_statistic,
+    expected_statistic_derivative,
+    expected_statistic_minimizer,
+    expected_statistic_second_derivative,
+    lewm_quadrature,
+    sample_directions,
+)
+from .lambdareg import LambdaRegLoss, slice_embeddings
+from .lewm import LeWMLoss
+from .regularizers import GaussianTarget, LambdaReg, SIGReg
+
+__all__ = [
+    "Quadrature",
+    "epps_pulley_statistic",
+    "expected_statistic",
+    "expected_statistic_derivative",
+    "expected_statistic_minimizer",
+    "expected_statistic_second_derivative",
+    "lewm_quadrature",
+    "sample_directions",
+    "LambdaRegLoss",
+    "LeWMLoss",
+    "slice_embeddings",
+    "GaussianTarget",
+    "LambdaReg",
+    "SIGReg",
+]

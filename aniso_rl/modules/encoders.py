@@ -1,0 +1,165 @@
+"""Pixel encoders (ViT, CNN) and LeWM's BatchNorm MLP projector.
+
+Shape letters: B batch (any leading dims), C=3 channels, H, W image size, D latent dim.
+
+LeWM's encoder is a ViT-Tiny (hidden 192, 12 layers, 3 heads, MLP 768, patch 14, 224 px) trained from
+scratch; the embedding is the CLS token after the final LayerNorm (5.51 M parameters here, LeWM 5.50 M).
+The projector maps it to the latent: Linear(192, 2048) -> BatchNorm1d -> GELU -> Linear(2048, 192)
+(0.79 M). No torchvision, no pretrained weights.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+__all__ = ["ViTEncoder", "CNNEncoder", "MLPProjector", "flatten_leading"]
+
+
+def flatten_leading(x: Tensor, keep: int) -> tuple[Tensor, tuple[int, ...]]:
+    """Flatten all but the last ``keep`` dims into one batch dim; returns the tensor and the lead shape."""
+    lead = tuple(x.shape[: x.ndim - keep])
+    return x.reshape(-1, *x.shape[x.ndim - keep :]), lead
+
+
+class _SelfAttention(nn.Module):
+    """Multi-head self-attention with a fused QKV projection (bias, as in HF ViT)."""
+
+    def __init__(self, dim: int, heads: int, dropout: float = 0.0):
+        super().__init__()
+        if dim % heads:
+            raise ValueError(f"dim {dim} is not divisible by heads {heads}")
+        self.heads = heads
+        self.qkv = nn.Linear(dim, 3 * dim)
+        self.proj = nn.Linear(dim, dim)
+        self.dropout = dropout
+
+    def forward(self, x: Tensor) -> Tensor:
+        b, n, d = x.shape
+        q, k, v = self.qkv(x).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+        y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
+        return self.proj(y.transpose(1, 2).reshape(b, n, d))
+
+
+class _ViTBlock(nn.Module):
+    def __init__(self, dim: int, heads: int, mlp_dim: int, dropout: float, eps: float):
+        super().__init__()
+        self.norm1 = nn.LayerNorm(dim, eps=eps)
+        self.attn = _SelfAttention(dim, heads, dropout)
+        self.norm2 = nn.LayerNorm(dim, eps=eps)
+        self.mlp = nn.Sequential(nn.Linear(dim, mlp_dim), nn.GELU(), nn.Dropout(dropout), nn.Linear(mlp_dim, dim))
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x: Tensor) -> Tensor:
+        x = x + self.drop(self.attn(self.norm1(x)))
+        return x + self.drop(self.mlp(self.norm2(x)))
+
+
+class ViTEncoder(nn.Module):
+    """Vision Transformer with a CLS token; returns the CLS token after the final LayerNorm.
+
+    Args:
+        image_size: input H = W (paper: 224).
+        patch_size: patch side (paper: 14, i.e. 16 x 16 = 256 patches).
+        dim: hidden size (ViT-Tiny: 192). depth: layers (12). heads: attention heads (3).
+        mlp_dim: MLP hidden size (768). dropout: dropout rate (LeWM: 0).
+
+    Shapes: [..., 3, H, W] -> [..., dim].
+
+    Example:
+        >>> enc = ViTEncoder(image_size=32, patch_size=8, dim=64, depth=2, heads=2, mlp_dim=128)
+        >>> enc(torch.randn(5, 3, 32, 32)).shape
+        torch.Size([5, 64])
+    """
+
+    def __init__(
+        self,
+        image_size: int = 224,
+        patch_size: int = 14,
+        dim: int = 192,
+        depth: int = 12,
+        heads: int = 3,
+        mlp_dim: int = 768,
+        in_channels: int = 3,
+        dropout: float = 0.0,
+        eps: float = 1e-12,  # HF ViT's LayerNorm epsilon
+    ):
+        super().__init__()
+        if image_size % patch_size:
+            raise ValueError(f"image_size {image_size} is not a multiple of patch_size {patch_size}")
+        self.image_size, self.patch_size, self.out_dim = image_size, patch_size, dim
+        num_patches = (image_size // patch_size) ** 2
+        self.patch_embed = nn.Conv2d(in_channels, dim, kernel_size=patch_size, stride=patch_size)
+        self.cls_token = nn.Parameter(torch.zeros(1, 1, dim))
+        self.pos_embed = nn.Parameter(torch.zeros(1, num_patches + 1, dim))
+        nn.init.trunc_normal_(self.pos_embed, std=0.02)
+        nn.init.trunc_normal_(self.cls_token, std=0.02)
+        self.blocks = nn.ModuleList(_ViTBlock(dim, heads, mlp_dim, dropout, eps) for _ in range(depth))
+        self.norm = nn.LayerNorm(dim, eps=eps)
+
+    def forward(self, pixels: Tensor) -> Tensor:
+        x, lead = flatten_leading(pixels, 3)
+        if x.shape[-1] != self.image_size or x.shape[-2] != self.image_size:
+            raise ValueError(f"ViTEncoder expects {self.image_size} x {self.image_size} images, got {tuple(x.shape[-2:])}")
+        x = self.patch_embed(x).flatten(2).transpose(1, 2)  # [B, P, dim]
+        x = torch.cat([self.cls_token.expand(x.shape[0], -1, -1), x], dim=1) + self.pos_embed
+        for block in self.blocks:
+            x = block(x)
+        return self.norm(x[:, 0]).reshape(*lead, self.out_dim)
+
+
+class CNNEncoder(nn.Module):
+    """A small strided CNN for CPU presets: ``depth`` conv layers (stride 2), GELU, then a linear head.
+
+    At 64 px with width 32 and depth 4: 64 -> 32 -> 16 -> 8 -> 4, flatten 4 x 4 x 8w, Linear to ``dim``.
+
+    Shapes: [..., 3, H, W] -> [..., dim].
+
+    Example:
+        >>> CNNEncoder(image_size=64, width=16, dim=32)(torch.randn(2, 3, 64, 64)).shape
+        torch.Size([2, 32])
+    """
+
+    def __init__(self, image_size: int = 64, width: int = 32, depth: int = 4, dim: int = 192, in_channels: int = 3):
+        super().__init__()
+        if image_size % (2**depth):
+            raise ValueError(f"image_size {image_size} must be divisible by 2**depth = {2**depth}")
+        layers, c_in = [], in_channels
+        for i in range(depth):
+            c_out = width * 2 ** min(i, 3)
+            layers += [nn.Conv2d(c_in, c_out, kernel_size=4, stride=2, padding=1), nn.GELU()]
+            c_in = c_out
+        self.convs = nn.Sequential(*layers)
+        self.image_size, self.out_dim = image_size, dim
+        side = image_size // 2**depth
+        self.head = nn.Sequential(nn.Flatten(), nn.Linear(c_in * side * side, dim), nn.LayerNorm(dim))
+
+    def forward(self, pixels: Tensor) -> Tensor:
+        x, lead = flatten_leading(pixels, 3)
+        if x.shape[-1] != self.image_size or x.shape[-2] != self.image_size:
+            raise ValueError(f"CNNEncoder expects {self.image_size} x {self.image_size} images, got {tuple(x.shape[-2:])}")
+        return self.head(self.convs(x)).reshape(*lead, self.out_dim)
+
+
+class MLPProjector(nn.Module):
+    """LeWM's projector: Linear(in, hidden) -> BatchNorm1d(hidden) -> GELU -> Linear(hidden, out).
+
+    Used after the encoder (``projector``) and after the predictor (``pred_proj``). BatchNorm runs over
+    all leading dims flattened ([B, T] -> B*T rows), as the reference does.
+
+    Example:
+        >>> MLPProjector(192, 2048, 192)(torch.randn(8, 4, 192)).shape
+        torch.Size([8, 4, 192])
+    """
+
+    def __init__(self, in_dim: int = 192, hidden_dim: int = 2048, out_dim: int = 192):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Linear(in_dim, hidden_dim), nn.BatchNorm1d(hidden_dim), nn.GELU(), nn.Linear(hidden_dim, out_dim)
+        )
+        self.out_dim = out_dim
+
+    def forward(self, x: Tensor) -> Tensor:
+        y, lead = flatten_leading(x, 1)
+        return self.net(y).reshape(*lead, self.out_dim)

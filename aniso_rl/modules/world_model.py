@@ -1,0 +1,293 @@
+"""The LeWM world model assembled from TensorDict modules: encode, predict (teacher forcing), rollout.
+
+Shape letters: B batch (environments), N candidates, T time, c context frames, H horizon (blocks),
+D latent dim, A action-block dim (frameskip x raw action dim), C H W image.
+
+* ``encoder``: pixels [.., 3, H, W] (float, ImageNet-normalised) -> embedding [.., D]
+  (backbone, then the BatchNorm MLP projector).
+* ``action_encoder``: action blocks [.., T, A] -> action_embedding [.., T, D].
+* ``predictor``: (embedding, action_embedding) [B, T, D] -> predicted next embeddings [B, T, D]
+  (the causal AdaLN-zero transformer, then ``pred_proj``).
+
+Each is a ``TensorDictModule`` with explicit keys (``model.encoder(td)`` works on TensorDicts, and
+``model.encode(x)`` on tensors). ``rollout`` is the batched autoregressive rollout used for planning: it
+feeds at most the last ``history`` latents to the predictor, computes tokens shared by all candidates
+(context frames with executed actions) once per environment, and reuses keys/values (KV cache) while
+the window grows; it equals recomputing every window from scratch (``use_cache=False``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import Tensor, nn
+
+from .. import keys
+from .action_encoders import ActionEncoder
+from .encoders import CNNEncoder, MLPProjector, ViTEncoder
+from .predictors import ARPredictor, KVCache
+
+__all__ = ["WorldModelConfig", "PRESETS", "world_model_config", "LeWorldModel", "PixelEncoder", "LatentPredictor"]
+
+
+@dataclass(frozen=True)
+class WorldModelConfig:
+    """Architecture hyper-parameters (the defaults are LeWM's paper configuration, ~18.0 M parameters)."""
+
+    image_size: int = 224
+    encoder: str = "vit"  # "vit" or "cnn"
+    patch_size: int = 14
+    encoder_dim: int = 192
+    encoder_depth: int = 12
+    encoder_heads: int = 3
+    encoder_mlp_dim: int = 768
+    cnn_width: int = 32
+    cnn_depth: int = 4
+    latent_dim: int = 192
+    projector_hidden: int = 2048
+    predictor_depth: int = 6
+    predictor_heads: int = 16
+    predictor_dim_head: int = 64
+    predictor_mlp_dim: int = 2048
+    dropout: float = 0.1
+    history: int = 3
+    action_dim: int = 10  # block size: frameskip 5 x 2-D actions (25 for Cube)
+    action_hidden: int = 768
+    action_conv_dim: int = 10
+
+    def __post_init__(self):
+        if self.encoder not in ("vit", "cnn"):
+            raise ValueError(f"encoder must be 'vit' or 'cnn', got {self.encoder!r}")
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, int) and value <= 0:
+                raise ValueError(f"{f.name} must be positive, got {value}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+
+
+PRESETS: dict[str, WorldModelConfig] = {
+    # LeWM exactly: ViT-Tiny/14 at 224 px, 6 x 16-head predictor with MLP 2048.
+    "paper": WorldModelConfig(),
+    # What trains in minutes on 2 CPU cores (STACK.md: a width-32 CNN at 64 px runs ~350 images/s).
+    "cpu": WorldModelConfig(
+        image_size=64, encoder="cnn", cnn_width=32, cnn_depth=4, latent_dim=128, projector_hidden=512,
+        predictor_depth=3, predictor_heads=4, predictor_dim_head=32, predictor_mlp_dim=512, action_hidden=256,
+    ),
+    # Seconds per step: CI smoke runs.
+    "smoke": WorldModelConfig(
+        image_size=32, encoder="cnn", cnn_width=8, cnn_depth=3, latent_dim=32, projector_hidden=64,
+        predictor_depth=1, predictor_heads=2, predictor_dim_head=16, predictor_mlp_dim=64, action_hidden=32,
+        dropout=0.0,
+    ),
+}
+
+
+def world_model_config(preset: str = "paper", **overrides) -> WorldModelConfig:
+    """A preset's configuration with ``overrides`` (e.g. ``action_dim=25`` for Cube)."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+    return replace(PRESETS[preset], **overrides)
+
+
+class PixelEncoder(nn.Module):
+    """backbone (ViT CLS token or CNN) followed by the projector: [.., 3, H, W] -> [.., D]."""
+
+    def __init__(self, backbone: nn.Module, projector: nn.Module):
+        super().__init__()
+        self.backbone, self.projector = backbone, projector
+
+    def forward(self, pixels: Tensor) -> Tensor:
+        if pixels.dtype == torch.uint8:
+            raise TypeError("the encoder takes float, normalised pixels [.., 3, H, W]; convert uint8 frames "
+                            "with aniso_rl.envs.pixels.to_model_pixels first")
+        return self.projector(self.backbone(pixels))
+
+
+class LatentPredictor(nn.Module):
+    """ARPredictor followed by ``pred_proj``: (z, a) [B, T, D] -> predicted z_{t+1} [B, T, D]."""
+
+    def __init__(self, transformer: ARPredictor, pred_proj: nn.Module):
+        super().__init__()
+        self.transformer, self.pred_proj = transformer, pred_proj
+
+    def forward(self, z: Tensor, a: Tensor) -> Tensor:
+        return self.pred_proj(self.transformer(z, a))
+
+
+class LeWorldModel(nn.Module):
+    """LeWM's JEPA world model: encoder + projector, action encoder, AdaLN predictor + pred_proj.
+
+    Args:
+        config: a :class:`WorldModelConfig` (``world_model_config("paper" | "cpu" | "smoke")``).
+        pixel_key, action_key, embedding_key, action_embedding_key, predicted_key: TensorDict keys of
+            the three TensorDictModules.
+
+    Checkpoints are ``{"config": asdict(config), "state_dict": model.state_dict()}``
+    (:meth:`checkpoint` / :meth:`from_checkpoint`, loadable with ``torch.load(weights_only=True)``).
+
+    Example:
+        >>> model = LeWorldModel(world_model_config("smoke")).eval()
+        >>> z = model.encode(torch.randn(2, 4, 3, 32, 32))
+        >>> z.shape
+        torch.Size([2, 4, 32])
+        >>> model.rollout(z[:, :1], torch.randn(2, 7, 5, 10)).shape  # 7 candidates, horizon 5
+        torch.Size([2, 7, 5, 32])
+    """
+
+    def __init__(
+        self,
+        config: WorldModelConfig | None = None,
+        *,
+        pixel_key=keys.PIXELS,
+        action_key=keys.ACTION,
+        embedding_key=keys.EMBEDDING,
+        action_embedding_key=keys.ACTION_EMBEDDING,
+        predicted_key=keys.PREDICTED_EMBEDDING,
+    ):
+        super().__init__()
+        cfg = config or WorldModelConfig()
+        self.config = cfg
+        if cfg.encoder == "vit":
+            backbone = ViTEncoder(cfg.image_size, cfg.patch_size, cfg.encoder_dim, cfg.encoder_depth,
+                                  cfg.encoder_heads, cfg.encoder_mlp_dim)
+        else:
+            backbone = CNNEncoder(cfg.image_size, cfg.cnn_width, cfg.cnn_depth, cfg.encoder_dim)
+        d = cfg.latent_dim
+        self.encoder = TensorDictModule(
+            PixelEncoder(backbone, MLPProjector(cfg.encoder_dim, cfg.projector_hidden, d)),
+            in_keys=[pixel_key], out_keys=[embedding_key],
+        )
+        self.action_encoder = TensorDictModule(
+            ActionEncoder(cfg.action_dim, d, cfg.action_hidden, cfg.action_conv_dim),
+            in_keys=[action_key], out_keys=[action_embedding_key],
+        )
+        transformer = ARPredictor(d, cfg.predictor_depth, cfg.predictor_heads, cfg.predictor_dim_head,
+                                  cfg.predictor_mlp_dim, cfg.dropout, cfg.history)
+        self.predictor = TensorDictModule(
+            LatentPredictor(transformer, MLPProjector(d, cfg.projector_hidden, d)),
+            in_keys=[embedding_key, action_embedding_key], out_keys=[predicted_key],
+        )
+
+    # ---- tensor API --------------------------------------------------------------------------------
+    @property
+    def latent_dim(self) -> int:
+        return self.config.latent_dim
+
+    @property
+    def history(self) -> int:
+        return self.config.history
+
+    def encode(self, pixels: Tensor) -> Tensor:
+        """[.., 3, H, W] normalised float pixels -> [.., D]."""
+        return self.encoder.module(pixels)
+
+    def encode_actions(self, actions: Tensor) -> Tensor:
+        """[.., T, A] z-scored action blocks -> [.., T, D]."""
+        return self.action_encoder.module(actions)
+
+    def predict(self, embeddings: Tensor, action_embeddings: Tensor) -> Tensor:
+        """Teacher forcing: [B, T, D] latents and action embeddings (T <= history) -> [B, T, D], where
+        output t predicts z_{t+1} from tokens <= t."""
+        return self.predictor.module(embeddings, action_embeddings)
+
+    def rollout(
+        self,
+        embeddings: Tensor,
+        actions: Tensor,
+        context_actions: Tensor | None = None,
+        *,
+        use_cache: bool = True,
+    ) -> Tensor:
+        """Autoregressive rollout of candidate action blocks from real context latents.
+
+        Args:
+            embeddings: context latents z_0 .. z_{c-1} [B, c, D] (LeWM plans from c = 1 real frame).
+            actions: candidate action blocks [B, H, A] or [B, N, H, A]; block i is applied after the
+                latest frame: token (z_{c-1}, a_0) predicts z_c, and so on.
+            context_actions: the executed blocks between context frames [B, c-1, A] (needed if c > 1).
+            use_cache: reuse keys/values while the window grows (exact); ``False`` recomputes every
+                window from scratch (the reference computation, kept for tests and benchmarks).
+
+        Returns:
+            predicted latents z_c .. z_{c+H-1}: [B, H, D] or [B, N, H, D].
+        """
+        if embeddings.ndim != 3:
+            raise ValueError(f"embeddings must be [B, c, D], got {tuple(embeddings.shape)}")
+        squeeze = actions.ndim == 3
+        if squeeze:
+            actions = actions.unsqueeze(1)
+        if actions.ndim != 4 or actions.shape[0] != embeddings.shape[0]:
+            raise ValueError(f"actions must be [B, H, A] or [B, N, H, A] with B = {embeddings.shape[0]}, "
+                             f"got {tuple(actions.shape)}")
+        b, c, d = embeddings.shape
+        n, horizon = actions.shape[1], actions.shape[2]
+        if c > 1 and (context_actions is None or context_actions.shape[:2] != (b, c - 1)):
+            raise ValueError(f"{c} context frames need context_actions [B={b}, {c - 1}, A]")
+        h = self.history
+        act_emb = self.encode_actions(actions).reshape(b * n, horizon, d)  # [BN, H, D]
+        # Shared tokens (z_j, executed a_j), j < c-1: only the last h-1 can ever be in a window.
+        n_shared = min(c - 1, h - 1)
+        shared_z = embeddings[:, c - 1 - n_shared : c - 1]
+        shared_a = (self.encode_actions(context_actions)[:, c - 1 - n_shared :] if n_shared
+                    else embeddings.new_zeros(b, 0, d))
+        # Per-candidate tokens, the first is the latest real frame with candidate block 0.
+        cand_z = [embeddings[:, c - 1].repeat_interleave(n, dim=0)]
+        transformer, proj = self.predictor.module.transformer, self.predictor.module.pred_proj
+        outputs = []
+        cache: KVCache | None = None
+        cache_start = cache_len = -1
+        for i in range(horizon):
+            total = n_shared + i + 1  # tokens so far (shared + candidate)
+            start = max(0, total - h)
+            if use_cache and cache is not None and cache_start == start and cache_len == total - start - 1:
+                y, cache = transformer(cand_z[-1].unsqueeze(1), act_emb[:, i : i + 1], past=cache, return_cache=True)
+            else:
+                y, cache = self._window(transformer, shared_z, shared_a, cand_z, act_emb, start, n_shared, i, n)
+            cache_start, cache_len = start, total - start
+            z_next = proj(y[:, -1])  # [BN, D]
+            outputs.append(z_next)
+            cand_z.append(z_next)
+        out = torch.stack(outputs, dim=1).reshape(b, n, horizon, d)
+        return out.squeeze(1) if squeeze else out
+
+    @staticmethod
+    def _window(transformer, shared_z, shared_a, cand_z, act_emb, start, n_shared, i, n):
+        """Compute the window of tokens [start, n_shared + i] from scratch; shared tokens once per env."""
+        past = None
+        if start < n_shared:  # leading shared tokens: batch B, then broadcast their cache to B*N
+            _, past = transformer(shared_z[:, start:], shared_a[:, start:], return_cache=True)
+            past = [tuple(t.repeat_interleave(n, dim=0) for t in kv) for kv in past]
+        first = max(0, start - n_shared)  # first candidate token in the window
+        z = torch.stack(cand_z[first : i + 1], dim=1)
+        return transformer(z, act_emb[:, first : i + 1], past=past, return_cache=True)
+
+    # ---- TensorDict API ----------------------------------------------------------------------------
+    def forward(self, tensordict):
+        """Encode pixels and actions of a [B, T] TensorDict (writes embedding and action_embedding)."""
+        return self.action_encoder(self.encoder(tensordict))
+
+    # ---- parameters and checkpoints ----------------------------------------------------------------
+    def parameter_counts(self) -> dict[str, int]:
+        """Parameters per component, grouped as in LeWM's report."""
+        def count(m):
+            return sum(p.numel() for p in m.parameters())
+        enc, pred = self.encoder.module, self.predictor.module
+        return {
+            "encoder": count(enc.backbone),
+            "predictor": count(pred.transformer),
+            "projectors": count(enc.projector) + count(pred.pred_proj),
+            "action_encoder": count(self.action_encoder),
+            "total": count(self),
+        }
+
+    def checkpoint(self) -> dict:
+        return {"config": asdict(self.config), "state_dict": self.state_dict()}
+
+    @classmethod
+    def from_checkpoint(cls, checkpoint: dict, **kwargs) -> "LeWorldModel":
+        model = cls(WorldModelConfig(**checkpoint["config"]), **kwargs)
+        model.load_state_dict(checkpoint["state_dict"])
+        return model

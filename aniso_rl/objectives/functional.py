@@ -1,0 +1,245 @@
+"""Pure maths of SIGReg / Lambda-Reg: the Epps-Pulley statistic and its finite-batch expectation.
+
+Shape letters: T time slices, N samples per slice, D latent dim, M projection directions, K knots.
+
+The statistic (paper Eq. ``stat``, LeWM's reference computation, LEWM_REFERENCE.md "Loss")::
+
+    R_N(Z; w) = 1/M sum_l sum_k w_k N | 1/N sum_b exp(i t_k w_l^T z_b) - exp(-t_k^2 / 2) |^2
+
+with LeWM's quadrature: 17 knots t_k = 3k/16 on [0, 3] and weights w_k = c_k (3/16) exp(-t_k^2/2),
+c_0 = c_16 = 1, c_k = 2 otherwise (the trapezoid rule on [0, 3], doubled for [-3, 3] by symmetry,
+times the Gaussian window). The paper's Algorithm 1 writes ``torch.trapz`` without the doubling; the
+factor 2 matters because lambda = 0.09 was tuned with the doubled weights, so we keep LeWM's.
+
+Its expectation for z ~ N(0, C) (paper Eq. ``r``) is ``E_v r_N(v^T C v)`` with::
+
+    r_N(s) = sum_k w_k [1 + (N - 1) exp(-t_k^2 s) - 2 N exp(-t_k^2 (s + 1) / 2) + N exp(-t_k^2)]
+
+minimised at the unique root q in (0, 1) of r_N'(q) = 0 (Lemma 1); q = 0.98443 for N = 128.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+__all__ = [
+    "Quadrature",
+    "lewm_quadrature",
+    "sample_directions",
+    "epps_pulley_statistic",
+    "expected_statistic",
+    "expected_statistic_derivative",
+    "expected_statistic_second_derivative",
+    "expected_statistic_minimizer",
+]
+
+
+class Quadrature(NamedTuple):
+    """Knots ``t`` [K] and weights ``w`` [K] (weights include the Gaussian window)."""
+
+    knots: Tensor
+    weights: Tensor
+
+
+def lewm_quadrature(
+    num_knots: int = 17,
+    t_max: float = 3.0,
+    *,
+    dtype: torch.dtype = torch.float32,
+    device: torch.device | str | None = None,
+) -> Quadrature:
+    """LeWM's quadrature: doubled trapezoid weights on [0, t_max] times exp(-t^2 / 2).
+
+    Example:
+        >>> q = lewm_quadrature()
+        >>> q.knots.shape, round(float(q.knots[1]), 4)
+        (torch.Size([17]), 0.1875)
+    """
+    if num_knots < 2:
+        raise ValueError(f"num_knots must be >= 2, got {num_knots}")
+    t = torch.linspace(0.0, t_max, num_knots, dtype=torch.float64)
+    dt = t_max / (num_knots - 1)
+    c = torch.full((num_knots,), 2.0, dtype=torch.float64)
+    c[0] = c[-1] = 1.0
+    w = c * dt * torch.exp(-0.5 * t**2)
+    return Quadrature(t.to(dtype=dtype, device=device), w.to(dtype=dtype, device=device))
+
+
+def sample_directions(
+    dim: int,
+    num_directions: int = 1024,
+    *,
+    seed: int | None = None,
+    generator: torch.Generator | None = None,
+    dtype: torch.dtype = torch.float32,
+    device: torch.device | str | None = None,
+) -> Tensor:
+    """Uniform unit directions on the sphere S^{D-1}, as columns of a [D, M] matrix.
+
+    Normalised Gaussian columns are uniform on the sphere. Pass ``seed`` (e.g. the global step, as in
+    Algorithm 1) for directions that are reproducible and identical on every DDP rank; or an explicit
+    ``generator``; with neither, the global RNG is used (LeWM's unseeded behaviour).
+
+    Example:
+        >>> A = sample_directions(192, 1024, seed=0)
+        >>> A.shape, bool(torch.allclose(A.norm(dim=0), torch.ones(1024)))
+        (torch.Size([192, 1024]), True)
+    """
+    if seed is not None and generator is not None:
+        raise ValueError("pass either seed or generator, not both")
+    if seed is not None:
+        generator = torch.Generator(device=device if device is not None else "cpu")
+        generator.manual_seed(int(seed))
+    a = torch.randn(dim, num_directions, generator=generator, dtype=dtype, device=device)
+    return a / a.norm(p=2, dim=0, keepdim=True)
+
+
+def _all_reduce_sum(x: Tensor, process_group) -> Tensor:
+    # The autograd-aware all-reduce: its backward all-reduces (sums) the incoming gradients, so each
+    # rank's local samples get W x dL/dz and DDP's gradient averaging (/W) yields the gradient of the
+    # single-device objective on the global batch.
+    import torch.distributed.nn.functional as dist_fn
+
+    return dist_fn.all_reduce(x, group=process_group)
+
+
+def epps_pulley_statistic(
+    z: Tensor,
+    directions: Tensor,
+    quadrature: Quadrature,
+    *,
+    process_group=None,
+    reduction: str = "mean",
+) -> Tensor:
+    """The sliced Epps-Pulley statistic of SIGReg on slices ``z`` [T, N, D] (or [N, D]).
+
+    Computed with cos/sin (no complex tensors). Per slice t and direction l:
+    ``N * sum_k w_k [(mean_b cos(t_k x_b) - exp(-t_k^2/2))^2 + (mean_b sin(t_k x_b))^2]`` with
+    ``x = z_t @ directions``.
+
+    Args:
+        z: samples [T, N, D] (T slices of N samples) or [N, D] (one slice).
+        directions: unit directions [D, M], shared by all slices.
+        quadrature: knots and weights [K] (see :func:`lewm_quadrature`).
+        process_group: if given (an initialised ``torch.distributed`` group, or ``"world"`` for the
+            default group), the cos/sin means are averaged over the ranks and N is the global batch,
+            i.e. the single-device statistic of the concatenated batch (directions must be equal on
+            all ranks: seed them from the global step).
+        reduction: ``"mean"`` (over directions and slices, a scalar: LeWM's value), ``"none"``
+            (per slice and direction, [T, M]) or ``"slice"`` (mean over directions, [T]).
+
+    Returns:
+        The statistic (see ``reduction``), in the dtype of ``z``.
+
+    Example:
+        >>> z = torch.randn(4, 128, 16)
+        >>> stat = epps_pulley_statistic(z, sample_directions(16, 64, seed=0), lewm_quadrature())
+        >>> stat.shape
+        torch.Size([])
+    """
+    if z.ndim == 2:
+        z = z.unsqueeze(0)
+    if z.ndim != 3:
+        raise ValueError(f"z must be [T, N, D] or [N, D], got shape {tuple(z.shape)}")
+    if directions.ndim != 2 or directions.shape[0] != z.shape[-1]:
+        raise ValueError(f"directions must be [D={z.shape[-1]}, M], got {tuple(directions.shape)}")
+    n_local = z.shape[1]
+    if n_local < 2 and process_group is None:
+        raise ValueError(f"the statistic needs at least N = 2 samples per slice, got N = {n_local}")
+    t, w = quadrature.knots.to(z), quadrature.weights.to(z)
+    x = z @ directions.to(z)  # [T, N, M]
+    tx = x.unsqueeze(-1) * t  # [T, N, M, K]
+    cos_sum, sin_sum = tx.cos().sum(1), tx.sin().sum(1)  # [T, M, K]
+    if process_group is not None:
+        group = None if process_group == "world" else process_group
+        # Sum the characteristic-function sums and the counts: unequal local batches stay exact.
+        packed = _all_reduce_sum(torch.stack([cos_sum, sin_sum]), group)
+        cos_sum, sin_sum = packed[0], packed[1]
+        n = torch.tensor(float(n_local), device=z.device)
+        import torch.distributed as dist
+
+        dist.all_reduce(n, group=group)
+        if float(n) < 2:
+            raise ValueError(f"the statistic needs at least N = 2 samples per slice, got N = {int(n)}")
+        n_global = n.to(z.dtype)
+    else:
+        n_global = torch.tensor(float(n_local), dtype=z.dtype, device=z.device)
+    cos_mean, sin_mean = cos_sum / n_global, sin_sum / n_global
+    err = (cos_mean - torch.exp(-0.5 * t**2)).square() + sin_mean.square()  # [T, M, K]
+    stat = (err @ w) * n_global  # [T, M]
+    if reduction == "none":
+        return stat
+    if reduction == "slice":
+        return stat.mean(-1)
+    if reduction == "mean":
+        return stat.mean()
+    raise ValueError(f"reduction must be 'mean', 'slice' or 'none', got {reduction!r}")
+
+
+def _as_double(s, quadrature: Quadrature) -> tuple[Tensor, Tensor, Tensor]:
+    s = torch.as_tensor(s, dtype=torch.float64)
+    a = quadrature.knots.to(torch.float64) ** 2  # a_k = t_k^2
+    w = quadrature.weights.to(torch.float64)
+    return s.unsqueeze(-1), a, w
+
+
+def expected_statistic(s, n: int, quadrature: Quadrature | None = None) -> Tensor:
+    """r_N(s): the expected statistic of one direction with projected variance ``s`` (paper Eq. r).
+
+    ``s`` may be a float or a tensor of any shape; computed in float64.
+
+    Example:
+        >>> r = expected_statistic(torch.tensor([0.5, 1.0]), 128)
+        >>> r.shape
+        torch.Size([2])
+    """
+    quadrature = quadrature or lewm_quadrature(dtype=torch.float64)
+    s, a, w = _as_double(s, quadrature)
+    terms = 1 + (n - 1) * torch.exp(-a * s) - 2 * n * torch.exp(-a * (s + 1) / 2) + n * torch.exp(-a)
+    return (terms * w).sum(-1)
+
+
+def expected_statistic_derivative(s, n: int, quadrature: Quadrature | None = None) -> Tensor:
+    """r_N'(s) = sum_k w_k a_k [-(N-1) exp(-a_k s) + N exp(-a_k (s+1)/2)], a_k = t_k^2."""
+    quadrature = quadrature or lewm_quadrature(dtype=torch.float64)
+    s, a, w = _as_double(s, quadrature)
+    terms = a * (-(n - 1) * torch.exp(-a * s) + n * torch.exp(-a * (s + 1) / 2))
+    return (terms * w).sum(-1)
+
+
+def expected_statistic_second_derivative(s, n: int, quadrature: Quadrature | None = None) -> Tensor:
+    """r_N''(s) = sum_k w_k a_k^2 [(N-1) exp(-a_k s) - (N/2) exp(-a_k (s+1)/2)]."""
+    quadrature = quadrature or lewm_quadrature(dtype=torch.float64)
+    s, a, w = _as_double(s, quadrature)
+    terms = a**2 * ((n - 1) * torch.exp(-a * s) - 0.5 * n * torch.exp(-a * (s + 1) / 2))
+    return (terms * w).sum(-1)
+
+
+def expected_statistic_minimizer(n: int, quadrature: Quadrature | None = None, tol: float = 1e-14) -> float:
+    """q: the unique root of r_N'(q) = 0 in (0, 1) (Lemma 1), by bisection (r_N' increases on [0, 1]).
+
+    Raises ValueError when r_N'(0) >= 0 (the lemma's assumption fails: N too small for the quadrature).
+
+    Example:
+        >>> 0.0 < expected_statistic_minimizer(128) < 1.0
+        True
+    """
+    if n <= 2:
+        raise ValueError(f"Lemma 1 needs N > 2, got N = {n}")
+    quadrature = quadrature or lewm_quadrature(dtype=torch.float64)
+    lo, hi = 0.0, 1.0
+    if float(expected_statistic_derivative(lo, n, quadrature)) >= 0:
+        raise ValueError(f"r_N'(0) >= 0 for N = {n}: no interior minimiser (batch too small)")
+    # r_N'(1) = sum_k w_k a_k exp(-a_k) > 0 whenever one positive-weight knot is positive.
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if float(expected_statistic_derivative(mid, n, quadrature)) < 0:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < tol:
+            break
+    return 0.5 * (lo + hi)

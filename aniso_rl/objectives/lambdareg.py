@@ -1,0 +1,154 @@
+"""``LambdaRegLoss``: Lambda-Reg as a standalone, pluggable TorchRL ``LossModule``.
+
+It reads embeddings from a TensorDict (it never runs an encoder), so it can be added to any pipeline
+whose encoder writes its latent into the TensorDict (Dreamer-style world models, TD-MPC-style agents,
+PPO/SAC pixel encoders): sum its ``loss_lambdareg`` with the pipeline's own ``loss_*`` terms.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import dispatch
+from tensordict.utils import NestedKey
+from torch import Tensor
+from torchrl.objectives import LossModule
+
+from .. import keys
+from .regularizers import LambdaReg
+
+__all__ = ["LambdaRegLoss", "slice_embeddings"]
+
+
+def slice_embeddings(z: Tensor, time_dim: int | None) -> Tensor:
+    """Arrange embeddings [*batch, D] as statistic slices [T, N, D].
+
+    ``time_dim`` indexes ``z`` (negative values count from the end; it may not be the feature dim):
+    each index along it is one slice, every other leading dim is flattened into N. ``None`` makes all
+    leading dims one slice (T = 1). LeWM uses [B, T, D] with ``time_dim=-2``: T = 4 slices of N = B.
+    """
+    if z.ndim < 2:
+        raise ValueError(f"embeddings must be [*batch, D] with at least one batch dim, got {tuple(z.shape)}")
+    if time_dim is None:
+        return z.reshape(1, -1, z.shape[-1])
+    dim = time_dim % z.ndim if -z.ndim <= time_dim < z.ndim else None
+    if dim is None or dim == z.ndim - 1:
+        raise ValueError(
+            f"time_dim={time_dim} is not a batch dim of embeddings with shape {tuple(z.shape)} "
+            f"(for [N, D] inputs without a time dim pass time_dim=None)"
+        )
+    if z.ndim == 2:
+        raise ValueError(
+            f"embeddings of shape {tuple(z.shape)} have no time dim besides N; pass time_dim=None "
+            f"for one slice, or give [*batch, T, D]"
+        )
+    return z.movedim(dim, 0).reshape(z.shape[dim], -1, z.shape[-1])
+
+
+class LambdaRegLoss(LossModule):
+    """Lambda-Reg (AnisoWM) or SIGReg (``kappa=1``, LeWM) on embeddings read from a TensorDict.
+
+    Args:
+        dim: latent dimension D.
+        kappa: anisotropy bound of the learnable target (>= 1; 1 = SIGReg exactly). Paper: 2.
+        coeff: the weight lambda of the regulariser (LeWM / AnisoWM: 0.09). A schedulable buffer:
+            ``loss.coeff = 0.05`` changes it in place.
+        time_dim: the dim of the embedding tensor holding time: one statistic per slice, averaged
+            (LeWM: [B, T, D] with ``time_dim=-2``). ``None``: all samples form one slice.
+        num_directions, num_knots, seed, process_group: see :class:`~aniso_rl.objectives.SIGReg`.
+
+    Keys (``set_keys``): ``embedding`` (default ``"embedding"``, nested keys allowed).
+
+    Output TensorDict: ``loss_lambdareg`` = coeff * statistic (the only term with gradient), and
+    detached diagnostics ``lambdareg_statistic``, ``target_condition_number``,
+    ``target_variance_min``, ``target_variance_max``.
+
+    Its only parameters are the target logits: give them their own optimizer group with weight decay 0
+    and call ``loss.clip_()`` after every step (or ``loss.attach(optimizer)``).
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> loss = LambdaRegLoss(dim=32, kappa=2.0, num_directions=128)
+        >>> td = TensorDict({"embedding": torch.randn(128, 4, 32, requires_grad=True)}, [128, 4])
+        >>> out = loss(td)
+        >>> sorted(out.keys())[:2]
+        ['lambdareg_statistic', 'loss_lambdareg']
+        >>> out["loss_lambdareg"].backward()
+        >>> loss.target.alpha.grad.shape
+        torch.Size([32])
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Configurable keys: ``embedding`` (the latent z [*batch, D] to regularise)."""
+
+        embedding: NestedKey = keys.EMBEDDING
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    _schedulable_buffers = frozenset({"coeff"})
+
+    def __init__(
+        self,
+        dim: int,
+        kappa: float = 2.0,
+        *,
+        coeff: float = 0.09,
+        time_dim: int | None = -2,
+        num_directions: int = 1024,
+        num_knots: int = 17,
+        seed: int | None = 0,
+        process_group=None,
+    ):
+        super().__init__()
+        self.regularizer = LambdaReg(
+            dim, kappa, num_directions=num_directions, num_knots=num_knots, seed=seed, process_group=process_group
+        )
+        self.time_dim = time_dim
+        self.register_buffer("coeff", torch.tensor(float(coeff)))
+
+    @property
+    def in_keys(self):
+        return [self.tensor_keys.embedding]
+
+    @property
+    def out_keys(self):
+        return [
+            keys.LOSS_LAMBDAREG,
+            "lambdareg_statistic",
+            "target_condition_number",
+            "target_variance_min",
+            "target_variance_max",
+        ]
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        # No value estimator: the loss reads only the embedding key.
+        pass
+
+    @property
+    def target(self):
+        return self.regularizer.target
+
+    def clip_(self) -> None:
+        """Project the target logits into the kappa box (after every optimizer step)."""
+        self.regularizer.target.clip_()
+
+    def attach(self, optimizer: torch.optim.Optimizer):
+        """Register :meth:`clip_` as a step post-hook of ``optimizer``."""
+        return self.regularizer.target.attach(optimizer)
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        key = self.tensor_keys.embedding
+        z = tensordict.get(key, None)
+        if z is None:
+            raise KeyError(f"LambdaRegLoss: key {key!r} not found in the input TensorDict")
+        statistic = self.regularizer(slice_embeddings(z, self.time_dim))
+        out = {
+            keys.LOSS_LAMBDAREG: self.coeff * statistic,
+            "lambdareg_statistic": statistic.detach(),
+            **self.regularizer.target.diagnostics(),
+        }
+        return TensorDict(out, batch_size=[])

@@ -1,0 +1,219 @@
+"""SIGReg and Lambda-Reg as ``nn.Module`` regularisers, and the learnable diagonal Gaussian target.
+
+Shape letters: T time slices, N samples per slice, D latent dim, M directions.
+
+* :class:`SIGReg` is LeWM's regulariser: the sliced Epps-Pulley statistic of the embeddings against
+  N(0, I), 1024 fresh unit directions per call (shared across time slices), LeWM's 17-knot quadrature.
+  Directions come from an explicit generator seeded with ``seed + step`` (Algorithm 1 seeds with the
+  global step), so runs are reproducible and every DDP rank draws the same directions.
+* :class:`GaussianTarget` is AnisoWM's target Lambda = diag(v), v = D softmax(alpha) (paper Eq.
+  ``target_parameterization``): trace D by construction, cond <= kappa after ``clip_()``.
+* :class:`LambdaReg` evaluates SIGReg's statistic on z * v^(-1/2) (paper Eq. ``targetregularizer``).
+  The standardisation happens only here; prediction and planning use the raw z. kappa = 1 is SIGReg
+  exactly (the logits are pinned at 0, so v = 1 and the standardisation is skipped: bit-for-bit equal).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+from .functional import Quadrature, epps_pulley_statistic, lewm_quadrature, sample_directions
+
+__all__ = ["GaussianTarget", "SIGReg", "LambdaReg"]
+
+
+class GaussianTarget(nn.Module):
+    """Learnable diagonal target covariance with trace D and condition number <= kappa.
+
+    Args:
+        dim: latent dimension D.
+        kappa: anisotropy bound (>= 1). ``kappa = 1`` fixes the isotropic target I_D.
+
+    The logits alpha [D] start at 0 (Lambda = I). After each optimizer update call :meth:`clip_`, which
+    projects alpha into [-(1/2) log kappa, (1/2) log kappa]^D: then max v / min v = exp(max alpha -
+    min alpha) <= kappa, and the parameterisation covers the whole admissible family (paper App.
+    "target parameterization"). :meth:`attach` registers that call as an optimizer step post-hook.
+
+    Example:
+        >>> target = GaussianTarget(8, kappa=2.0)
+        >>> opt = torch.optim.SGD(target.parameters(), lr=10.0)
+        >>> handle = target.attach(opt)
+        >>> (target.variances() ** 2).sum().backward(); opt.step()
+        >>> round(float(target.variances().sum()), 4), float(target.condition_number()) <= 2.0 + 1e-6
+        (8.0, True)
+    """
+
+    def __init__(self, dim: int, kappa: float = 2.0):
+        super().__init__()
+        if not (isinstance(kappa, (int, float)) and math.isfinite(kappa)) or kappa < 1:
+            raise ValueError(f"kappa must be a finite number >= 1, got {kappa!r}")
+        if dim < 1:
+            raise ValueError(f"dim must be >= 1, got {dim}")
+        self.dim = int(dim)
+        self.kappa = float(kappa)
+        self.alpha = nn.Parameter(torch.zeros(dim))
+
+    @property
+    def bound(self) -> float:
+        """The logit box half-width (1/2) log kappa."""
+        return 0.5 * math.log(self.kappa)
+
+    @property
+    def is_isotropic(self) -> bool:
+        return self.kappa == 1.0
+
+    def variances(self) -> Tensor:
+        """v = D softmax(alpha) [D]: the diagonal of Lambda (sums to D)."""
+        return self.dim * torch.softmax(self.alpha, dim=0)
+
+    def condition_number(self) -> Tensor:
+        v = self.variances()
+        return v.max() / v.min()
+
+    @torch.no_grad()
+    def diagnostics(self) -> dict[str, Tensor]:
+        """Detached ``target_condition_number``, ``target_variance_min``, ``target_variance_max``."""
+        v = self.variances()
+        return {"target_condition_number": v.max() / v.min(), "target_variance_min": v.min(),
+                "target_variance_max": v.max()}
+
+    @torch.no_grad()
+    def clip_(self) -> None:
+        """Project the logits into the admissible box (call after every optimizer update)."""
+        self.alpha.clamp_(-self.bound, self.bound)
+
+    def attach(self, optimizer: torch.optim.Optimizer):
+        """Register :meth:`clip_` as a step post-hook of ``optimizer``; returns the hook handle."""
+        return optimizer.register_step_post_hook(lambda *_: self.clip_())
+
+    def extra_repr(self) -> str:
+        return f"dim={self.dim}, kappa={self.kappa}"
+
+
+class SIGReg(nn.Module):
+    """LeWM's SIGReg: the sliced Epps-Pulley statistic of embeddings against N(0, I).
+
+    Args:
+        num_directions: M, projection directions per call (LeWM: 1024).
+        num_knots: K quadrature knots on [0, t_max] (LeWM: 17 on [0, 3]).
+        t_max: the quadrature range.
+        seed: base seed; the directions of a call use ``seed + step``. ``None`` draws from the global
+            RNG (LeWM's unseeded behaviour; not reproducible, differs across DDP ranks).
+        process_group: a ``torch.distributed`` group (or ``"world"``) to all-reduce the characteristic
+            function over; then N is the global batch and the value equals the single-device one.
+
+    ``step`` is a buffer (saved in the state_dict, so a resumed run draws the same directions); each
+    call in training mode without an explicit ``step`` uses the buffer and then increments it.
+
+    Inputs: z [T, N, D] (T slices) or [N, D]. Output: the scalar statistic (mean over directions and
+    slices).
+
+    Example:
+        >>> reg = SIGReg(num_directions=256)
+        >>> z = torch.randn(4, 128, 32)
+        >>> float(reg(z, step=0)) == float(reg(z, step=0))
+        True
+    """
+
+    def __init__(
+        self,
+        num_directions: int = 1024,
+        num_knots: int = 17,
+        t_max: float = 3.0,
+        *,
+        seed: int | None = 0,
+        process_group=None,
+    ):
+        super().__init__()
+        if num_directions < 1:
+            raise ValueError(f"num_directions must be >= 1, got {num_directions}")
+        self.num_directions = int(num_directions)
+        self.seed = seed
+        self.process_group = process_group
+        knots, weights = lewm_quadrature(num_knots, t_max)
+        self.register_buffer("knots", knots)
+        self.register_buffer("weights", weights)
+        self.register_buffer("step", torch.zeros((), dtype=torch.int64))
+
+    def directions(self, dim: int, step: int | None = None, *, device=None) -> Tensor:
+        """The [D, M] unit directions used at ``step`` (defaults to the current step buffer)."""
+        if self.seed is None:
+            return sample_directions(dim, self.num_directions, device=device)
+        step = int(self.step) if step is None else int(step)
+        return sample_directions(dim, self.num_directions, seed=self.seed + step, device=device)
+
+    def statistic(self, z: Tensor, step: int | None = None) -> Tensor:
+        """The statistic of ``z`` as is (no standardisation), without touching the step buffer."""
+        _check_embeddings(z, local_min=1 if self.process_group is not None else 2)
+        # bf16 autocast would run the projections and cos/sin in bf16 (3 significant digits): the
+        # statistic is a sum of 17 x 1024 squared small differences, so compute it in float32.
+        with torch.autocast(device_type=z.device.type, enabled=False):
+            z32 = z.float()
+            a = self.directions(z.shape[-1], step, device=z.device)
+            quad = Quadrature(self.knots, self.weights)
+            return epps_pulley_statistic(z32, a, quad, process_group=self.process_group)
+
+    def _next_step(self, step: int | None) -> int:
+        if step is not None:
+            return int(step)
+        current = int(self.step)
+        if self.training:
+            self.step += 1
+        return current
+
+    def forward(self, z: Tensor, step: int | None = None) -> Tensor:
+        return self.statistic(z, self._next_step(step))
+
+
+class LambdaReg(SIGReg):
+    """Lambda-Reg: SIGReg's statistic on z Lambda^(-1/2) with a learnable :class:`GaussianTarget`.
+
+    Args:
+        dim: latent dimension D.
+        kappa: anisotropy bound (>= 1); 1 reproduces :class:`SIGReg` exactly.
+        **sigreg_kwargs: see :class:`SIGReg`.
+
+    The only parameters are the target logits ``target.alpha`` [D]; they get gradient only from this
+    regulariser. Call ``target.clip_()`` after every optimizer step (or ``target.attach(optimizer)``).
+
+    Example:
+        >>> reg = LambdaReg(32, kappa=2.0, num_directions=256)
+        >>> z = torch.randn(4, 128, 32)
+        >>> v = reg.target.variances().detach()
+        >>> bool(torch.equal(reg(z, step=3), SIGReg(num_directions=256)(z * v.rsqrt(), step=3)))
+        True
+    """
+
+    def __init__(self, dim: int, kappa: float = 2.0, **sigreg_kwargs):
+        super().__init__(**sigreg_kwargs)
+        self.target = GaussianTarget(dim, kappa)
+
+    @property
+    def kappa(self) -> float:
+        return self.target.kappa
+
+    def standardize(self, z: Tensor) -> Tensor:
+        """z * v^(-1/2) along the last dim (identity at kappa = 1)."""
+        if z.shape[-1] != self.target.dim:
+            raise ValueError(f"embeddings have D = {z.shape[-1]}, the target has D = {self.target.dim}")
+        if self.target.is_isotropic:
+            return z
+        return z * self.target.variances().to(z.dtype).rsqrt()
+
+    def forward(self, z: Tensor, step: int | None = None) -> Tensor:
+        _check_embeddings(z, local_min=1 if self.process_group is not None else 2)
+        return self.statistic(self.standardize(z), self._next_step(step))
+
+
+def _check_embeddings(z: Tensor, local_min: int = 2) -> None:
+    if not isinstance(z, Tensor):
+        raise TypeError(f"embeddings must be a tensor, got {type(z).__name__}")
+    if z.ndim not in (2, 3):
+        raise ValueError(f"embeddings must be [T, N, D] or [N, D], got shape {tuple(z.shape)}")
+    if z.shape[-2] < local_min:
+        raise ValueError(f"the statistic needs at least N = 2 samples per slice, got N = {z.shape[-2]}")
+    if not torch.isfinite(z).all():
+        raise ValueError("embeddings contain NaN or inf (the regulariser would be NaN)")

@@ -1,0 +1,123 @@
+<!--
+  Cube pick-and-place: the "faithful smaller model" of OGBench cube-single (facts:
+  /work/shared/ENVIRONMENTS.md, "Cube"). The UR5e arm and its IK are replaced by a floating,
+  gravity-compensated hand (x, y, z slides + yaw hinge, PD position servos) with two coupled sliding
+  fingers. The servo gains below are tuned (tests/envs/test_cube.py checks them) so that, under the
+  relative-action semantics implemented in envs/cube.py, one 0.05 s control step reproduces the
+  reference's measured response:
+    saturated translation  ~2.15 cm / step   (reference 2.1-2.2)
+    saturated yaw          ~0.066 rad / step (reference 0.065-0.067)
+    closure holding +1     0, .35, .60, .76, .85, .91, .95;  holding -1 from closed .65, .40, .24, .15
+  Kept from the reference: physics options, the 4 cm cube (density 1240, friction 1 0.005 0.0001,
+  solref 0.004 1, free joint), the workspace, the camera "front_pixels", floor, light and colours.
+
+  Conventions: the hand body origin is the pinch point between the finger pads (the reference's
+  "effector" / TCP); hand slide qpos are world coordinates (body pos 0 0 0). Finger slide qpos is the
+  inward travel of each finger, 0 (open, 8.5 cm between pads as the Robotiq 2F-85) to 0.0425 (closed);
+  closure = travel / 0.0425, so a 4 cm cube is held at closure ~0.53.
+-->
+<mujoco model="aniso cube (floating gripper)">
+  <compiler angle="radian" autolimits="true"/>
+
+  <!-- reference physics: 0.002 s x 25 substeps = 0.05 s control step -->
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10">
+    <!-- Without warm start the solver result depends only on (qpos, qvel, ctrl): a state restored with
+         set_state then continues bit-for-bit like the original trajectory. Cost measured < 5 %. -->
+    <flag warmstart="disable"/>
+  </option>
+
+  <visual>
+    <headlight ambient=".3 .3 .3" diffuse=".4 .4 .4" specular=".1 .1 .1"/>
+    <map znear="0.1" zfar="10"/>
+    <!-- shadows off: software EGL renders ~100x faster without them (STACK.md) -->
+    <quality shadowsize="0" offsamples="0"/>
+    <global offwidth="640" offheight="640"/>
+  </visual>
+
+  <asset>
+    <texture name="floor" type="2d" builtin="checker" rgb1=".08 .11 .16" rgb2=".15 .18 .25"
+             width="256" height="256"/>
+    <!-- texuniform: 4 repeats per metre, 2x2 squares per repeat -> 12.5 cm checker squares -->
+    <material name="floor" texture="floor" texrepeat="4 4" texuniform="true"/>
+    <material name="cube" rgba="0.96 0.26 0.33 1"/>
+    <!-- the target copy is invisible in data and at evaluation -->
+    <material name="target" rgba="0.96 0.26 0.33 0"/>
+    <material name="gripper" rgba="0.61 0.28 0.82 1"/>
+    <!-- the reference renders its arm links nearly transparent (alpha 0.1) in pixel observations -->
+    <material name="arm" rgba="0.61 0.28 0.82 0.1"/>
+  </asset>
+
+  <default>
+    <default class="hand">
+      <!-- PD servos: kp/kv ~ 10 /s gives the ~43 % of the commanded 5 cm covered per 0.05 s step -->
+      <position kp="1100" kv="100" forcelimited="false"/>
+    </default>
+    <default class="pad">
+      <geom type="box" material="gripper" friction="1 0.005 0.0001" condim="4" solref="0.004 1"/>
+    </default>
+  </default>
+
+  <worldbody>
+    <light name="sun" pos="0 0 2" dir="0 0 -1" directional="true" diffuse=".7 .7 .7" specular=".1 .1 .1"/>
+    <camera name="front_pixels" pos="1.053 -0.014 0.639" xyaxes="0 1 0 -0.628 0.001 0.778" fovy="45"/>
+    <geom name="floor" type="plane" size="3 3 0.1" material="floor"/>
+
+    <!-- Hand. gravcomp cancels gravity on the hand and fingers (the reference's arm is position
+         controlled and does not sag); a held cube (0.079 kg) sags the z servo by 0.775 N / 1100 N/m
+         = 0.7 mm. -->
+    <body name="hand" pos="0 0 0" gravcomp="1">
+      <joint name="hand_x" type="slide" axis="1 0 0"/>
+      <joint name="hand_y" type="slide" axis="0 1 0"/>
+      <joint name="hand_z" type="slide" axis="0 0 1"/>
+      <joint name="hand_yaw" type="hinge" axis="0 0 1"/>
+      <site name="pinch" pos="0 0 0" size="0.004" rgba="1 1 1 0"/>
+      <geom name="palm" type="box" pos="0 0 0.062" size="0.018 0.055 0.012" material="gripper" mass="0.5"/>
+      <!-- visual stand-in for the arm's wrist links: it rises out of the view like the reference arm -->
+      <geom name="wrist" type="cylinder" fromto="0 0 0.074 0 0 0.30" size="0.03" material="arm"
+            contype="0" conaffinity="0" mass="0"/>
+      <body name="finger_left" pos="0 0.0475 0" gravcomp="1">
+        <!-- axis -y: positive travel closes -->
+        <joint name="finger_left" type="slide" axis="0 -1 0" range="0 0.0425" damping="0"/>
+        <geom name="pad_left" class="pad" pos="0 0 0.01" size="0.011 0.005 0.02" mass="0.02"/>
+        <geom name="link_left" type="box" pos="0 0.002 0.042" size="0.008 0.003 0.012"
+              material="gripper" mass="0.005"/>
+      </body>
+      <body name="finger_right" pos="0 -0.0475 0" gravcomp="1">
+        <joint name="finger_right" type="slide" axis="0 1 0" range="0 0.0425" damping="0"/>
+        <geom name="pad_right" class="pad" pos="0 0 0.01" size="0.011 0.005 0.02" mass="0.02"/>
+        <geom name="link_right" type="box" pos="0 -0.002 0.042" size="0.008 0.003 0.012"
+              material="gripper" mass="0.005"/>
+      </body>
+    </body>
+
+    <!-- Cube: 4 cm, density 1240 -> 0.0794 kg -->
+    <body name="cube" pos="0.425 0 0.02">
+      <freejoint name="cube"/>
+      <geom name="cube" type="box" size="0.02 0.02 0.02" density="1240" material="cube"
+            friction="1 0.005 0.0001" solref="0.004 1"/>
+    </body>
+
+    <!-- Target: a non-colliding, invisible copy (mocap: moved without dynamics) -->
+    <body name="target" mocap="true" pos="0.425 0 0.02">
+      <geom name="target" type="box" size="0.02 0.02 0.02" material="target" contype="0" conaffinity="0"/>
+    </body>
+  </worldbody>
+
+  <contact>
+    <exclude body1="finger_left" body2="finger_right"/>
+  </contact>
+
+  <equality>
+    <!-- the two fingers move as one (the 2F-85 linkage): right travel = left travel -->
+    <joint name="finger_coupling" joint1="finger_right" joint2="finger_left" polycoef="0 1 0 0 0"
+           solref="0.004 1"/>
+  </equality>
+
+  <actuator>
+    <position name="hand_x" class="hand" joint="hand_x" ctrlrange="0.25 0.6"/>
+    <position name="hand_y" class="hand" joint="hand_y" ctrlrange="-0.35 0.35"/>
+    <position name="hand_z" class="hand" joint="hand_z" ctrlrange="0.02 0.35"/>
+    <position name="hand_yaw" joint="hand_yaw" kp="0.25" kv="0.05" ctrlrange="-3.14159265359 3.14159265359"/>
+    <position name="gripper" joint="finger_left" kp="300" kv="32" ctrlrange="0 0.0425"/>
+  </actuator>
+</mujoco>

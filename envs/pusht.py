@@ -1,0 +1,313 @@
+"""PushT: push a T-shaped block with a kinematic disk agent (pymunk 7, 512 x 512 world).
+
+Faithful to the reference ``swm/PushT-v1`` (LeWM action variant) as described in ENVIRONMENTS.md:
+
+    space     gravity 0, damping 0 (bodies lose all velocity each step: the T moves only while
+              pushed), 10 solver iterations, dt = 0.01 s, 10 substeps per env step (10 Hz control)
+    walls     4 static segments through (5,5), (506,5), (506,506), (5,506), radius 2
+    agent     KINEMATIC disk, radius 15 (it can pass through walls); per substep a PD controller
+              vel += (100 (target - pos) + 20 (0 - vel)) dt, with target = pos + 100 * action
+    T block   mass 1, moment 3000 (legacy quirk: twice the bar's moment), centre of gravity (0, 45)
+              in body coordinates; bar x in [-60, 60], y in [0, 30]; stem x in [-15, 15], y in
+              [30, 120]; ``body.position`` is the body origin (the middle of the bar's top edge)
+    shapes    friction 0, elasticity 0
+
+Vectors (float64, world units = px of the 512 world, y down in the image):
+    state       [7]  agent x, y, block x, y, block angle (mod 2 pi), agent vx, vy
+    proprio     [4]  agent x, y, vx, vy
+    goal_state  [7]  the same layout as ``state`` (so a dataset row's state can be passed as is);
+                     only the first 5 entries (agent xy, block xy, angle) enter the success test
+
+Success (LeWM): ||(agent xy, block xy) - goal||_2 < 20 px (the 4-D norm) AND the wrapped angle error
+< pi/9. ``outcome = max(pos_err / 20, angle_err / (pi/9))`` with the same 4-D ``pos_err``, so
+``outcome < 1`` is exactly the success test. Reward: ``-outcome``. ``terminated`` on success only with
+``terminate_on_success=True``.
+
+``set_state`` follows the reference: angle first, then position (pymunk keeps the centre of gravity
+fixed when the angle changes, so the other order would shift the body origin), then one
+``space.step(dt)``. Unlike the reference, the space is rebuilt and the agent is held still during that
+settling step (its velocity is restored afterwards), so the round trip ``get_state(set_state(s)) == s``
+is exact and what follows does not depend on the history before ``set_state``.
+
+Rendering is drawn with OpenCV at the output size directly (no 512-px canvas and resize), in
+world coordinates scaled by ``resolution / 512``: white canvas, a fixed light-green T at
+(256, 256, pi/4) (decoration, not the planning goal), grey walls, the T in LightSlateGray lightened
+x1.2 with a 2-px outline, the agent as a RoyalBlue disk (r = 15) with a lighter inner disk (r = 11).
+
+Reset options: ``{"state": s7}`` and/or ``{"goal_state": g7}``; otherwise agent U[50, 450]^2, block
+U[100, 400]^2, angle U[-pi, pi], zero velocity, and the goal is sampled the same way.
+
+Example:
+    >>> env = PushTEnv(resolution=64)
+    >>> obs, info = env.reset(seed=0, options={"state": [100, 100, 300, 300, 0, 0, 0]})
+    >>> obs["pixels"].shape, obs["state"].shape
+    ((64, 64, 3), (7,))
+    >>> obs, reward, terminated, truncated, info = env.step([1.0, 0.0])  # PD target 100 px right
+    >>> bool(obs["proprio"][0] > 110), obs["state"][2:5].tolist()  # the T was not touched
+    (True, [300.0, 300.0, 0.0])
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import cv2
+import numpy as np
+import pymunk
+from gymnasium import spaces
+
+from .base import GoalEnv
+
+# ---- physics (ENVIRONMENTS.md) ------------------------------------------------------------------
+WORLD = 512.0
+DT = 0.01
+SUBSTEPS = 10  # 10 x 0.01 s = one 10 Hz control step
+SOLVER_ITERATIONS = 10
+KP, KV = 100.0, 20.0  # PD gains (critically damped, time constant 0.1 s = one env step)
+ACTION_SCALE = 100.0  # PD target = agent position + 100 px * action (not clipped)
+AGENT_RADIUS = 15.0
+WALL_POINTS = ((5.0, 5.0), (506.0, 5.0), (506.0, 506.0), (5.0, 506.0))
+WALL_RADIUS = 2.0
+T_BAR = ((-60.0, 0.0), (60.0, 0.0), (60.0, 30.0), (-60.0, 30.0))
+T_STEM = ((-15.0, 30.0), (15.0, 30.0), (15.0, 120.0), (-15.0, 120.0))
+T_MASS = 1.0
+T_MOMENT = 3000.0  # legacy reference value: 2 x moment_for_poly(bar) about the body origin
+T_COG = (0.0, 45.0)  # mean of the bar (0, 15) and stem (0, 75) centroids
+
+# ---- task ---------------------------------------------------------------------------------------
+SUCCESS_POS = 20.0  # px, on the 4-D (agent xy, block xy) error
+SUCCESS_ANGLE = math.pi / 9
+AGENT_RANGE = (50.0, 450.0)
+BLOCK_RANGE = (100.0, 400.0)
+
+# ---- rendering (RGB) ----------------------------------------------------------------------------
+WHITE = (255, 255, 255)
+DECOR_COLOR = (144, 238, 144)  # LightGreen
+DECOR_POSE = (256.0, 256.0, math.pi / 4)
+WALL_COLOR = (211, 211, 211)  # LightGray
+T_COLOR = (119, 136, 153)  # LightSlateGray: the 2-px outline
+T_FILL = tuple(min(int(1.2 * c), 255) for c in T_COLOR)  # lightened x1.2: (142, 163, 183)
+AGENT_COLOR = (65, 105, 225)  # RoyalBlue
+AGENT_INNER = tuple(min(int(1.2 * c), 255) for c in AGENT_COLOR)  # (78, 126, 255)
+AGENT_INNER_RADIUS = 11.0
+T_OUTLINE = 2.0  # outline half-width (the reference draws 4-px-wide fat segments on each edge)
+_SHIFT = 4  # fractional bits for cv2 sub-pixel vertices
+_ONE = 1 << _SHIFT
+
+
+def _box(x0: float, y0: float, x1: float, y1: float) -> list[tuple[float, float]]:
+    return [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+
+
+def _grow(box: tuple[tuple[float, float], ...], d: float) -> list[tuple[float, float]]:
+    (x0, y0), (x1, y1) = box[0], box[2]
+    return _box(x0 - d, y0 - d, x1 + d, y1 + d)
+
+
+# T polygons in body coordinates, drawn in this order: bar outline, bar fill, stem outline, stem
+# fill. Growing/shrinking each box by the outline half-width gives the reference's look (a fill with
+# a 4-px edge line, including the line across the bar/stem junction).
+_T_DRAW = np.array(
+    [_grow(T_BAR, T_OUTLINE), _grow(T_BAR, -T_OUTLINE), _grow(T_STEM, T_OUTLINE), _grow(T_STEM, -T_OUTLINE)]
+)
+_T_DRAW_COLORS = (T_COLOR, T_FILL, T_COLOR, T_FILL)
+_T_SHAPES = np.array([T_BAR, T_STEM])
+
+
+def wrap_angle(a: float) -> float:
+    """Angle difference wrapped to [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class PushTEnv(GoalEnv):
+    """Push the T to a goal pose; the agent is a kinematic disk driven by a PD controller.
+
+    Args:
+        resolution: output image size H = W (default 224; 64 for the cpu presets).
+        render_mode: only ``"rgb_array"``.
+        terminate_on_success: end the episode (``terminated=True``) when the success test holds.
+
+    Observation dict: ``pixels`` uint8 [H, W, 3], ``state`` [7], ``proprio`` [4], ``goal_state`` [7].
+    """
+
+    state_dim = 7
+    goal_state_dim = 7
+
+    def __init__(
+        self,
+        resolution: int = 224,
+        render_mode: str = "rgb_array",
+        terminate_on_success: bool = False,
+    ) -> None:
+        if render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"PushTEnv: render_mode must be 'rgb_array', got {render_mode!r}")
+        resolution = int(resolution)
+        if resolution < 8:
+            raise ValueError(f"PushTEnv: resolution must be >= 8, got {resolution}")
+        self.render_mode = render_mode
+        self.resolution = resolution
+        self.terminate_on_success = bool(terminate_on_success)
+        self._scale = resolution / WORLD
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        inf = np.inf
+        # The kinematic agent can leave the arena (it passes through walls): positions are unbounded.
+        state_low = np.array([-inf, -inf, -inf, -inf, 0.0, -inf, -inf])
+        state_high = np.array([inf, inf, inf, inf, 2 * math.pi, inf, inf])
+        self.observation_space = spaces.Dict(
+            {
+                "pixels": spaces.Box(0, 255, shape=(resolution, resolution, 3), dtype=np.uint8),
+                "state": spaces.Box(state_low, state_high, dtype=np.float64),
+                "proprio": spaces.Box(-inf, inf, shape=(4,), dtype=np.float64),
+                "goal_state": spaces.Box(state_low, state_high, dtype=np.float64),
+            }
+        )
+        self._background = self._draw_background()
+        self._goal = np.array([256.0, 256.0, 256.0, 256.0, math.pi / 4, 0.0, 0.0])
+        self._build_space()
+        self.set_state(np.array([256.0, 400.0, 400.0, 100.0, 0.0, 0.0, 0.0]))
+
+    # ---- physics -------------------------------------------------------------------------------
+    def _build_space(self) -> None:
+        """A fresh space: no contact caches (warm-start impulses) survive from the past."""
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        space.damping = 0.0
+        space.iterations = SOLVER_ITERATIONS
+        shapes: list[pymunk.Shape] = []
+        for i in range(4):
+            shapes.append(pymunk.Segment(space.static_body, WALL_POINTS[i], WALL_POINTS[(i + 1) % 4], WALL_RADIUS))
+        agent = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        shapes.append(pymunk.Circle(agent, AGENT_RADIUS))
+        block = pymunk.Body(T_MASS, T_MOMENT)
+        shapes += [pymunk.Poly(block, T_BAR), pymunk.Poly(block, T_STEM)]
+        block.center_of_gravity = T_COG
+        for shape in shapes:
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+        space.add(agent, block, *shapes)
+        self._space, self._agent, self._block = space, agent, block
+
+    def get_state(self) -> np.ndarray:
+        (ax, ay), (bx, by), (vx, vy) = self._agent.position, self._block.position, self._agent.velocity
+        return np.array([ax, ay, bx, by, self._block.angle % (2.0 * math.pi), vx, vy])
+
+    def set_state(self, state: Any) -> dict[str, np.ndarray]:
+        """Restore [agent xy, block xy, angle, agent vxy] (a dataset row); returns the observation."""
+        s = self._validate_state(state)
+        self._build_space()
+        agent, block = self._agent, self._block
+        agent.position = (s[0], s[1])
+        block.angle = s[4]  # angle first: setting it rotates about the centre of gravity
+        block.position = (s[2], s[3])
+        self._space.step(DT)  # let pymunk update its contacts (reference behaviour)
+        agent.velocity = (s[5], s[6])
+        return self._obs()
+
+    def get_goal_state(self) -> np.ndarray:
+        return self._goal.copy()
+
+    def set_goal_state(self, goal_state: Any) -> None:
+        """Set the success target (7-D, the state layout; velocities are ignored)."""
+        self._goal = self._validate_goal_state(goal_state).copy()
+
+    def errors(self, state: Any = None, goal_state: Any = None) -> tuple[float, float]:
+        """(4-D position error in px, |wrapped angle error| in rad) between a state and the goal."""
+        s = self.get_state() if state is None else self._validate_state(state)
+        g = self._goal if goal_state is None else self._validate_goal_state(goal_state)
+        d = s[:4] - g[:4]
+        return float(math.sqrt(float(d @ d))), abs(wrap_angle(float(s[4] - g[4])))
+
+    def outcome(self, state: Any = None, goal_state: Any = None) -> float:
+        """max(pos_err / 20 px, angle_err / (pi/9)); < 1 exactly when the LeWM success test holds."""
+        pos, ang = self.errors(state, goal_state)
+        return max(pos / SUCCESS_POS, ang / SUCCESS_ANGLE)
+
+    # ---- gym API -------------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        super().reset(seed=seed)
+        options = options or {}
+        state = options.get("state")
+        state = self._sample_state() if state is None else self._validate_state(state)
+        goal = options.get("goal_state")
+        self.set_goal_state(self._sample_state() if goal is None else goal)
+        obs = self.set_state(state)
+        return obs, self._info()
+
+    def _sample_state(self) -> np.ndarray:
+        rng = self.np_random
+        agent = rng.uniform(*AGENT_RANGE, size=2)
+        block = rng.uniform(*BLOCK_RANGE, size=2)
+        angle = rng.uniform(-math.pi, math.pi) % (2.0 * math.pi)
+        return np.array([agent[0], agent[1], block[0], block[1], angle, 0.0, 0.0])
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        a = self._validate_action(action)
+        agent, space = self._agent, self._space
+        px, py = agent.position
+        tx, ty = px + ACTION_SCALE * float(a[0]), py + ACTION_SCALE * float(a[1])
+        for _ in range(SUBSTEPS):
+            (px, py), (vx, vy) = agent.position, agent.velocity
+            agent.velocity = (vx + (KP * (tx - px) - KV * vx) * DT, vy + (KP * (ty - py) - KV * vy) * DT)
+            space.step(DT)
+        info = self._info()
+        terminated = self.terminate_on_success and info["is_success"]
+        return self._obs(), -info["outcome"], terminated, False, info
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        s = self.get_state()
+        return {
+            "pixels": self._draw(s),
+            "state": s,
+            "proprio": s[[0, 1, 5, 6]],
+            "goal_state": self._goal.copy(),
+        }
+
+    def _info(self) -> dict[str, Any]:
+        pos, ang = self.errors()
+        out = max(pos / SUCCESS_POS, ang / SUCCESS_ANGLE)
+        return {"is_success": out < 1.0, "outcome": out, "pos_error": pos, "angle_error": ang}
+
+    # ---- rendering -----------------------------------------------------------------------------
+    def _px(self, world: np.ndarray) -> np.ndarray:
+        """World coordinates -> cv2 fixed-point pixel coordinates of the output image.
+
+        The 512 canvas maps onto the output the way a bilinear resize aligns pixel centres.
+        """
+        return np.rint(((world + 0.5) * self._scale - 0.5) * _ONE).astype(np.int32)
+
+    def _polys(self, local: np.ndarray, x: float, y: float, angle: float) -> np.ndarray:
+        c, s = math.cos(angle), math.sin(angle)
+        rot = np.array([[c, s], [-s, c]])  # row vectors: p @ rot = R(angle) p
+        return self._px(local @ rot + np.array([x, y]))
+
+    def _draw_background(self) -> np.ndarray:
+        img = np.full((self.resolution, self.resolution, 3), WHITE, dtype=np.uint8)
+        for poly in self._polys(_T_SHAPES, *DECOR_POSE):
+            cv2.fillPoly(img, [poly], DECOR_COLOR, cv2.LINE_AA, _SHIFT)
+        for i in range(4):
+            (x0, y0), (x1, y1) = WALL_POINTS[i], WALL_POINTS[(i + 1) % 4]
+            r = WALL_RADIUS
+            rect = _box(min(x0, x1) - r, min(y0, y1) - r, max(x0, x1) + r, max(y0, y1) + r)
+            cv2.fillPoly(img, [self._px(np.array(rect))], WALL_COLOR, cv2.LINE_AA, _SHIFT)
+        return img
+
+    def _draw(self, state: np.ndarray) -> np.ndarray:
+        img = self._background.copy()
+        for poly, color in zip(self._polys(_T_DRAW, state[2], state[3], state[4]), _T_DRAW_COLORS):
+            cv2.fillPoly(img, [poly], color, cv2.LINE_AA, _SHIFT)
+        center = tuple(int(v) for v in self._px(np.asarray(state[:2])))
+        for radius, color in ((AGENT_RADIUS, AGENT_COLOR), (AGENT_INNER_RADIUS, AGENT_INNER)):
+            cv2.circle(img, center, int(round(radius * self._scale * _ONE)), color, -1, cv2.LINE_AA, _SHIFT)
+        return img
+
+    def render(self) -> np.ndarray:
+        """The current frame, uint8 [H, W, 3]."""
+        return self._draw(self.get_state())
+
+    def render_goal(self) -> np.ndarray:
+        """The T drawn at the goal pose with the agent at the goal agent position."""
+        return self._draw(self._goal)
