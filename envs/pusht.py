@@ -26,8 +26,9 @@ Success (LeWM): ||(agent xy, block xy) - goal||_2 < 20 px (the 4-D norm) AND the
 ``set_state`` follows the reference: angle first, then position (pymunk keeps the centre of gravity
 fixed when the angle changes, so the other order would shift the body origin), then one
 ``space.step(dt)``. Unlike the reference, the space is rebuilt and the agent is held still during that
-settling step (its velocity is restored afterwards), so the round trip ``get_state(set_state(s)) == s``
-is exact and what follows does not depend on the history before ``set_state``.
+settling step (its velocity is restored afterwards), so the round trip ``get_state(set_state(s))``
+returns ``s`` (nothing drifts; the block position only picks up float64 rounding of ~1e-13 px from
+pymunk's centre-of-gravity transform) and what follows does not depend on the history before it.
 
 Rendering is drawn with OpenCV at the output size directly (no 512-px canvas and resize), in
 world coordinates scaled by ``resolution / 512``: white canvas, a fixed light-green T at

@@ -101,9 +101,14 @@ def _all_reduce_sum(x: Tensor, process_group) -> Tensor:
     # The autograd-aware all-reduce: its backward all-reduces (sums) the incoming gradients, so each
     # rank's local samples get W x dL/dz and DDP's gradient averaging (/W) yields the gradient of the
     # single-device objective on the global batch.
+    import warnings
+
     import torch.distributed.nn.functional as dist_fn
 
-    return dist_fn.all_reduce(x, group=process_group)
+    with warnings.catch_warnings():
+        # Deprecated in favour of _functional_collectives, whose all_reduce has no autograd here.
+        warnings.simplefilter("ignore", FutureWarning)
+        return dist_fn.all_reduce(x, group=process_group)
 
 
 def epps_pulley_statistic(

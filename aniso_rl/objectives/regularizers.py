@@ -151,7 +151,7 @@ class SIGReg(nn.Module):
         # bf16 autocast would run the projections and cos/sin in bf16 (3 significant digits): the
         # statistic is a sum of 17 x 1024 squared small differences, so compute it in float32.
         with torch.autocast(device_type=z.device.type, enabled=False):
-            z32 = z.float()
+            z32 = z.float() if z.dtype in (torch.float16, torch.bfloat16) else z
             a = self.directions(z.shape[-1], step, device=z.device)
             quad = Quadrature(self.knots, self.weights)
             return epps_pulley_statistic(z32, a, quad, process_group=self.process_group)

@@ -50,7 +50,7 @@
   <default>
     <default class="hand">
       <!-- PD servos: kp/kv ~ 10 /s gives the ~43 % of the commanded 5 cm covered per 0.05 s step -->
-      <position kp="1100" kv="100" forcelimited="false"/>
+      <position kp="2000" kv="182" forcelimited="false"/>
     </default>
     <default class="pad">
       <geom type="box" material="gripper" friction="1 0.005 0.0001" condim="4" solref="0.004 1"/>
@@ -78,15 +78,15 @@
       <body name="finger_left" pos="0 0.0475 0" gravcomp="1">
         <!-- axis -y: positive travel closes -->
         <joint name="finger_left" type="slide" axis="0 -1 0" range="0 0.0425" damping="0"/>
-        <geom name="pad_left" class="pad" pos="0 0 0.01" size="0.011 0.005 0.02" mass="0.02"/>
+        <geom name="pad_left" class="pad" pos="0 0 0.01" size="0.011 0.005 0.02" mass="0.32"/>
         <geom name="link_left" type="box" pos="0 0.002 0.042" size="0.008 0.003 0.012"
-              material="gripper" mass="0.005"/>
+              material="gripper" mass="0.08"/>
       </body>
       <body name="finger_right" pos="0 -0.0475 0" gravcomp="1">
         <joint name="finger_right" type="slide" axis="0 1 0" range="0 0.0425" damping="0"/>
-        <geom name="pad_right" class="pad" pos="0 0 0.01" size="0.011 0.005 0.02" mass="0.02"/>
+        <geom name="pad_right" class="pad" pos="0 0 0.01" size="0.011 0.005 0.02" mass="0.32"/>
         <geom name="link_right" type="box" pos="0 -0.002 0.042" size="0.008 0.003 0.012"
-              material="gripper" mass="0.005"/>
+              material="gripper" mass="0.08"/>
       </body>
     </body>
 
@@ -117,7 +117,7 @@
     <position name="hand_x" class="hand" joint="hand_x" ctrlrange="0.25 0.6"/>
     <position name="hand_y" class="hand" joint="hand_y" ctrlrange="-0.35 0.35"/>
     <position name="hand_z" class="hand" joint="hand_z" ctrlrange="0.02 0.35"/>
-    <position name="hand_yaw" joint="hand_yaw" kp="0.25" kv="0.05" ctrlrange="-3.14159265359 3.14159265359"/>
-    <position name="gripper" joint="finger_left" kp="300" kv="32" ctrlrange="0 0.0425"/>
+    <position name="hand_yaw" joint="hand_yaw" kp="0.585" kv="0.1185" ctrlrange="-3.14159265359 3.14159265359"/>
+    <position name="gripper" joint="finger_left" kp="1224" kv="131.6" ctrlrange="0 0.0425"/>
   </actuator>
 </mujoco>

@@ -1,0 +1,121 @@
+"""Build TorchRL envs for the aniso_envs environments (and any gymnasium id with the same contract).
+
+The gymnasium envs already put rendered pixels in their observation dict, so the TorchRL env is a plain
+``GymEnv`` (``from_pixels=False``) with two fixes:
+
+* TorchRL renames an observation entry called ``"state"`` to ``"observation"`` (its convention for the
+  single vector observation); a ``RenameTransform`` restores our key ``"state"`` (keys.STATE).
+* gymnasium's ``info`` is dropped by TorchRL unless an info reader is set; ours writes ``"is_success"``
+  (bool) and ``"outcome"`` (float32) with a fixed spec, so rollouts stack them without spec inference.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import GymEnv, RenameTransform, TransformedEnv
+from torchrl.envs.gym_like import BaseInfoDictReader
+
+__all__ = ["make_env", "resolve_env_id", "short_env_name", "GoalInfoReader"]
+
+
+def _env_ids() -> dict[str, str]:
+    import aniso_envs  # registers the four ids with gymnasium (lazy entry points, cheap)
+
+    return dict(aniso_envs.ENV_IDS)
+
+
+def resolve_env_id(env_name: str) -> str:
+    """Map a short name (``"tworoom"``, case-insensitive) to its gymnasium id; other ids pass through.
+
+    Any registered gymnasium id, or gymnasium's ``"module:EnvId"`` form (which imports ``module`` first;
+    that is how a spawned worker gets a registration made outside ``aniso_envs``), is returned as is.
+
+    Examples:
+        >>> resolve_env_id("tworoom")
+        'aniso_envs/TwoRoom-v0'
+        >>> resolve_env_id("aniso_envs/PushT-v0")
+        'aniso_envs/PushT-v0'
+    """
+    ids = _env_ids()
+    return ids.get(env_name.lower(), env_name)
+
+
+def short_env_name(env_name: str) -> str:
+    """The short name (``"tworoom"``) of an aniso_envs id or short name; other ids are returned unchanged.
+
+    Examples:
+        >>> short_env_name("aniso_envs/Reacher-v0")
+        'reacher'
+    """
+    ids = _env_ids()
+    if env_name.lower() in ids:
+        return env_name.lower()
+    for short, env_id in ids.items():
+        if env_id == env_name:
+            return short
+    return env_name
+
+
+class GoalInfoReader(BaseInfoDictReader):
+    """Copies ``info["is_success"]`` (bool ``[]``) and ``info["outcome"]`` (float32 ``[]``) into the step.
+
+    torchrl's ``default_info_dict_reader`` calls ``.dtype`` on every value and fails on Python bools,
+    which is what our envs report; missing keys give ``False`` / NaN.
+    """
+
+    def __init__(self) -> None:
+        self._info_spec = Composite(
+            is_success=Unbounded((), dtype=torch.bool),
+            outcome=Unbounded((), dtype=torch.float32),
+            shape=(),
+        )
+
+    def __call__(self, info_dict: dict[str, Any], tensordict):
+        tensordict.set("is_success", torch.tensor(bool(info_dict.get("is_success", False))))
+        tensordict.set("outcome", torch.tensor(float(info_dict.get("outcome", float("nan"))), dtype=torch.float32))
+        return tensordict
+
+    @property
+    def info_spec(self) -> Composite:
+        return self._info_spec
+
+
+def make_env(
+    env_name: str,
+    resolution: int | None = 64,
+    seed: int | None = None,
+    device: str | torch.device = "cpu",
+    **env_kwargs: Any,
+) -> TransformedEnv:
+    """A TorchRL env for ``env_name`` rendering ``resolution`` x ``resolution`` pixels.
+
+    Output keys (unbatched env): ``"pixels"`` uint8 ``[H, W, 3]``, ``"state"`` / ``"proprio"`` /
+    ``"goal_state"`` float64 vectors, ``"is_success"`` bool ``[]``, ``"outcome"`` float32 ``[]``, and the
+    usual ``"done"`` / ``"terminated"`` / ``"truncated"`` ``[1]``; action ``"action"`` ``[A]``.
+
+    Args:
+        env_name: short name (``"tworoom"``, ``"pusht"``, ``"reacher"``, ``"cube"``), an ``aniso_envs/...``
+            id, or any gymnasium id with the same observation contract.
+        resolution: image side in pixels, passed to the env constructor; ``None`` keeps its default.
+        seed: if given, seeds the env (``env.set_seed``); per-episode seeds go to ``env.reset(seed=...)``.
+        device: device of the TorchRL env's outputs.
+        **env_kwargs: forwarded to ``gymnasium.make`` (env constructor options, ``max_episode_steps``).
+
+    Examples:
+        >>> env = make_env("tworoom", resolution=64, seed=0)  # doctest: +SKIP
+        >>> td = env.rollout(10)  # doctest: +SKIP
+        >>> td["pixels"].shape  # doctest: +SKIP
+        torch.Size([10, 64, 64, 3])
+    """
+    env_id = resolve_env_id(env_name)
+    if resolution is not None:
+        env_kwargs["resolution"] = int(resolution)
+    base = GymEnv(env_id, device=device, **env_kwargs)
+    base.set_info_dict_reader(GoalInfoReader())
+    env = TransformedEnv(base, RenameTransform(["observation"], ["state"], create_copy=False))
+    if seed is not None:
+        env.set_seed(int(seed))
+    return env

@@ -1,0 +1,195 @@
+"""TwoRoom: geometry, wall/door collision rule, success radius, state API and bad input."""
+
+import doctest
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import aniso_envs
+import aniso_envs.tworoom as tworoom_module
+from aniso_envs.tworoom import TwoRoomEnv
+
+
+@pytest.fixture
+def env():
+    e = TwoRoomEnv(resolution=64)
+    e.reset(seed=0)
+    return e
+
+
+def _place(env, agent, target=(180.0, 180.0)):
+    return env.set_state(np.array([*agent, *target], dtype=np.float64))
+
+
+@pytest.mark.parametrize("resolution", [64, 224])
+def test_pixels_shape_dtype_and_space(resolution):
+    env = TwoRoomEnv(resolution=resolution)
+    obs, info = env.reset(seed=1)
+    assert obs["pixels"].shape == (resolution, resolution, 3)
+    assert obs["pixels"].dtype == np.uint8
+    assert env.observation_space.contains(obs)
+    for key in ("state", "proprio", "goal_state"):
+        assert obs[key].dtype == np.float64
+    assert np.array_equal(env.render(), obs["pixels"])
+    assert env.render_goal().shape == (resolution, resolution, 3)
+
+
+def test_scene_geometry_at_224():
+    env = TwoRoomEnv(resolution=224)
+    obs = _place(env, (30.0, 180.0))  # agent far from the probed pixels
+    img = obs["pixels"][..., 1]  # green: 0 on black, 255 on white
+    row = img[150]
+    assert np.all(row[107:118] == 0) and row[106] == 255 and row[118] == 255  # wall x in [107, 117]
+    col = img[:, 112]
+    assert np.all(col[35:64] == 255) and col[34] == 0 and col[64] == 0  # door y in [35, 63]
+    assert np.all(img[10:14, 100] == 0) and img[9, 100] == 255 and img[14, 100] == 255  # border
+    assert np.all(img[210:214, 100] == 0) and img[214, 100] == 255
+
+
+def test_agent_blob_is_red_gaussian_sigma_7():
+    env = TwoRoomEnv(resolution=224)
+    img = _place(env, (60.0, 150.0))["pixels"].astype(int)
+    assert tuple(img[150, 60]) == (255, 0, 0)
+    # One sigma (7 px) away on white: G = B = 255 * (1 - exp(-1/2)) rounded, R stays 255.
+    g = round(255 * (1 - math.exp(-0.5)))
+    assert tuple(img[150, 67]) == (255, g, g) and tuple(img[143, 60]) == (255, g, g)
+
+
+def test_64px_layout_is_224_layout_over_3_5():
+    img = _place(TwoRoomEnv(resolution=64), (30.0, 180.0))["pixels"][..., 1].astype(int)
+    # The wall spans reference columns 106.5..117.5 -> output 30.29..33.43: dark at 31-32, white at 29, 34.
+    assert img[40, 31] == 0 and img[40, 32] == 0 and img[40, 29] == 255 and img[40, 34] == 255
+    # The door (reference rows 34.5..63.5 -> 9.71..18.0) is open at rows 11-17.
+    assert np.all(img[11:18, 31] == 255) and img[20, 31] == 0
+
+
+def test_wall_blocks_a_crossing_outside_the_door(env):
+    _place(env, (97.0, 150.0))
+    for _ in range(5):
+        obs, *_ = env.step([1.0, 0.0])
+    assert obs["proprio"][0] == 99.5  # pushed back to the left of the wall band
+    _place(env, (127.0, 150.0))
+    obs, *_ = env.step([-1.0, 0.0])
+    assert obs["proprio"][0] == 124.5  # mirrored on the right
+
+
+def test_door_lets_the_agent_through(env):
+    _place(env, (95.0, 49.0))
+    for _ in range(8):
+        obs, *_ = env.step([1.0, 0.0])
+    assert obs["proprio"][0] == pytest.approx(135.0)  # 95 + 8 * 5, straight through the door
+
+
+def test_only_the_new_y_is_tested_against_the_door(env):
+    _place(env, (98.0, 68.0))  # old y outside the door, new y = 63 inside (|63 - 49| <= 15.75)
+    obs, *_ = env.step([1.0, -1.0])
+    assert obs["proprio"].tolist() == [103.0, 63.0]
+    _place(env, (98.0, 60.0))  # new y = 65 is outside (16 > 15.75): blocked
+    obs, *_ = env.step([1.0, 1.0])
+    assert obs["proprio"].tolist() == [99.5, 65.0]
+
+
+def test_agent_is_clamped_inside_the_border(env):
+    _place(env, (22.0, 202.0))
+    obs, *_ = env.step([-1.0, 1.0])
+    assert obs["proprio"].tolist() == [21.0, 203.0]
+
+
+def test_success_radius_is_16px(env):
+    _place(env, (50.0, 50.0), target=(50.0 + 15.9, 50.0))
+    assert env.is_success() and env.outcome() == pytest.approx(15.9 / 16)
+    _place(env, (50.0, 50.0), target=(50.0, 50.0 + 16.0))
+    assert not env.is_success() and env.outcome() == pytest.approx(1.0)
+    assert env.outcome(np.array([0.0, 0.0]), np.array([3.0, 4.0])) == pytest.approx(5 / 16)
+
+
+def test_info_carries_success_and_outcome(env):
+    _place(env, (50.0, 50.0), target=(58.0, 50.0))
+    obs, reward, terminated, truncated, info = env.step([0.0, 0.0])
+    assert info["is_success"] is True and info["outcome"] == pytest.approx(0.5)
+    assert reward == pytest.approx(-0.5) and not terminated and not truncated
+
+
+def test_terminate_on_success_option():
+    env = TwoRoomEnv(resolution=64, terminate_on_success=True)
+    env.reset(seed=0, options={"state": [50.0, 50.0, 70.0, 50.0]})
+    _, _, terminated, _, _ = env.step([0.0, 0.0])  # distance 20: not yet
+    assert not terminated
+    _, _, terminated, _, info = env.step([1.0, 0.0])  # distance 15
+    assert terminated and info["is_success"]
+
+
+def test_reset_is_deterministic_and_samples_the_reference_ranges():
+    a, b = TwoRoomEnv(resolution=64), TwoRoomEnv(resolution=64)
+    oa, _ = a.reset(seed=7)
+    ob, _ = b.reset(seed=7)
+    assert all(np.array_equal(oa[k], ob[k]) for k in oa)
+    for _ in range(3):
+        sa, sb = a.step([0.3, -0.2])[0], b.step([0.3, -0.2])[0]
+        assert all(np.array_equal(sa[k], sb[k]) for k in sa)
+    assert not np.array_equal(a.reset(seed=8)[0]["state"], oa["state"])
+    states = np.array([a.reset(seed=s)[0]["state"] for s in range(300)])
+    assert states.min() >= 14.0 and states.max() <= 209.0
+    assert not np.any((states[:, 0] >= 100) & (states[:, 0] <= 124))  # agent never in the wall band
+    assert np.any(states[:, 2] < 112) and np.any(states[:, 2] > 112)  # targets in both rooms
+
+
+def test_get_set_state_round_trip(env):
+    s = np.array([30.5, 40.25, 150.0, 160.125])
+    obs = env.set_state(s)
+    assert np.array_equal(env.get_state(), s) and np.array_equal(obs["state"], s)
+    assert np.array_equal(env.get_goal_state(), s[2:])
+    fresh = TwoRoomEnv(resolution=64)
+    fresh.reset(seed=123)
+    assert np.array_equal(fresh.set_state(s)["pixels"], obs["pixels"])
+
+
+def test_goal_state_is_independent_of_images(env):
+    obs = _place(env, (50.0, 50.0))
+    env.set_goal_state([60.0, 50.0])
+    assert np.array_equal(env.render(), obs["pixels"])  # the target is not drawn
+    assert env.outcome() == pytest.approx(10 / 16)
+    goal_img = env.render_goal()
+    assert np.array_equal(goal_img, _place(TwoRoomEnv(resolution=64), (60.0, 50.0))["pixels"])
+
+
+def test_reset_options_set_start_and_goal(env):
+    obs, info = env.reset(options={"state": [40.0, 40.0, 0.0, 0.0], "goal_state": [44.0, 43.0]})
+    assert obs["state"].tolist() == [40.0, 40.0, 44.0, 43.0]
+    assert info["outcome"] == pytest.approx(5 / 16)
+
+
+def test_bad_actions(env):
+    with pytest.raises(ValueError, match="NaN"):
+        env.step([np.nan, 0.0])
+    with pytest.raises(ValueError, match="NaN or inf"):
+        env.step([np.inf, 0.0])
+    _place(env, (50.0, 150.0))
+    big = env.step([7.0, -3.0])[0]["proprio"]
+    _place(env, (50.0, 150.0))
+    unit = env.step([1.0, -1.0])[0]["proprio"]
+    assert np.array_equal(big, unit) and big.tolist() == [55.0, 145.0]
+
+
+def test_wrong_shape_state_names_the_expected_shape(env):
+    with pytest.raises(ValueError, match=r"\(4,\)"):
+        env.set_state(np.zeros(3))
+    with pytest.raises(ValueError, match=r"\(2,\)"):
+        env.set_goal_state(np.zeros(4))
+    with pytest.raises(ValueError, match="NaN"):
+        env.set_state([np.nan, 0.0, 0.0, 0.0])
+
+
+def test_registered_id_and_env_checker():
+    env = gym.make(aniso_envs.ENV_IDS["tworoom"], resolution=64)
+    obs, _ = env.reset(seed=0)
+    assert obs["pixels"].shape == (64, 64, 3) and env.spec.max_episode_steps == 100
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_docstring_example_runs():
+    assert doctest.testmod(tworoom_module).failed == 0

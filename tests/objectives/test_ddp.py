@@ -1,0 +1,52 @@
+"""DDP: the all-reduced statistic over two gloo ranks equals the single-process full-batch one."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import torch
+
+from aniso_rl.objectives import LambdaReg
+
+WORKER = Path(__file__).with_name("_ddp_worker.py")
+
+
+def _single_process():
+    gen = torch.Generator().manual_seed(0)
+    x = torch.randn(4, 64, 12, generator=gen, dtype=torch.float64)
+    enc = torch.nn.Linear(12, 8, bias=False).double()
+    with torch.no_grad():
+        enc.weight.copy_(torch.randn(8, 12, generator=gen, dtype=torch.float64) * 0.5)
+    reg = LambdaReg(8, kappa=2.0, num_directions=128).double()
+    with torch.no_grad():
+        reg.target.alpha.copy_(torch.linspace(-0.3, 0.3, 8, dtype=torch.float64))
+    stat = reg(enc(x), step=5)
+    stat.backward()
+    return stat.detach(), enc.weight.grad, reg.target.alpha.grad
+
+
+def test_two_rank_gloo_statistic_and_gradients_match_single_process(tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    init = tmp_path / "init"
+    procs = [
+        subprocess.Popen([sys.executable, str(WORKER), str(r), "2", str(init), str(tmp_path / f"out{r}.pt")], env=env)
+        for r in range(2)
+    ]
+    for p in procs:
+        assert p.wait(timeout=120) == 0
+    stat, enc_grad, alpha_grad = _single_process()
+    for r in range(2):
+        out = torch.load(tmp_path / f"out{r}.pt", weights_only=True)
+        assert abs(float(out["stat"]) - float(stat)) < 1e-5 * max(1.0, abs(float(stat)))
+        assert torch.allclose(out["enc_grad"], enc_grad, rtol=1e-5, atol=1e-8)
+        assert torch.allclose(out["alpha_grad"], alpha_grad, rtol=1e-5, atol=1e-8)
+    # Without the all-reduce each rank would see a different statistic (N = 32, its own half).
+    gen = torch.Generator().manual_seed(0)
+    x = torch.randn(4, 64, 12, generator=gen, dtype=torch.float64)
+    w = torch.randn(8, 12, generator=gen, dtype=torch.float64) * 0.5
+    reg = LambdaReg(8, kappa=2.0, num_directions=128).double()
+    with torch.no_grad():
+        reg.target.alpha.copy_(torch.linspace(-0.3, 0.3, 8, dtype=torch.float64))
+    half = reg(x[:, :32] @ w.T, step=5)
+    assert abs(float(half) - float(stat)) > 1e-3

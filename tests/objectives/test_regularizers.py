@@ -1,0 +1,105 @@
+"""SIGReg / Lambda-Reg modules and the learnable target: equivalences, constraints, bad input."""
+
+import math
+
+import pytest
+import torch
+
+from aniso_rl.objectives import GaussianTarget, LambdaReg, SIGReg
+
+
+def test_lambdareg_equals_sigreg_on_standardised_embeddings():
+    reg = LambdaReg(16, kappa=4.0, num_directions=128)
+    with torch.no_grad():
+        reg.target.alpha.uniform_(-0.6, 0.6)
+        reg.target.clip_()
+    z = torch.randn(4, 64, 16) * torch.linspace(0.5, 2.0, 16)
+    v = reg.target.variances().detach()
+    expected = SIGReg(num_directions=128)(z / v.sqrt(), step=7)
+    assert torch.allclose(reg(z, step=7), expected, rtol=1e-6, atol=1e-7)
+    assert not torch.allclose(reg(z, step=7), SIGReg(num_directions=128)(z, step=7))
+
+
+def test_kappa_one_is_sigreg_bit_for_bit():
+    sig, lam = SIGReg(num_directions=256), LambdaReg(32, kappa=1.0, num_directions=256)
+    z = torch.randn(4, 128, 32)
+    for _ in range(3):  # also the step counters advance identically
+        assert torch.equal(sig(z), lam(z))
+    assert int(sig.step) == int(lam.step) == 3
+
+
+def test_directions_follow_the_step_counter():
+    reg = SIGReg(num_directions=64, seed=10)
+    z = torch.randn(2, 32, 8)
+    first = reg(z)
+    assert int(reg.step) == 1
+    assert not torch.equal(first, reg(z))  # fresh directions every call, like LeWM
+    assert torch.equal(first, reg(z, step=0))  # but reproducible
+    assert torch.equal(reg.directions(8, 0), SIGReg(num_directions=64, seed=10).directions(8, 0))
+    reg.eval()
+    before = int(reg.step)
+    reg(z)
+    assert int(reg.step) == before  # evaluation does not consume steps
+    assert "step" in reg.state_dict()  # a resumed run draws the same directions
+
+
+def test_unseeded_mode_uses_global_rng():
+    reg = SIGReg(num_directions=32, seed=None)
+    z = torch.randn(2, 16, 4)
+    torch.manual_seed(1)
+    a = reg(z)
+    torch.manual_seed(1)
+    assert torch.equal(a, reg(z))
+
+
+def test_clip_keeps_trace_and_condition_bound_after_random_steps():
+    kappa, d = 3.0, 24
+    target = GaussianTarget(d, kappa)
+    opt = torch.optim.Adam(target.parameters(), lr=0.5)
+    target.attach(opt)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(300):
+        opt.zero_grad()
+        w = torch.randn(d, generator=gen)
+        (target.variances() * w).sum().backward()
+        opt.step()
+        v = target.variances().detach()
+        assert float(v.sum()) == pytest.approx(d, rel=1e-5)
+        assert float(target.condition_number()) <= kappa * (1 + 1e-5)
+    assert float(target.condition_number()) > 1.5  # the steps did move the target
+    assert float(target.alpha.abs().max()) <= 0.5 * math.log(kappa) + 1e-7
+
+
+def test_target_starts_isotropic():
+    target = GaussianTarget(10, 2.0)
+    assert torch.equal(target.alpha, torch.zeros(10))
+    assert torch.allclose(target.variances(), torch.ones(10))
+
+
+def test_statistic_computed_in_float32_under_autocast():
+    reg = SIGReg(num_directions=64)
+    z = torch.randn(2, 64, 8)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        low = reg(z.bfloat16(), step=0)
+    assert low.dtype == torch.float32
+    assert torch.allclose(low, reg(z.bfloat16().float(), step=0))
+
+
+@pytest.mark.parametrize("kappa", [0.5, 0.0, -1.0, float("nan"), float("inf")])
+def test_bad_kappa(kappa):
+    with pytest.raises(ValueError, match="kappa"):
+        LambdaReg(8, kappa=kappa)
+
+
+def test_bad_embeddings():
+    reg = LambdaReg(8, kappa=2.0, num_directions=16)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        reg(torch.full((2, 16, 8), float("nan")))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        reg(torch.tensor([[float("inf")] * 8] * 4))
+    with pytest.raises(ValueError, match=r"\[T, N, D\]"):
+        reg(torch.randn(8))
+    with pytest.raises(ValueError, match="at least N = 2"):
+        reg(torch.randn(4, 1, 8))
+    with pytest.raises(ValueError, match="D = 7"):
+        reg(torch.randn(4, 16, 7))
