@@ -38,13 +38,17 @@ from . import tworoom as _tworoom
 
 __all__ = ["TwoRoomExpertPolicy", "PushTPushingPolicy", "make_policy"]
 
+_SEED_SALT = 0x5EED_9017
+
 
 class _ScriptedPolicy:
     """Shared bits: a seeded generator and clipping into the action space (float32)."""
 
     def __init__(self, action_space: spaces.Box, seed: int | None = None) -> None:
         self.action_space = action_space
-        self.rng = np.random.default_rng(seed)
+        # Salted: the same integer seeding both the env (gymnasium also uses PCG64 from SeedSequence)
+        # and the policy would otherwise replay the env's reset draws as the policy's noise.
+        self.rng = np.random.default_rng(None if seed is None else [_SEED_SALT, int(seed)])
         self._low = np.asarray(action_space.low, dtype=np.float64)
         self._high = np.asarray(action_space.high, dtype=np.float64)
 

@@ -1,5 +1,11 @@
 """TorchRL-side glue for the environments: env factory and pixel conversion."""
 
+import os
+
+# `import torchrl.envs` imports mujoco, which picks its GL backend at import time; headless only EGL
+# works (STACK.md). Set it before any torchrl import of this package (the user's choice wins).
+os.environ.setdefault("MUJOCO_GL", "egl")
+
 from aniso_rl.envs.factory import GoalInfoReader, make_env, resolve_env_id, short_env_name
 from aniso_rl.envs.pixels import from_model_pixels, resize_uint8_pixels, to_model_pixels
 

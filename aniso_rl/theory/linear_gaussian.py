@@ -184,7 +184,7 @@ def isotropic_gram_first_order(noise_shape: Tensor, eta: float, lam: float, q: f
 
     Example:
         >>> K = isotropic_gram_first_order(torch.diag(torch.tensor([1., 2.])), 0.01, 1.0, 0.98, 31.6)
-        >>> bool(K[0, 0] > 0.98 > K[1, 1])  # less weight on the noisier whitened direction
+        >>> bool(0.98 > K[0, 0] > K[1, 1])  # shrinks, most along the noisier whitened direction
         True
     """
     r = _f64(noise_shape)

@@ -89,7 +89,7 @@ def two_level_spectrum(dim: int, kappa, m: int) -> list:
     """The two-level spectrum (kappa a_m [m times], a_m [D - m times]), a_m = D / (D + m (kappa - 1))."""
     if not 1 <= m < dim:
         raise ValueError(f"m must lie in [1, D - 1], got m = {m}, D = {dim}")
-    a = dim / (dim + m * (kappa - 1)) if not isinstance(kappa, Fraction) else Fraction(dim) / (dim + m * (kappa - 1))
+    a = _lower(dim, kappa, m, _exact(kappa))
     return [kappa * a] * m + [a] * (dim - m)
 
 
@@ -99,7 +99,7 @@ def spectrum_vertices(dim: int, kappa) -> list[list]:
     They are (1, ..., 1) and the D - 1 two-level spectra; for D = 3, kappa = 2: (1,1,1), (3/2,3/4,3/4),
     (6/5,6/5,3/5) (App. "Two training distributions").
     """
-    one = Fraction(1) if isinstance(kappa, Fraction) else 1.0
+    one = Fraction(1) if _exact(kappa) else 1.0
     return [[one] * dim] + [two_level_spectrum(dim, kappa, m) for m in range(1, dim)]
 
 
@@ -108,6 +108,15 @@ def trace_cost(spectrum, noise_eigenvalues):
     if len(spectrum) != len(noise_eigenvalues):
         raise ValueError("spectrum and noise eigenvalues must have the same length")
     return sum(v * r for v, r in zip(spectrum, noise_eigenvalues))
+
+
+def _exact(*xs) -> bool:
+    return all(isinstance(x, (int, Fraction)) and not isinstance(x, bool) for x in xs)
+
+
+def _lower(dim: int, kappa, m: int, exact: bool):
+    """a_m = D / (D + m (kappa - 1)), as a Fraction when the inputs are exact."""
+    return Fraction(dim) / (dim + m * (kappa - 1)) if exact else dim / (dim + m * (kappa - 1))
 
 
 def _check(r, kappa, m):
@@ -123,7 +132,7 @@ def phi(r, kappa, m: int):
     """phi_m = a_m [tr R + (kappa - 1) sum_{i<=m} r_i] (Eq. ``rank_selector``), r sorted ascending."""
     _check(r, kappa, m)
     dim = len(r)
-    a = Fraction(dim) / (dim + m * (kappa - 1)) if isinstance(kappa, Fraction) else dim / (dim + m * (kappa - 1))
+    a = _lower(dim, kappa, m, _exact(kappa, *r))
     return a * (sum(r) + (kappa - 1) * sum(r[:m]))
 
 
@@ -131,7 +140,7 @@ def psi(r, kappa, m: int):
     """psi_m = a_m^2 [kappa^2 sum_{i<=m} r_i^2 + sum_{i>m} r_i^2] (Eq. ``second_order_selector``)."""
     _check(r, kappa, m)
     dim = len(r)
-    a = Fraction(dim) / (dim + m * (kappa - 1)) if isinstance(kappa, Fraction) else dim / (dim + m * (kappa - 1))
+    a = _lower(dim, kappa, m, _exact(kappa, *r))
     return a**2 * (kappa**2 * sum(x * x for x in r[:m]) + sum(x * x for x in r[m:]))
 
 
@@ -172,7 +181,7 @@ def select_rank(r, kappa, *, rel_tol: float = 1e-12) -> RankSelection:
     ms = range(1, len(r))
     phis = [phi(r, kappa, m) for m in ms]
     psis = [psi(r, kappa, m) for m in ms]
-    exact = all(isinstance(x, (int, Fraction)) for x in r) and isinstance(kappa, (int, Fraction))
+    exact = _exact(kappa, *r)
 
     def close(x, y):
         return x == y if exact else abs(x - y) <= rel_tol * max(abs(x), abs(y), 1e-300)

@@ -59,10 +59,10 @@ def test_agent_blob_is_red_gaussian_sigma_7():
 
 def test_64px_layout_is_224_layout_over_3_5():
     img = _place(TwoRoomEnv(resolution=64), (30.0, 180.0))["pixels"][..., 1].astype(int)
-    # The wall spans reference columns 106.5..117.5 -> output 30.29..33.43: dark at 31-32, white at 29, 34.
+    # The wall spans reference columns 106.5..117.5 -> output 30.07..33.21: dark at 31-32, white at 29, 34.
     assert img[40, 31] == 0 and img[40, 32] == 0 and img[40, 29] == 255 and img[40, 34] == 255
-    # The door (reference rows 34.5..63.5 -> 9.71..18.0) is open at rows 11-17.
-    assert np.all(img[11:18, 31] == 255) and img[20, 31] == 0
+    # The door (reference rows 34.5..63.5 -> output 9.5..17.79) is open at rows 10-17.
+    assert np.all(img[10:18, 31] == 255) and img[20, 31] == 0
 
 
 def test_wall_blocks_a_crossing_outside_the_door(env):

@@ -1,0 +1,131 @@
+"""Benchmark: env step + render frames/s of the four environments at 64 and 224 px (one thread).
+
+Each env is made with ``gym.make(id, resolution=r)`` (the path data collection takes), stepped with
+pre-drawn uniform random actions for ``--seconds`` (resetting at the end of an episode, resets
+included), and every step renders its ``pixels`` observation. Targets at 64 px (issue 3):
+TwoRoom >= 3000, PushT >= 1500, Reacher >= 400, Cube >= 80 frames/s. An env that fails to import or
+build is skipped with a note in the JSON. Writes benchmarks/results/envs.json and prints a table.
+
+    python benchmarks/bench_envs.py [--seconds 2] [--envs tworoom pusht] [--resolutions 64 224]
+"""
+
+from __future__ import annotations
+
+import os
+
+# An env benchmark: one thread (set before numpy / torch / mujoco import their thread pools).
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ[_var] = "1"
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+import traceback  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+RESULTS = Path(__file__).parent / "results"
+TARGETS_64 = {"tworoom": 3000.0, "pusht": 1500.0, "reacher": 400.0, "cube": 80.0}
+
+
+def _limit_torch_threads() -> None:
+    try:
+        import torch
+    except ImportError:  # the envs never need torch
+        return
+    torch.set_num_threads(1)
+
+
+def bench_env(env_id: str, resolution: int, seconds: float, seed: int = 0) -> dict:
+    """Frames/s of ``step`` (rendering its pixels) for one env and resolution."""
+    env = gym.make(env_id, resolution=resolution, disable_env_checker=True)
+    try:
+        rng = np.random.default_rng(seed)
+        space = env.action_space
+        actions = rng.uniform(space.low, space.high, size=(4096, *space.shape)).astype(space.dtype)
+        obs, _ = env.reset(seed=seed)
+        has_pixels = isinstance(obs, dict) and "pixels" in obs
+        if has_pixels and obs["pixels"].shape != (resolution, resolution, 3):
+            raise RuntimeError(f"pixels shape {obs['pixels'].shape} != {(resolution, resolution, 3)}")
+        for i in range(10):  # warm-up (first render, caches)
+            env.step(actions[i])
+        env.reset(seed=seed + 1)
+        frames, resets, i = 0, 0, 0
+        t0 = time.perf_counter()
+        deadline = t0 + seconds
+        while True:
+            obs, _, terminated, truncated, _ = env.step(actions[i % len(actions)])
+            if not has_pixels:
+                env.render()
+            frames += 1
+            i += 1
+            if terminated or truncated:
+                env.reset()
+                resets += 1
+            if frames % 16 == 0 and time.perf_counter() >= deadline:
+                break
+        elapsed = time.perf_counter() - t0
+    finally:
+        env.close()
+    return {"fps": frames / elapsed, "frames": frames, "resets": resets, "seconds": elapsed}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=2.0, help="timed seconds per env and resolution")
+    parser.add_argument("--envs", nargs="+", default=list(TARGETS_64), choices=list(TARGETS_64))
+    parser.add_argument("--resolutions", nargs="+", type=int, default=[64, 224])
+    parser.add_argument("--out", type=Path, default=RESULTS / "envs.json")
+    args = parser.parse_args()
+    _limit_torch_threads()
+
+    import aniso_envs  # registers the ids
+
+    results: dict[str, dict] = {}
+    for name in args.envs:
+        env_id = aniso_envs.ENV_IDS[name]
+        entry: dict = {"env_id": env_id, "target_fps_64": TARGETS_64[name], "fps": {}}
+        try:
+            for res in args.resolutions:
+                entry["fps"][str(res)] = round(bench_env(env_id, res, args.seconds)["fps"], 1)
+        except Exception as exc:  # an env still being written, or a missing optional backend
+            entry.update(skipped=True, note=f"failed: {type(exc).__name__}: {exc}")
+            entry["traceback_tail"] = traceback.format_exc().strip().splitlines()[-3:]
+        fps64 = entry["fps"].get("64")
+        entry["pass"] = None if fps64 is None else bool(fps64 >= TARGETS_64[name])
+        results[name] = entry
+
+    report = {
+        "benchmark": "env step + render frames/s (gym.make, random actions, 1 thread)",
+        "seconds_per_config": args.seconds,
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+            "cpu_count": os.cpu_count(),
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+        },
+        "results": results,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(report, indent=2) + "\n")
+    tmp.replace(args.out)  # never leave a half-written result behind
+
+    cols = [str(r) for r in args.resolutions]
+    print(f"{'env':<9}" + "".join(f"{c + ' px':>12}" for c in cols) + f"{'target@64':>11}{'pass':>7}")
+    for name, entry in results.items():
+        row = "".join(f"{entry['fps'].get(c, float('nan')):>12.0f}" for c in cols)
+        status = "skip" if entry.get("skipped") else ("yes" if entry["pass"] else "NO")
+        print(f"{name:<9}{row}{entry['target_fps_64']:>11.0f}{status:>7}")
+        if entry.get("skipped"):
+            print(f"  note: {entry['note']}")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,32 @@
+"""The README's commands are what CI runs, and its Python example runs."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _bash_blocks(text):
+    return re.findall(r"```bash\n(.*?)\n```", text, flags=re.S)
+
+
+def test_ci_runs_the_readme_test_command():
+    readme = (ROOT / "README.md").read_text()
+    ci = (ROOT / ".ci" / "run").read_text()
+    commands = [b.strip() for b in _bash_blocks(readme) if "pytest" in b]
+    assert len(commands) == 1, commands
+    assert commands[0] in ci
+
+
+def test_readme_python_example_runs(tmp_path):
+    readme = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)\n```", readme, flags=re.S)
+    assert blocks
+    script = tmp_path / "example.py"
+    script.write_text(blocks[0])
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    stat, cond = map(float, out.stdout.split())
+    assert stat > 0 and 1.0 <= cond <= 2.0 + 1e-6
