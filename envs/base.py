@@ -46,6 +46,14 @@ class GoalEnv(gym.Env):
     def set_goal_state(self, goal_state: np.ndarray) -> None:
         raise NotImplementedError
 
+    def goal_state_from_state(self, state: np.ndarray) -> np.ndarray:
+        """The success target that a full state represents (the evaluation goal = a dataset row's state).
+
+        E.g. TwoRoom: the agent position; Reacher: the joint angles; PushT: agent and block pose;
+        Cube: the cube position.
+        """
+        raise NotImplementedError
+
     def render_goal(self) -> np.ndarray:
         """The image of the goal configuration (uint8 [H, W, 3]) where meaningful."""
         raise NotImplementedError

@@ -210,7 +210,8 @@ class CubeEnv(GoalEnv):
         norm = np.linalg.norm(quat)
         if norm < 1e-9:
             raise ValueError("CubeEnv: state[9:13] (cube quaternion) must be non-zero")
-        s[CUBE_QUAT] = quat / norm
+        if abs(norm - 1.0) > 1e-9:  # e.g. float32 dataset rows; exact states are kept bit-for-bit
+            s[CUBE_QUAT] = quat / norm
         self.data.qpos[:] = s[:NQ]
         self.data.qvel[:] = s[NQ:]
         self.data.qacc_warmstart[:] = 0.0

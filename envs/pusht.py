@@ -121,6 +121,11 @@ def wrap_angle(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def _errors(s: np.ndarray, g: np.ndarray) -> tuple[float, float]:
+    pos = math.sqrt(sum((float(s[i]) - float(g[i])) ** 2 for i in range(4)))
+    return pos, abs(wrap_angle(float(s[4]) - float(g[4])))
+
+
 class PushTEnv(GoalEnv):
     """Push the T to a goal pose; the agent is a kinematic disk driven by a PD controller.
 
@@ -165,6 +170,9 @@ class PushTEnv(GoalEnv):
             }
         )
         self._background = self._draw_background()
+        self._agent_disks = [
+            (round(r * self._scale * _ONE), c) for r, c in ((AGENT_RADIUS, AGENT_COLOR), (AGENT_INNER_RADIUS, AGENT_INNER))
+        ]
         self._goal = np.array([256.0, 256.0, 256.0, 256.0, math.pi / 4, 0.0, 0.0])
         self._build_space()
         self.set_state(np.array([256.0, 400.0, 400.0, 100.0, 0.0, 0.0, 0.0]))
@@ -217,8 +225,7 @@ class PushTEnv(GoalEnv):
         """(4-D position error in px, |wrapped angle error| in rad) between a state and the goal."""
         s = self.get_state() if state is None else self._validate_state(state)
         g = self._goal if goal_state is None else self._validate_goal_state(goal_state)
-        d = s[:4] - g[:4]
-        return float(math.sqrt(float(d @ d))), abs(wrap_angle(float(s[4] - g[4])))
+        return _errors(s, g)
 
     def outcome(self, state: Any = None, goal_state: Any = None) -> float:
         """max(pos_err / 20 px, angle_err / (pi/9)); < 1 exactly when the LeWM success test holds."""
@@ -248,18 +255,24 @@ class PushTEnv(GoalEnv):
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         a = self._validate_action(action)
         agent, space = self._agent, self._space
-        px, py = agent.position
+        (px, py), (vx, vy) = agent.position, agent.velocity
         tx, ty = px + ACTION_SCALE * float(a[0]), py + ACTION_SCALE * float(a[1])
         for _ in range(SUBSTEPS):
-            (px, py), (vx, vy) = agent.position, agent.velocity
-            agent.velocity = (vx + (KP * (tx - px) - KV * vx) * DT, vy + (KP * (ty - py) - KV * vy) * DT)
+            vx += (KP * (tx - px) - KV * vx) * DT
+            vy += (KP * (ty - py) - KV * vy) * DT
+            agent.velocity = (vx, vy)
             space.step(DT)
-        info = self._info()
-        terminated = self.terminate_on_success and info["is_success"]
-        return self._obs(), -info["outcome"], terminated, False, info
-
-    def _obs(self) -> dict[str, np.ndarray]:
+            # A kinematic body ignores contacts: pymunk integrates p += v dt, the same float
+            # operation as here, so tracking p locally saves two property reads per substep.
+            px += vx * DT
+            py += vy * DT
         s = self.get_state()
+        info = self._info(s)
+        terminated = self.terminate_on_success and info["is_success"]
+        return self._obs(s), -info["outcome"], terminated, False, info
+
+    def _obs(self, s: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        s = self.get_state() if s is None else s
         return {
             "pixels": self._draw(s),
             "state": s,
@@ -267,23 +280,28 @@ class PushTEnv(GoalEnv):
             "goal_state": self._goal.copy(),
         }
 
-    def _info(self) -> dict[str, Any]:
-        pos, ang = self.errors()
+    def _info(self, s: np.ndarray | None = None) -> dict[str, Any]:
+        pos, ang = _errors(self.get_state() if s is None else s, self._goal)
         out = max(pos / SUCCESS_POS, ang / SUCCESS_ANGLE)
         return {"is_success": out < 1.0, "outcome": out, "pos_error": pos, "angle_error": ang}
 
     # ---- rendering -----------------------------------------------------------------------------
-    def _px(self, world: np.ndarray) -> np.ndarray:
-        """World coordinates -> cv2 fixed-point pixel coordinates of the output image.
+    def _to_px(self, x: float) -> float:
+        """World coordinate -> output pixel coordinate (pixel centres aligned as a bilinear resize
+        of the 512 canvas would align them), in cv2 fixed point."""
+        return ((x + 0.5) * self._scale - 0.5) * _ONE
 
-        The 512 canvas maps onto the output the way a bilinear resize aligns pixel centres.
-        """
+    def _px(self, world: np.ndarray) -> np.ndarray:
         return np.rint(((world + 0.5) * self._scale - 0.5) * _ONE).astype(np.int32)
 
     def _polys(self, local: np.ndarray, x: float, y: float, angle: float) -> np.ndarray:
-        c, s = math.cos(angle), math.sin(angle)
-        rot = np.array([[c, s], [-s, c]])  # row vectors: p @ rot = R(angle) p
-        return self._px(local @ rot + np.array([x, y]))
+        """Body-frame polygons [..., 2] at pose (x, y, angle) -> int32 fixed-point pixels."""
+        k = self._scale * _ONE
+        c, s = k * math.cos(angle), k * math.sin(angle)
+        # One affine map (rotation, scale, offset) on all vertices at once: p @ [[c, s], [-s, c]]
+        # is R(angle) p for row vectors.
+        affine = np.array([[c, s], [-s, c]])
+        return np.rint(local @ affine + (self._to_px(x), self._to_px(y))).astype(np.int32)
 
     def _draw_background(self) -> np.ndarray:
         img = np.full((self.resolution, self.resolution, 3), WHITE, dtype=np.uint8)
@@ -300,9 +318,9 @@ class PushTEnv(GoalEnv):
         img = self._background.copy()
         for poly, color in zip(self._polys(_T_DRAW, state[2], state[3], state[4]), _T_DRAW_COLORS):
             cv2.fillPoly(img, [poly], color, cv2.LINE_AA, _SHIFT)
-        center = tuple(int(v) for v in self._px(np.asarray(state[:2])))
-        for radius, color in ((AGENT_RADIUS, AGENT_COLOR), (AGENT_INNER_RADIUS, AGENT_INNER)):
-            cv2.circle(img, center, int(round(radius * self._scale * _ONE)), color, -1, cv2.LINE_AA, _SHIFT)
+        center = (round(self._to_px(float(state[0]))), round(self._to_px(float(state[1]))))
+        for radius, color in self._agent_disks:
+            cv2.circle(img, center, radius, color, -1, cv2.LINE_AA, _SHIFT)
         return img
 
     def render(self) -> np.ndarray:

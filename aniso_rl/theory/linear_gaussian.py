@@ -132,16 +132,27 @@ class LinearGaussianModel:
         """A Sigma A^T [D, D]: the covariance of the features z = A x."""
         return encoder @ self.sigma @ encoder.transpose(-1, -2)
 
-    def prediction_loss(self, encoder: Tensor, pred_state: Tensor, pred_action: Tensor, eta: float) -> Tensor:
+    def prediction_loss(
+        self,
+        encoder: Tensor,
+        pred_state: Tensor,
+        pred_action: Tensor,
+        eta: float,
+        *,
+        transition: Tensor | None = None,
+        noise_cov: Tensor | None = None,
+    ) -> Tensor:
         """L_pred = 1/2 E||P A x + h u - A x'||^2 in closed form (Eq. ``predictionbound``).
 
         = 1/2 tr((P A - A F) Sigma (P A - A F)^T) + tau^2/2 ||h - A g||^2 + 1/2 tr(A W_eta A^T),
         for a predictor p(z, u) = P z + h u. Its minimum over (P, h) is (eta / 2) tr(K R).
+        ``transition`` / ``noise_cov`` may pass precomputed F_eta / W_eta (inside optimisation loops).
         """
-        f = self.transition(eta)
+        f = self.transition(eta) if transition is None else transition
+        w = self.noise_cov(eta) if noise_cov is None else noise_cov
         e = pred_state @ encoder - encoder @ f
         act = pred_action - encoder @ self.control
-        noise = encoder @ self.noise_cov(eta) @ encoder.transpose(-1, -2)
+        noise = encoder @ w @ encoder.transpose(-1, -2)
         return 0.5 * (e @ self.sigma * e).sum() + 0.5 * self.action_var * act.square().sum() + 0.5 * torch.trace(noise)
 
     def exact_predictor(self, encoder: Tensor, eta: float) -> tuple[Tensor, Tensor]:

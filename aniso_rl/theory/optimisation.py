@@ -96,9 +96,14 @@ def expected_objective(
     n: int = 128,
     quadrature: Quadrature | None = None,
     rule: SphereRule | None = None,
+    transition: Tensor | None = None,
+    noise_cov: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
-    """(total, prediction loss, Reg) of the expected objective; ``variances`` None = isotropic target."""
-    pred = model.prediction_loss(encoder, pred_state, pred_action, eta)
+    """(total, prediction loss, Reg) of the expected objective; ``variances`` None = isotropic target.
+
+    ``transition`` / ``noise_cov``: optional precomputed F_eta / W_eta.
+    """
+    pred = model.prediction_loss(encoder, pred_state, pred_action, eta, transition=transition, noise_cov=noise_cov)
     cov = model.feature_covariance(encoder)
     if variances is not None:
         s = variances.rsqrt()
@@ -142,6 +147,7 @@ def fit_linear_model(
     d = model.dim
     quadrature = quadrature or lewm_quadrature(dtype=torch.float64)
     rule = sphere_rule(d, rule_order or (64 if d == 2 else 24))
+    f_eta, w_eta = model.transition(eta), model.noise_cov(eta)
     gen = torch.Generator().manual_seed(int(seed))
     a0 = torch.eye(d, dtype=torch.float64) * 0.8 + 0.2 * torch.randn(d, d, generator=gen, dtype=torch.float64)
     p0 = 0.5 * torch.eye(d, dtype=torch.float64) + 0.1 * torch.randn(d, d, generator=gen, dtype=torch.float64)
@@ -158,7 +164,9 @@ def fit_linear_model(
 
     def objective(x: Tensor):
         a, p, h, v = unpack(x)
-        return expected_objective(model, a, p, h, v, eta=eta, lam=lam, n=n, quadrature=quadrature, rule=rule)
+        return expected_objective(
+            model, a, p, h, v, eta=eta, lam=lam, n=n, quadrature=quadrature, rule=rule, transition=f_eta, noise_cov=w_eta
+        )
 
     x0 = torch.cat([a0.reshape(-1), p0.reshape(-1), h0] + ([target.alpha.detach().clone()] if learn_target else []))
     bound = target.bound
@@ -208,6 +216,6 @@ def fit_linear_model(
     return LinearFit(
         encoder=a, pred_state=p, pred_action=h,
         variances=v if v is not None else torch.ones(d, dtype=torch.float64),
-        objective=float(total), prediction_loss=float(pred), regularizer=float(reg),
+        objective=float(total.detach()), prediction_loss=float(pred.detach()), regularizer=float(reg.detach()),
         iterations=iterations, grad_norm=float(g.norm()), eta=eta, kappa=kappa,
     )

@@ -1,0 +1,128 @@
+"""LeWM's evaluation protocol: start/goal pairs from dataset rows, and success-rate statistics.
+
+ENVIRONMENTS.md "Shared evaluation protocol": 50 start/goal pairs drawn with a fixed seed from dataset
+rows whose episode has at least 25 more steps; the goal is the row 25 env steps later in the same
+episode; the goal *image* is that recorded frame and the goal *state* comes from that row; the start
+state is restored with ``set_state``; 50 env steps of budget; success if the success test held at any
+step. The reference drew pairs from training episodes; we default to held-out validation episodes
+(``split="val"``) and keep ``split="train"`` for LeWM's behaviour.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from ..data.replay import split_episodes
+from ..data.storage import OfflineDataset
+
+__all__ = ["EvalPairs", "sample_eval_pairs", "wilson_interval"]
+
+
+@dataclass
+class EvalPairs:
+    """P start/goal pairs: dataset row indices and what the evaluation needs from them.
+
+    Attributes:
+        start_rows, goal_rows: int64 [P] row indices (goal = start + offset, same episode).
+        start_state: float [P, S] full states for ``set_state``.
+        goal_state: float [P, G] success targets for ``set_goal_state``, read from the goal row's
+            "state" via the env (we store the goal row's full state; the env derives its target).
+        goal_pixels: uint8 [P, H, W, 3] recorded goal frames (not re-rendered).
+        start_pixels: uint8 [P, H, W, 3] recorded start frames.
+        episodes: int64 [P].
+    """
+
+    start_rows: torch.Tensor
+    goal_rows: torch.Tensor
+    start_state: torch.Tensor
+    goal_state: torch.Tensor
+    goal_pixels: torch.Tensor
+    start_pixels: torch.Tensor
+    episodes: torch.Tensor
+
+    def __len__(self) -> int:
+        return int(self.start_rows.numel())
+
+
+def sample_eval_pairs(
+    dataset: OfflineDataset,
+    num_pairs: int = 50,
+    goal_offset: int = 25,
+    seed: int = 0,
+    split: str = "val",
+    val_fraction: float = 0.05,
+    split_seed: int = 0,
+) -> EvalPairs:
+    """Draw ``num_pairs`` start rows uniformly (seeded) among rows with ``goal_offset`` more steps.
+
+    Args:
+        dataset: the offline dataset (rows with "episode", "step", "state", "pixels").
+        num_pairs: P (LeWM: 50). goal_offset: env steps from start to goal (LeWM: 25).
+        seed: the pair-sampling seed.
+        split: ``"val"`` (held-out episodes, default), ``"train"`` (LeWM's behaviour) or ``"all"``;
+            with the same ``val_fraction`` / ``split_seed`` as the training replay buffer.
+
+    Example:
+        >>> pairs = sample_eval_pairs(dataset, 50, 25, seed=0)  # doctest: +SKIP
+        >>> bool((pairs.goal_rows - pairs.start_rows == 25).all())  # doctest: +SKIP
+        True
+    """
+    if num_pairs < 1 or goal_offset < 1:
+        raise ValueError(f"num_pairs and goal_offset must be >= 1, got {num_pairs}, {goal_offset}")
+    ids, offsets, lengths = dataset.episode_bounds()
+    if split == "all":
+        chosen = ids
+    elif split in ("train", "val"):
+        train, val = split_episodes(ids, val_fraction, split_seed)
+        chosen = train if split == "train" else val
+    else:
+        raise ValueError(f"split must be 'val', 'train' or 'all', got {split!r}")
+    keep = torch.isin(ids, chosen) & (lengths > goal_offset)
+    # Valid start rows of episode e: offset_e .. offset_e + len_e - 1 - goal_offset.
+    starts = [torch.arange(int(o), int(o + n - goal_offset)) for o, n in zip(offsets[keep], lengths[keep])]
+    if not starts:
+        raise ValueError(f"no episode of split {split!r} has more than {goal_offset} steps")
+    candidates = torch.cat(starts)
+    gen = torch.Generator().manual_seed(int(seed))
+    replace = candidates.numel() < num_pairs
+    if replace:
+        pick = torch.randint(candidates.numel(), (num_pairs,), generator=gen)
+    else:
+        pick = torch.randperm(candidates.numel(), generator=gen)[:num_pairs]
+    start_rows = candidates[pick].sort().values
+    goal_rows = start_rows + goal_offset
+    rows = dataset.rows
+    episodes = rows["episode"][start_rows].long()
+    if not torch.equal(episodes, rows["episode"][goal_rows].long()):
+        raise RuntimeError("a goal row left its episode: the dataset rows are not grouped by episode")
+    return EvalPairs(
+        start_rows=start_rows,
+        goal_rows=goal_rows,
+        start_state=rows["state"][start_rows].clone(),
+        goal_state=rows["state"][goal_rows].clone(),
+        goal_pixels=rows["pixels"][goal_rows].clone(),
+        start_pixels=rows["pixels"][start_rows].clone(),
+        episodes=episodes,
+    )
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion (95 % by default).
+
+    Example:
+        >>> lo, hi = wilson_interval(45, 50)
+        >>> round(lo, 3), round(hi, 3)
+        (0.786, 0.957)
+    """
+    if trials <= 0:
+        raise ValueError(f"trials must be positive, got {trials}")
+    if not 0 <= successes <= trials:
+        raise ValueError(f"successes must be in [0, {trials}], got {successes}")
+    p = successes / trials
+    denom = 1 + z**2 / trials
+    centre = (p + z**2 / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z**2 / (4 * trials**2)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)

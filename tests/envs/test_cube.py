@@ -1,0 +1,234 @@
+"""Cube: measured reference response (reach, yaw, closing curve), the oracle, success rule, state API."""
+
+import doctest
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+import aniso_envs  # noqa: F401  (registers the ids)
+import aniso_envs._mujoco_policies as policies_module
+import aniso_envs.cube as cube_module
+from aniso_envs._mujoco_policies import CubeOraclePolicy
+from aniso_envs.cube import CubeEnv
+
+# ---- measured response of the reference (ENVIRONMENTS.md, "Cube") ---------------------------------
+REACH_PER_STEP = 0.0215  # m, saturated translation ("~2.1-2.2 cm")
+YAW_PER_STEP = 0.066  # rad, saturated yaw ("~0.065-0.067")
+CLOSING = [0.35, 0.60, 0.76, 0.85, 0.91, 0.95]  # holding +1 from open
+OPENING = [0.65, 0.40, 0.24, 0.15]  # holding -1 from closed
+TOL = 0.10  # relative
+
+
+def _state(hand=(0.4, 0.0, 0.25), yaw=0.0, cube=(0.45, 0.2, 0.02), cube_yaw=0.0):
+    s = np.zeros(cube_module.STATE_DIM)
+    s[cube_module.HAND_POS] = hand
+    s[cube_module.HAND_YAW] = yaw
+    s[cube_module.CUBE_POS] = cube
+    s[cube_module.CUBE_QUAT] = cube_module.yaw_quat(cube_yaw)
+    return s
+
+
+@pytest.fixture
+def env():
+    e = CubeEnv(resolution=64, pixels=False)  # a renderer costs ~1 s to create; most tests need none
+    e.reset(seed=0)
+    yield e
+    e.close()
+
+
+def _hold(env, action, steps):
+    return np.array([env.step(action)[0]["state"] for _ in range(steps)])
+
+
+def test_model_constants_match_reference_facts(env):
+    m = env.model
+    assert m.opt.timestep == 0.002 and cube_module.N_SUBSTEPS == 25
+    assert int(m.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+    assert int(m.opt.cone) == int(mujoco.mjtCone.mjCONE_ELLIPTIC)
+    assert m.opt.impratio == 10
+    cube = m.geom("cube")
+    np.testing.assert_allclose(cube.size, [0.02, 0.02, 0.02])
+    assert m.body("cube").mass[0] == pytest.approx(1240 * 0.04**3)  # 0.0794 kg
+    np.testing.assert_allclose(cube.friction, [1.0, 0.005, 0.0001])
+    np.testing.assert_allclose(cube.solref, [0.004, 1.0])
+    target = m.geom("target")
+    assert target.contype[0] == 0 and target.conaffinity[0] == 0
+    assert m.mat_rgba[target.matid[0]][3] == 0.0  # invisible
+    np.testing.assert_allclose(m.mat_rgba[cube.matid[0]][:3], [0.96, 0.26, 0.33])
+    cam = m.camera("front_pixels")
+    np.testing.assert_allclose(cam.pos, [1.053, -0.014, 0.639])
+    assert cam.fovy[0] == 45
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_saturated_translation_per_step(env, axis):
+    env.set_state(_state(hand=(0.3, -0.2, 0.3)))
+    action = np.zeros(5)
+    action[axis] = 1.0 if axis < 2 else -1.0
+    xs = _hold(env, action, 6)[:, axis]
+    steps = np.abs(np.diff(xs))  # steady state: step 1 onwards (the first step starts from rest)
+    np.testing.assert_allclose(steps, REACH_PER_STEP, rtol=TOL)
+    others = [i for i in range(3) if i != axis]
+    assert np.abs(_hold(env, np.zeros(5), 1)[0, others] - np.array((0.3, -0.2, 0.3))[others]).max() < 1e-4
+
+
+def test_saturated_yaw_per_step(env):
+    env.set_state(_state(yaw=-1.0))
+    yaws = _hold(env, [0, 0, 0, 1, 0], 6)[:, cube_module.HAND_YAW]
+    np.testing.assert_allclose(np.diff(yaws), YAW_PER_STEP, rtol=TOL)
+
+
+def test_gripper_closing_and_opening_curves(env):
+    env.set_state(_state())
+    closing = [env.step([0, 0, 0, 0, 1])[0]["proprio"][4] for _ in range(len(CLOSING))]
+    np.testing.assert_allclose(closing, CLOSING, rtol=TOL)
+    _hold(env, [0, 0, 0, 0, 1], 6)  # fully closed
+    opening = [env.step([0, 0, 0, 0, -1])[0]["proprio"][4] for _ in range(len(OPENING))]
+    np.testing.assert_allclose(opening, OPENING, rtol=TOL)
+
+
+def test_workspace_and_yaw_clipping(env):
+    env.set_state(_state(hand=(0.55, 0.3, 0.3), yaw=3.0))
+    s = _hold(env, [1, 1, 1, 1, 0], 10)[-1]
+    np.testing.assert_allclose(s[:3], [0.6, 0.35, 0.35], atol=1e-3)
+    assert s[3] == pytest.approx(np.pi, abs=1e-2)
+    s = _hold(env, [-1, -1, -1, 0, 0], 40)[-1]  # 0.7 m in y at 2.15 cm per step
+    np.testing.assert_allclose(s[:3], [0.25, -0.35, 0.02], atol=1e-3)
+
+
+def test_hand_holds_still_without_action(env):
+    """Gravity compensation: zero action keeps the pose (no sag, no drift)."""
+    start = _state(hand=(0.5, -0.1, 0.3), yaw=0.7)
+    env.set_state(start)
+    s = _hold(env, np.zeros(5), 20)[-1]
+    np.testing.assert_allclose(s[:4], start[:4], atol=1e-6)
+
+
+def test_success_rule(env):
+    target = np.array([0.4, 0.1, 0.02])
+    env.set_goal_state(target)
+    for dx, expected in [(0.039, True), (0.041, False)]:
+        env.set_state(_state(cube=target + [dx, 0, 0]))
+        assert env.is_success() is expected
+        assert env.outcome() == pytest.approx(dx / 0.04)
+        obs, reward, terminated, truncated, info = env.step(np.zeros(5))  # the cube rests
+        assert info["is_success"] is expected and reward == float(expected) and not terminated
+    assert env.outcome(_state(cube=(0.4, 0.1, 0.06)), target) == pytest.approx(1.0)  # 3-D distance
+
+
+def test_scripted_oracle_places_cube(env):
+    """The noisy data oracle (xi ~ U(0, 0.1) per episode) places the cube within 0.04 m of its target."""
+    placed = 0
+    for seed in range(10):
+        obs, _ = env.reset(seed=seed)
+        oracle = CubeOraclePolicy(env.action_space, seed=seed)
+        oracle.reset(obs)
+        np.testing.assert_array_equal(oracle.target, obs["goal_state"])  # first target = env goal
+        for _ in range(200):
+            obs, _, _, _, info = env.step(oracle(obs))
+            if oracle.placements:
+                break
+        if oracle.placements and oracle.placements[0] <= 0.04:
+            placed += 1
+            assert info["is_success"]  # the env agrees on the first target
+    assert placed >= 8
+
+
+def test_noiseless_oracle_runs_several_cycles(env):
+    obs, _ = env.reset(seed=3)
+    oracle = CubeOraclePolicy(env.action_space, seed=3, noise_scale=0.0)
+    oracle.reset(obs)
+    first_target = oracle.target.copy()
+    phases = []
+    for _ in range(200):
+        obs, *_ = env.step(oracle(obs))
+        phases.append(oracle.phase)
+    assert len(oracle.placements) >= 2 and max(oracle.placements) <= 0.02
+    assert not np.array_equal(oracle.target, first_target)
+    np.testing.assert_array_equal(env.get_goal_state(), first_target)  # env goal unchanged
+    first_cycle = [p for i, p in enumerate(phases) if i == 0 or p != phases[i - 1]][:9]
+    assert first_cycle == [1, 2, 3, 4, 5, 6, 7, 8, 9]
+    a = oracle(obs)
+    assert a.dtype == np.float32 and a.shape == (5,) and np.all(np.abs(a) <= 1)
+
+
+def test_oracle_is_seeded():
+    actions = []
+    for _ in range(2):
+        env = CubeEnv(resolution=64, pixels=False)
+        obs, _ = env.reset(seed=1)
+        oracle = CubeOraclePolicy(env.action_space, seed=11)
+        oracle.reset(obs)
+        run = []
+        for _ in range(30):
+            run.append(oracle(obs))
+            obs, *_ = env.step(run[-1])
+        actions.append(np.array(run))
+    np.testing.assert_array_equal(actions[0], actions[1])
+
+
+@pytest.mark.parametrize("resolution", [64, 224])
+def test_pixels_shape_dtype_and_space(resolution):
+    env = gym.make("aniso_envs/Cube-v0", resolution=resolution)
+    obs, info = env.reset(seed=2)
+    assert obs["pixels"].shape == (resolution, resolution, 3) and obs["pixels"].dtype == np.uint8
+    assert env.observation_space.contains(obs)
+    assert {"is_success", "outcome"} <= set(info)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert env.observation_space.contains(obs)
+    assert {"is_success", "outcome"} <= set(info)
+    assert obs["pixels"].std() > 5
+    env.close()
+
+
+def test_render_goal_invisible_target_and_determinism():
+    env = CubeEnv(resolution=64)
+    obs, _ = env.reset(seed=5)
+    again, _ = env.reset(seed=5)
+    for key in obs:
+        np.testing.assert_array_equal(obs[key], again[key])
+    saved = env.get_state()
+    goal_img = env.render_goal()
+    np.testing.assert_array_equal(env.get_state(), saved)
+    np.testing.assert_array_equal(env.render(), obs["pixels"])
+    assert np.abs(goal_img.astype(int) - obs["pixels"]).sum() > 0  # the cube is drawn elsewhere
+    env.set_goal_state(obs["goal_state"] + [0.05, -0.1, 0.0])  # the target is invisible
+    np.testing.assert_array_equal(env.render(), obs["pixels"])
+    env.close()
+
+
+def test_state_round_trip_and_continuation_with_contacts(env):
+    obs, _ = env.reset(seed=0)
+    oracle = CubeOraclePolicy(env.action_space, seed=0, noise_scale=0.0)
+    oracle.reset(obs)
+    for _ in range(40):  # into the grasp: cube between the pads, many contacts
+        obs, *_ = env.step(oracle(obs))
+    saved = env.get_state()
+    actions = np.random.default_rng(0).uniform(-1, 1, (10, 5))
+    first = np.array([env.step(a)[0]["state"] for a in actions])
+    restored = env.set_state(saved)
+    np.testing.assert_array_equal(restored["state"], saved)
+    second = np.array([env.step(a)[0]["state"] for a in actions])
+    np.testing.assert_array_equal(first, second)
+
+
+def test_bad_input(env):
+    with pytest.raises(ValueError):
+        env.step([np.nan, 0, 0, 0, 0])
+    with pytest.raises(ValueError):
+        env.step([0, 0, -np.inf, 0, 0])
+    with pytest.raises(ValueError, match=r"\(25,\)"):
+        env.set_state(np.zeros(13))
+    with pytest.raises(ValueError, match=r"\(3,\)"):
+        env.set_goal_state(np.zeros(2))
+    saved = env.get_state()
+    clipped = env.step([3, -3, 2, 9, -4])[0]["state"]
+    env.set_state(saved)
+    np.testing.assert_array_equal(env.step([1, -1, 1, 1, -1])[0]["state"], clipped)
+
+
+def test_docstring_examples():
+    assert doctest.testmod(cube_module).failed == 0
+    assert doctest.testmod(policies_module).failed == 0
