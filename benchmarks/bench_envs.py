@@ -55,7 +55,7 @@ def bench_env(env_id: str, resolution: int, seconds: float, seed: int = 0) -> di
             env.step(actions[i])
         env.reset(seed=seed + 1)
         frames, resets, i = 0, 0, 0
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         deadline = t0 + seconds
         while True:
             obs, _, terminated, truncated, _ = env.step(actions[i % len(actions)])
@@ -68,10 +68,12 @@ def bench_env(env_id: str, resolution: int, seconds: float, seed: int = 0) -> di
                 resets += 1
             if frames % 16 == 0 and time.perf_counter() >= deadline:
                 break
-        elapsed = time.perf_counter() - t0
+        elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         env.close()
-    return {"fps": frames / elapsed, "frames": frames, "resets": resets, "seconds": elapsed}
+    # Wall-clock frames/s is the number that counts; CPU-time frames/s shows what the env itself
+    # costs when other processes share the cores (they are equal on an idle machine).
+    return {"fps": frames / elapsed, "fps_cpu": frames / cpu, "frames": frames, "resets": resets}
 
 
 def main() -> None:
@@ -88,20 +90,25 @@ def main() -> None:
     results: dict[str, dict] = {}
     for name in args.envs:
         env_id = aniso_envs.ENV_IDS[name]
-        entry: dict = {"env_id": env_id, "target_fps_64": TARGETS_64[name], "fps": {}}
+        entry: dict = {"env_id": env_id, "target_fps_64": TARGETS_64[name], "fps": {}, "fps_cpu": {}}
         try:
             for res in args.resolutions:
-                entry["fps"][str(res)] = round(bench_env(env_id, res, args.seconds)["fps"], 1)
+                run = bench_env(env_id, res, args.seconds)
+                entry["fps"][str(res)] = round(run["fps"], 1)
+                entry["fps_cpu"][str(res)] = round(run["fps_cpu"], 1)
         except Exception as exc:  # an env still being written, or a missing optional backend
             entry.update(skipped=True, note=f"failed: {type(exc).__name__}: {exc}")
             entry["traceback_tail"] = traceback.format_exc().strip().splitlines()[-3:]
         fps64 = entry["fps"].get("64")
         entry["pass"] = None if fps64 is None else bool(fps64 >= TARGETS_64[name])
+        cpu64 = entry["fps_cpu"].get("64")
+        entry["pass_cpu_time"] = None if cpu64 is None else bool(cpu64 >= TARGETS_64[name])
         results[name] = entry
 
     report = {
         "benchmark": "env step + render frames/s (gym.make, random actions, 1 thread)",
         "seconds_per_config": args.seconds,
+        "load_average_before": list(os.getloadavg()),
         "machine": {
             "platform": platform.platform(),
             "processor": platform.processor(),
@@ -117,14 +124,18 @@ def main() -> None:
     tmp.replace(args.out)  # never leave a half-written result behind
 
     cols = [str(r) for r in args.resolutions]
-    print(f"{'env':<9}" + "".join(f"{c + ' px':>12}" for c in cols) + f"{'target@64':>11}{'pass':>7}")
+    print("frames/s, wall clock (CPU time)")
+    print(f"{'env':<9}" + "".join(f"{c + ' px':>16}" for c in cols) + f"{'target@64':>11}{'pass':>7}")
     for name, entry in results.items():
-        row = "".join(f"{entry['fps'].get(c, float('nan')):>12.0f}" for c in cols)
+        nan = float("nan")
+        row = "".join(
+            f"{entry['fps'].get(c, nan):>8.0f} ({entry['fps_cpu'].get(c, nan):>5.0f})" for c in cols
+        )
         status = "skip" if entry.get("skipped") else ("yes" if entry["pass"] else "NO")
         print(f"{name:<9}{row}{entry['target_fps_64']:>11.0f}{status:>7}")
         if entry.get("skipped"):
             print(f"  note: {entry['note']}")
-    print(f"wrote {args.out}")
+    print(f"load average before: {report['load_average_before'][0]:.2f}; wrote {args.out}")
 
 
 if __name__ == "__main__":

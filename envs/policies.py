@@ -120,19 +120,28 @@ class PushTPushingPolicy(_ScriptedPolicy):
     ``U(push_dist)`` px in a uniformly random direction (kept inside the arena) and its angle changed
     by ``U(-max_turn, max_turn)``. The agent then
 
-    1. *approaches*: orbits the T at ~100 px until it is behind it (relative to the push direction),
-       then goes to a pre-contact point ``15 + 8`` px behind the T's support on the push line;
+    1. *approaches*: orbits the T (60 degrees per step at >= 100 px from its centre of gravity, the
+       shorter way round) until it is within 50 degrees of behind it (relative to the push
+       direction), then goes to a pre-contact point ``15 + 8`` px behind the T's support on the push
+       line;
     2. *pushes*: moves along the push direction at ``U(push_speed)`` px per step on a line offset
        sideways from the centre of gravity in proportion to the remaining angle error (an off-centre
        push turns the T), correcting its lateral drift.
 
     Noise: a per-episode scale ``xi ~ U(noise)``, Gaussian N(0, xi^2) on every action component, and
     with probability ``random_segment_prob`` a segment is a short random straight move instead
-    (``U(3, 10)`` steps), so the data also holds off-policy contacts. Pushes thus go in all directions.
+    (``U(3, 10)`` steps), so the data also holds off-policy contacts. With probability
+    ``continue_prob`` a new segment keeps the previous push direction within +-45 degrees (less time
+    spent walking round the T); otherwise the direction is uniform. Pushes thus go in all directions
+    (about half of the steps push the T with the defaults).
 
     Args:
         action_space: the env's Box(-1, 1, (2,)); the action is a PD target offset of 100 px * a.
         seed: seed of the policy's generator.
+        noise, segment_steps, push_dist, push_speed: (low, high) ranges of the uniform draws above.
+        random_segment_prob, continue_prob: segment-type probabilities.
+        max_turn: largest target angle change per segment (rad).
+        reach_px: a segment ends when the T's centre of gravity is this close to its target.
     """
 
     def __init__(
@@ -183,7 +192,10 @@ class PushTPushingPolicy(_ScriptedPolicy):
         for _ in range(10):
             # Often keep pushing roughly the same way (no walk round the T); the direction still
             # performs a random walk over the circle, so all directions occur.
-            phi = self._phi + rng.uniform(-math.pi / 4, math.pi / 4) if keep_going else rng.uniform(0, 2 * math.pi)
+            if keep_going:
+                phi = self._phi + rng.uniform(-math.pi / 4, math.pi / 4)
+            else:
+                phi = rng.uniform(0.0, 2.0 * math.pi)
             goal = cog + rng.uniform(*self.push_dist) * np.array([math.cos(phi), math.sin(phi)])
             if lo <= goal[0] <= hi and lo <= goal[1] <= hi:
                 break
@@ -243,8 +255,8 @@ class PushTPushingPolicy(_ScriptedPolicy):
         behind = _unit(rel) @ -d
         if behind < math.cos(math.radians(50.0)):
             radius = max(100.0, support + 40.0)
-            if self._orbit_sign == 0.0:  # go round the shorter way
-                self._orbit_sign = -1.0 if rel[0] * -d[1] - rel[1] * -d[0] > 0 else 1.0
+            if self._orbit_sign == 0.0:  # go round the shorter way: the sign of rel x (-d)
+                self._orbit_sign = 1.0 if rel[0] * -d[1] - rel[1] * -d[0] > 0 else -1.0
             return cog + radius * (_rot(self._orbit_sign * math.radians(60.0)) @ _unit(rel))
         if math.dist(agent, pre_contact) < 10.0:
             self._mode = "push"

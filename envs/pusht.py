@@ -109,9 +109,7 @@ def _grow(box: tuple[tuple[float, float], ...], d: float) -> list[tuple[float, f
 # T polygons in body coordinates, drawn in this order: bar outline, bar fill, stem outline, stem
 # fill. Growing/shrinking each box by the outline half-width gives the reference's look (a fill with
 # a 4-px edge line, including the line across the bar/stem junction).
-_T_DRAW = np.array(
-    [_grow(T_BAR, T_OUTLINE), _grow(T_BAR, -T_OUTLINE), _grow(T_STEM, T_OUTLINE), _grow(T_STEM, -T_OUTLINE)]
-)
+_T_DRAW = np.array([_grow(box, d) for box in (T_BAR, T_STEM) for d in (T_OUTLINE, -T_OUTLINE)])
 _T_DRAW_COLORS = (T_COLOR, T_FILL, T_COLOR, T_FILL)
 _T_SHAPES = np.array([T_BAR, T_STEM])
 
@@ -170,9 +168,8 @@ class PushTEnv(GoalEnv):
             }
         )
         self._background = self._draw_background()
-        self._agent_disks = [
-            (round(r * self._scale * _ONE), c) for r, c in ((AGENT_RADIUS, AGENT_COLOR), (AGENT_INNER_RADIUS, AGENT_INNER))
-        ]
+        disks = ((AGENT_RADIUS, AGENT_COLOR), (AGENT_INNER_RADIUS, AGENT_INNER))
+        self._agent_disks = [(round(r * self._scale * _ONE), color) for r, color in disks]
         self._goal = np.array([256.0, 256.0, 256.0, 256.0, math.pi / 4, 0.0, 0.0])
         self._build_space()
         self.set_state(np.array([256.0, 400.0, 400.0, 100.0, 0.0, 0.0, 0.0]))
@@ -185,8 +182,8 @@ class PushTEnv(GoalEnv):
         space.damping = 0.0
         space.iterations = SOLVER_ITERATIONS
         shapes: list[pymunk.Shape] = []
-        for i in range(4):
-            shapes.append(pymunk.Segment(space.static_body, WALL_POINTS[i], WALL_POINTS[(i + 1) % 4], WALL_RADIUS))
+        for a, b in zip(WALL_POINTS, WALL_POINTS[1:] + WALL_POINTS[:1]):
+            shapes.append(pymunk.Segment(space.static_body, a, b, WALL_RADIUS))
         agent = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         shapes.append(pymunk.Circle(agent, AGENT_RADIUS))
         block = pymunk.Body(T_MASS, T_MOMENT)
@@ -217,9 +214,18 @@ class PushTEnv(GoalEnv):
     def get_goal_state(self) -> np.ndarray:
         return self._goal.copy()
 
+    def goal_state_from_state(self, state: Any) -> np.ndarray:
+        """The goal a dataset row represents: the row's state itself (7-D; velocities are ignored)."""
+        return self._validate_state(state).copy()
+
     def set_goal_state(self, goal_state: Any) -> None:
-        """Set the success target (7-D, the state layout; velocities are ignored)."""
-        self._goal = self._validate_goal_state(goal_state).copy()
+        """Set the success target (7-D, the state layout; velocities are ignored).
+
+        The angle is stored mod 2 pi, like the state's (the success test wraps it anyway).
+        """
+        goal = self._validate_goal_state(goal_state).copy()
+        goal[4] %= 2.0 * math.pi
+        self._goal = goal
 
     def errors(self, state: Any = None, goal_state: Any = None) -> tuple[float, float]:
         """(4-D position error in px, |wrapped angle error| in rad) between a state and the goal."""

@@ -91,6 +91,10 @@ class ReacherEnv(GoalEnv):
         goal_sampling: ``"qpos"`` (goal angles drawn like the start) or ``"target"`` (from a target
             position, dm_control's distribution).
         action_repeat: physics steps per env step (2 in the reference).
+        reflections: draw the floor's mirror reflection (dm_control's material has reflectance 0.2).
+            Off by default: it triples the software-rendering cost (~600 -> ~200 frames/s at 64 px)
+            and changes the image by ~1.5/255 on average (the thin bright wall rims, a faint arm
+            reflection); turn it on to match dm_control frames, e.g. with imported reference data.
 
     Shapes: pixels uint8 [R, R, 3]; state / proprio float64 [4]; goal_state float64 [2]; action [2].
     """
@@ -106,6 +110,7 @@ class ReacherEnv(GoalEnv):
         pixels: bool = True,
         goal_sampling: str = "qpos",
         action_repeat: int = ACTION_REPEAT,
+        reflections: bool = False,
     ):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"ReacherEnv: render_mode must be 'rgb_array' or None, got {render_mode!r}")
@@ -116,6 +121,7 @@ class ReacherEnv(GoalEnv):
         self.pixels = bool(pixels)
         self.goal_sampling = goal_sampling
         self.action_repeat = int(action_repeat)
+        self.reflections = bool(reflections)
         self.model = mujoco.MjModel.from_xml_path(str(ASSET))
         self.data = mujoco.MjData(self.model)
         self._camera = self.model.camera("fixed").id
@@ -241,6 +247,10 @@ class ReacherEnv(GoalEnv):
     def _render(self) -> np.ndarray:
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.resolution, self.resolution)
+            flags = self._renderer.scene.flags
+            # The ground fills the top-down view, so the skybox never shows: skip drawing it.
+            flags[int(mujoco.mjtRndFlag.mjRND_SKYBOX)] = 0
+            flags[int(mujoco.mjtRndFlag.mjRND_REFLECTION)] = int(self.reflections)
         self._renderer.update_scene(self.data, camera=self._camera)
         return self._renderer.render()
 

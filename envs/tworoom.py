@@ -193,6 +193,10 @@ class TwoRoomEnv(GoalEnv):
     def get_goal_state(self) -> np.ndarray:
         return self._target.copy()
 
+    def goal_state_from_state(self, state: Any) -> np.ndarray:
+        """The target a dataset row represents: its agent position [2] (the goal frame shows the agent there)."""
+        return self._validate_state(state)[:2].copy()
+
     def set_goal_state(self, goal_state: Any) -> None:
         """Set the success target [tx, ty] (independent of any image)."""
         self._set_target(self._validate_goal_state(goal_state))

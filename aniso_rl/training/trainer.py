@@ -68,6 +68,8 @@ class Trainer:
         process_group: all-reduce gradients over it (multi-process training), or ``None``.
         progress: show a tqdm bar.
         extra_state: callables (name -> (get, set)) for more state to checkpoint, e.g. a sampler's RNG.
+        callbacks: called as ``callback(trainer, metrics)`` at every logging step (e.g. to record the
+            learned target spectrum).
 
     Example:
         >>> from tensordict import TensorDict
@@ -102,6 +104,7 @@ class Trainer:
         process_group=None,
         progress: bool = True,
         extra_state: dict[str, tuple[Callable[[], Any], Callable[[Any], None]]] | None = None,
+        callbacks: list[Callable[["Trainer", dict[str, float]], None]] | None = None,
     ):
         if total_steps <= 0:
             raise ValueError(f"total_steps must be positive, got {total_steps}")
@@ -116,6 +119,7 @@ class Trainer:
         self.config = dict(config or {})
         self.process_group, self.progress = process_group, progress
         self.extra_state = dict(extra_state or {})
+        self.callbacks = list(callbacks or [])
         self.step = 0
         self.history: list[dict[str, float]] = []
         self._params = [p for g in optimizer.param_groups for p in g["params"]]
@@ -203,6 +207,8 @@ class Trainer:
                         for name, value in metrics.items():
                             if math.isfinite(value):
                                 self.logger.log_scalar(name, value, step=self.step)
+                    for callback in self.callbacks:
+                        callback(self, metrics)
                     bar.set_postfix(loss=f"{metrics['loss_total']:.4f}", refresh=False)
                 if self.step % self.checkpoint_every == 0:
                     self.save()

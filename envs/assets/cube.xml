@@ -21,8 +21,9 @@
 
   <!-- reference physics: 0.002 s x 25 substeps = 0.05 s control step -->
   <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10">
-    <!-- Without warm start the solver result depends only on (qpos, qvel, ctrl): a state restored with
-         set_state then continues bit-for-bit like the original trajectory. Cost measured < 5 %. -->
+    <!-- Without warm start the solver result depends only on (qpos, qvel, ctrl): a state restored
+         from a dataset row continues bit-for-bit like the recorded trajectory. Measured cost: ~20 %
+         of the physics time (~0.15 ms per 25-substep step), small next to rendering. -->
     <flag warmstart="disable"/>
   </option>
 

@@ -10,6 +10,8 @@
     density 1000 (MuJoCo default) -> masses arm 0.04189, hand 0.03560, finger 0.00419 kg.
   Rendering differences from dm_control, both deliberate: shadows off (software EGL renders ~100x
   faster, STACK.md) and the target sphere fully transparent (it is invisible in the reference data).
+  The floor keeps dm_control's reflectance 0.2; ReacherEnv skips drawing the reflection unless
+  reflections=True (3x cheaper, ~1.5/255 mean image difference).
 -->
 <mujoco model="two-link planar reacher">
   <compiler angle="degree" inertiafromgeom="true"/>

@@ -147,7 +147,8 @@ def test_info_and_terminate_on_success():
 def test_set_state_round_trip_exact(env):
     rng = np.random.default_rng(0)
     for _ in range(50):
-        s = np.r_[rng.uniform(0, 512, 2), rng.uniform(100, 400, 2), rng.uniform(0, 2 * math.pi), rng.normal(0, 50, 2)]
+        s = np.r_[rng.uniform(0, 512, 2), rng.uniform(100, 400, 2), rng.uniform(0, 2 * math.pi)]
+        s = np.r_[s, rng.normal(0, 50, 2)]
         got = env.set_state(s)["state"]
         # No drift from the settling step; only float64 rounding of the CoG transform (~1e-13 px).
         np.testing.assert_allclose(got, s, rtol=0, atol=1e-9)

@@ -251,3 +251,14 @@ def test_random_policy_is_seeded_and_in_bounds(env):
 
 def test_docstring_example():
     assert doctest.testmod(reacher_module).failed == 0
+
+
+def test_reflections_option_changes_only_the_look():
+    plain, mirrored = ReacherEnv(resolution=64), ReacherEnv(resolution=64, reflections=True)
+    a, _ = plain.reset(seed=0)
+    b, _ = mirrored.reset(seed=0)
+    np.testing.assert_array_equal(a["state"], b["state"])
+    diff = np.abs(a["pixels"].astype(int) - b["pixels"])
+    assert 0 < diff.mean() < 5  # dm_control's floor reflection: a small visual difference only
+    plain.close()
+    mirrored.close()

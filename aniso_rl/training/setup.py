@@ -1,0 +1,74 @@
+"""Small ``make_*`` builders that recipes call with values from their (hydra) configs.
+
+They take explicit keyword arguments only, so they are tested like the rest of the library and a user
+can build the same objects without hydra.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from ..modules import LeWorldModel, world_model_config
+from ..objectives import LambdaReg, LeWMLoss, SIGReg
+from .optim import make_optimizer, warmup_cosine_schedule
+
+__all__ = ["make_world_model", "make_regularizer", "make_lewm_loss", "make_optimization", "training_steps"]
+
+
+def make_world_model(
+    preset: str, *, action_dim: int, frameskip: int = 5, history: int = 3, device="cpu", **overrides
+) -> LeWorldModel:
+    """The preset's world model for an env with ``action_dim``-D raw actions (blocks of ``frameskip``)."""
+    cfg = world_model_config(preset, action_dim=int(action_dim) * int(frameskip), history=int(history), **overrides)
+    return LeWorldModel(cfg).to(device)
+
+
+def make_regularizer(
+    kappa: float, latent_dim: int, *, num_directions: int = 1024, seed: int = 0, process_group=None
+) -> SIGReg:
+    """kappa = 1: LeWM's ``SIGReg``; kappa > 1: AnisoWM's ``LambdaReg`` (same statistic, same directions)."""
+    if not (isinstance(kappa, (int, float)) and math.isfinite(kappa)) or kappa < 1:
+        raise ValueError(f"kappa must be a finite number >= 1, got {kappa!r}")
+    if kappa == 1:
+        return SIGReg(num_directions=num_directions, seed=seed, process_group=process_group)
+    return LambdaReg(latent_dim, kappa, num_directions=num_directions, seed=seed, process_group=process_group)
+
+
+def make_lewm_loss(
+    model: LeWorldModel, *, kappa: float, coeff: float = 0.09, num_directions: int = 1024, seed: int = 0,
+    process_group=None,
+) -> LeWMLoss:
+    reg = make_regularizer(kappa, model.latent_dim, num_directions=num_directions, seed=seed,
+                           process_group=process_group)
+    device = next(model.parameters()).device
+    return LeWMLoss(model, reg.to(device), coeff=coeff)
+
+
+def training_steps(
+    *, num_clips: int, batch_size: int, epochs: float | None, steps: int | None, schedule_epochs: float | None
+) -> tuple[int, int]:
+    """(steps to run, scheduler horizon). ``steps`` wins over ``epochs``; the horizon defaults to the run.
+
+    LeWM: an epoch is every clip once (``num_clips / batch_size`` steps); the schedule spans 100
+    epochs while training stops after 10 (AnisoWM: 15).
+    """
+    per_epoch = max(1, num_clips // batch_size)
+    if steps is None:
+        if epochs is None:
+            raise ValueError("give train.steps or train.epochs")
+        steps = int(round(epochs * per_epoch))
+    horizon = steps if schedule_epochs is None else int(round(schedule_epochs * per_epoch))
+    if steps <= 0:
+        raise ValueError(f"the run has {steps} steps")
+    return int(steps), max(int(horizon), int(steps))
+
+
+def make_optimization(
+    loss: LeWMLoss, *, total_steps: int, lr: float = 5e-5, weight_decay: float = 1e-3, warmup_fraction: float = 0.01
+) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LambdaLR]:
+    """AdamW (model: weight decay; target logits: 0, clipped after every step) + warmup/cosine."""
+    opt = make_optimizer(loss.model_parameters(), loss.target_parameters(), lr=lr, weight_decay=weight_decay,
+                         clip_modules=(loss,))
+    return opt, warmup_cosine_schedule(opt, total_steps, warmup_fraction)

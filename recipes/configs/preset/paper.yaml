@@ -1,0 +1,32 @@
+# The paper / LeWM configuration, exactly (needs a GPU): ViT-Tiny/14 at 224 px, batch 128,
+# AdamW 5e-5 (wd 1e-3; 0 for the target logits), warmup over 1 % of a 100-epoch budget then cosine,
+# stepped per batch, stopped after 15 epochs (AnisoWM; LeWM stops after 10), CEM 300 / 30 / 30.
+name: paper
+model: paper
+resolution: 224
+data:
+  episodes: 10000
+train:
+  epochs: 15
+  steps: null             # null: epochs x (clips / batch_size)
+  schedule_epochs: 100    # the scheduler's horizon (LeWM: a 100-epoch budget)
+  batch_size: 128
+  lr: 5.0e-5
+  weight_decay: 1.0e-3
+  warmup_fraction: 0.01
+  grad_clip: 1.0
+  num_frames: 4
+  val_fraction: 0.05
+  log_every: 50
+  checkpoint_every: 1000
+eval:
+  num_pairs: 50
+  num_envs: 4
+  split: val              # held-out episodes; "train" = LeWM's behaviour
+  seed: 0
+cem:
+  num_candidates: 300
+  top_k: 30
+  optim_steps: 30
+  planning_horizon: 5
+  replan_every: 5         # execute all 5 blocks before replanning

@@ -1,0 +1,24 @@
+# recipes/train_lewm.py: collect data if missing, train LeWM (kappa = 1) / AnisoWM (kappa > 1),
+# checkpoint and resume, then evaluate planning with the LeWM protocol.
+# Embedded default: TwoRoom, cpu preset, kappa 2 (AnisoWM), end to end on 2 CPU cores.
+defaults:
+  - env: tworoom
+  - preset: cpu
+  - _self_
+
+kappa: 2.0            # 1 = LeWM / SIGReg, > 1 = AnisoWM / Lambda-Reg (paper: 2)
+seed: 3072            # paper seeds: 3072, 1234, 42
+device: cpu           # cpu | cuda | cuda:N (bf16 autocast on CUDA)
+coeff: 0.09           # lambda
+num_directions: 1024  # SIGReg projections
+workers: 2            # data-collection processes
+data_dir: data/${env.name}_${preset.resolution}px_${preset.data.episodes}ep
+out_dir: outputs/train_lewm/${env.name}_${preset.name}_kappa${kappa}_seed${seed}
+evaluate: true
+logger: csv           # csv | tensorboard | wandb | none
+
+hydra:
+  run:
+    dir: ${out_dir}/hydra
+  job:
+    chdir: false
