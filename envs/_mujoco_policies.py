@@ -33,6 +33,7 @@ from .cube import (
     FINGERS,
     HAND_SAMPLING_HIGH,
     HAND_SAMPLING_LOW,
+    NQ,
     quat_yaw,
 )
 
@@ -141,7 +142,7 @@ class CubeOraclePolicy:
         cube = state[CUBE_POS]
         cube_yaw = _shortest_symmetric(eff_yaw, quat_yaw(state[CUBE_QUAT]))
         target_yaw = _shortest_symmetric(eff_yaw, self.target_yaw)
-        finger_speed = float(np.max(np.abs(state[13 + FINGERS.start : 13 + FINGERS.stop])))
+        finger_speed = float(np.max(np.abs(state[NQ + FINGERS.start : NQ + FINGERS.stop])))
 
         above_offset = np.array([0.0, 0.0, self.ABOVE_OFFSET])
         closed = closure > self.CLOSED_MIN and finger_speed < self.STALL_SPEED
@@ -153,29 +154,29 @@ class CubeOraclePolicy:
         target_pos_aligned = np.linalg.norm(self.target - cube) <= 0.02
         final_aligned = np.linalg.norm(self.final_pos - eff) <= 0.04
 
-        yaw_goal, grip = cube_yaw, -1.0
+        # while carrying, turn by the cube's yaw error to the target's (the hand holds the cube)
+        carry_yaw = eff_yaw + target_yaw - cube_yaw
+        lift = np.array([cube[0], cube[1], 2 * self.ABOVE_OFFSET])  # z 0.36, clipped to 0.35 by the env
+        rise = np.array([cube[0], cube[1], 2 * self.ABOVE_THRESHOLD])
         if not target_pos_aligned:
             if not xy_aligned:
-                self.phase, goal = 1, cube + above_offset
+                self.phase, goal, yaw_goal, grip = 1, cube + above_offset, cube_yaw, -1.0
             elif not pos_aligned:
-                self.phase, goal = 2, cube
+                self.phase, goal, yaw_goal, grip = 2, cube, cube_yaw, -1.0
             elif not closed:
-                self.phase, goal, grip = 3, cube, 1.0
+                self.phase, goal, yaw_goal, grip = 3, cube, cube_yaw, 1.0
             elif not above and not target_xy_aligned:
-                self.phase, grip = 4, 1.0
-                goal, yaw_goal = np.array([cube[0], cube[1], 2 * self.ABOVE_OFFSET]), eff_yaw + target_yaw - cube_yaw
+                self.phase, goal, yaw_goal, grip = 4, lift, carry_yaw, 1.0
             elif not target_xy_aligned:
-                self.phase, goal, grip = 5, self.target + above_offset, 1.0
-                yaw_goal = eff_yaw + target_yaw - cube_yaw
+                self.phase, goal, yaw_goal, grip = 5, self.target + above_offset, carry_yaw, 1.0
             else:
-                self.phase, goal, grip = 6, self.target, 1.0
-                yaw_goal = eff_yaw + target_yaw - cube_yaw
+                self.phase, goal, yaw_goal, grip = 6, self.target, carry_yaw, 1.0
         elif not opened:
-            self.phase, goal, yaw_goal = 7, self.target, eff_yaw
+            self.phase, goal, yaw_goal, grip = 7, self.target, eff_yaw, -1.0
         elif not above:
-            self.phase, goal, yaw_goal = 8, np.array([cube[0], cube[1], 2 * self.ABOVE_THRESHOLD]), self.final_yaw
+            self.phase, goal, yaw_goal, grip = 8, rise, self.final_yaw, -1.0
         else:
-            self.phase, goal, yaw_goal = 9, self.final_pos, self.final_yaw
+            self.phase, goal, yaw_goal, grip = 9, self.final_pos, self.final_yaw, -1.0
 
         diff = goal - eff
         norm = np.linalg.norm(diff)

@@ -33,7 +33,9 @@ Example:
 
 from __future__ import annotations
 
+import atexit
 import os
+import weakref
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +46,18 @@ import numpy as np  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
 from .base import GoalEnv  # noqa: E402
+
+# Envs holding an EGL renderer. Closing them at exit, before mujoco.egl's own exit hook terminates
+# the display, avoids the EGLError traceback of renderers left open at interpreter shutdown. The hook
+# is registered after the first renderer exists (atexit runs last-registered first).
+_OPEN_RENDERERS: weakref.WeakSet = weakref.WeakSet()
+_EXIT_HOOK: list = []
+
+
+def _close_open_renderers() -> None:
+    for env in list(_OPEN_RENDERERS):
+        env.close()
+
 
 ASSET = Path(__file__).resolve().parent / "assets" / "reacher.xml"
 
@@ -160,7 +174,8 @@ class ReacherEnv(GoalEnv):
         if "state" in options:
             start = self._validate_state(options["state"])
         elif "qpos" in options:
-            start = np.concatenate([self._validate_vector(options["qpos"], 2, "qpos", "ReacherEnv"), [0.0, 0.0]])
+            qpos = self._validate_vector(options["qpos"], 2, "qpos", "ReacherEnv")
+            start = np.concatenate([qpos, [0.0, 0.0]])
         if "goal_state" in options:
             goal = self._validate_goal_state(options["goal_state"])
         elif "target_position" in options:
@@ -196,6 +211,7 @@ class ReacherEnv(GoalEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        _OPEN_RENDERERS.discard(self)
 
     # ---- GoalEnv API ---------------------------------------------------------------------------
     def get_state(self) -> np.ndarray:
@@ -247,6 +263,9 @@ class ReacherEnv(GoalEnv):
     def _render(self) -> np.ndarray:
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.resolution, self.resolution)
+            _OPEN_RENDERERS.add(self)
+            if not _EXIT_HOOK:
+                _EXIT_HOOK.append(atexit.register(_close_open_renderers))
             flags = self._renderer.scene.flags
             # The ground fills the top-down view, so the skybox never shows: skip drawing it.
             flags[int(mujoco.mjtRndFlag.mjRND_SKYBOX)] = 0

@@ -1,0 +1,11 @@
+"""Planners: LeWM's latent CEM (a TorchRL MPC planner), its costs, and the latent rollout as a TorchRL env."""
+
+from .cem import CEM_BUDGETS, PLANNER_COST, PLANNER_REMAINING, LatentCEMPlanner, cem_budget
+from .costs import CumulativeGoalCost, GoalCost, TerminalGoalCost
+from .latent_env import LATENT_ACTIONS, LATENT_EMBEDDINGS, LATENT_LENGTH, LATENT_STEP, LatentWorldModelEnv
+
+__all__ = [
+    "LatentCEMPlanner", "CEM_BUDGETS", "cem_budget", "PLANNER_REMAINING", "PLANNER_COST",
+    "GoalCost", "TerminalGoalCost", "CumulativeGoalCost",
+    "LatentWorldModelEnv", "LATENT_EMBEDDINGS", "LATENT_ACTIONS", "LATENT_LENGTH", "LATENT_STEP",
+]

@@ -200,7 +200,8 @@ def test_render_goal_and_invisible_target():
     np.testing.assert_array_equal(env.render(), obs["pixels"])
     assert np.abs(goal_img.astype(int) - obs["pixels"]).sum() > 0
     # the image of the goal equals the image of the arm placed at the goal
-    np.testing.assert_array_equal(env.set_state(np.concatenate([obs["goal_state"], [0, 0]]))["pixels"], goal_img)
+    at_goal = env.set_state(np.concatenate([obs["goal_state"], [0, 0]]))
+    np.testing.assert_array_equal(at_goal["pixels"], goal_img)
     # the target is invisible: moving the goal leaves the image unchanged
     env.set_goal_state(obs["goal_state"] + 1.0)
     np.testing.assert_array_equal(env.render(), goal_img)

@@ -1,0 +1,367 @@
+"""LeWM's latent CEM planner as a TorchRL MPC planner (usable as the policy of ``env.rollout`` / a Collector).
+
+Shape letters: B environments, N candidates, H planning horizon (action blocks), D latent dim,
+A action-block dim (frameskip x raw action dim) in normalised (z-scored) action space, K elites.
+
+Per plan (LeWM / ENVIRONMENTS.md "Shared evaluation protocol"): encode the current frame and the goal
+image, start from mean 0 / std 1 over the ``[H, A]`` plan, and for ``optim_steps`` iterations sample N
+plans, keep the current mean as candidate 0, roll all ``B x N`` candidates out with ONE
+``world_model.rollout`` call (KV cache, shared context computed once per env), score them with the cost
+module (default ``||z_hat_H - z_g||^2``), and refit mean / std to the K best. The plan is the final mean.
+
+As an actor (:meth:`LatentCEMPlanner.forward`) it is receding-horizon MPC over env steps that each take
+one block (see :class:`~aniso_rl.envs.transforms.ActionBlockExpander`): it writes block ``k`` of the
+current plan into ``"action"`` and replans only after ``receding_horizon`` blocks (default all H, as
+LeWM: 2 plans per 50-step episode) or where ``"is_init"`` is True. The plan and its state live in the
+TensorDict (``("planner", "mean")`` = the plan ``[H, A]``, ``("planner", "std")``,
+``("planner", "remaining")`` blocks left before replanning, ``("planner", "cost")``), carried between
+steps by :meth:`LatentCEMPlanner.make_primer`, so several envs of a Collector plan and replan
+independently. A replan warm-starts from the unexecuted tail of the previous plan (shifted, padded with
+0; nothing is left of it with the default ``receding_horizon = H``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import torch
+from tensordict import NestedKey, TensorDictBase
+from torch import Tensor, nn
+from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
+from torchrl.envs import TensorDictPrimer
+from torchrl.modules.planners import MPCPlannerBase
+
+from .. import keys
+from .costs import GoalCost
+from .latent_env import LatentWorldModelEnv
+
+__all__ = ["LatentCEMPlanner", "CEM_BUDGETS", "cem_budget", "PLANNER_REMAINING", "PLANNER_COST"]
+
+PLANNER_REMAINING = ("planner", "remaining")  # int64 [.., 1]: blocks of the plan left before replanning
+PLANNER_COST = ("planner", "cost")  # [.., 1]: best candidate cost of the last CEM iteration
+
+# CEM budgets per world-model preset (TorchRL names). "paper" is LeWM's (ENVIRONMENTS.md). "cpu": about
+# 1/10 of the paper's predictor tokens (120 x 12 vs 300 x 30 candidate rollouts) with the cpu predictor
+# (~11x fewer FLOPs per token), i.e. ~1 % of a paper plan; see benchmarks/bench_planner.py for timings.
+CEM_BUDGETS: dict[str, dict[str, int]] = {
+    "paper": dict(planning_horizon=5, optim_steps=30, num_candidates=300, top_k=30),
+    "cpu": dict(planning_horizon=5, optim_steps=12, num_candidates=120, top_k=12),
+    "smoke": dict(planning_horizon=5, optim_steps=3, num_candidates=16, top_k=4),
+}
+
+
+def cem_budget(preset: str) -> dict[str, int]:
+    """The CEM hyper-parameters of a preset (``planning_horizon``, ``optim_steps``, ``num_candidates``, ``top_k``)."""
+    if preset not in CEM_BUDGETS:
+        raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(CEM_BUDGETS)}")
+    return dict(CEM_BUDGETS[preset])
+
+
+class LatentCEMPlanner(MPCPlannerBase):
+    """Latent CEM MPC planner (LeWM) with TorchRL's ``MPCPlannerBase`` contract.
+
+    Args:
+        env: the :class:`LatentWorldModelEnv` holding the world model, the cost and the action spec (the
+            same object TorchRL's ``CEMPlanner`` would plan on; build both from one env to compare them).
+            :meth:`from_world_model` builds it for you.
+        planning_horizon: H blocks (5). optim_steps: CEM iterations (30). num_candidates: N (300).
+        top_k: K elites (30).
+        receding_horizon: blocks executed before replanning, in ``[1, H]`` (default H).
+        init_std: initial std of every plan entry (1, normalised action space).
+        keep_mean: evaluate the current mean as candidate 0 of every iteration (LeWM: True).
+        clamp_candidates: clip sampled plans into a ``Bounded`` action spec (as TorchRL's planners do).
+        seed: seed of the planner's own ``torch.Generator`` (the global RNG is never touched).
+        pixels_key, goal_pixels_key: float, normalised ``[.., 3, H, W]`` frames (see
+            :class:`~aniso_rl.envs.transforms.ModelPixels`), encoded when the latents below are absent.
+        embedding_key, goal_embedding_key: latents ``[.., D]`` used instead of pixels when present
+            (default: the env's keys).
+        is_init_key, action_key, mean_key, std_key, remaining_key, cost_key: TensorDict keys.
+
+    Inputs (batch ``[*B]``, any number of dims): pixels or latents of the current frame and of the goal,
+    optionally the planner state and ``is_init``. Outputs: ``action_key`` ``[*B, A]`` (the block to execute,
+    projected into the action spec), ``mean_key`` ``[*B, H, A]`` (the whole plan), ``std_key``
+    ``[*B, H, A]``, ``remaining_key`` int64 ``[*B, 1]``, ``cost_key`` ``[*B, 1]``. Nothing else is written.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> from aniso_rl.modules import LeWorldModel, world_model_config
+        >>> model = LeWorldModel(world_model_config("smoke")).eval()
+        >>> planner = LatentCEMPlanner.from_world_model(model, **cem_budget("smoke"), seed=0)
+        >>> td = TensorDict({"pixels": torch.randn(2, 3, 32, 32), ("goal", "pixels"): torch.randn(2, 3, 32, 32)}, [2])
+        >>> out = planner(td)
+        >>> out["action"].shape, out["planner", "mean"].shape, out["planner", "remaining"].tolist()
+        (torch.Size([2, 10]), torch.Size([2, 5, 10]), [[4], [4]])
+    """
+
+    def __init__(
+        self,
+        env: LatentWorldModelEnv,
+        planning_horizon: int = 5,
+        optim_steps: int = 30,
+        num_candidates: int = 300,
+        top_k: int = 30,
+        *,
+        receding_horizon: int | None = None,
+        init_std: float = 1.0,
+        keep_mean: bool = True,
+        clamp_candidates: bool = True,
+        seed: int = 0,
+        pixels_key: NestedKey = keys.PIXELS,
+        goal_pixels_key: NestedKey = keys.GOAL_PIXELS,
+        embedding_key: NestedKey | None = None,
+        goal_embedding_key: NestedKey | None = None,
+        is_init_key: NestedKey = "is_init",
+        action_key: NestedKey = keys.ACTION,
+        mean_key: NestedKey = keys.PLANNER_MEAN,
+        std_key: NestedKey = keys.PLANNER_STD,
+        remaining_key: NestedKey = PLANNER_REMAINING,
+        cost_key: NestedKey = PLANNER_COST,
+    ):
+        if not isinstance(env, LatentWorldModelEnv):
+            raise TypeError(f"env must be a LatentWorldModelEnv (see from_world_model), got {type(env).__name__}")
+        receding_horizon = planning_horizon if receding_horizon is None else receding_horizon
+        if planning_horizon < 1 or optim_steps < 1:
+            raise ValueError("planning_horizon and optim_steps must be >= 1")
+        if not 2 <= top_k <= num_candidates:
+            raise ValueError(f"need 2 <= top_k <= num_candidates (the std of 1 elite is undefined), got "
+                             f"top_k={top_k}, num_candidates={num_candidates}")
+        if not 1 <= receding_horizon <= planning_horizon:
+            raise ValueError(f"receding_horizon must be in [1, {planning_horizon}], got {receding_horizon}")
+        if init_std <= 0:
+            raise ValueError(f"init_std must be positive, got {init_std}")
+        super().__init__(env=env, action_key=action_key)
+        self.planning_horizon, self.optim_steps = int(planning_horizon), int(optim_steps)
+        self.num_candidates, self.top_k = int(num_candidates), int(top_k)
+        self.receding_horizon, self.init_std = int(receding_horizon), float(init_std)
+        self.keep_mean, self.clamp_candidates, self.seed = bool(keep_mean), bool(clamp_candidates), int(seed)
+        self.pixels_key, self.goal_pixels_key = pixels_key, goal_pixels_key
+        self.embedding_key = env.embedding_key if embedding_key is None else embedding_key
+        self.goal_embedding_key = env.goal_embedding_key if goal_embedding_key is None else goal_embedding_key
+        self.is_init_key, self.action_key = is_init_key, action_key
+        self.mean_key, self.std_key, self.remaining_key, self.cost_key = mean_key, std_key, remaining_key, cost_key
+        self._generator: torch.Generator | None = None
+        self.in_keys = [pixels_key, goal_pixels_key, self.embedding_key, self.goal_embedding_key,
+                        mean_key, std_key, remaining_key, is_init_key]
+        self.out_keys = [action_key, mean_key, std_key, remaining_key, cost_key]
+        # A complete output spec: a Collector then pre-allocates these keys instead of running one
+        # (expensive) plan to discover them.
+        self.register_spec(safe=False, spec=self._output_spec())
+
+    @classmethod
+    def from_world_model(
+        cls,
+        world_model: nn.Module,
+        cost: GoalCost | None = None,
+        action_spec: TensorSpec | None = None,
+        **kwargs,
+    ) -> "LatentCEMPlanner":
+        """Build the :class:`LatentWorldModelEnv` (same horizon) and the planner in one go."""
+        horizon = kwargs.get("planning_horizon", 5)
+        env_kwargs = {k: kwargs[k] for k in ("embedding_key", "goal_embedding_key") if kwargs.get(k) is not None}
+        env = LatentWorldModelEnv(world_model, cost, planning_horizon=horizon, action_spec=action_spec,
+                                  action_key=kwargs.get("action_key", keys.ACTION), **env_kwargs)
+        return cls(env, **kwargs)
+
+    # ---- properties ---------------------------------------------------------------------------------
+    @property
+    def world_model(self) -> nn.Module:
+        return self.env.latent_model
+
+    @property
+    def cost(self) -> GoalCost:
+        return self.env.cost
+
+    @property
+    def action_dim(self) -> int:
+        return self.env.action_dim
+
+    def _output_spec(self) -> Composite:
+        h, a = self.planning_horizon, self.action_dim
+        spec = Composite()
+        spec[self.action_key] = self.action_spec.clone()
+        spec[self.mean_key] = Unbounded((h, a))
+        spec[self.std_key] = Unbounded((h, a))
+        spec[self.remaining_key] = Unbounded((1,), dtype=torch.int64)
+        spec[self.cost_key] = Unbounded((1,))
+        return spec
+
+    def make_primer(self) -> TensorDictPrimer:
+        """A ``TensorDictPrimer`` for the planner state (append it to the env, with an ``InitTracker``).
+
+        It declares the state in the env's specs (so collectors allocate and carry it from one step to
+        the next) and resets it to "no plan" (remaining 0, mean 0, std ``init_std``) at every reset.
+        """
+        h, a = self.planning_horizon, self.action_dim
+        specs = Composite()
+        specs[self.mean_key] = Unbounded((h, a))
+        specs[self.std_key] = Unbounded((h, a))
+        specs[self.remaining_key] = Unbounded((1,), dtype=torch.int64)
+        specs[self.cost_key] = Unbounded((1,))
+        defaults = {self.mean_key: 0.0, self.std_key: self.init_std, self.remaining_key: 0, self.cost_key: 0.0}
+        return TensorDictPrimer(specs, default_value=defaults, expand_specs=True)
+
+    # ---- randomness ---------------------------------------------------------------------------------
+    def generator(self, device: torch.device) -> torch.Generator:
+        """The planner's own generator (created on first use on the model's device, seeded with ``seed``)."""
+        if self._generator is None or self._generator.device != device:
+            self._generator = torch.Generator(device=device)
+            self._generator.manual_seed(self.seed)
+        return self._generator
+
+    def reset_generator(self, seed: int | None = None) -> None:
+        """Reseed the generator (``seed`` defaults to the constructor's)."""
+        if seed is not None:
+            self.seed = int(seed)
+        self._generator = None
+
+    def __getstate__(self):  # torch.Generator does not pickle: a copy restarts from ``seed``
+        state = super().__getstate__()
+        state["_generator"] = None
+        return state
+
+    # ---- the CEM itself (tensor API) ----------------------------------------------------------------
+    @contextlib.contextmanager
+    def _eval_mode(self):
+        """BatchNorm projectors must use running statistics while planning (restored afterwards)."""
+        model = self.world_model
+        was_training = model.training
+        if was_training:
+            model.eval()
+        try:
+            yield
+        finally:
+            if was_training:
+                model.train()
+
+    def plan(
+        self,
+        embeddings: Tensor,
+        goal: Tensor,
+        init_mean: Tensor | None = None,
+        init_std: Tensor | None = None,
+        context_actions: Tensor | None = None,
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """Run the CEM for B environments at once.
+
+        Args:
+            embeddings: the current latent ``[B, D]`` (or the last c latents ``[B, c, D]``).
+            goal: goal latents ``[B, D]``.
+            init_mean, init_std: ``[B, H, A]`` starting distribution (default 0 / ``init_std``).
+            context_actions: ``[B, c - 1, A]`` executed blocks between c > 1 context latents.
+
+        Returns:
+            ``mean`` ``[B, H, A]`` (the plan), ``std`` ``[B, H, A]`` and the best cost ``[B]`` of the last
+            iteration. Plain tensors (not inference tensors), on the model's device.
+        """
+        if embeddings.ndim == 2:
+            embeddings = embeddings.unsqueeze(1)
+        b, h, a, n, k = embeddings.shape[0], self.planning_horizon, self.action_dim, self.num_candidates, self.top_k
+        device, dtype = embeddings.device, embeddings.dtype
+        mean = embeddings.new_zeros(b, h, a) if init_mean is None else init_mean.to(device, dtype)
+        std = torch.full_like(mean, self.init_std) if init_std is None else init_std.to(device, dtype)
+        low = high = None
+        if self.clamp_candidates and isinstance(self.action_spec, Bounded):
+            low = self.action_spec.space.low.to(device, dtype)
+            high = self.action_spec.space.high.to(device, dtype)
+        gen = self.generator(device)
+        model, cost_fn = self.world_model, self.cost
+        with self._eval_mode(), torch.inference_mode():
+            for _ in range(self.optim_steps):
+                noise = torch.randn((b, n, h, a), generator=gen, device=device, dtype=dtype)
+                cand = torch.addcmul(mean.unsqueeze(1), std.unsqueeze(1), noise)  # [B, N, H, A]
+                if self.keep_mean:
+                    cand[:, 0] = mean
+                if low is not None:
+                    cand = torch.maximum(torch.minimum(cand, high), low)
+                # All candidates of all envs in one rollout call: [B, N, H, D].
+                pred = model.rollout(embeddings, cand, context_actions=context_actions)
+                cost = cost_fn(pred, goal)  # [B, N]
+                top_cost, top_idx = cost.topk(k, dim=1, largest=False)
+                elites = cand.gather(1, top_idx[:, :, None, None].expand(b, k, h, a))  # [B, K, H, A]
+                mean, std = elites.mean(1), elites.std(1)
+            best = top_cost[:, 0]
+        # Leave inference mode behind: callers may update these in place (collectors do).
+        return mean.clone(), std.clone(), best.clone()
+
+    # ---- TensorDict API -----------------------------------------------------------------------------
+    def _latents(self, td: TensorDictBase) -> tuple[Tensor, Tensor]:
+        """Current and goal latents ``[M, D]`` of a flat TensorDict (encoded from pixels if needed)."""
+        model = self.world_model
+        z = td.get(self.embedding_key, None)
+        g = td.get(self.goal_embedding_key, None)
+        with self._eval_mode(), torch.inference_mode():
+            if z is None:
+                z = model.encode(_required(td, self.pixels_key, "frame"))
+            if g is None:
+                g = model.encode(_required(td, self.goal_pixels_key, "goal"))
+        return z, g
+
+    def planning(self, tensordict: TensorDictBase) -> Tensor:
+        """One MPC step (TorchRL's contract): plan from scratch, return the first block ``[*B, A]``.
+
+        Stateless: reads only the current frame and goal, ignores and does not write the planner state.
+        """
+        flat = tensordict.reshape(-1)
+        z, g = self._latents(flat)
+        mean, _, _ = self.plan(z, g)
+        return mean[:, 0].reshape(*tensordict.batch_size, self.action_dim)
+
+    def forward(self, tensordict: TensorDictBase, tensordict_out: TensorDictBase | None = None, **kwargs):
+        """Receding-horizon actor step: replan where needed, write the next block and the plan state."""
+        if "params" in kwargs or "vmap" in kwargs:
+            raise ValueError("LatentCEMPlanner does not support functional calls")
+        batch = tensordict.batch_size
+        flat = tensordict.reshape(-1)
+        m, h, a, r = flat.shape[0], self.planning_horizon, self.action_dim, self.receding_horizon
+        device = self.env.device
+        mean = flat.get(self.mean_key, None)
+        has_state = mean is not None
+        if not has_state:
+            mean = torch.zeros(m, h, a, device=device)
+        std = flat.get(self.std_key, None)
+        std = torch.full((m, h, a), self.init_std, device=device) if std is None else std
+        remaining = flat.get(self.remaining_key, None)
+        remaining = torch.zeros(m, 1, dtype=torch.int64, device=device) if remaining is None else remaining
+        last_cost = flat.get(self.cost_key, None)
+        last_cost = torch.zeros(m, 1, device=device) if last_cost is None else last_cost
+        is_init = flat.get(self.is_init_key, None)
+        is_init = torch.full((m, 1), not has_state, device=device) if is_init is None else is_init.reshape(m, 1)
+        need = (is_init | (remaining <= 0)).view(-1)
+        if bool(need.any()):  # one host sync per env step, outside the CEM loop
+            rows = None if bool(need.all()) else need.nonzero().squeeze(-1)
+            sub = flat if rows is None else flat[rows]
+            sel = (lambda t: t) if rows is None else (lambda t: t.index_select(0, rows))
+            # Warm start: the unexecuted tail of the previous plan, shifted by r blocks, padded with 0.
+            warm = torch.cat([sel(mean)[:, r:], mean.new_zeros(sub.shape[0], r, a)], dim=1)
+            warm = torch.where(sel(is_init).view(-1, 1, 1), torch.zeros_like(warm), warm)
+            z, g = self._latents(sub)
+            new_mean, new_std, best = self.plan(z, g, init_mean=warm)
+            fresh = torch.full_like(remaining, r)
+            if rows is None:
+                mean, std, remaining, last_cost = new_mean, new_std, fresh, best.unsqueeze(-1)
+            else:
+                mean = mean.index_copy(0, rows, new_mean)
+                std = std.index_copy(0, rows, new_std)
+                remaining = torch.where(need.view(-1, 1), fresh, remaining)
+                last_cost = last_cost.index_copy(0, rows, best.unsqueeze(-1).to(last_cost.dtype))
+        executed = (r - remaining).clamp(0, h - 1)  # index of the block to execute now [M, 1]
+        action = mean.gather(1, executed[:, :, None].expand(m, 1, a)).squeeze(1)
+        action = self.action_spec.project(action)
+        out = tensordict if tensordict_out is None else tensordict_out
+        out.set(self.action_key, action.reshape(*batch, a))
+        out.set(self.mean_key, mean.reshape(*batch, h, a))
+        out.set(self.std_key, std.reshape(*batch, h, a))
+        out.set(self.remaining_key, (remaining - 1).reshape(*batch, 1))
+        out.set(self.cost_key, last_cost.reshape(*batch, 1))
+        return out
+
+
+def _required(td: TensorDictBase, key: NestedKey, what: str) -> Tensor:
+    value = td.get(key, None)
+    if value is None:
+        raise KeyError(f"LatentCEMPlanner needs the {what} latent or its pixels under {key!r}; "
+                       f"found keys {list(td.keys(True, True))}")
+    if value.dtype == torch.uint8:
+        raise TypeError(f"{key!r} holds uint8 frames: convert them with aniso_rl.envs.transforms.ModelPixels "
+                        "(float, normalised [.., 3, H, W]) before planning")
+    return value
