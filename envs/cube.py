@@ -108,7 +108,7 @@ def quat_yaw(quat: np.ndarray) -> float:
 
 
 def closure_from_state(state: np.ndarray) -> float:
-    """Gripper closure in [0, 1] (0 open, 1 closed) from a state vector [S]."""
+    """Gripper closure in [0, 1] (0 open, 1 closed) from a state vector [S] (or qpos [13])."""
     return float(np.clip(np.mean(state[FINGERS]) / FINGER_TRAVEL, 0.0, 1.0))
 
 
@@ -196,8 +196,7 @@ class CubeEnv(GoalEnv):
         q = self.data.qpos
         self.data.ctrl[0:3] = np.clip(q[HAND_POS] + a[:3], WORKSPACE_LOW, WORKSPACE_HIGH)
         self.data.ctrl[3] = np.clip(q[HAND_YAW] + a[3], -YAW_LIMIT, YAW_LIMIT)
-        closure = float(np.clip(np.mean(q[FINGERS]) / FINGER_TRAVEL, 0.0, 1.0))
-        self.data.ctrl[4] = np.clip(closure + a[4], 0.0, 1.0) * FINGER_TRAVEL
+        self.data.ctrl[4] = np.clip(closure_from_state(q) + a[4], 0.0, 1.0) * FINGER_TRAVEL
         mujoco.mj_step(self.model, self.data, nstep=N_SUBSTEPS)
         # mj_step leaves body poses at the start of the last substep: refresh them for rendering.
         mujoco.mj_forward(self.model, self.data)
@@ -240,6 +239,11 @@ class CubeEnv(GoalEnv):
 
     def get_goal_state(self) -> np.ndarray:
         return self.data.mocap_pos[self._target_mocap].copy()
+
+    def goal_state_from_state(self, state) -> np.ndarray:
+        """The goal a dataset row represents: the cube position [3] in that row (position-only success)."""
+        s = self._validate_state(state)
+        return s[self._cube_qposadr : self._cube_qposadr + 3].copy()
 
     def set_goal_state(self, goal_state) -> None:
         g = self._validate_goal_state(goal_state)
@@ -293,8 +297,7 @@ class CubeEnv(GoalEnv):
 
     def _proprio(self) -> np.ndarray:
         q = self.data.qpos
-        closure = np.clip(np.mean(q[FINGERS]) / FINGER_TRAVEL, 0.0, 1.0)
-        return np.array([q[0], q[1], q[2], q[HAND_YAW], closure], dtype=np.float64)
+        return np.array([q[0], q[1], q[2], q[HAND_YAW], closure_from_state(q)], dtype=np.float64)
 
     def _obs(self) -> dict[str, np.ndarray]:
         obs: dict[str, np.ndarray] = {}

@@ -229,6 +229,10 @@ class ReacherEnv(GoalEnv):
     def get_goal_state(self) -> np.ndarray:
         return self._goal.copy()
 
+    def goal_state_from_state(self, state) -> np.ndarray:
+        """The goal a dataset row represents: its joint angles qpos [2] (``qpos_match``)."""
+        return self._validate_state(state)[:2].copy()
+
     def set_goal_state(self, goal_state) -> None:
         self._goal = self._validate_goal_state(goal_state).copy()
         # The (invisible) target sphere sits at the goal finger position, as dm_control places it.

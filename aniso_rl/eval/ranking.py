@@ -51,6 +51,7 @@ __all__ = [
     "ordering_accuracies",
     "action_blocks",
     "squared_distance",
+    "terminal_cost",
     "encoded_costs",
     "predicted_costs",
     "compare_checkpoints",
@@ -349,6 +350,15 @@ def squared_distance(z: Tensor, z_goal: Tensor) -> Tensor:
     return (z - z_goal).pow(2).sum(-1)
 
 
+def terminal_cost(predicted: Tensor, goal: Tensor) -> Tensor:
+    """LeWM's planning cost ||z^_Hb - z_g||^2: predicted [B, N, Hb, D], goal [B, D] -> [B, N].
+
+    The planner-cost contract of ``aniso_rl.planners.GoalCost``: any such module (e.g.
+    ``TerminalGoalCost()`` or a cumulative cost) can be passed as ``planner_cost`` instead.
+    """
+    return (predicted[..., -1, :] - goal[:, None, :]).pow(2).sum(-1)
+
+
 def _device(model, device):
     if device is not None:
         return torch.device(device)
@@ -415,9 +425,9 @@ def encoded_costs(model, case: RankingCase, *, preprocess: Callable | None = Non
 
 def predicted_costs(model, case: RankingCase, *, action_transform: Callable | None = None,
                     preprocess: Callable | None = None,
-                    cost: Callable[[Tensor, Tensor], Tensor] = squared_distance,
+                    planner_cost: Callable[[Tensor, Tensor], Tensor] = terminal_cost,
                     batch_size: int = 256, device=None) -> np.ndarray:
-    """J_pred [N] = cost(z^_Hb(U), f(o_g)): the rollout's terminal latent, the planner's cost.
+    """J_pred [N] = planner_cost(z^_1..Hb(U), f(o_g)): the cost the planner minimises on the rollout.
 
     Args:
         model: anything with ``encode`` and ``rollout``.
@@ -426,7 +436,9 @@ def predicted_costs(model, case: RankingCase, *, action_transform: Callable | No
         action_transform: raw actions [N, H, a] -> model blocks [N, Hb, A], e.g.
             ``lambda u: action_blocks(u, 5, mean, std)`` with the checkpoint's dataset statistics;
             ``None``: the actions are already model blocks.
-        preprocess, cost: see :func:`encoded_costs` (pass the planner's cost module as ``cost``).
+        preprocess: see :func:`encoded_costs`.
+        planner_cost: predicted [1, n, Hb, D], goal [1, D] -> [1, n] (default :func:`terminal_cost`,
+            LeWM's; pass the planner's cost module to score exactly what it minimises).
         batch_size: candidates per rollout call (one [1, batch, Hb, A] rollout each).
     """
     preprocess = preprocess or _default_preprocess
@@ -438,16 +450,16 @@ def predicted_costs(model, case: RankingCase, *, action_transform: Callable | No
         if start.ndim == 3:
             start = start.unsqueeze(0)  # c = 1
         z0 = model.encode(start).unsqueeze(0)  # [1, c, D]
-        z_goal = model.encode(preprocess(case.goal_pixels).to(dev).unsqueeze(0))[0].double().cpu()
+        z_goal = model.encode(preprocess(case.goal_pixels).to(dev).unsqueeze(0)).double().cpu()  # [1, D]
         kwargs = {}
         if z0.shape[1] > 1:
             kwargs["context_actions"] = torch.as_tensor(case.context_actions, dtype=torch.float32, device=dev).unsqueeze(0)
         out = []
         for i in range(0, actions.shape[0], batch_size):
             chunk = actions[i : i + batch_size].to(dev).unsqueeze(0)  # [1, n, Hb, A]
-            z_hat = model.rollout(z0, chunk, **kwargs)[0, :, -1]  # terminal latent [n, D]
-            out.append(z_hat.double().cpu())
-        return cost(torch.cat(out), z_goal).numpy()
+            z_hat = model.rollout(z0, chunk, **kwargs).double().cpu()  # [1, n, Hb, D]
+            out.append(planner_cost(z_hat, z_goal)[0])
+        return torch.cat(out).numpy()
 
 
 _COSTS = {"enc": encoded_costs, "pred": predicted_costs}
@@ -506,7 +518,8 @@ def compare_checkpoints(
     kinds: Sequence[str] = ("enc", "pred"),
     action_transform: Callable | Mapping[str, Callable] | None = None,
     preprocess: Callable | None = None,
-    cost: Callable[[Tensor, Tensor], Tensor] = squared_distance,
+    encoded_cost: Callable[[Tensor, Tensor], Tensor] = squared_distance,
+    planner_cost: Callable[[Tensor, Tensor], Tensor] = terminal_cost,
     batch_size: int = 256,
     device=None,
     discarded: Mapping[str, int] | None = None,
@@ -521,7 +534,9 @@ def compare_checkpoints(
             any case still contains one (the protocol excludes them).
         kinds: subset of ``("enc", "pred")``.
         action_transform: one callable, or one per model name (see :func:`predicted_costs`).
-        preprocess, cost, batch_size, device: see :func:`predicted_costs`.
+        preprocess, batch_size, device: see :func:`predicted_costs`.
+        encoded_cost: J_enc's distance (see :func:`encoded_costs`).
+        planner_cost: J_pred's cost (see :func:`predicted_costs`).
         discarded: the discard counts to carry into the result.
 
     Example:
@@ -554,10 +569,13 @@ def compare_checkpoints(
     for kind in kinds:
         accuracy[kind] = {}
         for name, model in models.items():
-            kw: dict[str, Any] = dict(preprocess=preprocess, cost=cost, batch_size=batch_size, device=device)
+            kw: dict[str, Any] = dict(preprocess=preprocess, batch_size=batch_size, device=device)
             if kind == "pred":
+                kw["planner_cost"] = planner_cost
                 kw["action_transform"] = (action_transform.get(name) if isinstance(action_transform, Mapping)
                                           else action_transform)
+            else:
+                kw["cost"] = encoded_cost
             accuracy[kind][name] = ordering_accuracies(cases, lambda case, m=model, k=kind, kw=kw: _COSTS[k](m, case, **kw))
     return OrderingComparison(env, names, [c.case_id for c in cases], accuracy, dict(discarded or {}))
 

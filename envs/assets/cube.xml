@@ -50,7 +50,8 @@
 
   <default>
     <default class="hand">
-      <!-- PD servos: kp/kv ~ 10 /s gives the ~43 % of the commanded 5 cm covered per 0.05 s step -->
+      <!-- PD servos, strongly overdamped: kp/kv = 11 /s covers ~43 % of the commanded 5 cm per
+           0.05 s step, i.e. 2.15 cm (the hand + fingers weigh 1.3 kg: lag m/kv = 7 ms) -->
       <position kp="2000" kv="182" forcelimited="false"/>
     </default>
     <default class="pad">
@@ -64,8 +65,8 @@
     <geom name="floor" type="plane" size="3 3 0.1" material="floor"/>
 
     <!-- Hand. gravcomp cancels gravity on the hand and fingers (the reference's arm is position
-         controlled and does not sag); a held cube (0.079 kg) sags the z servo by 0.775 N / 1100 N/m
-         = 0.7 mm. -->
+         controlled and does not sag); a held cube (0.079 kg) sags the z servo by 0.775 N / 2000 N/m
+         = 0.4 mm. -->
     <body name="hand" pos="0 0 0" gravcomp="1">
       <joint name="hand_x" type="slide" axis="1 0 0"/>
       <joint name="hand_y" type="slide" axis="0 1 0"/>
@@ -76,6 +77,11 @@
       <!-- visual stand-in for the arm's wrist links: it rises out of the view like the reference arm -->
       <geom name="wrist" type="cylinder" fromto="0 0 0.074 0 0 0.30" size="0.03" material="arm"
             contype="0" conaffinity="0" mass="0"/>
+      <!-- Fingers weigh 0.4 kg each on purpose. The closing curve depends only on kp/m and kv/m (an
+           overdamped 2nd-order fit to the reference curve has poles 9.9 and 155 /s); heavy fingers
+           allow kp = 1224 N/m, so a grasp squeezes ~24 N at full command and ~3 N once the closure
+           target is 0.06 past contact (the 2F-85 drive saturates at 5 N about as early), which keeps
+           the cube through moderate gripper noise. -->
       <body name="finger_left" pos="0 0.0475 0" gravcomp="1">
         <!-- axis -y: positive travel closes -->
         <joint name="finger_left" type="slide" axis="0 -1 0" range="0 0.0425" damping="0"/>
@@ -118,6 +124,7 @@
     <position name="hand_x" class="hand" joint="hand_x" ctrlrange="0.25 0.6"/>
     <position name="hand_y" class="hand" joint="hand_y" ctrlrange="-0.35 0.35"/>
     <position name="hand_z" class="hand" joint="hand_z" ctrlrange="0.02 0.35"/>
+    <!-- kp/kv = 4.9 /s: ~22 % of the commanded 0.3 rad per step = 0.066 rad -->
     <position name="hand_yaw" joint="hand_yaw" kp="0.585" kv="0.1185" ctrlrange="-3.14159265359 3.14159265359"/>
     <position name="gripper" joint="finger_left" kp="1224" kv="131.6" ctrlrange="0 0.0425"/>
   </actuator>

@@ -1,0 +1,335 @@
+"""PNG figures of the diagnostics (headless).
+
+Figures are built on :class:`matplotlib.figure.Figure` with the Agg canvas directly, never through
+``pyplot``: no global backend switch (a user's interactive session keeps its backend), no global figure
+registry to leak memory in sweeps, and it works without a display. Every function writes one PNG and
+returns its path.
+
+Figures (paper):
+    :func:`plot_ranking_scatter`      Fig. ``action_ranking`` (per-case accuracies, pair by pair)
+    :func:`plot_target_spectra`       Fig. ``target_spectra`` (sorted targets; evolution in one run)
+    :func:`plot_condition_traces`     Fig. ``target_condition`` (condition number vs its bound)
+    :func:`plot_feature_spectra`      Fig. ``feature_spectrum`` (normalised feature eigenvalues)
+    :func:`plot_local_cost_geometry`  Figs. ``cost-main`` / ``cost-additional``
+    :func:`plot_success_vs_kappa`     Fig. ``kappa_sweep`` (+ realised condition number vs bound)
+    :func:`plot_prediction_vs_success` Fig. ``prediction_planning``
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib import cm, colormaps
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import LogNorm, Normalize
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
+
+from .geometry import (
+    ConditionTrace,
+    FeatureSpectrum,
+    LocalCostGrid,
+    RunSummary,
+    SpectrumEvolution,
+    TargetSpectrum,
+    prediction_vs_success,
+)
+from .ranking import OrderingComparison
+
+__all__ = [
+    "plot_ranking_scatter",
+    "plot_target_spectra",
+    "plot_condition_traces",
+    "plot_feature_spectra",
+    "plot_local_cost_geometry",
+    "plot_success_vs_kappa",
+    "plot_prediction_vs_success",
+]
+
+KIND_LABELS = {"enc": r"$J_{\mathrm{enc}}$", "pred": r"$J_{\mathrm{pred}}$"}
+
+
+def _figure(width: float, height: float) -> Figure:
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Figure, path: str | os.PathLike, dpi: int) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi, format="png")
+    return path
+
+
+# ---- ranking -------------------------------------------------------------------------------------------
+def plot_ranking_scatter(comparisons: Sequence[OrderingComparison], path, *, kinds: Sequence[str] = ("enc", "pred"),
+                         dpi: int = 120) -> Path:
+    """One point per case: baseline accuracy (x) vs treatment accuracy (y); rows = cost kinds, columns
+    = envs (rows of a column share limits). The shaded half-plane above the diagonal is where the
+    treatment orders that case better.
+
+    Example:
+        >>> import tempfile
+        >>> from aniso_rl.eval.ranking import OrderingComparison
+        >>> acc = {k: {"LeWM": np.array([.5, .6]), "AnisoWM": np.array([.7, .6])} for k in ("enc", "pred")}
+        >>> p = plot_ranking_scatter([OrderingComparison("toy", ("LeWM", "AnisoWM"), ["0", "1"], acc)],
+        ...                          Path(tempfile.mkdtemp()) / "r.png")
+        >>> p.stat().st_size > 0
+        True
+    """
+    if not comparisons:
+        raise ValueError("no comparisons to plot")
+    kinds = [k for k in kinds if all(k in c.accuracy for c in comparisons)]
+    if not kinds:
+        raise ValueError("no cost kind is present in every comparison")
+    fig = _figure(3.0 * len(comparisons), 3.0 * len(kinds))
+    axes = fig.subplots(len(kinds), len(comparisons), squeeze=False)
+    for j, comp in enumerate(comparisons):
+        base, treat = comp.names
+        values = np.concatenate([comp.accuracy[k][n] for k in kinds for n in comp.names])
+        lo, hi = float(np.nanmin(values)), float(np.nanmax(values))
+        pad = max(0.02, 0.05 * (hi - lo))
+        lim = (max(0.0, lo - pad), min(1.0, hi + pad)) if hi > lo else (lo - 0.05, hi + 0.05)
+        for i, kind in enumerate(kinds):
+            ax = axes[i, j]
+            x, y = comp.accuracy[kind][base], comp.accuracy[kind][treat]
+            ax.fill_between(lim, lim, [lim[1], lim[1]], color="tab:red", alpha=0.08, lw=0)
+            ax.plot(lim, lim, color="0.4", lw=0.8, ls="--")
+            ax.scatter(x, y, s=14, color="tab:red", alpha=0.75, edgecolor="none")
+            ax.set_xlim(lim)
+            ax.set_ylim(lim)
+            ax.set_aspect("equal")
+            ax.set_title(f"{comp.env} {KIND_LABELS.get(kind, kind)}: gap {comp.gap(kind):+.3f}", fontsize=9)
+            ax.set_xlabel(f"{base} accuracy", fontsize=8)
+            ax.set_ylabel(f"{treat} accuracy", fontsize=8)
+            ax.tick_params(labelsize=7)
+    return _save(fig, path, dpi)
+
+
+# ---- spectra -------------------------------------------------------------------------------------------
+def plot_target_spectra(spectra: Mapping[str, TargetSpectrum], path, *, evolution: SpectrumEvolution | None = None,
+                        evolution_label: str = "", dpi: int = 120) -> Path:
+    """Left: sorted learned target variances per env (legend: count above the mean), isotropic target
+    dashed. Right (if ``evolution``): the sorted spectrum at every logged checkpoint, coloured by step.
+    """
+    if not spectra:
+        raise ValueError("no spectra to plot")
+    ncols = 2 if evolution is not None else 1
+    fig = _figure(5.0 * ncols, 3.6)
+    axes = fig.subplots(1, ncols, squeeze=False)[0]
+    ax = axes[0]
+    for label, s in spectra.items():
+        ax.plot(np.arange(1, s.dim + 1), s.variances, lw=1.4, label=f"{label} ({s.count_above_mean} above mean)")
+    ax.axhline(1.0, color="0.3", ls="--", lw=0.9, label="isotropic")
+    ax.set_xlabel("coordinate (sorted)")
+    ax.set_ylabel("target variance")
+    ax.set_title("learned targets")
+    ax.legend(fontsize=7)
+    if evolution is not None:
+        ax = axes[1]
+        steps = evolution.steps
+        norm = Normalize(float(steps.min()), float(max(steps.max(), steps.min() + 1)))
+        cmap = colormaps["viridis"]
+        d = evolution.variances.shape[1]
+        for step, v in zip(steps, evolution.variances):
+            ax.plot(np.arange(1, d + 1), v, color=cmap(norm(step)), lw=1.0)
+        ax.axhline(1.0, color="0.3", ls="--", lw=0.9)
+        fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, label="training step")
+        ax.set_xlabel("coordinate (sorted)")
+        ax.set_ylabel("target variance")
+        ax.set_title(f"during training {evolution_label}".strip())
+    return _save(fig, path, dpi)
+
+
+def plot_condition_traces(traces: Mapping[str, ConditionTrace], path, *, dpi: int = 120) -> Path:
+    """Target condition number over training per run, the bound of each run dotted; the final marker is
+    filled where the run reached its bound."""
+    if not traces:
+        raise ValueError("no traces to plot")
+    fig = _figure(5.0, 3.6)
+    ax = fig.subplots()
+    cmap = colormaps["plasma"]
+    for i, (label, tr) in enumerate(traces.items()):
+        color = cmap(i / max(1, len(traces)))
+        ax.plot(tr.steps, tr.values, color=color, lw=1.3, label=label)
+        if tr.kappa is not None:
+            ax.axhline(tr.kappa, color=color, ls=":", lw=1.0)
+        if tr.values.size:
+            ax.plot(tr.steps[-1], tr.values[-1], "o", color=color,
+                    markerfacecolor=color if tr.reached_bound else "white", markersize=6)
+    ax.set_yscale("log")
+    ax.set_xlabel("training step")
+    ax.set_ylabel("target condition number")
+    ax.legend(fontsize=7)
+    return _save(fig, path, dpi)
+
+
+def plot_feature_spectra(spectra: Mapping[str, FeatureSpectrum], path, *, mark_index: int | None = 100,
+                         dpi: int = 120) -> Path:
+    """Measured feature-covariance eigenvalues / mean, sorted, log scale (legend: effective rank);
+    the dashed line marks ``mark_index`` (1-based; the paper quotes index 100)."""
+    if not spectra:
+        raise ValueError("no spectra to plot")
+    fig = _figure(5.0, 3.6)
+    ax = fig.subplots()
+    for label, s in spectra.items():
+        v = np.where(s.normalized > 0, s.normalized, np.nan)
+        ax.plot(np.arange(1, v.size + 1), v, lw=1.3, label=f"{label} (eff. rank {s.effective_rank:.0f})")
+    if mark_index is not None:
+        ax.axvline(mark_index, color="0.3", ls="--", lw=0.9)
+    ax.set_yscale("log")
+    ax.set_xlabel("eigenvalue index (sorted)")
+    ax.set_ylabel("eigenvalue / mean")
+    ax.legend(fontsize=7)
+    return _save(fig, path, dpi)
+
+
+# ---- local cost geometry ----------------------------------------------------------------------------------
+def plot_local_cost_geometry(grids: Mapping[str, LocalCostGrid], path, *, colors: Sequence[str] = ("tab:blue", "tab:red"),
+                             arena_pixels=None, invert_y: bool = False, log_cost: bool = True,
+                             dpi: int = 120) -> Path:
+    """Local latent cost around the goal for one or more checkpoints side by side.
+
+    Panels: the arena (``arena_pixels`` or the first grid's goal render), one latent-cost heatmap per
+    checkpoint (title: Spearman rho; contour: its lowest-``low_fraction`` region; dashed: the physical
+    neighbourhood circle; star: the goal), and an overlay of all low-cost regions against the circle
+    (LeWM blue, AnisoWM red in the paper).
+
+    Args:
+        grids: ``{label: grid}`` on the same positions (e.g. ``{"LeWM": .., "AnisoWM": ..}``).
+        invert_y: image-style y-down axes (PushT's pixel coordinates).
+        log_cost: colour by log latent cost (costs span orders of magnitude near the goal).
+    """
+    if not grids:
+        raise ValueError("no grids to plot")
+    items = list(grids.items())
+    ref = items[0][1]
+    for label, g in items[1:]:
+        if g.positions.shape != ref.positions.shape or not np.allclose(g.positions, ref.positions):
+            raise ValueError(f"grid {label!r} is not on the same positions as {items[0][0]!r}")
+    arena = arena_pixels if arena_pixels is not None else ref.goal_pixels
+    show_arena = arena is not None and np.asarray(arena).ndim == 3 and np.asarray(arena).shape[-1] == 3
+    ncols = len(items) + 1 + int(show_arena)
+    fig = _figure(3.2 * ncols, 3.2)
+    axes = list(fig.subplots(1, ncols, squeeze=False)[0])
+    if show_arena:
+        ax = axes.pop(0)
+        ax.imshow(np.asarray(arena))
+        ax.set_title("goal", fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    x, y = ref.positions[..., 0], ref.positions[..., 1]
+    cx, cy = ref.center
+
+    def decorate(ax):
+        ax.add_patch(Circle((cx, cy), ref.radius, fill=False, ls="--", color="k", lw=1.0))
+        ax.plot([cx], [cy], marker="*", color="gold", markeredgecolor="k", markersize=12)
+        ax.set_aspect("equal")
+        if invert_y:
+            ax.invert_yaxis()
+        ax.tick_params(labelsize=7)
+
+    for (label, g), color, ax in zip(items, list(colors) + ["k"] * len(items), axes):
+        cost = g.latent_cost
+        norm = None
+        if log_cost and np.all(cost > 0):
+            norm = LogNorm(vmin=float(cost.min()), vmax=float(cost.max()))
+        mesh = ax.pcolormesh(x, y, cost, shading="nearest", cmap="viridis", norm=norm)
+        fig.colorbar(mesh, ax=ax, shrink=0.8)
+        if g.latent_low.any() and not g.latent_low.all():
+            ax.contour(x, y, g.latent_low.astype(float), levels=[0.5], colors=[color], linewidths=1.5)
+        decorate(ax)
+        ax.set_title(f"{label}: rho = {g.spearman:.2f}", fontsize=9)
+    ax = axes[-1]
+    for (label, g), color in zip(items, list(colors) + ["k"] * len(items)):
+        ax.scatter(x[g.latent_low], y[g.latent_low], s=10, color=color, alpha=0.5, label=f"{label} lowest "
+                   f"{100 * g.low_fraction:.0f}%")
+        if g.latent_low.any() and not g.latent_low.all():
+            ax.contour(x, y, g.latent_low.astype(float), levels=[0.5], colors=[color], linewidths=1.2)
+    ax.set_xlim(float(x.min()), float(x.max()))
+    ax.set_ylim(float(y.min()), float(y.max()))
+    decorate(ax)
+    ax.legend(fontsize=6, loc="upper right")
+    ax.set_title("low-cost regions vs physical circle", fontsize=9)
+    return _save(fig, path, dpi)
+
+
+# ---- kappa sweep and runs ------------------------------------------------------------------------------------
+def plot_success_vs_kappa(kappas: Sequence[float], success: Sequence[float], path, *,
+                          realised_condition: Sequence[float] | None = None, baseline_success: float | None = None,
+                          title: str = "", rtol: float = 1e-3, dpi: int = 120) -> Path:
+    """Left: planning success vs kappa (one point per run, line through the per-kappa means; the
+    ``baseline_success`` marker at kappa = 1 is LeWM). Right (if ``realised_condition``): the final
+    target condition number vs its bound kappa (dotted y = kappa); filled where it reached the bound.
+
+    Args:
+        kappas: [R] bound of each run (repeated for several seeds).
+        success: [R] success rate of each run (fraction or %).
+        realised_condition: [R] final target condition number of each run.
+    """
+    k = np.asarray(kappas, dtype=np.float64)
+    s = np.asarray(success, dtype=np.float64)
+    if k.shape != s.shape or k.size == 0:
+        raise ValueError(f"kappas {k.shape} and success {s.shape} must be equal, non-empty")
+    ncols = 2 if realised_condition is not None else 1
+    fig = _figure(4.6 * ncols, 3.4)
+    axes = fig.subplots(1, ncols, squeeze=False)[0]
+    ax = axes[0]
+    uk = np.unique(k)
+    means = np.array([s[k == v].mean() for v in uk])
+    ax.scatter(k, s, s=18, color="tab:red", alpha=0.6, zorder=3)
+    ax.plot(uk, means, color="tab:red", lw=1.3, label="AnisoWM")
+    if baseline_success is not None:
+        ax.plot([1.0], [baseline_success], "s", color="tab:blue", markersize=7, label="LeWM (kappa = 1)")
+    ax.set_xscale("log", base=2)
+    ax.set_xlabel("anisotropy bound kappa")
+    ax.set_ylabel("planning success")
+    ax.set_title(title or "success vs kappa", fontsize=9)
+    ax.legend(fontsize=7)
+    if realised_condition is not None:
+        rc = np.asarray(realised_condition, dtype=np.float64)
+        if rc.shape != k.shape:
+            raise ValueError(f"realised_condition {rc.shape} must match kappas {k.shape}")
+        ax = axes[1]
+        grid = np.geomspace(min(1.0, k.min()), k.max(), 50)
+        ax.plot(grid, grid, ":", color="0.3", label="bound")
+        reached = rc >= k * (1.0 - rtol)
+        ax.scatter(k[reached], rc[reached], color="tab:red", zorder=3, label="reached bound")
+        ax.scatter(k[~reached], rc[~reached], facecolor="white", edgecolor="tab:red", zorder=3, label="below bound")
+        ax.set_xscale("log", base=2)
+        ax.set_yscale("log", base=2)
+        ax.set_xlabel("anisotropy bound kappa")
+        ax.set_ylabel("realised target condition number")
+        ax.legend(fontsize=7)
+    return _save(fig, path, dpi)
+
+
+def plot_prediction_vs_success(runs: Sequence[RunSummary], path, *, dpi: int = 120) -> Path:
+    """One marker per run: final latent prediction loss (x, log) vs planning success (y), coloured by
+    kappa; a red ring marks the best-planning run and a grey ring the lowest-loss one (concentric when
+    one run is both)."""
+    d = prediction_vs_success(runs)
+    fig = _figure(4.8, 3.6)
+    ax = fig.subplots()
+    kap = d["kappa"]
+    norm = LogNorm(vmin=float(kap.min()), vmax=float(max(kap.max(), kap.min() * 1.0001))) if np.all(kap > 0) else None
+    pts = ax.scatter(d["prediction_loss"], d["success"], c=kap, cmap="plasma", norm=norm, s=36, zorder=3)
+    fig.colorbar(pts, ax=ax, label="kappa")
+    b, low = d["best_planning"], d["lowest_loss"]
+    ax.scatter([d["prediction_loss"][b]], [d["success"][b]], s=170, facecolor="none", edgecolor="red", lw=1.5,
+               label="best planning")
+    ax.scatter([d["prediction_loss"][low]], [d["success"][low]], s=320, facecolor="none", edgecolor="0.5", lw=1.5,
+               label="lowest loss")
+    if np.all(d["prediction_loss"] > 0):
+        ax.set_xscale("log")
+    ax.set_xlabel("latent prediction MSE (own representation)")
+    ax.set_ylabel("planning success")
+    ax.legend(fontsize=7)
+    if not math.isnan(d["spearman"]):
+        ax.set_title(f"Spearman rho = {d['spearman']:.2f}", fontsize=9)
+    return _save(fig, path, dpi)
