@@ -344,6 +344,16 @@ class ActionBlockExpander(Transform):
         next_tensordict.set(BLOCK_STEPS, steps)
         return next_tensordict
 
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        # The same entries as after a step: no raw step run yet, the reset frame repeated F times.
+        lead = tensordict_reset.batch_size
+        tensordict_reset.set(BLOCK_STEPS, torch.zeros((*lead, 1), dtype=torch.int64, device=tensordict_reset.device))
+        for key in self.substep_keys:
+            value = tensordict_reset.get(key)
+            stacked = value.unsqueeze(len(lead)).expand(*lead, self.frameskip, *value.shape[len(lead):])
+            tensordict_reset.set((SUBSTEPS, *_tuple(key)), stacked.clone())
+        return tensordict_reset
+
     def transform_action_spec(self, action_spec: Composite) -> Composite:
         raw = action_spec[self.action_key]
         action_spec[self.action_key] = self._block_spec(raw)
@@ -384,19 +394,20 @@ def make_planning_env(
     action_std: Tensor | Sequence[float] | None = None,
     image_size: int | None = None,
     goals: TensorDictBase | Mapping[str, Tensor] | None = None,
-    planner=None,
+    primer: Transform | None = None,
     substep_keys: Sequence[NestedKey] = (),
 ) -> TransformedEnv:
     """Wrap a single env (e.g. :func:`~aniso_rl.envs.make_env`) for planning with a latent planner.
 
     Transforms, in order: :class:`ActionBlockExpander` (steps take normalised blocks),
     :class:`GoalInjector`, :class:`ModelPixels` (``"pixels"`` and ``("goal", "pixels")`` to the model's
-    ``image_size``), ``InitTracker`` (``"is_init"``) and, if ``planner`` is given, its state primer.
+    ``image_size``), ``InitTracker`` (``"is_init"``) and ``primer`` (the planner's state primer,
+    ``planner.make_primer()``; light enough to send to ``ParallelEnv`` workers, unlike the planner).
 
     Example:
         >>> from aniso_rl.envs import make_env
         >>> env = make_planning_env(make_env("tworoom", resolution=64), image_size=64)  # doctest: +SKIP
-        >>> td = env.rollout(3, planner)  # doctest: +SKIP
+        >>> td = env.rollout(3, planner)  # with primer=planner.make_primer() # doctest: +SKIP
     """
     transforms = [
         ActionBlockExpander(frameskip, action_mean, action_std, substep_keys=substep_keys),
@@ -404,6 +415,6 @@ def make_planning_env(
         ModelPixels((keys.PIXELS, keys.GOAL_PIXELS), size=image_size),
         InitTracker(),
     ]
-    if planner is not None:
-        transforms.append(planner.make_primer())
-    return TransformedEnv(env, Compose(*transforms))
+    if primer is not None:
+        transforms.append(primer.clone())  # a transform has one parent: one copy per env
+    return TransformedEnv(env, Compose(*transforms), auto_unwrap=True)

@@ -212,9 +212,10 @@ def read_scalar_log(path: PathLike, name: str) -> tuple[np.ndarray, np.ndarray]:
 
     Example:
         >>> import tempfile
-        >>> d = Path(tempfile.mkdtemp()); (d / "scalars").mkdir()
-        >>> _ = (d / "scalars" / "x.csv").write_text("20,2.0\\n10,1.5\\n")
-        >>> read_scalar_log(d, "x")
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     d = Path(tmp) / "scalars"; d.mkdir()
+        ...     _ = (d / "x.csv").write_text("20,2.0\\n10,1.5\\n")
+        ...     read_scalar_log(tmp, "x")
         (array([10, 20]), array([1.5, 2. ]))
     """
     file = _locate_scalar_file(Path(path), name)

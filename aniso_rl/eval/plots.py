@@ -77,9 +77,10 @@ def plot_ranking_scatter(comparisons: Sequence[OrderingComparison], path, *, kin
         >>> import tempfile
         >>> from aniso_rl.eval.ranking import OrderingComparison
         >>> acc = {k: {"LeWM": np.array([.5, .6]), "AnisoWM": np.array([.7, .6])} for k in ("enc", "pred")}
-        >>> p = plot_ranking_scatter([OrderingComparison("toy", ("LeWM", "AnisoWM"), ["0", "1"], acc)],
-        ...                          Path(tempfile.mkdtemp()) / "r.png")
-        >>> p.stat().st_size > 0
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     p = plot_ranking_scatter([OrderingComparison("toy", ("LeWM", "AnisoWM"), ["0", "1"], acc)],
+        ...                              Path(tmp) / "r.png")
+        ...     p.stat().st_size > 0
         True
     """
     if not comparisons:
@@ -260,6 +261,12 @@ def plot_local_cost_geometry(grids: Mapping[str, LocalCostGrid], path, *, colors
 
 
 # ---- kappa sweep and runs ------------------------------------------------------------------------------------
+def _kappa_ticks(ax, kappas) -> None:
+    """Ticks at the swept kappas, labelled 1.25, 2, ... rather than powers of two."""
+    ax.set_xticks([float(v) for v in kappas], [f"{v:g}" for v in kappas])
+    ax.minorticks_off()
+
+
 def plot_success_vs_kappa(kappas: Sequence[float], success: Sequence[float], path, *,
                           realised_condition: Sequence[float] | None = None, baseline_success: float | None = None,
                           title: str = "", rtol: float = 1e-3, dpi: int = 120) -> Path:
@@ -287,6 +294,7 @@ def plot_success_vs_kappa(kappas: Sequence[float], success: Sequence[float], pat
     if baseline_success is not None:
         ax.plot([1.0], [baseline_success], "s", color="tab:blue", markersize=7, label="LeWM (kappa = 1)")
     ax.set_xscale("log", base=2)
+    _kappa_ticks(ax, np.unique(np.r_[k, 1.0] if baseline_success is not None else k))
     ax.set_xlabel("anisotropy bound kappa")
     ax.set_ylabel("planning success")
     ax.set_title(title or "success vs kappa", fontsize=9)
@@ -303,6 +311,7 @@ def plot_success_vs_kappa(kappas: Sequence[float], success: Sequence[float], pat
         ax.scatter(k[~reached], rc[~reached], facecolor="white", edgecolor="tab:red", zorder=3, label="below bound")
         ax.set_xscale("log", base=2)
         ax.set_yscale("log", base=2)
+        _kappa_ticks(ax, uk)
         ax.set_xlabel("anisotropy bound kappa")
         ax.set_ylabel("realised target condition number")
         ax.legend(fontsize=7)

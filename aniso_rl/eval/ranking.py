@@ -266,7 +266,7 @@ def build_cases(
 
 # ---- the accuracy ------------------------------------------------------------------------------------
 def pairwise_ordering_accuracy(
-    costs, outcomes, *, outcome_atol: float = 0.0, cost_atol: float = 0.0, block_size: int = 1024
+    costs, outcomes, *, outcome_atol: float = 0.0, cost_atol: float = 0.0, block_size: int = 256
 ) -> float:
     """Fraction of candidate pairs whose cost order agrees with their outcome order.
 
@@ -443,8 +443,8 @@ def predicted_costs(model, case: RankingCase, *, action_transform: Callable | No
     """
     preprocess = preprocess or _default_preprocess
     dev = _device(model, device)
-    actions = case.actions
-    actions = action_transform(actions) if action_transform is not None else torch.as_tensor(actions, dtype=torch.float32)
+    actions = action_transform(case.actions) if action_transform is not None else case.actions
+    actions = torch.as_tensor(actions, dtype=torch.float32)
     with torch.inference_mode(), _EvalMode(model):
         start = preprocess(case.start_pixels).to(dev)
         if start.ndim == 3:

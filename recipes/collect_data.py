@@ -1,0 +1,86 @@
+"""Collect an offline dataset (scripted data policy, sharded over worker processes) and summarise it.
+
+    python recipes/collect_data.py                                   # TwoRoom, 1000 episodes, 64 px
+    python recipes/collect_data.py env=pusht episodes=2000 workers=2 resolution=224
+
+Rerunning the same command resumes an interrupted collection (finished shards are kept) or, when the
+dataset is complete, only prints the summary. The dataset directory loads with
+``aniso_rl.data.load_dataset`` and feeds ``make_clip_replay_buffer``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import hydra
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from aniso_rl.data import collect_dataset
+
+log = logging.getLogger("collect_data")
+
+# The reference datasets' episode rules that live in env options (ENVIRONMENTS.md, "Data (reference)"):
+# TwoRoom episodes are <= 100 steps and end early on success. The others run to their time limit.
+REFERENCE_ENV_KWARGS = {"tworoom": {"terminate_on_success": True}}
+
+
+def summary(ds) -> dict:
+    """Episode count, frames, episode lengths and the fraction of episodes that reach success."""
+    ids, _, lengths = ds.episode_bounds()
+    out = {
+        "path": str(ds.path),
+        "env": ds.meta["env_id"],
+        "resolution": ds.meta["resolution"],
+        "episodes": ds.num_episodes,
+        "frames": ds.num_frames,
+        "episode_length_mean": float(lengths.float().mean()),
+        "episode_length_min": int(lengths.min()),
+        "episode_length_max": int(lengths.max()),
+        "action_mean": [round(v, 4) for v in ds.meta["action_mean"]],
+        "action_std": [round(v, 4) for v in ds.meta["action_std"]],
+    }
+    if "is_success" in ds.rows.keys():
+        rank = torch.repeat_interleave(torch.arange(ids.numel()), lengths)
+        reached = torch.zeros(ids.numel(), dtype=torch.bool).index_put_((rank,), ds.rows["is_success"], accumulate=True)
+        out["episodes_reaching_success"] = float(reached.float().mean())
+    collection = ds.meta.get("collection", {})
+    if collection.get("frames_per_second"):
+        out["frames_per_second_last_run"] = round(collection["frames_per_second"], 1)
+        out["workers"] = collection["workers"]
+        out["backend"] = collection.get("backend")
+    return out
+
+
+@hydra.main(version_base=None, config_path="configs", config_name="collect_data")
+def main(cfg: DictConfig) -> None:
+    start = time.perf_counter()
+    if cfg.env_kwargs is None:
+        env_kwargs = REFERENCE_ENV_KWARGS.get(cfg.env.name, {})
+    else:
+        env_kwargs = OmegaConf.to_container(cfg.env_kwargs, resolve=True)
+    ds = collect_dataset(
+        cfg.env.name,
+        cfg.out_dir,
+        episodes=cfg.episodes,
+        resolution=cfg.resolution,
+        workers=cfg.workers,
+        seed=cfg.seed,
+        max_steps=cfg.max_steps,
+        progress=cfg.progress,
+        episodes_per_shard=cfg.episodes_per_shard,
+        overwrite=cfg.overwrite,
+        backend=cfg.backend,
+        env_kwargs=env_kwargs,
+    )
+    info = summary(ds)
+    info["wall_seconds"] = round(time.perf_counter() - start, 1)
+    width = max(map(len, info))
+    print(f"dataset {info['path']}")
+    for key, value in info.items():
+        print(f"  {key:<{width}}  {value}")
+
+
+if __name__ == "__main__":
+    main()

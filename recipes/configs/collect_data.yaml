@@ -1,0 +1,27 @@
+# recipes/collect_data.py: collect an offline dataset with the env's scripted data policy.
+#   python recipes/collect_data.py env=pusht episodes=2000 resolution=64 workers=2
+defaults:
+  - env: tworoom      # tworoom | pusht | reacher | cube (configs/env/*.yaml; only env.name is used)
+  - _self_
+
+episodes: 1000
+resolution: 64        # 224 = reference size
+workers: 2            # processes (one per core)
+seed: 0               # episode e uses seeds derived from (seed, e): same data for any workers/shards
+max_steps: null       # null: the env's registered episode limit
+episodes_per_shard: null   # resume granularity; null: ceil(episodes / 16), at most 50
+# gymnasium: step the gymnasium env directly (3-7x faster on TwoRoom / PushT);
+# torchrl: TorchRL GymEnv + env.rollout. Both write identical rows (tests/data/test_collection.py).
+backend: gymnasium
+# extra env constructor arguments; null = the reference data protocol of the env (REFERENCE_ENV_KWARGS
+# in collect_data.py: TwoRoom episodes end on success). {} = the env's own defaults.
+env_kwargs: null
+overwrite: false      # replace a dataset written with other arguments
+progress: true
+out_dir: data/${env.name}_${resolution}px_${episodes}ep   # same naming as train_lewm.yaml's data_dir
+
+hydra:
+  run:
+    dir: outputs/collect_data/${env.name}_${resolution}px_${episodes}ep/hydra
+  job:
+    chdir: false
