@@ -7,8 +7,9 @@ rows are identical). The baseline measured in the same run is the env's own step
 rate in a bare gymnasium loop, so the ratios show what the collection machinery costs.
 
 Replay: median time of ``buffer.sample()`` for a batch of 128 clips (4 frames, frameskip 5) at 64 px
-from the TwoRoom dataset collected above, against the stock layout that copies all 20 rows' pixels
-(the ratio is what gathering only the kept frames saves), and with ``prefetch=2``.
+from the TwoRoom dataset collected above (2 threads, as in training), against the stock layout whose
+storage copies all 20 rows' pixels with advanced indexing (the ratio is what gathering only the kept
+frames with ``index_select`` saves), and with ``prefetch=2`` (background threads).
 
     python benchmarks/bench_collection.py [--envs tworoom pusht] [--scale 1.0]
 
@@ -111,8 +112,8 @@ def replay_times(path: Path, batches: int = 30) -> dict:
         "dataset_frames": ds.num_frames,
         "batch_pixels_shape": list(shape),
         "ms_per_batch": round(ours, 1),
-        "ms_per_batch_copying_all_20_rows_pixels": round(all_rows, 1),
-        "speedup_vs_all_rows": round(all_rows / ours, 2),
+        "ms_per_batch_stock_storage_all_20_rows": round(all_rows, 1),
+        "speedup_vs_stock": round(all_rows / ours, 2),
         "ms_per_batch_prefetch2": round(prefetched, 1),
     }
 
@@ -135,7 +136,8 @@ def main() -> None:
                 entry["bare_gym_fps_1proc"] = round(bare_gym_fps(name, max(2, episodes // 4), args.resolution), 1)
                 for backend in ("torchrl", "gymnasium"):
                     for workers in (1, 2):
-                        run = collection_fps(name, tmp / f"{name}_{backend}_{workers}", episodes, workers, backend, args.resolution)
+                        out_dir = tmp / f"{name}_{backend}_{workers}"
+                        run = collection_fps(name, out_dir, episodes, workers, backend, args.resolution)
                         run["ratio_to_bare_gym"] = round(run["fps"] / entry["bare_gym_fps_1proc"], 2)
                         entry[f"{backend}_w{workers}"] = run
                         print(f"{name:8s} {backend:9s} workers={workers}: {run['fps']:8.1f} frames/s", flush=True)
@@ -169,11 +171,12 @@ def main() -> None:
             print(f"{name:8s} error: {entry['error']}")
             continue
         cells = [entry[f"{b}_w{w}"]["fps"] for b in ("torchrl", "gymnasium") for w in (1, 2)]
-        print(f"{name:8s} {entry['bare_gym_fps_1proc']:9.0f} {cells[0]:11.0f} {cells[1]:11.0f} {cells[2]:9.0f} {cells[3]:9.0f}")
+        bare = entry["bare_gym_fps_1proc"]
+        print(f"{name:8s} {bare:9.0f} {cells[0]:11.0f} {cells[1]:11.0f} {cells[2]:9.0f} {cells[3]:9.0f}")
     if replay:
         print(
             f"\nreplay: 128 clips x 4 frames at 64 px: {replay['ms_per_batch']} ms/batch "
-            f"({replay['ms_per_batch_copying_all_20_rows_pixels']} ms copying all 20 rows' pixels, "
+            f"({replay['ms_per_batch_stock_storage_all_20_rows']} ms through the stock storage copying all 20 rows, "
             f"{replay['ms_per_batch_prefetch2']} ms with prefetch=2)"
         )
     print(f"wrote {RESULTS / 'collection.json'}")

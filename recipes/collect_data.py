@@ -17,13 +17,9 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from aniso_rl.data import collect_dataset
+from aniso_rl.data import collect_dataset, reference_env_kwargs
 
 log = logging.getLogger("collect_data")
-
-# The reference datasets' episode rules that live in env options (ENVIRONMENTS.md, "Data (reference)"):
-# TwoRoom episodes are <= 100 steps and end early on success. The others run to their time limit.
-REFERENCE_ENV_KWARGS = {"tworoom": {"terminate_on_success": True}}
 
 
 def summary(ds) -> dict:
@@ -44,7 +40,7 @@ def summary(ds) -> dict:
     if "is_success" in ds.rows.keys():
         rank = torch.repeat_interleave(torch.arange(ids.numel()), lengths)
         reached = torch.zeros(ids.numel(), dtype=torch.bool).index_put_((rank,), ds.rows["is_success"], accumulate=True)
-        out["episodes_reaching_success"] = float(reached.float().mean())
+        out["episodes_reaching_success"] = round(float(reached.float().mean()), 4)
     collection = ds.meta.get("collection", {})
     if collection.get("frames_per_second"):
         out["frames_per_second_last_run"] = round(collection["frames_per_second"], 1)
@@ -57,7 +53,7 @@ def summary(ds) -> dict:
 def main(cfg: DictConfig) -> None:
     start = time.perf_counter()
     if cfg.env_kwargs is None:
-        env_kwargs = REFERENCE_ENV_KWARGS.get(cfg.env.name, {})
+        env_kwargs = reference_env_kwargs(cfg.env.name)  # TwoRoom: episodes end on success
     else:
         env_kwargs = OmegaConf.to_container(cfg.env_kwargs, resolve=True)
     ds = collect_dataset(

@@ -120,7 +120,7 @@ def evaluate(cfg: DictConfig, model_path: str, dataset_path: str) -> dict:
         num_candidates=cfg.preset.cem.num_candidates, top_k=cfg.preset.cem.top_k,
         optim_steps=cfg.preset.cem.optim_steps, planning_horizon=cfg.preset.cem.planning_horizon,
         replan_every=cfg.preset.cem.replan_every, resolution=cfg.preset.resolution, device=cfg.device,
-        with_random_baseline=True,
+        with_random_baseline=True, parallel=e.parallel,
     )
 
 

@@ -34,12 +34,12 @@ from .. import keys
 from .pixels import to_model_pixels
 
 __all__ = [
-    "GOAL_STATE", "BLOCK_STEPS", "SUBSTEPS",
+    "GOAL_TARGET_STATE", "BLOCK_STEPS", "SUBSTEPS",
     "ModelPixels", "GoalInjector", "ActionBlockExpander",
     "denormalize_blocks", "normalize_blocks", "make_planning_env",
 ]
 
-GOAL_STATE = ("goal", "state")  # success target of the goal, [G] (DESIGN.md key table)
+GOAL_TARGET_STATE = ("goal", "state")  # success target of the goal, [G] (DESIGN.md key table)
 BLOCK_STEPS = "block_steps"  # int64 [1]: raw env steps the last block actually ran (< F after a done)
 SUBSTEPS = "substeps"  # ("substeps", key): [F, ...] values after each raw step of the block
 
@@ -141,7 +141,9 @@ class GoalInjector(Transform):
             cycle through, one per reset: a TensorDict / dict of ``"pixels"`` uint8 ``[P, H, W, 3]`` (the
             goal image, e.g. the recorded dataset frame 25 steps later), ``"goal_state"`` ``[P, G]`` (the
             success target) and optionally ``"state"`` ``[P, S]`` (a start state restored with
-            ``set_state``, whose observation replaces the reset's).
+            ``set_state``). The reset's observations are then re-read from the env (``render``,
+            ``get_state``, ``get_goal_state``; the other entries of ``set_state``'s observation, e.g.
+            ``"proprio"``, by name), as are ``"is_success"`` and ``"outcome"``.
         goal_pixels_key, goal_state_key: where the goal goes (``("goal", "pixels")``, ``("goal", "state")``).
         pixels_key, env_goal_state_key: the env's image and success-target observations (their specs
             are copied for the goal keys; ``env_goal_state_key`` is updated after ``set_goal_state``).
@@ -161,7 +163,7 @@ class GoalInjector(Transform):
         goals: TensorDictBase | Mapping[str, Tensor] | None = None,
         *,
         goal_pixels_key: NestedKey = keys.GOAL_PIXELS,
-        goal_state_key: NestedKey = GOAL_STATE,
+        goal_state_key: NestedKey = GOAL_TARGET_STATE,
         pixels_key: NestedKey = keys.PIXELS,
         env_goal_state_key: NestedKey = keys.GOAL_STATE,
     ):
@@ -202,16 +204,17 @@ class GoalInjector(Transform):
         pixels, goal_state, start_state = self._next_goal(tensordict_reset)
         gym_env = _gym_env(self.parent)
         if gym_env is not None and hasattr(gym_env, "set_goal_state"):
+            obs = {}
             if start_state is not None:
-                obs = gym_env.set_state(start_state.cpu().numpy())
-                for name, value in (obs or {}).items():
-                    if name in tensordict_reset.keys():
-                        old = tensordict_reset.get(name)
-                        tensordict_reset.set(name, torch.as_tensor(np.asarray(value)).to(old))
+                obs.update(gym_env.set_state(start_state.cpu().numpy()) or {})
             gym_env.set_goal_state(goal_state.cpu().numpy())
-            target = torch.as_tensor(np.asarray(gym_env.get_goal_state()))
-            if self.env_goal_state_key in tensordict_reset.keys(True):
-                tensordict_reset.set(self.env_goal_state_key, target.to(tensordict_reset.get(self.env_goal_state_key)))
+            # Re-read what the target may change (the state holds it; PushT draws the goal in the frame).
+            obs.update({self.pixels_key: gym_env.render(), "state": gym_env.get_state(),
+                        self.env_goal_state_key: gym_env.get_goal_state()})
+            for name, value in obs.items():
+                if name in tensordict_reset.keys(True):
+                    old = tensordict_reset.get(name)
+                    tensordict_reset.set(name, torch.as_tensor(np.asarray(value)).to(old))
             # the reset's success flag was computed for the previous target
             if "is_success" in tensordict_reset.keys():
                 tensordict_reset.set("is_success", torch.tensor(bool(gym_env.is_success())))
@@ -261,8 +264,9 @@ class ActionBlockExpander(Transform):
     stops at the first ``done`` (termination or truncation) of the env.
 
     The block spec is ``Bounded`` when the raw spec is (bounds mapped to normalised space), so a planner's
-    projection keeps raw actions inside the env's range. Place the expander right after the base env's
-    key-fixing transforms: like TorchRL's ``FrameSkipTransform`` it re-runs its parent for each raw step.
+    projection keeps raw actions inside the env's range. Like TorchRL's ``FrameSkipTransform`` it re-runs
+    its parent (the base env and the transforms before it) for each raw step, so the transforms before it
+    must be step-wise (key renames, :class:`GoalInjector`) with no inverse of their own.
 
     Example:
         >>> from aniso_rl.envs import make_env
@@ -399,8 +403,8 @@ def make_planning_env(
 ) -> TransformedEnv:
     """Wrap a single env (e.g. :func:`~aniso_rl.envs.make_env`) for planning with a latent planner.
 
-    Transforms, in order: :class:`ActionBlockExpander` (steps take normalised blocks),
-    :class:`GoalInjector`, :class:`ModelPixels` (``"pixels"`` and ``("goal", "pixels")`` to the model's
+    Transforms, in order: :class:`GoalInjector`, :class:`ActionBlockExpander` (steps take normalised
+    blocks), :class:`ModelPixels` (``"pixels"`` and ``("goal", "pixels")`` to the model's
     ``image_size``), ``InitTracker`` (``"is_init"``) and ``primer`` (the planner's state primer,
     ``planner.make_primer()``; light enough to send to ``ParallelEnv`` workers, unlike the planner).
 
@@ -410,8 +414,8 @@ def make_planning_env(
         >>> td = env.rollout(3, planner)  # with primer=planner.make_primer() # doctest: +SKIP
     """
     transforms = [
-        ActionBlockExpander(frameskip, action_mean, action_std, substep_keys=substep_keys),
         GoalInjector(goals),
+        ActionBlockExpander(frameskip, action_mean, action_std, substep_keys=substep_keys),
         ModelPixels((keys.PIXELS, keys.GOAL_PIXELS), size=image_size),
         InitTracker(),
     ]

@@ -20,6 +20,9 @@ from .geometry import (
     target_spectrum,
     target_spectrum_evolution,
 )
+from .evaluate import evaluate_checkpoint, load_world_model
+from .planning import RandomBlockPolicy, evaluate_planning, goal_states_for_pairs, write_episode_media
+from .protocol import EvalPairs, sample_eval_pairs, wilson_interval
 from .ranking import (
     DIAGNOSTIC_HORIZONS,
     MIN_CANDIDATES,
@@ -42,6 +45,9 @@ from .ranking import (
 )
 
 __all__ = [
+    # planning evaluation
+    "evaluate_checkpoint", "load_world_model", "RandomBlockPolicy", "evaluate_planning", "goal_states_for_pairs",
+    "write_episode_media", "EvalPairs", "sample_eval_pairs", "wilson_interval",
     # ranking
     "DIAGNOSTIC_HORIZONS", "MIN_CANDIDATES", "Candidate", "OrderingComparison", "RankingCase",
     "action_blocks", "build_case", "build_cases", "candidate_from_rollout", "compare_checkpoints",

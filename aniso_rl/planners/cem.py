@@ -40,12 +40,13 @@ __all__ = ["LatentCEMPlanner", "CEM_BUDGETS", "cem_budget", "PLANNER_REMAINING",
 PLANNER_REMAINING = ("planner", "remaining")  # int64 [.., 1]: blocks of the plan left before replanning
 PLANNER_COST = ("planner", "cost")  # [.., 1]: best candidate cost of the last CEM iteration
 
-# CEM budgets per world-model preset (TorchRL names). "paper" is LeWM's (ENVIRONMENTS.md). "cpu": about
-# 1/10 of the paper's predictor tokens (120 x 12 vs 300 x 30 candidate rollouts) with the cpu predictor
-# (~11x fewer FLOPs per token), i.e. ~1 % of a paper plan; see benchmarks/bench_planner.py for timings.
+# CEM budgets per world-model preset (TorchRL names). "paper" is LeWM's (ENVIRONMENTS.md). "cpu": 150 x 10
+# = 1,500 candidate rollouts (1/6 of the paper's 9,000; LeWM's text also uses 10 iterations outside PushT),
+# 10 % elites as in the paper, with the cpu predictor (~1.0 M vs ~11.6 M MACs per token): ~1/65 of the
+# FLOPs of a paper plan. Seconds per plan: benchmarks/bench_planner.py (results/planner.json).
 CEM_BUDGETS: dict[str, dict[str, int]] = {
     "paper": dict(planning_horizon=5, optim_steps=30, num_candidates=300, top_k=30),
-    "cpu": dict(planning_horizon=5, optim_steps=12, num_candidates=120, top_k=12),
+    "cpu": dict(planning_horizon=5, optim_steps=10, num_candidates=150, top_k=15),
     "smoke": dict(planning_horizon=5, optim_steps=3, num_candidates=16, top_k=4),
 }
 
@@ -213,11 +214,6 @@ class LatentCEMPlanner(MPCPlannerBase):
         if seed is not None:
             self.seed = int(seed)
         self._generator = None
-
-    def __getstate__(self):  # torch.Generator does not pickle: a copy restarts from ``seed``
-        state = super().__getstate__()
-        state["_generator"] = None
-        return state
 
     # ---- the CEM itself (tensor API) ----------------------------------------------------------------
     @contextlib.contextmanager

@@ -108,7 +108,8 @@ class LatentWorldModelEnv(ModelBasedEnvBase):
         >>> from aniso_rl.modules import LeWorldModel, world_model_config
         >>> model = LeWorldModel(world_model_config("smoke")).eval()
         >>> env = LatentWorldModelEnv(model, planning_horizon=5)
-        >>> start = env.reset(TensorDict({"embedding": torch.randn(2, 32), ("goal", "embedding"): torch.randn(2, 32)}, [2]))
+        >>> latents = {"embedding": torch.randn(2, 32), ("goal", "embedding"): torch.randn(2, 32)}
+        >>> start = env.reset(TensorDict(latents, [2]))
         >>> planner = CEMPlanner(env, planning_horizon=5, optim_steps=2, num_candidates=8, top_k=3)
         >>> planner(start)["action"].shape
         torch.Size([2, 10])

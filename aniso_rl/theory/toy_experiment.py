@@ -151,8 +151,8 @@ def train_toy_world_model(
         opt.step()
     info = {
         "train_seconds": time.perf_counter() - t0,
-        "final_prediction_loss": float(loss_pred),
-        "final_regularizer": float(loss_reg),
+        "final_prediction_loss": float(loss_pred.detach()),
+        "final_regularizer": float(loss_reg.detach()),
     }
     return model, reg, info
 

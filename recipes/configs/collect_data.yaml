@@ -13,8 +13,8 @@ episodes_per_shard: null   # resume granularity; null: ceil(episodes / 16), at m
 # gymnasium: step the gymnasium env directly (3-7x faster on TwoRoom / PushT);
 # torchrl: TorchRL GymEnv + env.rollout. Both write identical rows (tests/data/test_collection.py).
 backend: gymnasium
-# extra env constructor arguments; null = the reference data protocol of the env (REFERENCE_ENV_KWARGS
-# in collect_data.py: TwoRoom episodes end on success). {} = the env's own defaults.
+# extra env constructor arguments; null = the reference data protocol of the env
+# (aniso_rl.data.reference_env_kwargs: TwoRoom episodes end on success). {} = the env's own defaults.
 env_kwargs: null
 overwrite: false      # replace a dataset written with other arguments
 progress: true

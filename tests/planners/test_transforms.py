@@ -4,7 +4,6 @@ from functools import partial
 
 import pytest
 import torch
-from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, SerialEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
@@ -24,8 +23,8 @@ def _tworoom(start, goal_state, *, terminate_on_success=False, substep_keys=("pr
     goals = {"pixels": torch.zeros(1, 32, 32, 3, dtype=torch.uint8), "goal_state": torch.tensor([goal_state]),
              "state": torch.tensor([[*start, *goal_state]])}
     base = make_env("tworoom", resolution=32, terminate_on_success=terminate_on_success)
-    return TransformedEnv(base, Compose(ActionBlockExpander(5, MEAN, STD, substep_keys=substep_keys),
-                                        GoalInjector(goals)), auto_unwrap=True)
+    expander = ActionBlockExpander(5, MEAN, STD, substep_keys=substep_keys)
+    return TransformedEnv(base, Compose(GoalInjector(goals), expander), auto_unwrap=True)
 
 
 def _block(raw):
@@ -88,6 +87,8 @@ def test_goal_injector_cycles_goals_and_sets_the_success_target():
         assert torch.equal(td["goal", "pixels"], pixels[i])
         assert td["goal", "state"].tolist() == goals["goal_state"][i].tolist() == td["goal_state"].tolist()
         assert td["proprio"].tolist() == goals["state"][i, :2].tolist()
+        # the state observation is re-read after the target changed: agent xy, then the injected target
+        assert td["state"].tolist() == goals["state"][i, :2].tolist() + goals["goal_state"][i].tolist()
         # goal 0 is the start position itself: the env's success test uses the injected target.
         assert td["is_success"].item() == (i == 0)
     nxt = env.step(td.set("action", torch.zeros(2)))["next"]
@@ -107,11 +108,7 @@ def test_goal_injector_defaults_to_the_envs_own_goal_and_model_pixels_convert():
     check_env_specs(env)
 
 
-def _planner(action_spec, **kwargs):
-    from .conftest import randomise
-    from aniso_rl.modules import LeWorldModel, world_model_config
-
-    model = randomise(LeWorldModel(world_model_config("smoke")))
+def _planner(model, action_spec, **kwargs):
     return LatentCEMPlanner.from_world_model(model, action_spec=action_spec, **{**cem_budget("smoke"), **kwargs})
 
 
@@ -120,9 +117,9 @@ def _planning_env(seed, primer=None, max_steps=100):
                              action_mean=MEAN, action_std=STD, image_size=32, primer=primer)
 
 
-def test_planner_as_the_policy_of_env_rollout():
+def test_planner_as_the_policy_of_env_rollout(smoke_model):
     spec = _planning_env(0).action_spec_unbatched
-    planner = _planner(spec, receding_horizon=2)
+    planner = _planner(smoke_model, spec, receding_horizon=2)
     env = _planning_env(0, planner.make_primer())
     check_env_specs(env)
     td = env.rollout(4, planner)
@@ -133,9 +130,9 @@ def test_planner_as_the_policy_of_env_rollout():
     assert spec.is_in(td["action"])
 
 
-def test_planner_drives_a_collector_over_two_envs():
+def test_planner_drives_a_collector_over_two_envs(smoke_model):
     spec = _planning_env(0).action_spec_unbatched
-    planner = _planner(spec, receding_horizon=3)
+    planner = _planner(smoke_model, spec, receding_horizon=3)
     primer = planner.make_primer()
     # 10 raw steps = 2 blocks per episode: the reset (is_init) forces a replan before 3 blocks ran.
     envs = SerialEnv(2, [partial(_planning_env, 0, primer, 10), partial(_planning_env, 1, primer, 10)])
@@ -152,3 +149,24 @@ def test_planner_drives_a_collector_over_two_envs():
     # Independent envs (different starts and goals) got different plans from one batched call.
     assert not torch.allclose(batch["planner", "mean"][0, 0], batch["planner", "mean"][1, 0])
     assert torch.equal(batch["action"][:, 1], batch["planner", "mean"][:, 0, 1].clamp(spec.space.low, spec.space.high))
+
+
+@pytest.mark.slow
+def test_planner_drives_a_collector_over_a_parallel_env(smoke_model):
+    from torchrl.envs import ParallelEnv
+
+    spec = _planning_env(0).action_spec_unbatched
+    planner = _planner(smoke_model, spec)
+    primer = planner.make_primer()
+    # Lambdas (pickled by value) over library functions only: the workers need not import the tests.
+    fns = [lambda s=s: make_planning_env(make_env("tworoom", resolution=32, seed=s), image_size=32, primer=primer)
+           for s in (0, 1)]
+    collector = Collector(ParallelEnv(2, fns), planner, frames_per_batch=12, total_frames=12)
+    try:
+        batch = next(iter(collector))
+    finally:
+        collector.shutdown()
+    assert batch.shape == (2, 6)
+    # Default receding horizon: all 5 blocks of a plan, then a replan at the 6th block.
+    assert batch["planner", "remaining"].squeeze(-1).tolist() == [[4, 3, 2, 1, 0, 4]] * 2
+    assert spec.is_in(batch["action"])

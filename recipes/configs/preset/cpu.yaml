@@ -21,6 +21,7 @@ train:
 eval:
   num_pairs: 50
   num_envs: 2
+  parallel: true          # ParallelEnv workers (false: SerialEnv in this process)
   split: val
   seed: 0
 cem:

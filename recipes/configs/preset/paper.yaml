@@ -22,6 +22,7 @@ train:
 eval:
   num_pairs: 50
   num_envs: 4
+  parallel: true          # ParallelEnv workers (false: SerialEnv in this process)
   split: val              # held-out episodes; "train" = LeWM's behaviour
   seed: 0
 cem:

@@ -20,6 +20,7 @@ train:
 eval:
   num_pairs: 4
   num_envs: 2
+  parallel: false         # SerialEnv: worker start-up would dominate a 4-pair run
   split: val
   seed: 0
 cem:

@@ -1,0 +1,101 @@
+"""Evaluate a trained checkpoint: LeWM's planning protocol, a random baseline, JSON + PNG + MP4.
+
+Used by ``recipes/train_lewm.py`` (after training) and ``recipes/evaluate.py`` (any checkpoint).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ..data.storage import load_dataset
+from ..modules import LeWorldModel
+from ..planners import LatentCEMPlanner
+from ..training.checkpoints import load_checkpoint
+from .planning import RandomBlockPolicy, evaluate_planning, rollouts_tensordict, summarize, write_episode_media, write_json
+from .protocol import sample_eval_pairs
+
+__all__ = ["evaluate_checkpoint", "load_world_model"]
+
+log = logging.getLogger(__name__)
+
+
+def load_world_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[LeWorldModel, dict]:
+    """The world model of a ``model.pt`` (state_dict + config + action statistics), in eval mode."""
+    ckpt = load_checkpoint(path, map_location=device)
+    if "config" not in ckpt or "state_dict" not in ckpt:
+        raise ValueError(f"{path} is not a world-model checkpoint (no 'config' / 'state_dict')")
+    return LeWorldModel.from_checkpoint(ckpt).to(device).eval(), ckpt
+
+
+def evaluate_checkpoint(
+    model_path: str | Path,
+    dataset_path: str | Path,
+    *,
+    env_name: str,
+    out_dir: str | Path,
+    num_pairs: int = 50,
+    goal_offset: int = 25,
+    budget: int = 50,
+    seed: int = 0,
+    split: str = "val",
+    val_fraction: float = 0.05,
+    split_seed: int = 0,
+    num_envs: int = 2,
+    num_candidates: int = 300,
+    top_k: int = 30,
+    optim_steps: int = 30,
+    planning_horizon: int = 5,
+    replan_every: int = 5,
+    resolution: int | None = None,
+    device: str | torch.device = "cpu",
+    with_random_baseline: bool = True,
+    media_episodes: int = 3,
+    parallel: bool = True,
+) -> dict[str, Any]:
+    """Plan from ``num_pairs`` start/goal pairs of the dataset and report success (and a random policy's).
+
+    Writes ``out_dir/evaluation.json`` (success rate with a Wilson 95 % interval, per-pair outcomes,
+    seconds per plan, config), ``episodes.png`` / ``episodes.mp4`` and ``rollouts.pt`` (executed raw
+    actions and outcomes, for the latent-cost ordering diagnostic). Returns the JSON dict.
+    """
+    out_dir = Path(out_dir)
+    model, ckpt = load_world_model(model_path, device)
+    dataset = load_dataset(dataset_path)
+    frameskip = int(ckpt.get("frameskip", 5))
+    mean = ckpt.get("action_mean", dataset.action_mean)
+    std = ckpt.get("action_std", dataset.action_std)
+    resolution = int(resolution or dataset.meta.get("resolution", model.config.image_size))
+    pairs = sample_eval_pairs(dataset, num_pairs, goal_offset, seed=seed, split=split, val_fraction=val_fraction,
+                              split_seed=split_seed)
+    planner = LatentCEMPlanner.from_world_model(
+        model, planning_horizon=planning_horizon, optim_steps=optim_steps, num_candidates=num_candidates,
+        top_k=top_k, receding_horizon=replan_every, seed=seed,
+    )
+    common = dict(env_name=env_name, resolution=resolution, image_size=model.config.image_size, action_mean=mean,
+                  action_std=std, frameskip=frameskip, budget=budget, num_envs=num_envs, parallel=parallel,
+                  device=device)
+    plans = max(1, budget // (frameskip * replan_every))
+    result = evaluate_planning(planner, pairs, primer=planner.make_primer(), plans_per_episode=plans, **common)
+    summary = summarize(result, pairs)
+    summary["media"] = [str(p) for p in write_episode_media(result, pairs, out_dir, media_episodes)]
+    torch.save(rollouts_tensordict(result).to_dict(), out_dir / "rollouts.pt")
+    summary["config"] = {
+        "model_path": str(model_path), "dataset_path": str(dataset_path), "env": env_name, "num_pairs": num_pairs,
+        "goal_offset": goal_offset, "budget": budget, "seed": seed, "split": split, "num_envs": num_envs,
+        "cem": {"num_candidates": num_candidates, "top_k": top_k, "optim_steps": optim_steps,
+                "planning_horizon": planning_horizon, "replan_every": replan_every},
+        "resolution": resolution, "frameskip": frameskip, "kappa": ckpt.get("kappa"),
+    }
+    if with_random_baseline:
+        random_policy = RandomBlockPolicy(frameskip, mean.numel(), mean, std, seed=seed)
+        rnd = evaluate_planning(random_policy, pairs, **common)
+        summary["random"] = summarize(rnd, pairs)
+        summary["random"].pop("per_pair")
+        summary["random"]["per_pair_success"] = [bool(s) for s in rnd["success"]]
+    write_json(summary, out_dir / "evaluation.json")
+    log.info("success %.1f %% over %d pairs (%s)", 100 * summary["success_rate"], len(pairs), out_dir)
+    return summary

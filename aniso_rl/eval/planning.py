@@ -1,0 +1,268 @@
+"""Planning evaluation with TorchRL collectors: the LeWM protocol over several envs in parallel.
+
+Shape letters: P pairs, E envs, F frameskip, A raw action dim.
+
+Each env of a ``ParallelEnv`` (or ``SerialEnv``) is a :func:`~aniso_rl.envs.transforms.make_planning_env`
+whose :class:`~aniso_rl.envs.transforms.GoalInjector` cycles through its share of the pairs: at every
+reset it restores the start state with ``set_state``, sets the goal state (from the goal row) with
+``set_goal_state`` and injects the recorded goal frame. One env step runs one action block (F raw
+steps); a ``StepCounter`` truncates an episode after ``budget / F`` blocks (LeWM: 50 raw steps = 10
+blocks = 2 plans of 5 blocks). A TorchRL ``Collector`` runs the policy (the latent CEM planner, or a
+random policy on the same pairs) over all envs; success is "the success test held at any raw step".
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.envs import ParallelEnv, SerialEnv, StepCounter
+
+from .. import keys
+from ..envs.factory import make_env, resolve_env_id
+from ..envs.transforms import make_planning_env
+from .protocol import EvalPairs, wilson_interval
+
+__all__ = ["RandomBlockPolicy", "evaluate_planning", "goal_states_for_pairs", "write_episode_media"]
+
+log = logging.getLogger(__name__)
+SUBSTEP_OUTCOME = ("substeps", "outcome")
+SUBSTEP_PIXELS = ("substeps", "pixels")
+
+
+class RandomBlockPolicy(TensorDictModuleBase):
+    """Uniformly random raw actions in ``[low, high]^A``, written as normalised blocks ``[.., F*A]``.
+
+    The baseline of the LeWM protocol ("a random policy succeeds ~26 % of the time on TwoRoom"),
+    evaluated on the same pairs as the planner. Seeded with its own generator.
+    """
+
+    def __init__(self, frameskip: int, action_dim: int, action_mean, action_std, low: float = -1.0,
+                 high: float = 1.0, seed: int = 0, action_key=keys.ACTION):
+        super().__init__()
+        self.in_keys, self.out_keys = [], [action_key]
+        self.frameskip, self.action_dim, self.low, self.high = frameskip, action_dim, low, high
+        self.register_buffer("mean", torch.as_tensor(action_mean, dtype=torch.float32).repeat(frameskip))
+        self.register_buffer("std", torch.as_tensor(action_std, dtype=torch.float32).repeat(frameskip))
+        self.action_key = action_key
+        self._gen = torch.Generator().manual_seed(int(seed))
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        shape = (*tensordict.batch_size, self.frameskip * self.action_dim)
+        raw = torch.rand(shape, generator=self._gen) * (self.high - self.low) + self.low
+        tensordict.set(self.action_key, ((raw - self.mean) / self.std).to(tensordict.device))
+        return tensordict
+
+
+def goal_states_for_pairs(env_name: str, pairs: EvalPairs) -> torch.Tensor:
+    """The success target of each pair's goal row (``env.goal_state_from_state``), float64 [P, G]."""
+    import gymnasium as gym
+
+    import aniso_envs  # noqa: F401  (registers the ids)
+
+    env = gym.make(resolve_env_id(env_name), resolution=16).unwrapped
+    try:
+        goals = [env.goal_state_from_state(s.numpy().astype(np.float64)) for s in pairs.goal_state]
+    finally:
+        env.close()
+    return torch.as_tensor(np.stack(goals), dtype=torch.float64)
+
+
+def _eval_env(env_name, resolution, frameskip, action_mean, action_std, image_size, goals, primer, max_blocks):
+    # Module-level (picklable) so ParallelEnv workers can build it.
+    base = make_env(env_name, resolution=resolution)
+    env = make_planning_env(base, frameskip=frameskip, action_mean=action_mean, action_std=action_std,
+                            image_size=image_size, goals=goals, primer=primer,
+                            substep_keys=(keys.PIXELS, "outcome"))
+    env.append_transform(StepCounter(max_steps=max_blocks))
+    return env
+
+
+def _match_pairs(start_states: torch.Tensor, pairs: EvalPairs) -> torch.Tensor:
+    """Index of the pair whose start state is the episode's first state (robust to extra resets)."""
+    d = torch.cdist(start_states.double(), pairs.start_state.double())
+    return d.argmin(dim=1)
+
+
+def evaluate_planning(
+    policy: nn.Module,
+    pairs: EvalPairs,
+    *,
+    env_name: str,
+    resolution: int,
+    image_size: int,
+    action_mean: torch.Tensor,
+    action_std: torch.Tensor,
+    frameskip: int = 5,
+    budget: int = 50,
+    num_envs: int = 2,
+    parallel: bool = True,
+    primer=None,
+    plans_per_episode: int | None = None,
+    device: str | torch.device = "cpu",
+) -> dict[str, Any]:
+    """Run ``policy`` on every pair for ``budget`` raw steps; returns per-pair results and rollouts.
+
+    Args:
+        policy: a TorchRL policy writing normalised action blocks (``LatentCEMPlanner`` or
+            :class:`RandomBlockPolicy`).
+        pairs: from :func:`~aniso_rl.eval.protocol.sample_eval_pairs`.
+        env_name, resolution: the env and its render size (the dataset's).
+        image_size: the model's input size (frames are resized with ``interpolate`` if different).
+        action_mean, action_std: dataset statistics [A] (blocks are de-normalised with them).
+        frameskip, budget: F and the raw-step budget (LeWM: 5, 50).
+        num_envs: E envs stepping in parallel (``ParallelEnv`` if ``parallel`` else ``SerialEnv``).
+        primer: the planner's ``make_primer()`` (carries its plan state between steps).
+        plans_per_episode: for the seconds-per-plan figure (default ``budget / (F * H)``).
+
+    Returns:
+        dict with ``success`` bool [P], ``first_success_step`` [P] (raw steps, -1 if never),
+        ``final_outcome`` / ``min_outcome`` [P], ``raw_actions`` [P, budget, A], ``outcomes``
+        [P, budget], ``frames`` uint8 [P, budget + 1, H, W, 3], ``seconds`` and ``seconds_per_plan``.
+    """
+    if budget % frameskip:
+        raise ValueError(f"budget {budget} must be a multiple of frameskip {frameskip}")
+    p = len(pairs)
+    num_envs = max(1, min(num_envs, p))
+    blocks = budget // frameskip
+    goal_states = goal_states_for_pairs(env_name, pairs)
+    per_env = math.ceil(p / num_envs)
+    fns = []
+    for i in range(num_envs):
+        idx = torch.arange(i, p, num_envs)
+        goals = {"pixels": pairs.goal_pixels[idx], "goal_state": goal_states[idx], "state": pairs.start_state[idx]}
+        fns.append(functools.partial(_eval_env, env_name, resolution, frameskip, action_mean, action_std, image_size,
+                                     goals, primer, blocks))
+    batched = (ParallelEnv if parallel and num_envs > 1 else SerialEnv)(num_envs, fns)
+    frames = num_envs * per_env * blocks
+    t0 = time.perf_counter()
+    collector = Collector(batched, policy, frames_per_batch=frames, total_frames=frames, device=device)
+    try:
+        data = next(iter(collector)).cpu()
+    finally:
+        collector.shutdown()
+    seconds = time.perf_counter() - t0
+    data = data.reshape(num_envs, per_env, blocks)
+    # Episode (env i, j): first-state match -> pair index; drop the cyclic repeats of short shares.
+    starts = data["state"][:, :, 0].reshape(-1, pairs.start_state.shape[-1])
+    owner = _match_pairs(starts, pairs)
+    a_dim = data["action"].shape[-1] // frameskip
+    out = {
+        "success": torch.zeros(p, dtype=torch.bool), "first_success_step": torch.full((p,), -1, dtype=torch.int64),
+        "final_outcome": torch.zeros(p), "min_outcome": torch.zeros(p),
+        "raw_actions": torch.zeros(p, budget, a_dim), "outcomes": torch.zeros(p, budget),
+        "frames": torch.zeros(p, budget + 1, *pairs.goal_pixels.shape[1:], dtype=torch.uint8),
+    }
+    seen = torch.zeros(p, dtype=torch.bool)
+    mean = torch.as_tensor(action_mean, dtype=torch.float32)
+    std = torch.as_tensor(action_std, dtype=torch.float32)
+    for e, pair in enumerate(owner.tolist()):
+        if seen[pair]:
+            continue
+        seen[pair] = True
+        ep = data[e // per_env, e % per_env]
+        outcome = ep["next", *SUBSTEP_OUTCOME].reshape(budget).float()
+        succ = outcome < 1.0  # outcome < 1 is the success test (ENVIRONMENTS.md, 1 = boundary)
+        flag = ep["next", "is_success"].reshape(-1)
+        out["success"][pair] = bool(flag.any()) or bool(succ.any())
+        hits = succ.nonzero()
+        out["first_success_step"][pair] = int(hits[0, 0]) + 1 if hits.numel() else -1
+        out["final_outcome"][pair], out["min_outcome"][pair] = outcome[-1], outcome.min()
+        out["outcomes"][pair] = outcome
+        out["raw_actions"][pair] = (ep["action"].reshape(blocks, frameskip, a_dim) * std + mean).reshape(budget, a_dim)
+        out["frames"][pair, 0] = pairs.start_pixels[pair]  # restored with set_state: the same frame
+        out["frames"][pair, 1:] = ep["next", *SUBSTEP_PIXELS].reshape(budget, *pairs.goal_pixels.shape[1:])
+    if not bool(seen.all()):
+        raise RuntimeError(f"pairs {(~seen).nonzero().flatten().tolist()} were never evaluated")
+    n_plans = p * (plans_per_episode if plans_per_episode is not None else 1)
+    out["seconds"] = seconds
+    out["seconds_per_plan"] = seconds / max(1, n_plans)
+    return out
+
+
+def _strip(frames: np.ndarray, goal: np.ndarray, every: int = 5) -> np.ndarray:
+    """Start, every ``every``-th frame, then the goal, left to right with 2-px white gaps."""
+    picks = list(frames[::every]) + [np.full_like(goal, 255), goal]
+    gap = np.full((goal.shape[0], 2, 3), 255, np.uint8)
+    row = []
+    for img in picks:
+        row += [img, gap]
+    return np.concatenate(row[:-1], axis=1)
+
+
+def write_episode_media(result: dict, pairs: EvalPairs, out_dir: str | Path, num_episodes: int = 3, fps: int = 10,
+                        upscale: int = 2) -> list[Path]:
+    """A PNG strip (start, steps, goal) per episode and one MP4 of the first ``num_episodes``."""
+    import cv2
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    strips = []
+    for i in range(min(num_episodes, len(pairs))):
+        frames = result["frames"][i].numpy()
+        strip = _strip(frames, pairs.goal_pixels[i].numpy())
+        strip = cv2.resize(strip, None, fx=upscale, fy=upscale, interpolation=cv2.INTER_NEAREST)
+        strips.append(strip)
+    if strips:
+        width = max(s.shape[1] for s in strips)
+        panel = np.concatenate([np.pad(s, ((0, 4), (0, width - s.shape[1]), (0, 0)), constant_values=255)
+                                for s in strips], axis=0)
+        path = out_dir / "episodes.png"
+        cv2.imwrite(str(path), cv2.cvtColor(panel, cv2.COLOR_RGB2BGR))
+        written.append(path)
+        h, w = result["frames"].shape[2:4]
+        path = out_dir / "episodes.mp4"
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (2 * w * upscale, h * upscale))
+        for i in range(min(num_episodes, len(pairs))):
+            goal = pairs.goal_pixels[i].numpy()
+            for frame in result["frames"][i].numpy():
+                both = np.concatenate([frame, goal], axis=1)
+                both = cv2.resize(both, None, fx=upscale, fy=upscale, interpolation=cv2.INTER_NEAREST)
+                writer.write(cv2.cvtColor(both, cv2.COLOR_RGB2BGR))
+        writer.release()
+        written.append(path)
+    return written
+
+
+def summarize(result: dict, pairs: EvalPairs) -> dict[str, Any]:
+    """JSON-able summary: success rate with its Wilson 95 % interval and the per-pair outcomes."""
+    succ = result["success"]
+    k, n = int(succ.sum()), len(pairs)
+    return {
+        "success_rate": k / n, "success_ci": list(wilson_interval(k, n)), "num_pairs": n, "successes": k,
+        "seconds": result["seconds"], "seconds_per_plan": result["seconds_per_plan"],
+        "per_pair": [
+            {"pair": i, "episode": int(pairs.episodes[i]), "start_row": int(pairs.start_rows[i]),
+             "goal_row": int(pairs.goal_rows[i]), "success": bool(succ[i]),
+             "first_success_step": int(result["first_success_step"][i]),
+             "final_outcome": float(result["final_outcome"][i]), "min_outcome": float(result["min_outcome"][i])}
+            for i in range(n)
+        ],
+    }
+
+
+def write_json(obj: dict, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=float))
+    tmp.replace(path)
+    return path
+
+
+def rollouts_tensordict(result: dict) -> TensorDict:
+    """The executed rollouts [P] (raw actions, outcomes after each raw step): input of the ranking diagnostic."""
+    return TensorDict({"raw_actions": result["raw_actions"], "outcomes": result["outcomes"],
+                       "success": result["success"]}, batch_size=[result["success"].shape[0]])
