@@ -73,7 +73,15 @@ def collection_fps(name: str, out: Path, episodes: int, workers: int, backend: s
         name, out, episodes=episodes, resolution=resolution, workers=workers, backend=backend, progress=False
     )
     wall = time.perf_counter() - start
-    return {"frames": ds.num_frames, "seconds": round(wall, 2), "fps": round(ds.num_frames / wall, 1)}
+    startup = ds.meta["collection"]["startup_seconds"] or 0.0
+    return {
+        "frames": ds.num_frames,
+        "seconds": round(wall, 2),
+        "fps": round(ds.num_frames / wall, 1),
+        # worker start-up (process + imports) until the first episode: amortised on real dataset sizes
+        "startup_seconds": round(startup, 2),
+        "fps_after_startup": round(ds.num_frames / max(wall - startup, 1e-9), 1),
+    }
 
 
 def replay_times(path: Path, batches: int = 30) -> dict:
@@ -84,7 +92,9 @@ def replay_times(path: Path, batches: int = 30) -> dict:
     torch.set_num_threads(2)  # training uses both cores; sampling runs inside it
     ds = load_dataset(path)
 
-    def timed(sample) -> float:
+    mins = {}
+
+    def timed(sample, name) -> float:
         for _ in range(3):
             sample()
         times = []
@@ -92,11 +102,12 @@ def replay_times(path: Path, batches: int = 30) -> dict:
             t0 = time.perf_counter()
             sample()
             times.append(time.perf_counter() - t0)
+        mins[name] = round(min(times) * 1000, 1)  # the least disturbed sample on a shared machine
         return statistics.median(times) * 1000
 
     rb = make_clip_replay_buffer(ds, batch_size=128, split="train", seed=0)
     shape = tuple(rb.sample()["pixels"].shape)
-    ours = timed(rb.sample)
+    ours = timed(rb.sample, "ours")
     stock = TensorDictReplayBuffer(
         storage=TensorStorage(ds.rows),
         sampler=EpisodeSliceSampler(
@@ -105,9 +116,9 @@ def replay_times(path: Path, batches: int = 30) -> dict:
         ),
         transform=ClipTransform(4, 5, ds.action_mean, ds.action_std),
     )
-    all_rows = timed(lambda: stock.sample(128 * 20, include_info=False))
+    all_rows = timed(lambda: stock.sample(128 * 20, include_info=False), "stock")
     pre = make_clip_replay_buffer(ds, batch_size=128, split="train", seed=0, prefetch=2)
-    prefetched = timed(pre.sample)
+    prefetched = timed(pre.sample, "prefetch")
     return {
         "dataset_frames": ds.num_frames,
         "batch_pixels_shape": list(shape),
@@ -115,6 +126,7 @@ def replay_times(path: Path, batches: int = 30) -> dict:
         "ms_per_batch_stock_storage_all_20_rows": round(all_rows, 1),
         "speedup_vs_stock": round(all_rows / ours, 2),
         "ms_per_batch_prefetch2": round(prefetched, 1),
+        "min_ms": mins,
     }
 
 

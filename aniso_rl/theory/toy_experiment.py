@@ -23,8 +23,8 @@ Example:
     >>> from aniso_rl.theory.toy_system import ToySystem
     >>> cfg = ToyTrainConfig(steps=20, num_train=512, batch_size=64, hidden=16)
     >>> res = run_toy(ToySystem(noise_std=0.1), cfg, seed=0, method="sigreg")
-    >>> sorted(res)[:3]
-    ['chosen_actions', 'method', 'metric']
+    >>> 0.0 <= res["normalized_regret"] and len(res["chosen_actions"]) == 4
+    True
 """
 
 from __future__ import annotations
@@ -50,6 +50,7 @@ __all__ = [
     "pullback_metric",
     "metric_agreement",
     "run_toy",
+    "t_interval",
 ]
 
 log = logging.getLogger(__name__)
@@ -68,16 +69,16 @@ class ToyTrainConfig:
         exhaustive-search grid.
     """
 
-    steps: int = 2000
-    batch_size: int = 256
+    steps: int = 1000
+    batch_size: int = 128
     num_train: int = 16384
     num_heldout: int = 2048
     hidden: int = 64
     depth: int = 2
     lr: float = 3e-3
     target_lr: float = 3e-2
-    lam: float = 1.0
-    num_directions: int = 64
+    lam: float = 0.1
+    num_directions: int = 32
     num_noise_samples: int = 64
     grid_radii: int = 40
     grid_angles: int = 720
@@ -245,3 +246,24 @@ def run_toy(system: ToySystem, cfg: ToyTrainConfig, *, seed: int, method: str = 
         **info,
         "config": asdict(cfg),
     }
+
+
+def t_interval(values, level: float = 0.95) -> dict:
+    """Mean and the two-sided Student-t confidence half-width over seeds.
+
+    Example:
+        >>> r = t_interval([1.0, 2.0, 3.0])
+        >>> r["mean"], round(r["half_width"], 4)  # t_{0.975, 2} = 4.3027, s / sqrt(3) = 0.5774
+        (2.0, 2.4841)
+    """
+    from scipy.stats import t as student_t
+
+    x = torch.as_tensor(list(values), dtype=torch.float64)
+    n = x.numel()
+    if n == 0:
+        raise ValueError("no values")
+    mean = float(x.mean())
+    if n == 1:
+        return {"mean": mean, "half_width": float("nan"), "low": float("nan"), "high": float("nan"), "n": 1}
+    half = float(student_t.ppf(0.5 + level / 2, n - 1)) * float(x.std(unbiased=True)) / math.sqrt(n)
+    return {"mean": mean, "half_width": half, "low": mean - half, "high": mean + half, "n": n}

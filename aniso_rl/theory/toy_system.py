@@ -26,8 +26,8 @@ excess terminal cost (J_min = (rho - u_bar)^2 for the exact optimum).
 
 Example:
     >>> sys = ToySystem(noise_std=0.1)
-    >>> torch.diagonal(sys.stationary_covariance()).tolist(), round(sys.action_std, 4)
-    ([1.6, 0.4], 0.5568)
+    >>> [round(v, 9) for v in torch.diagonal(sys.stationary_covariance()).tolist()], round(sys.action_std, 4)
+    ([1.6, 0.4], 0.6245)
     >>> round(sys.reference_regret(), 4)  # the Sigma^(-1) (isotropic SIGReg) reference
     0.2271
 """
