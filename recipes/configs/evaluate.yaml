@@ -1,0 +1,18 @@
+# recipes/evaluate.py checkpoint=... env=... : LeWM's planning protocol on a trained model.pt.
+defaults:
+  - env: tworoom
+  - preset: cpu
+  - _self_
+
+checkpoint: ???       # a model.pt written by recipes/train_lewm.py
+data_dir: ???         # the dataset the pairs are drawn from (the training dataset: same split seed)
+split_seed: 3072      # = the training run's seed (its episode-level train/val split)
+device: cpu
+random_baseline: true
+out_dir: outputs/evaluate/${env.name}_${preset.name}
+
+hydra:
+  run:
+    dir: ${out_dir}/hydra
+  job:
+    chdir: false

@@ -1,0 +1,39 @@
+"""Evaluate planning of a trained checkpoint with the LeWM protocol (and a random policy on the same pairs).
+
+    python recipes/evaluate.py checkpoint=outputs/.../model.pt data_dir=data/tworoom_64px_2000ep env=tworoom
+
+50 start/goal pairs from held-out episodes (goal = the recorded frame 25 steps later), 50 env steps,
+success if the success test held at any step; CEM budget from the preset. Writes evaluation.json
+(success rate + Wilson 95 % interval, per-pair outcomes, seconds per plan), episodes.png / .mp4 and
+rollouts.pt into out_dir.
+"""
+
+from __future__ import annotations
+
+import hydra
+from omegaconf import DictConfig
+
+from aniso_rl.eval import evaluate_checkpoint
+
+
+@hydra.main(config_path="configs", config_name="evaluate", version_base=None)
+def main(cfg: DictConfig) -> None:
+    e, cem = cfg.preset.eval, cfg.preset.cem
+    ev = evaluate_checkpoint(
+        cfg.checkpoint, cfg.data_dir, env_name=cfg.env.name, out_dir=cfg.out_dir, num_pairs=e.num_pairs,
+        goal_offset=cfg.env.eval_offset, budget=cfg.env.eval_budget, seed=e.seed, split=e.split,
+        val_fraction=cfg.preset.train.val_fraction, split_seed=cfg.split_seed, num_envs=e.num_envs,
+        num_candidates=cem.num_candidates, top_k=cem.top_k, optim_steps=cem.optim_steps,
+        planning_horizon=cem.planning_horizon, replan_every=cem.replan_every, device=cfg.device,
+        with_random_baseline=cfg.random_baseline, parallel=e.parallel,
+    )
+    lo, hi = ev["success_ci"]
+    print(f"{cfg.env.name}: success {100 * ev['success_rate']:.1f} % [95 % CI {100 * lo:.1f}, {100 * hi:.1f}] "
+          f"over {ev['num_pairs']} pairs, {ev['seconds_per_plan']:.2f} s per plan")
+    if "random" in ev:
+        print(f"random policy on the same pairs: {100 * ev['random']['success_rate']:.1f} %")
+    print(f"wrote {cfg.out_dir}/evaluation.json")
+
+
+if __name__ == "__main__":
+    main()
