@@ -71,9 +71,9 @@ class WorldModelConfig:
 PRESETS: dict[str, WorldModelConfig] = {
     # LeWM exactly: ViT-Tiny/14 at 224 px, 6 x 16-head predictor with MLP 2048.
     "paper": WorldModelConfig(),
-    # What trains in minutes on 2 CPU cores (STACK.md: a width-32 CNN at 64 px runs ~350 images/s).
+    # What trains in minutes on 2 CPU cores: a width-16 CNN at 64 px trains at ~800 images/s here.
     "cpu": WorldModelConfig(
-        image_size=64, encoder="cnn", cnn_width=32, cnn_depth=4, latent_dim=128, projector_hidden=512,
+        image_size=64, encoder="cnn", cnn_width=16, cnn_depth=4, latent_dim=128, projector_hidden=512,
         predictor_depth=3, predictor_heads=4, predictor_dim_head=32, predictor_mlp_dim=512, action_hidden=256,
     ),
     # Seconds per step: CI smoke runs.

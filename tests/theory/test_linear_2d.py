@@ -133,7 +133,7 @@ def test_isotropic_fit_converges(model, eta):
     assert float((k - k1).abs().max()) < 20 * eta**2
     assert float((k - Q * torch.eye(2, dtype=torch.float64)).abs().max()) < 2 * eta  # -> q I
     u = float(fit.action(model))
-    assert abs(u - DELTA) < 0.05 * eta / 1e-2 * 1e-1 + 5 * eta  # u_B -> delta at rate eta
+    assert abs(u - DELTA) < eta  # u_B -> delta at rate eta (measured ~0.024 eta)
     assert float(model.task_regret(u)) == pytest.approx(2 * DELTA**2, abs=10 * eta)
     beta = float((k[0, 0] - k[1, 1]) / (k[0, 0] + k[1, 1]))
     assert beta == pytest.approx(lg2.baseline_beta_first_order(eta, 1.0, Q, C_N, *RHO), abs=20 * eta**2)

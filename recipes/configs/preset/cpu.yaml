@@ -7,7 +7,7 @@ data:
   episodes: 2000
 train:
   epochs: null
-  steps: 1500
+  steps: 2000
   schedule_epochs: null   # null: the schedule spans the steps
   batch_size: 64
   lr: 1.0e-3

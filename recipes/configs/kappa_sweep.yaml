@@ -1,0 +1,18 @@
+# recipes/kappa_sweep.py: train + evaluate one run per (kappa, seed) with recipes/train_lewm.py, then
+# a table and plots of success vs kappa and of the realised target condition number vs its bound.
+defaults:
+  - env: tworoom
+  - preset: cpu
+  - _self_
+
+kappas: [1.0, 1.25, 2.0, 4.0, 8.0, 16.0]
+seeds: [3072]
+out_dir: outputs/kappa_sweep/${env.name}_${preset.name}
+data_dir: null          # null: train_lewm's default for the env/preset (shared by all runs)
+train_overrides: []     # extra hydra overrides for every run, e.g. ["preset.train.steps=500"]
+
+hydra:
+  run:
+    dir: ${out_dir}/hydra
+  job:
+    chdir: false
