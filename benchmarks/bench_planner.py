@@ -1,7 +1,9 @@
 """Benchmark: seconds per CEM plan, LatentCEMPlanner vs TorchRL's CEMPlanner over LatentWorldModelEnv.
 
-Same model, same budget, same start / goal latents, measured in the same run (interleaved, so machine
-noise hits both alike). Planning only runs the predictor after encoding the start and goal frames, so
+Same model, same budget, same start / goal latents, measured in the same run: a plan is ``optim_steps``
+identical CEM iterations, so one-iteration plans of the two planners are timed alternately and each
+plan's time is the sum of its iterations (load changes on a shared machine hit both alike; TorchRL's
+per-plan set-up, a TensorDict expand + clone of milliseconds, is then counted once per iteration). Planning only runs the predictor after encoding the start and goal frames, so
 the encoder is skipped (random latents). FLOPs of one plan are counted with
 ``torch.utils.flop_counter`` (matmuls and attention; element-wise ops are not counted) and compared with
 a fp32 matmul peak measured in the same run.
@@ -76,8 +78,13 @@ def bench_preset(preset: str, repeats: int, envs: int, quick: bool) -> dict:
     goal = torch.randn(envs, model.latent_dim, generator=gen)
     start = env.reset(TensorDict({"embedding": z0, ("goal", "embedding"): goal}, [envs]))
 
-    ours = LatentCEMPlanner(env, **budget, seed=0)
-    theirs = CEMPlanner(env, **budget)
+    # A plan is optim_steps identical CEM iterations. We time one-iteration plans of the two planners
+    # alternately (order swapped every round), optim_steps of them per plan: each plan's time is the sum
+    # of its iterations, and load changes on this shared machine hit both planners alike (a first run
+    # that timed whole plans back to back saw the load average go from 2.7 to 5.9 in between).
+    one = dict(budget, optim_steps=1)
+    ours = LatentCEMPlanner(env, **one, seed=0)
+    theirs = CEMPlanner(env, **one)
 
     def run_ours():
         ours.plan(z0, goal)
@@ -86,25 +93,19 @@ def bench_preset(preset: str, repeats: int, envs: int, quick: bool) -> dict:
         with torch.inference_mode():  # equal footing: no autograd graph for the baseline either
             theirs.planning(start.clone())
 
-    # FLOPs: one CEM iteration of each (the same every iteration), times the iteration count.
-    one = dict(budget, optim_steps=1)
-    ours_1 = LatentCEMPlanner(env, **one, seed=0)
-    theirs_1 = CEMPlanner(env, **one)
-    flops = {
-        "ours": _flops(lambda: ours_1.plan(z0, goal)) * budget["optim_steps"],
-        "torchrl": _flops(lambda: theirs_1.planning(start.clone())) * budget["optim_steps"],
-    }
-    # Warm-up: one iteration each (allocator, oneDNN/MKL kernel selection).
-    ours_1.plan(z0, goal)
-    with torch.inference_mode():
-        theirs_1.planning(start.clone())
-    times = {"ours": [], "torchrl": []}
-    for _ in range(repeats):
-        for name, fn in (("ours", run_ours), ("torchrl", run_theirs)):
+    flops = {"ours": _flops(run_ours) * budget["optim_steps"], "torchrl": _flops(run_theirs) * budget["optim_steps"]}
+    run_ours(), run_theirs()  # warm-up (allocator, MKL / oneDNN kernel selection)
+    iters = {"ours": [], "torchrl": []}
+    for i in range(budget["optim_steps"] * repeats):
+        pair = (("ours", run_ours), ("torchrl", run_theirs))
+        for name, fn in pair if i % 2 == 0 else pair[::-1]:
             t0 = time.perf_counter()
             fn()
-            times[name].append(time.perf_counter() - t0)
-    med = {k: statistics.median(v) for k, v in times.items()}
+            iters[name].append(time.perf_counter() - t0)
+    k = budget["optim_steps"]
+    times = {name: [sum(v[j * k:(j + 1) * k]) for j in range(repeats)] for name, v in iters.items()}
+    med = {name: statistics.median(v) for name, v in times.items()}
+    med_iter = {name: statistics.median(v) for name, v in iters.items()}
     return {
         "budget": budget,
         "envs": envs,
@@ -114,9 +115,11 @@ def bench_preset(preset: str, repeats: int, envs: int, quick: bool) -> dict:
         "seconds_per_plan": times,
         "median_seconds_per_plan": med,
         "speedup_vs_torchrl": med["torchrl"] / med["ours"],
+        "median_seconds_per_iteration": med_iter,
+        "speedup_median_iteration": med_iter["torchrl"] / med_iter["ours"],
         "flops_per_plan": flops,
         "flops_ratio_torchrl_over_ours": flops["torchrl"] / flops["ours"],
-        "achieved_gflops": {k: flops[k] / med[k] / 1e9 for k in med},
+        "achieved_gflops": {name: flops[name] / med[name] / 1e9 for name in med},
     }
 
 
@@ -136,13 +139,16 @@ def main() -> None:
     for preset in args.presets:
         repeats = args.repeats or (1 if preset == "paper" else 3)
         results[preset] = bench_preset(preset, repeats, args.envs, args.quick)
-        results[preset]["fraction_of_peak"] = {k: v / peak for k, v in results[preset]["achieved_gflops"].items()}
     peak_end = matmul_peak_gflops()
+    best_peak = max(peak, peak_end)  # the less loaded of the two measurements: do not flatter the ratio
+    for r in results.values():
+        r["fraction_of_peak"] = {k: v / best_peak for k, v in r["achieved_gflops"].items()}
     report = {
         "machine": {"processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
                     "torch": torch.__version__, "threads": args.threads,
                     "load_average_start": load_start, "load_average_end": os.getloadavg()},
-        "matmul_peak_gflops": {"start": peak, "end": peak_end, "shape": "2048 x 2048 x 2048 fp32"},
+        "matmul_peak_gflops": {"start": peak, "end": peak_end, "reference": best_peak,
+                               "shape": "2048 x 2048 x 2048 fp32"},
         "quick": args.quick,
         "presets": results,
         "target": {"speedup_paper": TARGET_SPEEDUP,
@@ -154,12 +160,12 @@ def main() -> None:
     print(f"threads {args.threads}, matmul peak {peak:.1f} GFLOP/s (end of run {peak_end:.1f}), "
           f"load average {load_start[0]:.2f} -> {os.getloadavg()[0]:.2f}")
     header = f"{'preset':<7} {'budget N/K/iters':<17} {'ours s/plan':>11} {'TorchRL s/plan':>14} {'speedup':>8} " \
-             f"{'GFLOP ours/TRL':>15} {'GFLOP/s ours/TRL':>17} {'% peak ours':>11}"
+             f"{'(median iter)':>13} {'GFLOP ours/TRL':>15} {'GFLOP/s ours/TRL':>17} {'% peak ours':>11}"
     print(header)
     for preset, r in results.items():
         b, med, fl, gf = r["budget"], r["median_seconds_per_plan"], r["flops_per_plan"], r["achieved_gflops"]
         print(f"{preset:<7} {b['num_candidates']}/{b['top_k']}/{b['optim_steps']:<10} {med['ours']:>11.2f} "
-              f"{med['torchrl']:>14.2f} {r['speedup_vs_torchrl']:>7.2f}x "
+              f"{med['torchrl']:>14.2f} {r['speedup_vs_torchrl']:>7.2f}x {r['speedup_median_iteration']:>12.2f}x "
               f"{fl['ours'] / 1e9:>7.0f}/{fl['torchrl'] / 1e9:<7.0f} {gf['ours']:>8.1f}/{gf['torchrl']:<8.1f} "
               f"{100 * r['fraction_of_peak']['ours']:>10.0f}%")
     print(f"wrote {args.out}")

@@ -145,7 +145,7 @@ def check_expected(t: Table, cfg) -> None:
     t.add_bool(sec, "0 < q < 1", None, 0 < q < 1)
     t.add_bool(sec, "c_N = r_N''(q) > 0", None, c_n > 0)
     t.add_bool(sec, "r_N'(0) < 0 for all 58 <= N <= 4096 (paper's sufficient condition)", None,
-               bool((torch.stack([ex.expected_statistic_derivative(0.0, m, quad) for m in range(58, 4097, 7)]) < 0).all()))
+               bool((torch.stack([ex.expected_statistic_derivative(0.0, m, quad) for m in range(58, 4097)]) < 0).all()))
     t.add(sec, "smallest N with r_N'(0) < 0 (threshold S0/S1 = %.4f)" % ex.batch_threshold(quad), None,
           float(ex.min_batch_size(quad)), 2.0, tol=0.0)
     gen = torch.Generator().manual_seed(cfg["seed"])

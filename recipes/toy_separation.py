@@ -11,7 +11,8 @@ Outputs in out_dir: results.json (one entry per run, written atomically after ev
 run resumes where it stopped), summary.json (means and 95 % t intervals over seeds next to the analytic
 references), toy_separation.png (two panels as in the paper), and a printed table.
 
-Run:   python recipes/toy_separation.py                  (about 15 minutes on one core)
+Run:   python recipes/toy_separation.py                  (120 runs, about 15 minutes on one core)
+       python recipes/toy_separation.py workers=2        (two processes: about half the wall time)
        python recipes/toy_separation.py quick=true out_dir=/tmp/toy
 """
 
@@ -35,6 +36,7 @@ DEFAULTS = {
     "out_dir": "outputs/toy_separation",
     "quick": False,
     "overwrite": False,
+    "workers": 1,
     "noise_scales": [0.3, 0.1, 0.03, 0.01],
     "seeds": 10,
     "lambdareg_kappas": ["cond", "cond^2"],
@@ -214,10 +216,14 @@ def plot(cfg: dict, summary: dict, runs: dict, path: Path) -> None:
         cx.axhline(rows[0]["reference_regret"], color=color, ls="--", lw=0.8)
     bx.set_xscale("log")
     bx.set_yscale("log")
+    bx.set_xticks(cfg["noise_scales"])
+    bx.set_xticklabels([f"{x:g}" for x in cfg["noise_scales"]])
+    bx.minorticks_off()
     bx.set_xlabel(r"process-noise std $\sigma$")
     bx.set_ylabel("held-out cond.-mean prediction error (normalised)")
     cx.set_ylabel("normalised physical regret (dashed: analytic reference)")
-    cx.set_ylim(bottom=-0.02)
+    top = max(r["normalized_regret"]["mean"] for r in summary["rows"])
+    cx.set_ylim(-0.02, max(0.45, 1.3 * top))  # with few seeds the t intervals can be far wider: clipped
     h1, l1 = bx.get_legend_handles_labels()
     h2, l2 = cx.get_legend_handles_labels()
     bx.legend(h1 + h2, l1 + l2, fontsize=7, loc="center left")
@@ -229,14 +235,22 @@ def plot(cfg: dict, summary: dict, runs: dict, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def _one_run(job) -> tuple[str, dict]:
+    """One (method, noise, seed) run; every run seeds itself, so results do not depend on the worker."""
+    cfg, train, label, method, kappa, noise, seed = job
+    torch.set_num_threads(1)
+    res = run_toy(make_system(cfg, noise), ToyTrainConfig(**train), seed=seed, method=method, kappa=kappa)
+    res.pop("config", None)
+    return run_key(label, noise, seed), res
+
+
 def run(overrides: dict | None = None) -> dict:
     """Run (or resume) the sweep with DEFAULTS updated by ``overrides``; returns the summary."""
     cfg = _merge(DEFAULTS, overrides or {})
     if cfg["quick"]:  # the smoke configuration replaces the sweep (its train keys override the rest)
         cfg = _merge(cfg, QUICK)
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
-    train = ToyTrainConfig(**cfg["train"])
-    cfg["train"] = {**vars(train)}
+    cfg["train"] = {**vars(ToyTrainConfig(**cfg["train"]))}  # validated, every field spelled out
     out = Path(cfg["out_dir"])
     out.mkdir(parents=True, exist_ok=True)
     results_path = out / "results.json"
@@ -246,16 +260,23 @@ def run(overrides: dict | None = None) -> dict:
             for noise in cfg["noise_scales"] for seed in range(cfg["seeds"])]
     t0 = time.perf_counter()
     done_before = sum(run_key(l, n, s) in data["runs"] for l, _, _, n, s in todo)
-    for i, (label, method, kappa, noise, seed) in enumerate(todo):
-        key = run_key(label, noise, seed)
-        if key in data["runs"]:
-            continue
-        res = run_toy(make_system(cfg, noise), train, seed=seed, method=method, kappa=kappa)
-        res.pop("config", None)
-        data["runs"][key] = res
-        atomic_write_json(results_path, data)
-        print(f"[{i + 1}/{len(todo)}] {key}: regret {res['normalized_regret']:.4f}, cond.-mean error "
-              f"{res['conditional_mean_error']:.2e}, {res['train_seconds']:.1f} s", flush=True)
+    pending = [(cfg, cfg["train"], *job) for job in todo if run_key(job[0], job[3], job[4]) not in data["runs"]]
+    if int(cfg["workers"]) > 1 and len(pending) > 1:
+        import multiprocessing as mp
+
+        pool = mp.get_context("spawn").Pool(int(cfg["workers"]))
+        results = pool.imap_unordered(_one_run, pending)
+    else:
+        pool, results = None, map(_one_run, pending)
+    try:
+        for i, (key, res) in enumerate(results):
+            data["runs"][key] = res  # only this process writes: one atomic write per finished run
+            atomic_write_json(results_path, data)
+            print(f"[{done_before + i + 1}/{len(todo)}] {key}: regret {res['normalized_regret']:.4f}, cond.-mean error "
+                  f"{res['conditional_mean_error']:.2e}, {res['train_seconds']:.1f} s", flush=True)
+    finally:
+        if pool is not None:
+            pool.terminate()
     runtime = time.perf_counter() - t0
     summary = summarize(cfg, data["runs"])
     summary.update(config=cfg, runtime_s=runtime, runs_resumed=done_before, runs_total=len(todo))

@@ -166,7 +166,8 @@ class ToySystem:
         """The analytic normalised regret of a planner with state metric M (mean over goals); default
         M = Sigma^(-1), the metric isotropic SIGReg selects (Prop. ``isotropic_joint_metric``)."""
         metric = torch.linalg.inv(self.stationary_covariance()) if metric is None else torch.as_tensor(metric, dtype=torch.float64)
-        return float(self.normalized_regret(self.metric_choice(metric), self.goals()).mean())
+        value = float(self.normalized_regret(self.metric_choice(metric), self.goals()).mean())
+        return max(value, 0.0)  # exact optimum vs itself: round-off (~1e-16) can be negative
 
     def target_metric(self, kappa: float) -> Tensor:
         """The limiting Lambda-Reg metric Sigma^(-1/2) L Sigma^(-1/2) (up to scale) with L the selected

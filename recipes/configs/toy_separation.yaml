@@ -3,6 +3,7 @@
 out_dir: outputs/toy_separation
 quick: false            # tiny smoke configuration (tests): 2 noise scales, 2 seeds, 300 steps
 overwrite: false        # discard results from a different configuration instead of refusing to resume
+workers: 1              # processes (one thread each); 2 halves the wall time on a 2-core machine
 noise_scales: [0.3, 0.1, 0.03, 0.01]   # process-noise std sigma: spans 30x
 seeds: 10
 # methods: SIGReg, and Lambda-Reg at kappa = cond(Sigma) and one larger kappa ("cond", "cond^2" or numbers)

@@ -1,0 +1,59 @@
+"""Offline datasets: TensorDict memmap storage, scripted collection, clip replay, LeWM HDF5 import."""
+
+import os
+
+# `import torchrl.envs` imports mujoco, which picks its GL backend at import time; headless only EGL
+# works (STACK.md). Set it before any torchrl import of this package (the user's choice wins).
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from aniso_rl.data.collection import (
+    DEFAULT_POLICY,
+    ScriptedPolicyModule,
+    collect_dataset,
+    collect_episode,
+    collect_episode_gym,
+    episode_seeds,
+    reference_env_kwargs,
+)
+from aniso_rl.data.hdf5_import import import_lewm_hdf5
+from aniso_rl.data.replay import (
+    ClipReplayBuffer,
+    ClipTransform,
+    EpisodeSliceSampler,
+    make_clip_replay_buffer,
+    split_episodes,
+)
+from aniso_rl.data.storage import (
+    IncompleteDatasetError,
+    OfflineDataset,
+    action_statistics,
+    finalize_dataset,
+    is_complete,
+    load_dataset,
+    prepare_dataset_dir,
+    write_shard,
+)
+
+__all__ = [
+    "ClipReplayBuffer",
+    "ClipTransform",
+    "EpisodeSliceSampler",
+    "make_clip_replay_buffer",
+    "split_episodes",
+    "import_lewm_hdf5",
+    "DEFAULT_POLICY",
+    "IncompleteDatasetError",
+    "OfflineDataset",
+    "ScriptedPolicyModule",
+    "action_statistics",
+    "collect_dataset",
+    "collect_episode",
+    "collect_episode_gym",
+    "episode_seeds",
+    "reference_env_kwargs",
+    "finalize_dataset",
+    "is_complete",
+    "load_dataset",
+    "prepare_dataset_dir",
+    "write_shard",
+]

@@ -1,0 +1,118 @@
+"""Smoke-plus-convergence tests of recipes/theory_check.py and recipes/toy_separation.py (tiny configs)."""
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(f"_recipe_{name}", ROOT / "recipes" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses resolve their module through sys.modules
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_theory_check_quick_converges(tmp_path):
+    tc = _load("theory_check")
+    payload = tc.run({"quick": True, "out_dir": str(tmp_path)})
+    assert (tmp_path / "theory_check.md").exists()
+    assert json.loads((tmp_path / "theory_check.json").read_text())["all_passed"] is True
+    rows = payload["rows"]
+    failed = [r for r in rows if not r["passed"]]
+    assert not failed, failed
+    # the isotropic Gram converges to q I at rate eta: error <= 2 eta, decreasing in eta
+    k_rows = sorted((r for r in rows if r["section"] == "2-D isotropic" and r["quantity"] == "K / q -> I"), key=lambda r: r["eta"])
+    assert len(k_rows) == 3 and all(r["error"] <= 2 * r["eta"] for r in k_rows)
+    assert k_rows[0]["error"] < k_rows[1]["error"] < k_rows[2]["error"]
+    # kappa = c: the learned-target regret vanishes; the improvement tends to Delta_imp(3, 3) = 1/2
+    imp = [r for r in rows if r["section"] == "2-D learned target kappa=3" and r["quantity"].startswith("Regret_B - Regret_T")]
+    assert all(abs(r["computed"] - 0.5) <= 0.1 * r["eta"] * 10 for r in imp)
+    # the 3-D model 2 selects (6/5, 6/5, 3/5)
+    spec = [r for r in rows if r["quantity"] == "sorted target variances -> selected spectrum"]
+    assert spec and all(r["error"] < 1e-8 for r in spec)
+
+
+def test_theory_check_config_matches_defaults():
+    tc = _load("theory_check")
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "recipes" / "configs" / "theory_check.yaml"))
+    cfg.pop("hydra"), cfg.pop("defaults")
+    assert cfg == tc.DEFAULTS
+    toy = _load("toy_separation")
+    cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "recipes" / "configs" / "toy_separation.yaml"))
+    for key in ("noise_scales", "seeds", "lambdareg_kappas"):
+        assert cfg[key] == toy.DEFAULTS[key]
+    from aniso_rl.theory.toy_experiment import ToyTrainConfig
+
+    assert ToyTrainConfig(**cfg["train"]) == ToyTrainConfig()  # the yaml spells out the defaults
+
+
+@pytest.fixture(scope="module")
+def toy_quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("toy")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "toy_separation.py"), "quick=true", f"out_dir={out}"],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=240,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out, proc.stdout
+
+
+def test_toy_separation_quick_sigreg_matches_reference(toy_quick):
+    out, stdout = toy_quick
+    assert (out / "toy_separation.png").stat().st_size > 10_000
+    summary = json.loads((out / "summary.json").read_text())
+    runs = json.loads((out / "results.json").read_text())["runs"]
+    assert len(runs) == 8 and "normalised regret" in stdout
+    assert summary["condition_number"] == pytest.approx(4.0)
+    sig = [r for k, r in runs.items() if k.startswith("sigreg/")]
+    for r in sig:
+        # isotropic SIGReg: the planner's regret follows the analytic Sigma^-1 reference (0.2271) and the learned
+        # pullback metric is Sigma^-1 up to scale, even after 200 steps (measured: regret 0.18-0.22, distance <= 0.03)
+        assert r["normalized_regret"] == pytest.approx(0.2271, abs=0.07)
+        assert r["metric_vs_sigma_inv"]["relative_distance"] < 0.1
+        assert r["metric_vs_sigma_inv"]["axis_angle_deg"] < 5.0
+    for r in runs.values():
+        assert max(r["target_variances"]) / min(r["target_variances"]) <= r["kappa"] * (1 + 1e-5)  # cond <= kappa
+        assert sum(r["target_variances"]) == pytest.approx(2.0, abs=1e-5)  # trace D
+    # lower process noise -> lower held-out prediction error (the MSE includes the noise; 100x less variance)
+    for label in ("sigreg", "lambdareg_k4"):
+        for seed in (0, 1):
+            hi, lo = runs[f"{label}/noise=0.3/seed={seed}"], runs[f"{label}/noise=0.03/seed={seed}"]
+            assert lo["prediction_mse"] < 0.5 * hi["prediction_mse"]
+    rows = {(r["label"], r["noise_std"]): r for r in summary["rows"]}
+    assert rows[("sigreg", 0.3)]["reference_regret"] == pytest.approx(0.2271, abs=1e-4)
+    assert rows[("lambdareg_k4", 0.3)]["reference_regret"] == pytest.approx(0.0, abs=1e-9)  # kappa = c: Euclidean
+
+
+def test_toy_separation_resumes(toy_quick, tmp_path):
+    out, _ = toy_quick
+    toy = _load("toy_separation")
+    work = tmp_path / "resume"
+    work.mkdir()
+    data = json.loads((out / "results.json").read_text())
+    dropped = "lambdareg_k4/noise=0.03/seed=1"
+    kept = {k: v for k, v in data["runs"].items() if k != dropped}
+    (work / "results.json").write_text(json.dumps({**data, "runs": kept}))  # as if interrupted before the last run
+    summary = toy.run({"quick": True, "out_dir": str(work)})
+    assert summary["runs_resumed"] == 7 and summary["runs_total"] == 8
+    after = json.loads((work / "results.json").read_text())["runs"]
+    assert set(after) == set(data["runs"])
+    for k in kept:
+        assert after[k] == kept[k]  # resumed entries untouched
+    # deterministic: the re-run entry reproduces the original one
+    assert after[dropped]["normalized_regret"] == pytest.approx(data["runs"][dropped]["normalized_regret"])
+    assert not list(work.glob("*.tmp"))
+    # a different configuration refuses to resume unless overwrite=true
+    with pytest.raises(SystemExit):
+        toy.run({"quick": True, "out_dir": str(work), "system": {"action_bound": 0.45}})
