@@ -146,8 +146,12 @@ def check_expected(t: Table, cfg) -> None:
     t.add_bool(sec, "c_N = r_N''(q) > 0", None, c_n > 0)
     t.add_bool(sec, "r_N'(0) < 0 for all 58 <= N <= 4096 (paper's sufficient condition)", None,
                bool((torch.stack([ex.expected_statistic_derivative(0.0, m, quad) for m in range(58, 4097)]) < 0).all()))
-    t.add(sec, "smallest N with r_N'(0) < 0 (threshold S0/S1 = %.4f)" % ex.batch_threshold(quad), None,
-          float(ex.min_batch_size(quad)), 2.0, tol=0.0)
+    scan = next(m for m in range(1, 10_000) if float(ex.expected_statistic_derivative(0.0, m, quad)) < 0)
+    t.add(sec, "smallest N with r_N'(0) < 0: scan vs floor(S0/S1) + 1, S0/S1 = %.4f" % ex.batch_threshold(quad), None,
+          float(scan), float(ex.min_batch_size(quad)), tol=0.0)
+    t.add(sec, f"c_N = r_N''(q) = {c_n:.6g} vs central difference of r_N'", None,
+          (float(ex.expected_statistic_derivative(q + 1e-6, n, quad)) - float(ex.expected_statistic_derivative(q - 1e-6, n, quad))) / 2e-6,
+          c_n, tol=1e-6 * c_n)
     gen = torch.Generator().manual_seed(cfg["seed"])
     for d in (2, 3):
         e = torch.randn(d, d, generator=gen, dtype=torch.float64)

@@ -25,6 +25,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from aniso_rl.data import collect_dataset, load_dataset, make_clip_replay_buffer
+from aniso_rl.data.collection import reference_env_kwargs
 from aniso_rl.data.storage import is_complete
 from aniso_rl.training import Trainer, make_lewm_loss, make_optimization, make_world_model, training_steps
 from aniso_rl.training.checkpoints import save_checkpoint
@@ -56,7 +57,7 @@ def collect_if_missing(cfg: DictConfig, rank: int, world: int) -> Path:
                  cfg.preset.resolution, data_dir)
         collect_dataset(cfg.env.name, data_dir, episodes=cfg.preset.data.episodes,
                         resolution=cfg.preset.resolution, workers=cfg.workers, seed=cfg.seed,
-                        backend="gymnasium")
+                        backend="gymnasium", env_kwargs=reference_env_kwargs(cfg.env.name))
     if world > 1:
         torch.distributed.barrier()
     return data_dir

@@ -34,7 +34,7 @@ def test_theory_check_quick_converges(tmp_path):
     assert k_rows[0]["error"] < k_rows[1]["error"] < k_rows[2]["error"]
     # kappa = c: the learned-target regret vanishes; the improvement tends to Delta_imp(3, 3) = 1/2
     imp = [r for r in rows if r["section"] == "2-D learned target kappa=3" and r["quantity"].startswith("Regret_B - Regret_T")]
-    assert all(abs(r["computed"] - 0.5) <= 0.1 * r["eta"] * 10 for r in imp)
+    assert imp and all(abs(r["computed"] - 0.5) <= r["eta"] for r in imp)
     # the 3-D model 2 selects (6/5, 6/5, 3/5)
     spec = [r for r in rows if r["quantity"] == "sorted target variances -> selected spectrum"]
     assert spec and all(r["error"] < 1e-8 for r in spec)
