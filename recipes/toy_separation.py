@@ -213,7 +213,7 @@ def plot(cfg: dict, summary: dict, runs: dict, path: Path) -> None:
         if label == "sigreg":
             bx.errorbar(xs, [e["mean"] for e in err], yerr=[e["half_width"] for e in err], fmt="o-", color="tab:gray", capsize=3, label="SIGReg pred. error")
         cx.errorbar(xs, [g["mean"] for g in reg], yerr=[g["half_width"] for g in reg], fmt="s-", color=color, capsize=3, label=f"{name} regret")
-        cx.axhline(rows[0]["reference_regret"], color=color, ls="--", lw=0.8)
+        cx.axhline(rows[0]["reference_regret"], color=color, ls=(0, (4, 2 + 2 * len(colors))), lw=0.9)
     bx.set_xscale("log")
     bx.set_yscale("log")
     bx.set_xticks(cfg["noise_scales"])
@@ -226,8 +226,8 @@ def plot(cfg: dict, summary: dict, runs: dict, path: Path) -> None:
     cx.set_ylim(-0.02, max(0.45, 1.3 * top))  # with few seeds the t intervals can be far wider: clipped
     h1, l1 = bx.get_legend_handles_labels()
     h2, l2 = cx.get_legend_handles_labels()
-    bx.legend(h1 + h2, l1 + l2, fontsize=7, loc="center left")
-    bx.set_title("(b) prediction improves, regret does not (mean, 95% t CI)")
+    bx.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
+    bx.set_title(f"(b) noise sweep: mean and 95% t CI over {cfg['seeds']} seeds")
     fig.tight_layout()
     tmp = path.with_name(path.stem + ".tmp.png")
     fig.savefig(tmp, dpi=130)
@@ -278,8 +278,12 @@ def run(overrides: dict | None = None) -> dict:
         if pool is not None:
             pool.terminate()
     runtime = time.perf_counter() - t0
+    if len(todo) > done_before:  # wall time of the sweep, accumulated over interrupted and resumed invocations
+        data["wall_seconds"] = data.get("wall_seconds", 0.0) + runtime
+        atomic_write_json(results_path, data)
     summary = summarize(cfg, data["runs"])
-    summary.update(config=cfg, runtime_s=runtime, runs_resumed=done_before, runs_total=len(todo))
+    summary.update(config=cfg, runtime_s=runtime, sweep_wall_seconds=data.get("wall_seconds"),
+                   runs_resumed=done_before, runs_total=len(todo))
     atomic_write_json(out / "summary.json", summary)
     plot(cfg, summary, data["runs"], out / "toy_separation.png")
     table = format_table(summary)

@@ -149,3 +149,18 @@ def test_bad_inputs():
         ex.expected_regularizer(torch.zeros(3), 128)
     with pytest.raises(ValueError):
         ex.sphere_rule(2, 8, method="bogus")
+
+
+def test_any_quadrature():
+    # Everything takes the quadrature as an argument: another rule has its own q, c_N, threshold.
+    quad = ex.lewm_quadrature(5, 2.0, dtype=torch.float64)  # coarse and narrow: a different statistic
+    q = ex.expected_statistic_minimizer(256, quad)
+    assert 0 < q < 1 and abs(q - ex.expected_statistic_minimizer(256, Q64)) > 1e-4
+    c = ex.curvature(256, quad)
+    n_min = ex.min_batch_size(quad)
+    assert float(ex.expected_statistic_derivative(0.0, n_min, quad)) < 0 <= float(ex.expected_statistic_derivative(0.0, n_min - 1, quad))
+    e = torch.tensor([[0.3, 0.1], [0.1, -0.2]], dtype=torch.float64)
+    rule = ex.sphere_rule(2, 64)
+    f = lambda s: float(ex.expected_regularizer(q * torch.eye(2, dtype=torch.float64) + s * e, 256, quad, rule=rule))  # noqa: E731
+    h = 1e-3
+    assert (f(h) - 2 * f(0.0) + f(-h)) / h**2 == pytest.approx(float(ex.hessian_form(e, c)), rel=1e-5)
