@@ -7,6 +7,7 @@ Each run is a separate train_lewm.py process writing into out_dir/kappa<k>_seed<
 its checkpoint, and a finished run - one with result.json - is skipped), so an interrupted sweep
 continues where it stopped. kappa = 1 is LeWM (SIGReg). Outputs in out_dir: sweep.json, sweep.md,
 success_vs_kappa.png (with the realised target condition number vs its bound), condition_traces.png,
+target_spectra.png (final sorted target variances; one run's spectrum over training),
 prediction_vs_success.png.
 """
 
@@ -20,7 +21,9 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from aniso_rl.eval import RunSummary, condition_number_trace, final_scalar, target_spectrum
+from aniso_rl.eval import (
+    RunSummary, condition_number_trace, final_scalar, spectrum_evolution_from_log, target_spectrum,
+)
 from aniso_rl.eval import plots, tables
 
 RECIPE = Path(__file__).with_name("train_lewm.py")
@@ -56,13 +59,18 @@ def summarize_run(run_dir: Path, kappa: float, seed: int) -> dict:
 @hydra.main(config_path="configs", config_name="kappa_sweep", version_base=None)
 def main(cfg: DictConfig) -> None:
     out = Path(cfg.out_dir)
-    rows, traces = [], {}
+    rows, traces, spectra, evolution = [], {}, {}, None
     for kappa in [float(k) for k in cfg.kappas]:
         for seed in [int(s) for s in cfg.seeds]:
             run_dir = run_one(cfg, kappa, seed)
             rows.append(summarize_run(run_dir, kappa, seed))
             if kappa > 1:
-                traces[f"kappa {kappa:g} (seed {seed})"] = condition_number_trace(run_dir, kappa=kappa)
+                label = f"kappa {kappa:g} (seed {seed})"
+                traces[label] = condition_number_trace(run_dir, kappa=kappa)
+                spectra[label] = target_spectrum(run_dir / "checkpoint.pt")
+                log = run_dir / "target_spectrum.jsonl"
+                if evolution is None and log.is_file():  # the first AnisoWM run's spectrum over training
+                    evolution = (label, spectrum_evolution_from_log(log))
     aniso = [r for r in rows if r["kappa"] > 1]
     base = [r["success"] for r in rows if r["kappa"] == 1]
     plots.plot_success_vs_kappa([r["kappa"] for r in aniso] or [r["kappa"] for r in rows],
@@ -73,6 +81,9 @@ def main(cfg: DictConfig) -> None:
                                 title=f"{cfg.env.name}, {cfg.preset.name} preset")
     if traces:
         plots.plot_condition_traces(traces, out / "condition_traces.png")
+        plots.plot_target_spectra(spectra, out / "target_spectra.png",
+                                  evolution=None if evolution is None else evolution[1],
+                                  evolution_label="" if evolution is None else evolution[0])
     plots.plot_prediction_vs_success(
         [RunSummary(f"k{r['kappa']:g}s{r['seed']}", r["kappa"], r["prediction_loss"], r["success"], r["seed"])
          for r in rows], out / "prediction_vs_success.png")

@@ -17,6 +17,7 @@ from .geometry import (
     read_scalar_log,
     render_via_set_state,
     spearman_rho,
+    spectrum_evolution_from_log,
     target_spectrum,
     target_spectrum_evolution,
 )
@@ -56,7 +57,7 @@ __all__ = [
     # geometry
     "ConditionTrace", "FeatureSpectrum", "LocalCostGrid", "RunSummary", "SpectrumEvolution", "TargetSpectrum",
     "condition_number_trace", "effective_rank", "encode_probe", "feature_spectrum", "final_scalar",
-    "local_cost_grid", "prediction_vs_success", "read_scalar_log", "render_via_set_state", "spearman_rho",
+    "local_cost_grid", "prediction_vs_success", "read_scalar_log", "render_via_set_state", "spearman_rho", "spectrum_evolution_from_log",
     "target_spectrum", "target_spectrum_evolution",
 ]
 # plots and tables import matplotlib / write files: import them as aniso_rl.eval.plots / .tables.

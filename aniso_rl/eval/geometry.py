@@ -188,6 +188,41 @@ def target_spectrum_evolution(checkpoints: Sequence[Any], *, steps: Sequence[int
     )
 
 
+def spectrum_evolution_from_log(path: PathLike, *, rtol: float = 1e-6) -> SpectrumEvolution:
+    """Target spectra over training from the JSON-lines file of ``aniso_rl.training.loggers.SpectrumRecorder``
+    (``{"step", "variances"}`` per line; written by ``recipes/train_lewm.py`` as ``target_spectrum.jsonl``).
+
+    A resumed run may have logged some steps twice: the last record of a step wins.
+
+    Example:
+        >>> import tempfile, json
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     p = Path(tmp) / "s.jsonl"
+        ...     _ = p.write_text("\\n".join(json.dumps({"step": s, "variances": v})
+        ...                    for s, v in [(10, [1.2, 0.8]), (20, [1.5, 0.5]), (10, [1.1, 0.9])]))
+        ...     ev = spectrum_evolution_from_log(p)
+        >>> ev.steps.tolist(), [round(c, 3) for c in ev.condition_numbers.tolist()]
+        ([10, 20], [1.222, 3.0])
+    """
+    import json
+
+    records: dict[int, np.ndarray] = {}
+    for line in Path(path).read_text().splitlines():
+        if line.strip():
+            rec = json.loads(line)
+            records[int(rec["step"])] = np.sort(np.asarray(rec["variances"], dtype=np.float64))[::-1]
+    if not records:
+        raise ValueError(f"{path} holds no spectrum records")
+    steps = sorted(records)
+    spectra = [_spectrum_from_variances(records[s], s, rtol) for s in steps]
+    return SpectrumEvolution(
+        steps=np.array(steps, dtype=np.int64),
+        variances=np.stack([sp.variances for sp in spectra]),
+        condition_numbers=np.array([sp.condition_number for sp in spectra]),
+        counts_above_mean=np.array([sp.count_above_mean for sp in spectra], dtype=np.int64),
+    )
+
+
 # ---- scalar logs -------------------------------------------------------------------------------------
 def _locate_scalar_file(path: Path, name: str) -> Path:
     if path.is_file():

@@ -19,7 +19,8 @@ def test_kappa_sweep_then_rank_diagnostic(tmp_path):
     rows = json.loads((sweep / "sweep.json").read_text())["runs"]
     assert [r["kappa"] for r in rows] == [1.0, 2.0]
     assert rows[0]["condition_number"] == 1.0 and 1.0 < rows[1]["condition_number"] <= 2.0 + 1e-5
-    for name in ("success_vs_kappa.png", "condition_traces.png", "prediction_vs_success.png", "sweep.md"):
+    for name in ("success_vs_kappa.png", "condition_traces.png", "target_spectra.png", "prediction_vs_success.png",
+                 "sweep.md"):
         assert (sweep / name).stat().st_size > 0
     # Rerunning skips finished runs (resumable sweep).
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=ENV)
