@@ -40,13 +40,13 @@ __all__ = ["LatentCEMPlanner", "CEM_BUDGETS", "cem_budget", "PLANNER_REMAINING",
 PLANNER_REMAINING = ("planner", "remaining")  # int64 [.., 1]: blocks of the plan left before replanning
 PLANNER_COST = ("planner", "cost")  # [.., 1]: best candidate cost of the last CEM iteration
 
-# CEM budgets per world-model preset (TorchRL names). "paper" is LeWM's (ENVIRONMENTS.md). "cpu": 150 x 10
-# = 1,500 candidate rollouts (1/6 of the paper's 9,000; LeWM's text also uses 10 iterations outside PushT),
-# 10 % elites as in the paper, with the cpu predictor (~1.0 M vs ~11.6 M MACs per token): ~1/65 of the
-# FLOPs of a paper plan. Seconds per plan: benchmarks/bench_planner.py (results/planner.json).
+# CEM budgets per world-model preset (TorchRL names), the same as recipes/configs/preset/*.yaml. "paper" is
+# LeWM's (ENVIRONMENTS.md). "cpu": the paper's 300 candidates / 30 elites with 10 iterations (LeWM's text
+# uses 10 iterations outside PushT): 3,000 candidate rollouts (1/3 of the paper's 9,000) with the cpu
+# predictor (~1.0 M vs ~11.6 M MACs per token). Seconds per plan: benchmarks/bench_planner.py.
 CEM_BUDGETS: dict[str, dict[str, int]] = {
     "paper": dict(planning_horizon=5, optim_steps=30, num_candidates=300, top_k=30),
-    "cpu": dict(planning_horizon=5, optim_steps=10, num_candidates=150, top_k=15),
+    "cpu": dict(planning_horizon=5, optim_steps=10, num_candidates=300, top_k=30),
     "smoke": dict(planning_horizon=5, optim_steps=3, num_candidates=16, top_k=4),
 }
 
