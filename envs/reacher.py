@@ -33,9 +33,7 @@ Example:
 
 from __future__ import annotations
 
-import atexit
 import os
-import weakref
 from pathlib import Path
 from typing import Any
 
@@ -45,19 +43,8 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
+from ._egl import forget, open_renderer  # noqa: E402
 from .base import GoalEnv  # noqa: E402
-
-# Envs holding an EGL renderer. Closing them at exit, before mujoco.egl's own exit hook terminates
-# the display, avoids the EGLError traceback of renderers left open at interpreter shutdown. The hook
-# is registered after the first renderer exists (atexit runs last-registered first).
-_OPEN_RENDERERS: weakref.WeakSet = weakref.WeakSet()
-_EXIT_HOOK: list = []
-
-
-def _close_open_renderers() -> None:
-    for env in list(_OPEN_RENDERERS):
-        env.close()
-
 
 ASSET = Path(__file__).resolve().parent / "assets" / "reacher.xml"
 
@@ -211,7 +198,7 @@ class ReacherEnv(GoalEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-        _OPEN_RENDERERS.discard(self)
+        forget(self)
 
     # ---- GoalEnv API ---------------------------------------------------------------------------
     def get_state(self) -> np.ndarray:
@@ -266,10 +253,7 @@ class ReacherEnv(GoalEnv):
 
     def _render(self) -> np.ndarray:
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, self.resolution, self.resolution)
-            _OPEN_RENDERERS.add(self)
-            if not _EXIT_HOOK:
-                _EXIT_HOOK.append(atexit.register(_close_open_renderers))
+            self._renderer = open_renderer(self, self.model, self.resolution)
             flags = self._renderer.scene.flags
             # The ground fills the top-down view, so the skybox never shows: skip drawing it.
             flags[int(mujoco.mjtRndFlag.mjRND_SKYBOX)] = 0

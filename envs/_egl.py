@@ -1,0 +1,38 @@
+"""Offscreen MuJoCo renderers shared by the mujoco envs, closed cleanly at interpreter exit.
+
+Envs holding an EGL renderer are tracked; closing them at exit, before mujoco.egl's own exit hook
+terminates the display, avoids the EGLError traceback of renderers left open at shutdown. The hook is
+registered after the first renderer exists (atexit runs last-registered first).
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import weakref
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the mujoco import (STACK.md)
+
+import mujoco  # noqa: E402
+
+_OPEN: weakref.WeakSet = weakref.WeakSet()
+_HOOK: list = []
+
+
+def _close_all() -> None:
+    for env in list(_OPEN):
+        env.close()
+
+
+def open_renderer(env, model: "mujoco.MjModel", resolution: int) -> "mujoco.Renderer":
+    """A ``resolution`` x ``resolution`` renderer for ``env`` (whose ``close()`` must call :func:`forget`)."""
+    renderer = mujoco.Renderer(model, resolution, resolution)
+    _OPEN.add(env)
+    if not _HOOK:
+        _HOOK.append(atexit.register(_close_all))
+    return renderer
+
+
+def forget(env) -> None:
+    """Stop tracking ``env`` (its renderer was closed)."""
+    _OPEN.discard(env)
