@@ -28,6 +28,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.collectors import Collector
 from torchrl.envs import ParallelEnv, SerialEnv, StepCounter
+from tqdm.auto import tqdm
 
 from .. import keys
 from ..envs.factory import make_env, resolve_env_id
@@ -65,18 +66,33 @@ class RandomBlockPolicy(TensorDictModuleBase):
         return tensordict
 
 
-def goal_states_for_pairs(env_name: str, pairs: EvalPairs) -> torch.Tensor:
-    """The success target of each pair's goal row (``env.goal_state_from_state``), float64 [P, G]."""
+def goal_states_for_pairs(env_name: str, pairs: EvalPairs, *, with_start_states: bool = False):
+    """The success target of each pair's goal row (``env.goal_state_from_state``), float64 [P, G].
+
+    With ``with_start_states``, also the env state [P, S] right after the evaluation reset
+    (``set_state(start)`` then ``set_goal_state(goal)``): where the goal is part of the state (TwoRoom's
+    target) it differs from the dataset row's.
+    """
     import gymnasium as gym
 
     import aniso_envs  # noqa: F401  (registers the ids)
 
     env = gym.make(resolve_env_id(env_name), resolution=16).unwrapped
+    goals, starts = [], []
     try:
-        goals = [env.goal_state_from_state(s.numpy().astype(np.float64)) for s in pairs.goal_state]
+        for start, goal_row in zip(pairs.start_state, pairs.goal_state):
+            goal = env.goal_state_from_state(goal_row.numpy().astype(np.float64))
+            goals.append(goal)
+            if with_start_states:
+                env.set_state(start.numpy().astype(np.float64))
+                env.set_goal_state(goal)
+                starts.append(env.get_state())
     finally:
         env.close()
-    return torch.as_tensor(np.stack(goals), dtype=torch.float64)
+    goals = torch.as_tensor(np.stack(goals), dtype=torch.float64)
+    if with_start_states:
+        return goals, torch.as_tensor(np.stack(starts), dtype=torch.float64)
+    return goals
 
 
 def _eval_env(env_name, resolution, frameskip, action_mean, action_std, image_size, goals, primer, max_blocks):
@@ -89,10 +105,13 @@ def _eval_env(env_name, resolution, frameskip, action_mean, action_std, image_si
     return env
 
 
-def _match_pairs(start_states: torch.Tensor, pairs: EvalPairs) -> torch.Tensor:
-    """Index of the pair whose start state is the episode's first state (robust to extra resets)."""
-    d = torch.cdist(start_states.double(), pairs.start_state.double())
-    return d.argmin(dim=1)
+def _match_pairs(observed: torch.Tensor, expected: torch.Tensor, tol: float = 1e-5) -> torch.Tensor:
+    """Pair index of each episode from its first state and goal [E, S + G] (robust to extra resets:
+    the envs cycle through their pairs, but a batched env may reset once more than the collector)."""
+    d = torch.cdist(observed.double(), expected.double())
+    dist, idx = d.min(dim=1)
+    scale = expected.abs().max().clamp_min(1.0)
+    return torch.where(dist <= tol * scale, idx, torch.full_like(idx, -1))
 
 
 def evaluate_planning(
@@ -111,6 +130,7 @@ def evaluate_planning(
     primer=None,
     plans_per_episode: int | None = None,
     device: str | torch.device = "cpu",
+    progress: bool = True,
 ) -> dict[str, Any]:
     """Run ``policy`` on every pair for ``budget`` raw steps; returns per-pair results and rollouts.
 
@@ -136,7 +156,7 @@ def evaluate_planning(
     p = len(pairs)
     num_envs = max(1, min(num_envs, p))
     blocks = budget // frameskip
-    goal_states = goal_states_for_pairs(env_name, pairs)
+    goal_states, reset_states = goal_states_for_pairs(env_name, pairs, with_start_states=True)
     per_env = math.ceil(p / num_envs)
     fns = []
     for i in range(num_envs):
@@ -145,18 +165,36 @@ def evaluate_planning(
         fns.append(functools.partial(_eval_env, env_name, resolution, frameskip, action_mean, action_std, image_size,
                                      goals, primer, blocks))
     batched = (ParallelEnv if parallel and num_envs > 1 else SerialEnv)(num_envs, fns)
-    frames = num_envs * per_env * blocks
+    # One batch = one episode of every env (E x blocks frames): a progress bar over episode rounds.
+    # Each episode is identified by its first state and goal (a batched env may reset once more than
+    # the collector, shifting its cycle), and rounds continue until every pair has been run.
+    expected = torch.cat([reset_states, goal_states], dim=-1)
     t0 = time.perf_counter()
-    collector = Collector(batched, policy, frames_per_batch=frames, total_frames=frames, device=device)
+    max_rounds = per_env + 2
+    collector = Collector(batched, policy, frames_per_batch=num_envs * blocks,
+                          total_frames=num_envs * blocks * max_rounds, device=device)
+    episodes, owners = [], []
+    covered = torch.zeros(p, dtype=torch.bool)
+    bar = tqdm(total=p, desc=f"evaluate {env_name}", disable=not progress, dynamic_ncols=True)
     try:
-        data = next(iter(collector)).cpu()
+        for batch in collector:
+            batch = batch.cpu()  # [E, blocks]: one episode per env
+            first = torch.cat([batch["state"][:, 0], batch["goal", "state"][:, 0]], dim=-1)
+            owner = _match_pairs(first, expected)
+            episodes.append(batch)
+            owners.append(owner)
+            fresh = owner[owner >= 0].unique()
+            fresh = fresh[~covered[fresh]]
+            covered[fresh] = True
+            bar.update(int(fresh.numel()))
+            if bool(covered.all()):
+                break
     finally:
+        bar.close()
         collector.shutdown()
     seconds = time.perf_counter() - t0
-    data = data.reshape(num_envs, per_env, blocks)
-    # Episode (env i, j): first-state match -> pair index; drop the cyclic repeats of short shares.
-    starts = data["state"][:, :, 0].reshape(-1, pairs.start_state.shape[-1])
-    owner = _match_pairs(starts, pairs)
+    data = torch.cat(episodes, dim=0)  # [rounds * E, blocks]
+    owner = torch.cat(owners, dim=0)
     a_dim = data["action"].shape[-1] // frameskip
     out = {
         "success": torch.zeros(p, dtype=torch.bool), "first_success_step": torch.full((p,), -1, dtype=torch.int64),
@@ -168,10 +206,10 @@ def evaluate_planning(
     mean = torch.as_tensor(action_mean, dtype=torch.float32)
     std = torch.as_tensor(action_std, dtype=torch.float32)
     for e, pair in enumerate(owner.tolist()):
-        if seen[pair]:
+        if pair < 0 or seen[pair]:
             continue
         seen[pair] = True
-        ep = data[e // per_env, e % per_env]
+        ep = data[e]
         outcome = ep["next", *SUBSTEP_OUTCOME].reshape(budget).float()
         succ = outcome < 1.0  # outcome < 1 is the success test (ENVIRONMENTS.md, 1 = boundary)
         flag = ep["next", "is_success"].reshape(-1)
