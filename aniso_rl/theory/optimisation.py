@@ -180,13 +180,29 @@ def fit_linear_model(
             return float(total.detach()), g.numpy().astype(np.float64)
 
         bounds = [(None, None)] * (2 * d * d + d) + ([(-bound, bound)] * d if learn_target else [])
-        res = minimize(
-            fun, x0.numpy(), jac=True, method="L-BFGS-B", bounds=bounds,
-            options={"maxiter": max_iter, "maxfun": 4 * max_iter, "ftol": 1e-16, "gtol": 1e-12, "maxcor": 50},
-        )
-        x_final = torch.tensor(res.x, dtype=torch.float64)
-        iterations = int(res.nit)
-        log.debug("L-BFGS-B eta=%g kappa=%g: %s after %d iterations", eta, kappa, res.message, res.nit)
+        # L-BFGS-B can stop early on a line-search failure (ABNORMAL_TERMINATION_IN_LNSRCH) whose
+        # occurrence depends on float summation order (BLAS threads): restart from where it stopped,
+        # with a fresh curvature memory, until it converges or stops moving.
+        x_cur, iterations = x0.numpy(), 0
+        for _ in range(10):
+            res = minimize(
+                fun, x_cur, jac=True, method="L-BFGS-B", bounds=bounds,
+                options={"maxiter": max_iter - iterations, "maxfun": 4 * max_iter, "ftol": 1e-16, "gtol": 1e-12,
+                         "maxcor": 50},
+            )
+            iterations += int(res.nit)
+            moved = float(np.abs(res.x - x_cur).max())
+            x_cur = res.x
+            log.debug("L-BFGS-B eta=%g kappa=%g: %s after %d iterations", eta, kappa, res.message, res.nit)
+            # "Converged" can also mean a stall (relative reduction of f below machine precision on
+            # this flat, O(eta) target direction): continue while the projected gradient is large.
+            xg_np, gx = res.x, fun(res.x)[1]
+            lo = np.array([b[0] if b[0] is not None else -np.inf for b in bounds])
+            hi = np.array([b[1] if b[1] is not None else np.inf for b in bounds])
+            pg = np.where(((xg_np <= lo + 1e-12) & (gx > 0)) | ((xg_np >= hi - 1e-12) & (gx < 0)), 0.0, gx)
+            if np.abs(pg).max() < 1e-10 or moved < 1e-13 or iterations >= max_iter:
+                break
+        x_final = torch.tensor(x_cur, dtype=torch.float64)
     elif optimizer == "adam":
         x = x0.clone().requires_grad_(True)
         opt = torch.optim.Adam([x], lr=lr)
