@@ -1,0 +1,80 @@
+"""Local cost geometry: latent cost ||z(o) - z_g||^2 vs physical distance around a goal, two checkpoints.
+
+    python recipes/local_cost_geometry.py env=pusht data_dir=data/pusht_64px_2000ep \
+        '+checkpoints={LeWM: .../kappa1/model.pt, AnisoWM: .../kappa2/model.pt}'
+
+The goal is an evaluation pair's goal row; every grid state moves only the object (PushT: block xy,
+state[2:4]; Cube: cube xyz[:2]) and keeps everything else; frames are rendered through set_state.
+Writes local_cost.png (heatmaps with the lowest-10 % latent-cost region against the physical
+neighbourhood circle, Spearman rho in the titles) and local_cost.json.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import hydra
+import numpy as np
+import torch
+from omegaconf import DictConfig
+
+import aniso_envs  # noqa: F401
+from aniso_rl.data import load_dataset
+from aniso_rl.envs.factory import resolve_env_id
+from aniso_rl.envs.pixels import to_model_pixels
+from aniso_rl.eval import load_world_model, local_cost_grid, render_via_set_state, sample_eval_pairs
+from aniso_rl.eval import plots, tables
+
+# (slice of the object's xy in the state, default grid half-width in state units)
+OBJECT_XY = {"pusht": (slice(2, 4), 60.0), "cube": (slice(6, 8), 0.08)}
+
+
+def set_object_xy(where: slice):
+    def set_position(state, xy):
+        s = np.array(state, dtype=np.float64, copy=True)
+        s[where] = xy
+        return s
+    return set_position
+
+
+@hydra.main(config_path="configs", config_name="local_cost_geometry", version_base=None)
+def main(cfg: DictConfig) -> None:
+    if cfg.env.name not in OBJECT_XY:
+        raise ValueError(f"local cost geometry is defined for {sorted(OBJECT_XY)}, not {cfg.env.name!r}")
+    where, default_half = OBJECT_XY[cfg.env.name]
+    dataset = load_dataset(cfg.data_dir)
+    res = int(dataset.meta.get("resolution", cfg.preset.resolution))
+    pairs = sample_eval_pairs(dataset, max(cfg.pair + 1, 1), cfg.env.eval_offset, seed=cfg.preset.eval.seed,
+                              split=cfg.preset.eval.split, val_fraction=cfg.preset.train.val_fraction,
+                              split_seed=cfg.split_seed)
+    goal = pairs.goal_state[cfg.pair].numpy().astype(np.float64)
+    if cfg.env.name == "pusht":
+        goal[5:7] = 0.0  # no agent velocity: set_state's settling step must not move the block
+    env = gym.make(resolve_env_id(cfg.env.name), resolution=res).unwrapped
+    half = float(cfg.half_width or default_half)
+    offsets = np.linspace(-half, half, int(cfg.points))
+    grids = {}
+    for name, path in cfg.checkpoints.items():
+        model, _ = load_world_model(path, cfg.device)
+        size = model.config.image_size
+        with torch.inference_mode():
+            grids[name] = local_cost_grid(
+                model.encode, render_via_set_state(env), goal, goal, set_object_xy(where), offsets,
+                center=goal[where], preprocess=lambda px, size=size: to_model_pixels(torch.as_tensor(np.asarray(px)), size=size),
+                device=cfg.device,
+            )
+    env.close()
+    out = Path(cfg.out_dir)
+    plots.plot_local_cost_geometry(grids, out / "local_cost.png", invert_y=cfg.env.name == "pusht")
+    summary = {name: {"spearman": g.spearman, "iou": g.iou} for name, g in grids.items()}
+    tables.write_json({"env": cfg.env.name, "goal_state": goal, "half_width": half, "grids": summary},
+                      out / "local_cost.json")
+    for name, s in summary.items():
+        print(f"{name}: Spearman rho(latent cost, physical distance) = {s['spearman']:.3f}, "
+              f"IoU(lowest 10 %, neighbourhood) = {s['iou']:.3f}")
+    print(f"wrote {out}/local_cost.png")
+
+
+if __name__ == "__main__":
+    main()
