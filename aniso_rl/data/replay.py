@@ -42,7 +42,7 @@ from torchrl.envs import Transform
 from aniso_rl.data.storage import OfflineDataset, load_dataset
 from aniso_rl.envs.pixels import to_model_pixels
 
-__all__ = ["make_clip_replay_buffer", "split_episodes", "EpisodeSliceSampler", "ClipTransform", "ClipReplayBuffer"]
+__all__ = ["make_clip_replay_buffer", "split_episodes", "episodes_of_split", "EpisodeSliceSampler", "ClipTransform", "ClipReplayBuffer"]
 
 PASSTHROUGH_KEYS = ("state", "proprio", "goal_state", "is_success", "episode", "step")
 
@@ -70,6 +70,25 @@ def split_episodes(
     val = ids[perm[:n_val]].sort().values
     train = ids[perm[n_val:]].sort().values
     return train, val
+
+
+def episodes_of_split(
+    episode_ids: torch.Tensor, split: str, val_fraction: float = 0.05, split_seed: int = 0
+) -> torch.Tensor:
+    """The episode ids of ``split`` (``"train"`` / ``"val"`` of :func:`split_episodes`, or ``"all"``).
+
+    The one place that maps a split name to episodes: the replay buffer and the evaluation pairs use it
+    with the same ``val_fraction`` / ``split_seed``, so held-out pairs never come from training episodes.
+    """
+    if split == "all":
+        return episode_ids
+    if split not in ("train", "val"):
+        raise ValueError(f"split must be 'train', 'val' or 'all', got {split!r}")
+    train, val = split_episodes(episode_ids, val_fraction, split_seed)
+    chosen = train if split == "train" else val
+    if chosen.numel() == 0:
+        raise ValueError(f"split={split!r} is empty (val_fraction={val_fraction}, {episode_ids.numel()} episodes)")
+    return chosen
 
 
 class EpisodeSliceSampler(SliceSampler):
@@ -298,15 +317,7 @@ def make_clip_replay_buffer(
     if num_frames < 1 or frameskip < 1:
         raise ValueError(f"num_frames and frameskip must be >= 1, got {num_frames}, {frameskip}")
     ids, offsets, _ = dataset.episode_bounds()
-    if split == "all":
-        episodes = ids
-    elif split in ("train", "val"):
-        train, val = split_episodes(ids, val_fraction, split_seed)
-        episodes = train if split == "train" else val
-        if episodes.numel() == 0:
-            raise ValueError(f"split={split!r} is empty (val_fraction={val_fraction}, {ids.numel()} episodes)")
-    else:
-        raise ValueError(f"split must be 'train', 'val' or 'all', got {split!r}")
+    episodes = episodes_of_split(ids, split, val_fraction, split_seed)
 
     rows = dataset.rows
     row_offsets = torch.full((int(ids.max()) + 1,), -1, dtype=torch.int64)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..data.replay import split_episodes
+from ..data.replay import episodes_of_split
 from ..data.storage import OfflineDataset
 
 __all__ = ["EvalPairs", "sample_eval_pairs", "wilson_interval"]
@@ -73,13 +73,7 @@ def sample_eval_pairs(
     if num_pairs < 1 or goal_offset < 1:
         raise ValueError(f"num_pairs and goal_offset must be >= 1, got {num_pairs}, {goal_offset}")
     ids, offsets, lengths = dataset.episode_bounds()
-    if split == "all":
-        chosen = ids
-    elif split in ("train", "val"):
-        train, val = split_episodes(ids, val_fraction, split_seed)
-        chosen = train if split == "train" else val
-    else:
-        raise ValueError(f"split must be 'val', 'train' or 'all', got {split!r}")
+    chosen = episodes_of_split(ids, split, val_fraction, split_seed)
     keep = torch.isin(ids, chosen) & (lengths > goal_offset)
     # Valid start rows of episode e: offset_e .. offset_e + len_e - 1 - goal_offset.
     starts = [torch.arange(int(o), int(o + n - goal_offset)) for o, n in zip(offsets[keep], lengths[keep])]
