@@ -14,7 +14,6 @@ objective is the single-device one on the global batch; rank 0 collects data, lo
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import time
@@ -27,6 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 from aniso_rl.data import collect_dataset, load_dataset, make_clip_replay_buffer
 from aniso_rl.data.collection import reference_env_kwargs
 from aniso_rl.data.storage import is_complete
+from aniso_rl.eval.tables import write_json
 from aniso_rl.training import Trainer, make_lewm_loss, make_optimization, make_world_model, training_steps
 from aniso_rl.training.checkpoints import save_checkpoint
 from aniso_rl.training.loggers import SpectrumRecorder, make_logger
@@ -135,7 +135,7 @@ def main(cfg: DictConfig) -> None:
               f"[95 % CI {100 * ev['success_ci'][0]:.1f}, {100 * ev['success_ci'][1]:.1f}] over {ev['num_pairs']} pairs; "
               f"random policy: {100 * ev['random']['success_rate']:.1f} %")
     if result["rank"] == 0:
-        (Path(cfg.out_dir) / "result.json").write_text(json.dumps(result, indent=2, default=str))
+        write_json(result, Path(cfg.out_dir) / "result.json")  # atomic: kappa_sweep treats it as "done"
         print(f"trained {result['steps']} steps in {result['train_seconds']:.0f} s; results in {cfg.out_dir}")
     if result["world"] > 1:
         torch.distributed.destroy_process_group()

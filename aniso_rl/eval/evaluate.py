@@ -15,7 +15,8 @@ from ..data.storage import load_dataset
 from ..modules import LeWorldModel
 from ..planners import LatentCEMPlanner
 from ..training.checkpoints import load_checkpoint
-from .planning import RandomBlockPolicy, evaluate_planning, rollouts_tensordict, summarize, write_episode_media, write_json
+from .planning import RandomBlockPolicy, evaluate_planning, rollouts_tensordict, summarize, write_episode_media
+from .tables import write_json
 from .protocol import sample_eval_pairs
 
 __all__ = ["evaluate_checkpoint", "load_world_model"]

@@ -14,7 +14,6 @@ random policy on the same pairs) over all envs; success is "the success test hel
 from __future__ import annotations
 
 import functools
-import json
 import logging
 import math
 import time
@@ -289,15 +288,6 @@ def summarize(result: dict, pairs: EvalPairs) -> dict[str, Any]:
             for i in range(n)
         ],
     }
-
-
-def write_json(obj: dict, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=float))
-    tmp.replace(path)
-    return path
 
 
 def rollouts_tensordict(result: dict) -> TensorDict:

@@ -55,10 +55,16 @@ def to_jsonable(obj: Any) -> Any:
 
 
 def write_json(obj: Any, path) -> Path:
-    """Write ``to_jsonable(obj)`` (indented, keys in insertion order); returns the path."""
+    """Write ``to_jsonable(obj)`` (indented, keys in insertion order) atomically; returns the path.
+
+    The text goes to a temporary file next to ``path`` that is then renamed: an interruption never
+    leaves a half-written JSON under the final name.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(to_jsonable(obj), indent=2) + "\n")
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(to_jsonable(obj), indent=2) + "\n")
+    tmp.replace(path)
     return path
 
 
