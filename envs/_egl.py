@@ -14,6 +14,7 @@ import weakref
 os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the mujoco import (STACK.md)
 
 import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
 
 _OPEN: weakref.WeakSet = weakref.WeakSet()
 _HOOK: list = []
@@ -36,3 +37,22 @@ def open_renderer(env, model: "mujoco.MjModel", resolution: int) -> "mujoco.Rend
 def forget(env) -> None:
     """Stop tracking ``env`` (its renderer was closed)."""
     _OPEN.discard(env)
+
+
+class MujocoEnvMixin:
+    """``render`` / ``close`` / ``get_state`` shared by the mujoco envs (``self.model``, ``self.data``,
+    ``self._renderer`` and a ``_render()`` that draws the env's camera)."""
+
+    def render(self) -> np.ndarray:
+        """The current camera image, uint8 [H, W, 3]."""
+        return self._render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        forget(self)
+
+    def get_state(self) -> np.ndarray:
+        """Full state: qpos then qvel (float64)."""
+        return np.concatenate([self.data.qpos, self.data.qvel]).astype(np.float64)

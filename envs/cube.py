@@ -52,7 +52,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
-from ._egl import forget, open_renderer  # noqa: E402
+from ._egl import MujocoEnvMixin, open_renderer  # noqa: E402
 from .base import GoalEnv  # noqa: E402
 
 ASSET = Path(__file__).resolve().parent / "assets" / "cube.xml"
@@ -99,7 +99,7 @@ def closure_from_state(state: np.ndarray) -> float:
     return float(np.clip(np.mean(state[FINGERS]) / FINGER_TRAVEL, 0.0, 1.0))
 
 
-class CubeEnv(GoalEnv):
+class CubeEnv(MujocoEnvMixin, GoalEnv):
     """Single-cube pick-and-place with a floating gripper; see the module docstring for layouts.
 
     Args:
@@ -190,19 +190,7 @@ class CubeEnv(GoalEnv):
         self._success = self.outcome() < 1.0 + 1e-12  # <= 0.04 m counts (the reference uses <=)
         return self._obs(), float(self._success), False, False, self._info()
 
-    def render(self) -> np.ndarray:
-        """The current camera image, uint8 [H, W, 3]."""
-        return self._render()
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        forget(self)
-
-    # ---- GoalEnv API ---------------------------------------------------------------------------
-    def get_state(self) -> np.ndarray:
-        return np.concatenate([self.data.qpos, self.data.qvel]).astype(np.float64)
+    # ---- GoalEnv API (render / close / get_state come from MujocoEnvMixin) -----------------------
 
     def set_state(self, state) -> dict[str, np.ndarray]:
         s = self._validate_state(state)

@@ -43,7 +43,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
-from ._egl import forget, open_renderer  # noqa: E402
+from ._egl import MujocoEnvMixin, open_renderer  # noqa: E402
 from .base import GoalEnv  # noqa: E402
 
 ASSET = Path(__file__).resolve().parent / "assets" / "reacher.xml"
@@ -82,7 +82,7 @@ def inverse_kinematics(xy: np.ndarray, elbow: float = 1.0) -> np.ndarray:
     return np.array([q1, q2])
 
 
-class ReacherEnv(GoalEnv):
+class ReacherEnv(MujocoEnvMixin, GoalEnv):
     """Two-link planar reacher with a joint-space goal (see the module docstring for the layouts).
 
     Args:
@@ -190,19 +190,7 @@ class ReacherEnv(GoalEnv):
         self._success = success
         return self._obs(), float(success), False, False, self._info()
 
-    def render(self) -> np.ndarray:
-        """The current camera image, uint8 [R, R, 3]."""
-        return self._render()
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        forget(self)
-
-    # ---- GoalEnv API ---------------------------------------------------------------------------
-    def get_state(self) -> np.ndarray:
-        return np.concatenate([self.data.qpos, self.data.qvel]).astype(np.float64)
+    # ---- GoalEnv API (render / close / get_state come from MujocoEnvMixin) -----------------------
 
     def set_state(self, state) -> dict[str, np.ndarray]:
         s = self._validate_state(state)
