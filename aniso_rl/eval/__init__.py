@@ -21,7 +21,8 @@ from .geometry import (
     target_spectrum,
     target_spectrum_evolution,
 )
-from .evaluate import evaluate_checkpoint, load_world_model
+from ..training.model_file import load_world_model
+from .evaluate import evaluate_checkpoint
 from .planning import RandomBlockPolicy, evaluate_planning, goal_states_for_pairs, write_episode_media
 from .protocol import EvalPairs, sample_eval_pairs, wilson_interval
 from .ranking import (

@@ -11,10 +11,11 @@ from typing import Any
 
 import torch
 
+from ..data import check_dataset_compatible
 from ..data.storage import load_dataset
-from ..modules import LeWorldModel
+from ..envs.factory import resolve_env_id, short_env_name
 from ..planners import LatentCEMPlanner
-from ..training.checkpoints import load_checkpoint
+from ..training.model_file import load_world_model
 from .planning import RandomBlockPolicy, evaluate_planning, rollouts_tensordict, summarize, write_episode_media
 from .tables import write_json
 from .protocol import sample_eval_pairs
@@ -22,14 +23,6 @@ from .protocol import sample_eval_pairs
 __all__ = ["evaluate_checkpoint", "load_world_model"]
 
 log = logging.getLogger(__name__)
-
-
-def load_world_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[LeWorldModel, dict]:
-    """The world model of a ``model.pt`` (state_dict + config + action statistics), in eval mode."""
-    ckpt = load_checkpoint(path, map_location=device)
-    if "config" not in ckpt or "state_dict" not in ckpt:
-        raise ValueError(f"{path} is not a world-model checkpoint (no 'config' / 'state_dict')")
-    return LeWorldModel.from_checkpoint(ckpt).to(device).eval(), ckpt
 
 
 def evaluate_checkpoint(
@@ -43,8 +36,8 @@ def evaluate_checkpoint(
     budget: int = 50,
     seed: int = 0,
     split: str = "val",
-    val_fraction: float = 0.05,
-    split_seed: int = 0,
+    val_fraction: float | None = None,
+    split_seed: int | None = None,
     num_envs: int = 2,
     num_candidates: int = 300,
     top_k: int = 30,
@@ -64,12 +57,19 @@ def evaluate_checkpoint(
     actions and outcomes, for the latent-cost ordering diagnostic). Returns the JSON dict.
     """
     out_dir = Path(out_dir)
-    model, ckpt = load_world_model(model_path, device)
     dataset = load_dataset(dataset_path)
-    frameskip = int(ckpt.get("frameskip", 5))
-    mean = ckpt.get("action_mean", dataset.action_mean)
-    std = ckpt.get("action_std", dataset.action_std)
-    resolution = int(resolution or dataset.meta.get("resolution", model.config.image_size))
+    resolution = int(resolution or dataset.meta.get("resolution", 0))
+    check_dataset_compatible(dataset, env_name=resolve_env_id(env_name), resolution=resolution)
+    # Refuses a model of another env / resolution, and a split other than the training one on its own
+    # dataset (the "held-out" pairs would come from training episodes).
+    model, ckpt = load_world_model(model_path, device, env=short_env_name(resolve_env_id(env_name)),
+                                   resolution=resolution, dataset_meta=dataset.meta, split_seed=split_seed,
+                                   val_fraction=val_fraction)
+    data = ckpt["data"]
+    split_seed = data["split_seed"] if split_seed is None else split_seed
+    val_fraction = data["val_fraction"] if val_fraction is None else val_fraction
+    frameskip = int(data["frameskip"])
+    mean, std = ckpt["action_mean"], ckpt["action_std"]
     pairs = sample_eval_pairs(dataset, num_pairs, goal_offset, seed=seed, split=split, val_fraction=val_fraction,
                               split_seed=split_seed)
     planner = LatentCEMPlanner.from_world_model(
@@ -89,7 +89,8 @@ def evaluate_checkpoint(
         "goal_offset": goal_offset, "budget": budget, "seed": seed, "split": split, "num_envs": num_envs,
         "cem": {"num_candidates": num_candidates, "top_k": top_k, "optim_steps": optim_steps,
                 "planning_horizon": planning_horizon, "replan_every": replan_every},
-        "resolution": resolution, "frameskip": frameskip, "kappa": ckpt.get("kappa"),
+        "resolution": resolution, "frameskip": frameskip, "kappa": ckpt.get("kappa"), "split_seed": split_seed,
+        "val_fraction": val_fraction,
     }
     if with_random_baseline:
         random_policy = RandomBlockPolicy(frameskip, mean.numel(), mean, std, seed=seed)

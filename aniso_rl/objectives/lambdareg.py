@@ -17,6 +17,7 @@ from torch import Tensor
 from torchrl.objectives import LossModule
 
 from .. import keys
+from ..validation import as_real
 from .regularizers import LambdaReg
 
 __all__ = ["LambdaRegLoss", "slice_embeddings"]
@@ -107,7 +108,7 @@ class LambdaRegLoss(LossModule):
             dim, kappa, num_directions=num_directions, num_knots=num_knots, seed=seed, process_group=process_group
         )
         self.time_dim = time_dim
-        self.register_buffer("coeff", torch.tensor(float(coeff)))
+        self.register_buffer("coeff", torch.tensor(as_real("coeff", coeff, low=0.0)))  # < 0 rewards collapse
 
     @property
     def in_keys(self):

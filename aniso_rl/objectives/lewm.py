@@ -27,6 +27,7 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
 from .. import keys
+from ..validation import as_real
 from .regularizers import LambdaReg, SIGReg
 
 __all__ = ["LeWMLoss"]
@@ -74,7 +75,7 @@ class LeWMLoss(LossModule):
             raise TypeError(f"regularizer must be SIGReg, LambdaReg or None, got {type(regularizer).__name__}")
         self.world_model = world_model
         self.regularizer = regularizer
-        self.register_buffer("coeff", torch.tensor(float(coeff)))
+        self.register_buffer("coeff", torch.tensor(as_real("coeff", coeff, low=0.0)))  # < 0 rewards collapse
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass

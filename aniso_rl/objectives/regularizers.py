@@ -20,6 +20,7 @@ import math
 import torch
 from torch import Tensor, nn
 
+from ..validation import as_int, as_real
 from .functional import Quadrature, epps_pulley_statistic, lewm_quadrature, sample_directions
 
 __all__ = ["GaussianTarget", "SIGReg", "LambdaReg"]
@@ -48,10 +49,8 @@ class GaussianTarget(nn.Module):
 
     def __init__(self, dim: int, kappa: float = 2.0):
         super().__init__()
-        if not (isinstance(kappa, (int, float)) and math.isfinite(kappa)) or kappa < 1:
-            raise ValueError(f"kappa must be a finite number >= 1, got {kappa!r}")
-        if dim < 1:
-            raise ValueError(f"dim must be >= 1, got {dim}")
+        kappa = as_real("kappa", kappa, low=1.0)  # np.float32(2.0) and torch.tensor(2.) are fine
+        dim = as_int("dim", dim, low=1)
         self.dim = int(dim)
         self.kappa = float(kappa)
         self.alpha = nn.Parameter(torch.zeros(dim))
@@ -128,8 +127,9 @@ class SIGReg(nn.Module):
         process_group=None,
     ):
         super().__init__()
-        if num_directions < 1:
-            raise ValueError(f"num_directions must be >= 1, got {num_directions}")
+        num_directions = as_int("num_directions", num_directions, low=1)
+        num_knots = as_int("num_knots", num_knots, low=2)
+        t_max = as_real("t_max", t_max, low=0.0, low_inclusive=False)  # 0 or NaN: a degenerate quadrature
         self.num_directions = int(num_directions)
         self.seed = seed
         self.process_group = process_group
@@ -211,6 +211,8 @@ class LambdaReg(SIGReg):
 def _check_embeddings(z: Tensor, local_min: int = 2) -> None:
     if not isinstance(z, Tensor):
         raise TypeError(f"embeddings must be a tensor, got {type(z).__name__}")
+    if not z.is_floating_point():
+        raise TypeError(f"embeddings must be floating point, got {z.dtype} (cast them, e.g. z.float())")
     if z.ndim not in (2, 3):
         raise ValueError(f"embeddings must be [T, N, D] or [N, D], got shape {tuple(z.shape)}")
     if z.shape[-2] < local_min:

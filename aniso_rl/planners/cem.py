@@ -32,6 +32,7 @@ from torchrl.envs import TensorDictPrimer
 from torchrl.modules.planners import MPCPlannerBase
 
 from .. import keys
+from ..validation import as_real
 from .costs import GoalCost
 from .latent_env import LatentWorldModelEnv
 
@@ -128,8 +129,7 @@ class LatentCEMPlanner(MPCPlannerBase):
                              f"top_k={top_k}, num_candidates={num_candidates}")
         if not 1 <= receding_horizon <= planning_horizon:
             raise ValueError(f"receding_horizon must be in [1, {planning_horizon}], got {receding_horizon}")
-        if init_std <= 0:
-            raise ValueError(f"init_std must be positive, got {init_std}")
+        init_std = as_real("init_std", init_std, low=0.0, low_inclusive=False)  # nan passed `<= 0` before
         super().__init__(env=env, action_key=action_key)
         self.planning_horizon, self.optim_steps = int(planning_horizon), int(optim_steps)
         self.num_candidates, self.top_k = int(num_candidates), int(top_k)
@@ -251,6 +251,10 @@ class LatentCEMPlanner(MPCPlannerBase):
         """
         if embeddings.ndim == 2:
             embeddings = embeddings.unsqueeze(1)
+        # One host sync per plan (not per iteration): NaN frames used to yield plausible-looking actions.
+        if not bool(torch.isfinite(embeddings).all() & torch.isfinite(goal).all()):
+            raise ValueError("LatentCEMPlanner: the current or goal latent is NaN / inf (non-finite pixels, or a "
+                             "model with non-finite weights): refusing to plan from it")
         b, h, a, n, k = embeddings.shape[0], self.planning_horizon, self.action_dim, self.num_candidates, self.top_k
         device, dtype = embeddings.device, embeddings.dtype
         mean = embeddings.new_zeros(b, h, a) if init_mean is None else init_mean.to(device, dtype)

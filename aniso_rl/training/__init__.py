@@ -1,12 +1,15 @@
-"""Training: optimiser groups and schedule, the loop with checkpoint/resume, gradient all-reduce."""
+"""Training: optimiser groups and schedule, the loop with checkpoint/resume, DDP, the model file."""
 
-from .checkpoints import load_checkpoint, save_checkpoint
+from .checkpoints import CorruptCheckpointError, load_checkpoint, save_checkpoint
+from .distributed import DistributedContext, GlobalBatchNorm1d, setup_distributed, wrap_distributed
+from .model_file import ModelMismatchError, load_world_model, save_world_model
 from .optim import make_optimizer, warmup_cosine_factor, warmup_cosine_schedule
 from .setup import make_lewm_loss, make_optimization, make_regularizer, make_world_model, training_steps
-from .trainer import Trainer, all_reduce_gradients
+from .trainer import ConfigMismatchError, Trainer
 
 __all__ = [
-    "load_checkpoint", "save_checkpoint", "make_optimizer", "warmup_cosine_factor", "warmup_cosine_schedule",
-    "Trainer", "all_reduce_gradients", "make_lewm_loss", "make_optimization", "make_regularizer",
-    "make_world_model", "training_steps",
+    "CorruptCheckpointError", "load_checkpoint", "save_checkpoint", "make_optimizer", "warmup_cosine_factor",
+    "warmup_cosine_schedule", "Trainer", "ConfigMismatchError", "make_lewm_loss", "make_optimization",
+    "make_regularizer", "make_world_model", "training_steps", "DistributedContext", "GlobalBatchNorm1d",
+    "setup_distributed", "wrap_distributed", "ModelMismatchError", "load_world_model", "save_world_model",
 ]

@@ -1,13 +1,23 @@
-"""Checkpoints as plain state_dicts plus a JSON-able config, written atomically.
+"""Checkpoints as plain state_dicts plus a JSON-able config, written atomically and verified on load.
 
 A checkpoint is a dict of tensors, numbers, strings, lists and dicts only, so it loads with
 ``torch.load(path, weights_only=True)`` (no pickled objects). It is written to a temporary file in the
 same folder and moved into place with ``os.replace``: an interruption never leaves a half-written
-checkpoint under the final name.
+checkpoint under the final name (a kill during the write leaves ``<name>.<random>.tmp``, removed by
+:func:`remove_stale_temporaries` on the next start).
+
+Integrity: :func:`save_checkpoint` stores a BLAKE2b digest of every leaf (tensor bytes with dtype and
+shape, and every number / string) under ``"integrity"``; :func:`load_checkpoint` recomputes it and
+raises :class:`CorruptCheckpointError` on a mismatch, so bytes overwritten inside tensor data (which
+``torch.load`` happily returns) are caught. Hashing costs ~1 s per GB (72 MB for the paper model).
+Files written before the digest existed still load (nothing to verify).
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import logging
 import os
 import tempfile
 from pathlib import Path
@@ -15,13 +25,65 @@ from typing import Any
 
 import torch
 
-__all__ = ["save_checkpoint", "load_checkpoint"]
+__all__ = ["save_checkpoint", "load_checkpoint", "CorruptCheckpointError", "payload_digest",
+           "remove_stale_temporaries", "config_diff", "check_finite_state"]
+
+log = logging.getLogger(__name__)
+
+INTEGRITY = "integrity"
+
+
+class CorruptCheckpointError(RuntimeError):
+    """A checkpoint file that cannot be read, fails its digest, or holds non-finite parameters."""
+
+
+def _leaves(obj: Any, path: str = ""):
+    # Deterministic order: dict keys sorted by their string form (optimizer state has int keys).
+    if isinstance(obj, dict):
+        for key in sorted(obj, key=lambda k: (type(k).__name__, str(k))):
+            yield from _leaves(obj[key], f"{path}/{type(key).__name__}:{key}")
+    elif isinstance(obj, (list, tuple)):
+        yield path + f"#{type(obj).__name__}{len(obj)}", None
+        for i, item in enumerate(obj):
+            yield from _leaves(item, f"{path}[{i}]")
+    else:
+        yield path, obj
+
+
+def payload_digest(payload: dict[str, Any]) -> str:
+    """BLAKE2b over every leaf of ``payload`` (its ``"integrity"`` entry excluded)."""
+    h = hashlib.blake2b(digest_size=32)
+    for path, leaf in _leaves({k: v for k, v in payload.items() if k != INTEGRITY}):
+        h.update(path.encode())
+        if isinstance(leaf, torch.Tensor):
+            t = leaf.detach().cpu().contiguous()
+            h.update(f"|{t.dtype}|{tuple(t.shape)}|".encode())
+            if t.numel():
+                h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+        else:
+            h.update(b"|" + json.dumps(leaf, default=repr).encode())
+    return h.hexdigest()
+
+
+def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
+    """Delete ``<path>.<random>.tmp`` files left by a process killed while saving ``path``."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        return []
+    removed = []
+    for tmp in path.parent.glob(path.name + ".*.tmp"):
+        tmp.unlink(missing_ok=True)
+        removed.append(tmp)
+    if removed:
+        log.info("removed %d stale temporary file(s) of %s", len(removed), path)
+    return removed
 
 
 def save_checkpoint(payload: dict[str, Any], path: str | os.PathLike) -> Path:
-    """Atomically write ``payload`` (state_dicts + config) to ``path``; returns the path."""
+    """Atomically write ``payload`` (state_dicts + config) with its digest to ``path``; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {**payload, INTEGRITY: {"blake2b": payload_digest(payload)}}
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
@@ -34,8 +96,49 @@ def save_checkpoint(payload: dict[str, Any], path: str | os.PathLike) -> Path:
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Load a checkpoint with ``weights_only=True``; a clear error if it is missing."""
+    """Load a checkpoint with ``weights_only=True`` and verify its digest.
+
+    Raises:
+        FileNotFoundError: nothing at ``path``.
+        CorruptCheckpointError: unreadable file, or the digest of its content differs from the stored one.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
-    return torch.load(path, map_location=map_location, weights_only=True)
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # torch raises RuntimeError / UnpicklingError / zip errors for damaged files
+        raise CorruptCheckpointError(f"{path} cannot be read as a checkpoint ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(payload, dict):
+        raise CorruptCheckpointError(f"{path} holds a {type(payload).__name__}, not a checkpoint dict")
+    stored = payload.pop(INTEGRITY, None)
+    if stored is None:
+        log.warning("%s has no integrity digest (written by an older version): not verified", path)
+    elif stored.get("blake2b") != payload_digest(payload):
+        raise CorruptCheckpointError(f"{path} is corrupt: its content does not match the digest stored when it "
+                                     "was written (the file was modified or damaged on disk)")
+    return payload
+
+
+def check_finite_state(state_dict: dict[str, torch.Tensor], where: str) -> None:
+    """Raise :class:`CorruptCheckpointError` naming the first floating tensor with a NaN / inf."""
+    for name, value in state_dict.items():
+        if isinstance(value, torch.Tensor) and value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            raise CorruptCheckpointError(f"{where}: parameter {name!r} has non-finite values")
+
+
+def config_diff(old: Any, new: Any, ignore: tuple[str, ...] = (), prefix: str = "") -> list[str]:
+    """Dotted keys where two nested JSON-like configs differ (``ignore``: dotted prefixes to skip)."""
+    if any(prefix == i or prefix.startswith(i + ".") for i in ignore if prefix):
+        return []
+    if isinstance(old, dict) and isinstance(new, dict):
+        out = []
+        for key in sorted(set(old) | set(new), key=str):
+            sub = f"{prefix}.{key}" if prefix else str(key)
+            if key not in old or key not in new:
+                if not any(sub == i or sub.startswith(i + ".") for i in ignore):
+                    out.append(f"{sub}: {old.get(key, '<absent>')!r} -> {new.get(key, '<absent>')!r}")
+            else:
+                out.extend(config_diff(old[key], new[key], ignore, sub))
+        return out
+    return [] if old == new else [f"{prefix}: {old!r} -> {new!r}"]

@@ -8,10 +8,19 @@ from pathlib import Path
 __all__ = ["make_logger", "SpectrumRecorder"]
 
 
-def make_logger(kind: str, log_dir: str | Path, exp_name: str):
-    """A TorchRL logger: ``"csv"`` (default, no extra dependency), ``"tensorboard"``, ``"wandb"`` or ``"none"``."""
+LOGGERS = ("csv", "tensorboard", "wandb", "none")
+
+
+def make_logger(kind: str, log_dir: str | Path, exp_name: str, create: bool = True):
+    """A TorchRL logger: ``"csv"`` (default, no extra dependency), ``"tensorboard"``, ``"wandb"`` or ``"none"``.
+
+    ``create=False`` only validates ``kind`` and returns ``None`` (non-zero ranks of a DDP run), so a
+    typo fails on every rank before any work.
+    """
     kind = (kind or "none").lower()
-    if kind == "none":
+    if kind not in LOGGERS:
+        raise ValueError(f"unknown logger {kind!r}: use one of {', '.join(LOGGERS)}")
+    if kind == "none" or not create:
         return None
     from torchrl.record.loggers import CSVLogger
 
@@ -25,7 +34,6 @@ def make_logger(kind: str, log_dir: str | Path, exp_name: str):
         from torchrl.record.loggers import WandbLogger
 
         return WandbLogger(exp_name=exp_name, save_dir=str(log_dir))
-    raise ValueError(f"unknown logger {kind!r}: use csv, tensorboard, wandb or none")
 
 
 class SpectrumRecorder:
@@ -37,6 +45,15 @@ class SpectrumRecorder:
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+
+    def truncate_after(self, step: int) -> None:
+        """Drop entries logged after ``step`` (a killed run logs past its last checkpoint; a resume redoes them)."""
+        if not self.path.is_file():
+            return
+        lines = [ln for ln in self.path.read_text().splitlines() if ln.strip()]
+        kept = [ln for ln in lines if json.loads(ln)["step"] <= step]
+        if len(kept) != len(lines):
+            self.path.write_text("".join(ln + "\n" for ln in kept))
 
     def __call__(self, trainer, metrics) -> None:
         target = getattr(getattr(trainer.loss_module, "regularizer", None), "target", None)

@@ -6,10 +6,10 @@ can build the same objects without hydra.
 
 from __future__ import annotations
 
-import math
 
 import torch
 
+from ..validation import as_real
 from ..modules import LeWorldModel, world_model_config
 from ..objectives import LambdaReg, LeWMLoss, SIGReg
 from .optim import make_optimizer, warmup_cosine_schedule
@@ -29,8 +29,7 @@ def make_regularizer(
     kappa: float, latent_dim: int, *, num_directions: int = 1024, seed: int = 0, process_group=None
 ) -> SIGReg:
     """kappa = 1: LeWM's ``SIGReg``; kappa > 1: AnisoWM's ``LambdaReg`` (same statistic, same directions)."""
-    if not (isinstance(kappa, (int, float)) and math.isfinite(kappa)) or kappa < 1:
-        raise ValueError(f"kappa must be a finite number >= 1, got {kappa!r}")
+    kappa = as_real("kappa", kappa, low=1.0)
     if kappa == 1:
         return SIGReg(num_directions=num_directions, seed=seed, process_group=process_group)
     return LambdaReg(latent_dim, kappa, num_directions=num_directions, seed=seed, process_group=process_group)

@@ -6,7 +6,7 @@ defaults:
 
 checkpoint: ???       # a model.pt written by recipes/train_lewm.py
 data_dir: ???         # the dataset the pairs are drawn from (the training dataset: same split seed)
-split_seed: 3072      # = the training run's seed (its episode-level train/val split)
+split_seed: null      # null: the training run's split (recorded in model.pt); another value is refused on that dataset
 device: cpu
 random_baseline: true
 out_dir: outputs/evaluate/${env.name}_${preset.name}

@@ -27,7 +27,7 @@ def test_smoke_train_checkpoint_evaluate(tmp_path):
     assert (out / "eval" / "episodes.png").stat().st_size > 0 and (out / "eval" / "episodes.mp4").stat().st_size > 0
     # The model checkpoint is state_dict + config, loadable with weights_only=True.
     model, ckpt = load_world_model(out / "model.pt")
-    assert ckpt["kappa"] == 2.0 and ckpt["frameskip"] == 5 and model.config.image_size == 32
+    assert ckpt["kappa"] == 2.0 and ckpt["data"]["frameskip"] == 5 and ckpt["data"]["env"] == "tworoom" and model.config.image_size == 32
     train_ckpt = torch.load(out / "checkpoint.pt", weights_only=True)
     assert train_ckpt["step"] == 6
     assert (out / "target_spectrum.jsonl").read_text().count("\n") >= 3
