@@ -43,21 +43,21 @@ def as_real(name: str, value, *, low: float | None = None, low_inclusive: bool =
 
 
 def as_int(name: str, value, *, low: int | None = None) -> int:
-    """``value`` as an int (integral reals such as ``4.0`` or ``np.int64(4)`` are accepted), else an error.
+    """``value`` as an int (Python or NumPy integer, or a one-element integer tensor), else an error.
+
+    Floats are refused, ``2.0`` included: a float count (``episodes=2.5``) is a bug, not a rounding matter.
 
     Example:
-        >>> as_int("batch_size", 8.0, low=1)
+        >>> as_int("batch_size", np.int64(8), low=1)
         8
     """
-    if isinstance(value, torch.Tensor) and value.numel() == 1:
+    if isinstance(value, torch.Tensor) and value.numel() == 1 and not value.is_floating_point():
         value = value.item()
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
         raise TypeError(f"{name} must be an integer, got {value!r} ({type(value).__name__})")
-    if not float(value).is_integer():
-        raise ValueError(f"{name} must be an integer, got {value!r}")
     out = int(value)
     if low is not None and out < low:
-        raise ValueError(f"{name} must be >= {low}, got {value!r}")
+        raise ValueError(f"{name} must be >= {low}, got {out}")
     return out
 
 

@@ -6,6 +6,11 @@
 Rerunning the same command resumes an interrupted collection (finished shards are kept) or, when the
 dataset is complete, only prints the summary. The dataset directory loads with
 ``aniso_rl.data.load_dataset`` and feeds ``make_clip_replay_buffer``.
+
+``verify=true`` (the default) checks every column file against the checksum recorded when the dataset
+was written (~1 s per 1.4 GB), so rerunning the command on an existing dataset verifies it:
+
+    python recipes/collect_data.py env=tworoom episodes=2000 verify=true
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from aniso_rl.data import collect_dataset, reference_env_kwargs
+from aniso_rl.data import collect_dataset, reference_env_kwargs, verify_dataset
 
 log = logging.getLogger("collect_data")
 
@@ -69,8 +74,16 @@ def main(cfg: DictConfig) -> None:
         overwrite=cfg.overwrite,
         backend=cfg.backend,
         env_kwargs=env_kwargs,
+        verify=False,  # below, timed and reported
     )
+    verified = None
+    if cfg.verify:
+        t0 = time.perf_counter()
+        columns = verify_dataset(ds)  # raises CorruptDatasetError naming a changed column
+        verified = f"{len(columns)} columns in {time.perf_counter() - t0:.1f} s" if columns else "no checksums recorded"
     info = summary(ds)
+    if verified is not None:
+        info["checksums_verified"] = verified
     info["wall_seconds"] = round(time.perf_counter() - start, 1)
     width = max(map(len, info))
     print(f"dataset {info['path']}")

@@ -28,7 +28,7 @@ from aniso_rl.data.collection import reference_env_kwargs
 from aniso_rl.data.storage import is_complete
 from aniso_rl.envs.factory import resolve_env_id
 from aniso_rl.eval.tables import write_json
-from aniso_rl.training import (Trainer, make_lewm_loss, make_optimization, make_world_model, save_world_model,
+from aniso_rl.training import (Trainer, check_train_settings, make_lewm_loss, make_optimization, make_world_model, save_world_model,
                                setup_distributed, training_steps)
 from aniso_rl.training.loggers import SpectrumRecorder, make_logger
 from aniso_rl.validation import check_device
@@ -59,8 +59,10 @@ def train(cfg: DictConfig) -> dict:
     rank, world, device = ctx.rank, ctx.world, ctx.device
     env_id = resolve_env_id(cfg.env.name)
     t = cfg.preset.train
-    if t.batch_size % world:
-        raise ValueError(f"batch_size {t.batch_size} is not divisible by the {world} ranks")
+    check_train_settings(batch_size=t.batch_size, steps=t.steps, epochs=t.epochs, lr=t.lr,
+                         weight_decay=t.weight_decay, warmup_fraction=t.warmup_fraction, grad_clip=t.grad_clip,
+                         num_frames=t.num_frames, val_fraction=t.val_fraction, log_every=t.log_every,
+                         checkpoint_every=t.checkpoint_every, world=world)
     torch.manual_seed(cfg.seed)  # the same initial model on every rank (DDP also broadcasts rank 0's)
     frameskip = cfg.env.frameskip
     model = make_world_model(cfg.preset.model, action_dim=cfg.env.action_dim, frameskip=frameskip,
@@ -85,7 +87,7 @@ def train(cfg: DictConfig) -> dict:
     steps, horizon = training_steps(num_clips=replay.num_clips, batch_size=t.batch_size, epochs=t.epochs,
                                     steps=t.steps, schedule_epochs=t.schedule_epochs)
     optimizer, scheduler = make_optimization(loss, total_steps=horizon, lr=t.lr, weight_decay=t.weight_decay,
-                                             warmup_fraction=t.warmup_fraction)
+                                             warmup_fraction=t.warmup_fraction, adam_eps=t.adam_eps)
 
     # 3. Train (resumes from the checkpoint of an interrupted run with the same configuration).
     config = {**OmegaConf.to_container(cfg, resolve=True), "world_size": world}

@@ -15,6 +15,7 @@ from aniso_rl.data.collection import (
     episode_seeds,
     reference_env_kwargs,
 )
+from aniso_rl.data.compatibility import DatasetMismatchError, canonical_env_name, check_dataset_compatible
 from aniso_rl.data.hdf5_import import import_lewm_hdf5
 from aniso_rl.data.replay import (
     ClipReplayBuffer,
@@ -24,6 +25,7 @@ from aniso_rl.data.replay import (
     split_episodes,
 )
 from aniso_rl.data.storage import (
+    CorruptDatasetError,
     IncompleteDatasetError,
     OfflineDataset,
     action_statistics,
@@ -31,8 +33,10 @@ from aniso_rl.data.storage import (
     is_complete,
     load_dataset,
     prepare_dataset_dir,
+    verify_dataset,
     write_shard,
 )
+from aniso_rl.data.validation import MIN_RESOLUTION
 
 __all__ = [
     "ClipReplayBuffer",
@@ -41,6 +45,12 @@ __all__ = [
     "make_clip_replay_buffer",
     "split_episodes",
     "import_lewm_hdf5",
+    "DatasetMismatchError",
+    "canonical_env_name",
+    "check_dataset_compatible",
+    "CorruptDatasetError",
+    "MIN_RESOLUTION",
+    "verify_dataset",
     "DEFAULT_POLICY",
     "IncompleteDatasetError",
     "OfflineDataset",

@@ -36,7 +36,9 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from aniso_rl.data.lifeline import die_with_parent, make_lifeline
 from aniso_rl.data.storage import OfflineDataset, finalize_dataset, load_dataset, prepare_dataset_dir, write_shard
+from aniso_rl.data.validation import check_int, check_resolution
 from aniso_rl.envs.factory import make_env, resolve_env_id, short_env_name
 
 logger = logging.getLogger(__name__)
@@ -269,9 +271,10 @@ class _ShardRunner:
         self.env.close()
 
 
-def _worker_main(cfg: _Config, tasks, results) -> None:
+def _worker_main(cfg: _Config, tasks, results, lifeline) -> None:
+    die_with_parent(lifeline)  # first: a parent killed while this worker imports must not orphan it
     torch.set_num_threads(1)  # one process per core: intra-op threads would only fight each other
-    parent = os.getppid()
+    parent = os.getppid()  # the fork server (lifeline.py): a backstop, the lifeline is what fires
     runner = None
     try:
         runner = _ShardRunner(cfg)
@@ -303,6 +306,7 @@ def collect_dataset(
     overwrite: bool = False,
     env_kwargs: dict[str, Any] | None = None,
     backend: str = "torchrl",
+    verify: bool = True,
 ) -> OfflineDataset:
     """Collect ``episodes`` scripted episodes of ``env_name`` into a dataset directory at ``out_dir``.
 
@@ -313,33 +317,48 @@ def collect_dataset(
         env_name: ``"tworoom"`` / ``"pusht"`` / ``"reacher"`` / ``"cube"``, an ``aniso_envs/...`` id, or
             any gymnasium id (``"module:Id"`` to import its registering module in the workers).
         out_dir: dataset directory (created).
-        episodes: number of episodes.
-        resolution: image side in pixels.
-        workers: processes (forkserver / spawn; ``1`` runs in this process).
-        seed: base seed; episode ``e`` uses :func:`episode_seeds` ``(seed, e)``.
+        episodes: number of episodes (an integer >= 1).
+        resolution: image side in pixels (an integer >= ``MIN_RESOLUTION`` = 16, validation.py).
+        workers: processes (forkserver / spawn; ``1`` runs in this process). They exit when this
+            process dies, even by ``kill -9`` (lifeline.py).
+        seed: base seed (>= 0); episode ``e`` uses :func:`episode_seeds` ``(seed, e)``.
         policy: ``make_policy(env_name, action_space, seed)`` factory, or its ``"module:function"`` path
             (must be importable by spawned workers when ``workers > 1``).
-        max_steps: at most this many actions per episode (default: the env's registered time limit).
+        max_steps: at most this many actions per episode, >= 1 (default: the env's registered time limit).
         progress: show a tqdm bar (episodes, frames/s).
-        episodes_per_shard: resume granularity (default ``ceil(episodes / 16)``, at most 50).
+        episodes_per_shard: resume granularity, >= 1 (default ``ceil(episodes / 16)``, at most 50).
         overwrite: replace a dataset written with different arguments instead of raising.
         env_kwargs: extra ``gymnasium.make`` keyword arguments (:func:`reference_env_kwargs` gives the
             reference data protocol's, e.g. TwoRoom episodes ending on success).
         backend: ``"torchrl"`` (TorchRL env + ``env.rollout``) or ``"gymnasium"`` (direct stepping,
             3-7x faster on cheap envs); both write the same rows, so a run may resume with the other.
+        verify: when the dataset is already complete, check its checksums on load
+            (:func:`~aniso_rl.data.storage.verify_dataset`); a fresh dataset was just hashed.
 
     Returns:
         the loaded :class:`~aniso_rl.data.storage.OfflineDataset`.
+
+    Raises:
+        TypeError, ValueError: an argument that cannot give a trainable dataset (non-integer or < 1
+            ``episodes`` / ``workers`` / ``max_steps`` / ``episodes_per_shard``, ``resolution`` below
+            ``MIN_RESOLUTION``, unknown ``backend``, bad ``policy``), before any work; the message
+            names the argument.
+        OSError: the disk is full (at a shard or at finalize: a Python error with the sizes, never a
+            ``Bus error``; the finished shards are kept for a rerun).
 
     Examples:
         >>> ds = collect_dataset("tworoom", "data/tworoom_64", episodes=100, workers=2)  # doctest: +SKIP
         >>> ds.num_episodes  # doctest: +SKIP
         100
     """
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
+    # every argument first (validation.py): a bad one must not cost a collection
+    episodes = check_int("episodes", episodes, 1)
+    workers = check_int("workers", workers, 1)
+    seed = check_int("seed", seed, 0)
+    resolution = check_resolution("resolution", resolution)
+    # max_steps=-1 gave episodes of 2 frames and no action, marked COMPLETE
+    max_steps = check_int("max_steps", max_steps, 1, allow_none=True)
+    episodes_per_shard = check_int("episodes_per_shard", episodes_per_shard, 1, allow_none=True)
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     env_id = resolve_env_id(env_name)
@@ -361,7 +380,7 @@ def collect_dataset(
     done = prepare_dataset_dir(out_dir, plan, overwrite=overwrite)
     if done is None:
         logger.info("%s is already complete", out_dir)
-        return load_dataset(out_dir)
+        return load_dataset(out_dir, verify=verify)
 
     shards = [
         _Shard(i, first, min(episodes_per_shard, episodes - first))
@@ -445,11 +464,15 @@ def _mp_context():
 def _run_workers(cfg: _Config, pending: list[_Shard], workers: int, on_episode: Callable[[int], None]) -> None:
     ctx = _mp_context()
     tasks, results = ctx.Queue(), ctx.Queue()
+    # only this process holds `writer`: when it dies (kill -9 included) every worker exits (lifeline.py)
+    lifeline, writer = make_lifeline(ctx)
     for shard in pending:
         tasks.put(shard)
     for _ in range(workers):
         tasks.put(None)
-    procs = [ctx.Process(target=_worker_main, args=(cfg, tasks, results), daemon=True) for _ in range(workers)]
+    procs = [
+        ctx.Process(target=_worker_main, args=(cfg, tasks, results, lifeline), daemon=True) for _ in range(workers)
+    ]
     for p in procs:
         p.start()
     remaining = {s.index for s in pending}
@@ -481,3 +504,5 @@ def _run_workers(cfg: _Config, pending: list[_Shard], workers: int, on_episode: 
                 p.terminate()
         for p in procs:
             p.join(timeout=10)
+        writer.close()  # any worker still alive now exits through its lifeline
+        lifeline.close()

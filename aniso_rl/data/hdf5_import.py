@@ -23,6 +23,7 @@ import torch
 from tensordict import TensorDict
 
 from aniso_rl.data.storage import OfflineDataset, finalize_dataset, load_dataset, prepare_dataset_dir, write_shard
+from aniso_rl.data.validation import check_int, check_resolution
 from aniso_rl.envs.pixels import resize_uint8_pixels
 
 logger = logging.getLogger(__name__)
@@ -85,9 +86,10 @@ def import_lewm_hdf5(
         h5_path: the ``.h5`` file (flat rows + ``ep_len`` / ``ep_offset``).
         out_dir: output dataset directory.
         chunk_rows: rows read per step (rounded up to whole episodes); bounds the memory used.
-        resolution: if given, pixels are resized once here (bilinear, antialiased) to this side, e.g.
-            64 for the cpu preset, instead of at every sampled batch.
-        env_name: recorded in ``meta.json`` (e.g. ``"pusht"``).
+        resolution: if given (>= ``MIN_RESOLUTION`` = 16), pixels are resized once here (bilinear,
+            antialiased) to this side, e.g. 64 for the cpu preset, instead of at every sampled batch.
+        env_name: recorded in ``meta.json`` (e.g. ``"pusht"``), which
+            :func:`~aniso_rl.data.check_dataset_compatible` compares with the run's env.
         columns: row columns to import (default: every numeric one with ``N`` rows). ``"pixels"`` and
             ``"action"`` are required.
         overwrite: replace an existing dataset written with different arguments.
@@ -108,8 +110,8 @@ def import_lewm_hdf5(
     h5_path = Path(h5_path)
     if not h5_path.is_file():
         raise FileNotFoundError(f"no HDF5 file at {h5_path}")
-    if chunk_rows < 1:
-        raise ValueError(f"chunk_rows must be >= 1, got {chunk_rows}")
+    chunk_rows = check_int("chunk_rows", chunk_rows, 1)
+    resolution = check_resolution("resolution", resolution, allow_none=True)
     with h5py.File(h5_path, "r") as f:
         for name in EPISODE_ARRAYS:
             if name not in f:

@@ -25,6 +25,11 @@ Two deliberate differences from a stock ``SliceSampler``, both in :class:`Episod
 Pixels are not in the buffer's storage: :class:`ClipTransform` gathers only the kept frames
 (``1 / frameskip`` of the slice) from the memmap with ``index_select``; copying all ``L`` frames with
 advanced indexing dominated the sampling cost (see benchmarks/bench_collection.py).
+
+Exact resume: every random draw of ``sample`` comes from one generator (``seed=`` creates it; TorchRL
+hands the same object to the sampler, the storage and the writer). :meth:`ClipReplayBuffer.get_rng_state`
+/ :meth:`ClipReplayBuffer.set_rng_state` save and restore it as plain tensors, for a
+``torch.save(..., weights_only=True)`` checkpoint.
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ from torchrl.data.replay_buffers.samplers import SliceSampler
 from torchrl.envs import Transform
 
 from aniso_rl.data.storage import OfflineDataset, load_dataset
+from aniso_rl.data.validation import check_int
 from aniso_rl.envs.pixels import to_model_pixels
 
 __all__ = ["make_clip_replay_buffer", "split_episodes", "episodes_of_split", "EpisodeSliceSampler", "ClipTransform", "ClipReplayBuffer"]
@@ -243,10 +249,16 @@ class ClipReplayBuffer(TensorDictReplayBuffer):
     its row-shaped ``"index"``. Here ``"index"`` is the storage row of each kept frame ``[B, T]``.
     """
 
+    RNG_STATE_VERSION = 1
+
     def __init__(self, *, num_frames: int, frameskip: int, clip_batch_size: int, **kwargs) -> None:
-        self.num_frames = int(num_frames)
-        self.frameskip = int(frameskip)
-        self.clip_batch_size = int(clip_batch_size)
+        self.num_frames = check_int("num_frames", num_frames, 1)
+        self.frameskip = check_int("frameskip", frameskip, 1)
+        self.clip_batch_size = check_int("batch_size", clip_batch_size, 1)
+        # the one generator of the sample path (None: torch's global one); kept here because TorchRL
+        # installs it lazily and under private names
+        self._sample_generator: torch.Generator | None = kwargs.get("generator")
+        self._prefetching = bool(kwargs.get("prefetch"))
         super().__init__(batch_size=self.clip_batch_size * self.num_frames * self.frameskip, **kwargs)
         # sample(n) with another clip count is intended here: silence torchrl's one-time conflict warning
         self._warned_batch_size_conflict = True
@@ -256,7 +268,7 @@ class ClipReplayBuffer(TensorDictReplayBuffer):
 
         With ``prefetch`` only the default batch size can be sampled (a TorchRL restriction).
         """
-        clips = self.clip_batch_size if batch_size is None else int(batch_size)
+        clips = self.clip_batch_size if batch_size is None else check_int("batch_size", batch_size, 1)
         slice_len = self.num_frames * self.frameskip
         rows = None if clips == self.clip_batch_size else clips * slice_len  # None: the prefetchable default
         data, info = ReplayBuffer.sample(self, rows, return_info=True, **kwargs)
@@ -271,6 +283,56 @@ class ClipReplayBuffer(TensorDictReplayBuffer):
     def num_clips(self) -> int:
         """Distinct clips (valid slice starts) of this buffer's split."""
         return self.sampler.num_clips(self.storage)
+
+    def set_rng(self, generator) -> None:
+        # TorchRL's hook (also called by its lazy init): keep our reference to the generator in sync
+        super().set_rng(generator)
+        self._sample_generator = generator
+
+    def get_rng_state(self) -> dict[str, torch.Tensor | int]:
+        """The state of every generator ``sample`` draws from, for an exact resume.
+
+        ``{"version": 1, "generator": uint8 tensor}`` for a seeded buffer (``seed=`` of
+        :func:`make_clip_replay_buffer`: one ``torch.Generator`` shared by the sampler, the storage and
+        the writer; the transform draws nothing). An unseeded buffer draws from torch's global
+        generator: its state is returned as ``"global_generator"`` (restoring it resets the global
+        RNG, as a trainer's own RNG checkpoint would). Only tensors and ints: it goes into a
+        ``torch.save(..., weights_only=True)`` checkpoint.
+
+        Raises:
+            RuntimeError: with ``prefetch``: batches are drawn ahead, concurrently, in threads, so no
+                generator state corresponds to "the next batch" (build the buffer without prefetch).
+        """
+        if self._prefetching:
+            raise RuntimeError(
+                "get_rng_state: this buffer prefetches batches in background threads, so its generator "
+                "is ahead of the batches returned and the draw order is not fixed; an exact resume "
+                "needs prefetch=None"
+            )
+        if self._sample_generator is None:
+            return {"version": self.RNG_STATE_VERSION, "global_generator": torch.get_rng_state()}
+        return {"version": self.RNG_STATE_VERSION, "generator": self._sample_generator.get_state()}
+
+    def set_rng_state(self, state: dict[str, torch.Tensor | int]) -> None:
+        """Restore :meth:`get_rng_state` (from this buffer or one built with the same arguments).
+
+        Raises:
+            ValueError: ``state`` is not such a dict, or a seeded buffer's state is given to an unseeded
+                one (or the reverse): they draw from different generators.
+        """
+        if not isinstance(state, dict) or state.get("version") != self.RNG_STATE_VERSION:
+            raise ValueError(f"not a ClipReplayBuffer RNG state (version {self.RNG_STATE_VERSION}): {state!r:.200}")
+        key = "global_generator" if self._sample_generator is None else "generator"
+        if not isinstance(state.get(key), torch.Tensor):
+            have = sorted(k for k in state if k != "version")
+            raise ValueError(
+                f"this buffer is {'unseeded' if key == 'global_generator' else 'seeded'} and needs a state "
+                f"with {key!r}, got {have}: build it with the same seed= as the one that was saved"
+            )
+        if key == "generator":
+            self._sample_generator.set_state(state[key].cpu())
+        else:
+            torch.set_rng_state(state[key].cpu())
 
 
 def make_clip_replay_buffer(
@@ -295,16 +357,22 @@ def make_clip_replay_buffer(
 
     Args:
         dataset: a loaded dataset or its directory.
-        num_frames: frames per clip ``T`` (LeWM: 4).
-        frameskip: raw steps between kept frames ``k`` (LeWM: 5).
-        batch_size: clips per sample ``B``.
+        num_frames: frames per clip ``T`` (LeWM: 4), an integer >= 1.
+        frameskip: raw steps between kept frames ``k`` (LeWM: 5), an integer >= 1.
+        batch_size: clips per sample ``B``, an integer >= 1.
         split: ``"train"`` / ``"val"`` episodes of :func:`split_episodes`, or ``"all"``.
         val_fraction, split_seed: the episode-level split (use the same values for both buffers).
         resolution: output image side (``None``: as stored).
         device: device of the sampled batch.
         weighting: ``"clip"`` (uniform over clips, as the reference) or ``"episode"``.
-        seed: seeds the sampler's generator (``None``: torch's global RNG).
+        seed: seeds the sampler's generator (``None``: torch's global RNG). Checkpoint it with
+            :meth:`ClipReplayBuffer.get_rng_state` for an exact resume.
         prefetch: number of batches sampled ahead in background threads (``None``: off).
+
+    Raises:
+        TypeError, ValueError: a non-integer or < 1 ``num_frames`` / ``frameskip`` / ``batch_size``, an
+            unknown or empty split, or a split with no episode of at least ``num_frames * frameskip``
+            rows; all before any sampling.
 
     Examples:
         >>> rb = make_clip_replay_buffer("data/tworoom_64", batch_size=128, split="train")  # doctest: +SKIP
@@ -312,12 +380,25 @@ def make_clip_replay_buffer(
         >>> batch["pixels"].shape, batch["action"].shape  # doctest: +SKIP
         (torch.Size([128, 4, 3, 64, 64]), torch.Size([128, 4, 10]))
     """
+    num_frames = check_int("num_frames", num_frames, 1)
+    frameskip = check_int("frameskip", frameskip, 1)
+    batch_size = check_int("batch_size", batch_size, 1)  # 0 was a ZeroDivisionError inside TorchRL
+    resolution = check_int("resolution", resolution, 1, allow_none=True)
+    seed = check_int("seed", seed, allow_none=True)
+    prefetch = check_int("prefetch", prefetch, 0, allow_none=True)
     if not isinstance(dataset, OfflineDataset):
         dataset = load_dataset(dataset)
-    if num_frames < 1 or frameskip < 1:
-        raise ValueError(f"num_frames and frameskip must be >= 1, got {num_frames}, {frameskip}")
-    ids, offsets, _ = dataset.episode_bounds()
+    ids, offsets, lengths = dataset.episode_bounds()
     episodes = episodes_of_split(ids, split, val_fraction, split_seed)
+    slice_len = num_frames * frameskip
+    split_lengths = lengths[torch.isin(ids, episodes)]
+    if not (split_lengths >= slice_len).any():
+        # here, not at the first sample (hours later, inside the training loop)
+        raise ValueError(
+            f"no episode of split={split!r} ({split_lengths.numel()} episodes, longest "
+            f"{int(split_lengths.max())} rows) has the slice_len={slice_len} rows a clip needs "
+            f"(num_frames={num_frames} x frameskip={frameskip})"
+        )
 
     rows = dataset.rows
     row_offsets = torch.full((int(ids.max()) + 1,), -1, dtype=torch.int64)
@@ -326,7 +407,7 @@ def make_clip_replay_buffer(
     sampler = EpisodeSliceSampler(
         episodes=episodes,
         weighting=weighting,
-        slice_len=num_frames * frameskip,
+        slice_len=slice_len,
         traj_key="episode",
         strict_length=True,
         output_layout="batch_time",

@@ -4,7 +4,8 @@ Layout of a dataset directory::
 
     out_dir/
       rows/         TensorDict memmap, batch [N] (one row per frame, episodes contiguous, in order)
-      meta.json     env id, resolution, policy, seed, counts, per-dimension action mean/std, columns
+      meta.json     env id, resolution, action / state / proprio dims, policy, seed, counts, per-dimension
+                    action mean/std, columns (dtype, shape) and a SHA-256 per column file ("checksums")
       COMPLETE      marker, written last: only a directory holding it loads
       _shards/      while writing: plan.json + shard_00000/ ... (each renamed into place when finished)
 
@@ -33,7 +34,16 @@ exists is finished. :func:`finalize_dataset` concatenates the shards into ``rows
 a rerun with the same plan skips the finished shards (resume), a different plan is refused unless
 ``overwrite=True`` (clean restart). Files are not fsync'ed: this guards against killed processes, not
 power loss. Shards are deleted only after ``COMPLETE`` (so a crash while concatenating loses nothing),
-which needs about twice the dataset's size on disk for a moment.
+which needs about twice the dataset's size on disk for a moment; the free space is checked before each
+memmap is created and its blocks are reserved (memmap_io.py), so a full disk is an ``OSError`` naming
+the sizes, never a ``Bus error``.
+
+Integrity (why: a deleted column file loaded and failed later as ``AttributeError``; overwritten pixel
+bytes went unnoticed): :func:`load_dataset` checks that every column listed in ``meta.json`` exists
+with its recorded dtype, shape and file size (:class:`CorruptDatasetError` names the column), and with
+``verify=True`` (the default) that each column file still has the SHA-256 recorded at finalize
+(:func:`verify_dataset`; ~1 s per 1.4 GB, see checksums.py). Datasets of format 1 (no checksums) load
+with a logged warning when verification is asked.
 """
 
 from __future__ import annotations
@@ -51,13 +61,18 @@ from typing import Any
 import torch
 from tensordict import TensorDict
 
+from aniso_rl.data.checksums import ALGORITHM, column_file, column_name, file_digest
+from aniso_rl.data.memmap_io import empty_memmap
+
 logger = logging.getLogger(__name__)
 
 __all__ = [
     "FORMAT_VERSION",
     "IncompleteDatasetError",
+    "CorruptDatasetError",
     "OfflineDataset",
     "load_dataset",
+    "verify_dataset",
     "is_complete",
     "prepare_dataset_dir",
     "write_shard",
@@ -66,7 +81,8 @@ __all__ = [
     "action_statistics",
 ]
 
-FORMAT_VERSION = 1
+# 1: rows + meta.json with columns. 2: + "checksums" (a SHA-256 per column file) and state/proprio dims.
+FORMAT_VERSION = 2
 COMPLETE = "COMPLETE"
 META = "meta.json"
 ROWS = "rows"
@@ -76,6 +92,15 @@ PLAN = "plan.json"
 
 class IncompleteDatasetError(RuntimeError):
     """The directory is not a complete dataset (interrupted or still running collection, or corrupt)."""
+
+
+class CorruptDatasetError(IncompleteDatasetError):
+    """A dataset marked complete whose files disagree with its ``meta.json``.
+
+    A column file is missing, has another dtype / shape / size than recorded, or (:func:`verify_dataset`)
+    bytes that no longer hash to the recorded checksum. The message names every such column. A subclass
+    of :class:`IncompleteDatasetError`, so code that refuses incomplete datasets refuses these too.
+    """
 
 
 @dataclass
@@ -142,13 +167,21 @@ def is_complete(path: str | os.PathLike) -> bool:
     return (Path(path) / COMPLETE).is_file()
 
 
-def load_dataset(path: str | os.PathLike) -> OfflineDataset:
-    """Open a complete dataset directory (memory-mapped, nothing is read eagerly).
+def load_dataset(path: str | os.PathLike, verify: bool = True) -> OfflineDataset:
+    """Open a complete dataset directory (memory-mapped; only ``verify`` reads the files).
+
+    Args:
+        path: the dataset directory.
+        verify: also check every column file against the SHA-256 recorded at finalize
+            (:func:`verify_dataset`). Measured cost: ~1 s per 1.4 GB in the page cache (a 2,000-episode
+            64 px TwoRoom dataset: see checksums.py / the CHANGELOG); ``False`` skips it and keeps the
+            structural checks (columns, dtypes, shapes, file sizes), which read no data.
 
     Raises:
         FileNotFoundError: ``path`` does not exist.
-        IncompleteDatasetError: no ``COMPLETE`` marker (interrupted / running collection) or the
-            files disagree with ``meta.json``.
+        IncompleteDatasetError: no ``COMPLETE`` marker (interrupted / running collection).
+        CorruptDatasetError: marked complete, but ``meta.json`` or a column file is unreadable, missing,
+            of another dtype / shape / size than ``meta.json`` records, or (``verify``) changed bytes.
 
     Examples:
         >>> ds = load_dataset("data/tworoom_64")  # doctest: +SKIP
@@ -169,14 +202,127 @@ def load_dataset(path: str | os.PathLike) -> OfflineDataset:
         )
     try:
         meta = json.loads((path / META).read_text())
+    except (OSError, ValueError) as err:
+        raise CorruptDatasetError(f"{path} is marked complete but its {META} cannot be read: {err}") from err
+    _check_column_files(path, meta)  # before load_memmap: a missing file would silently drop the column
+    try:
         rows = TensorDict.load_memmap(path / ROWS, mode="r")
-    except (OSError, ValueError, KeyError) as err:
-        raise IncompleteDatasetError(f"{path} is marked complete but cannot be read: {err}") from err
+    except (OSError, ValueError, KeyError, RuntimeError) as err:
+        raise CorruptDatasetError(f"{path} is marked complete but its rows cannot be read: {err}") from err
     if rows.batch_dims != 1 or rows.shape[0] != meta.get("num_frames"):
-        raise IncompleteDatasetError(
+        raise CorruptDatasetError(
             f"{path}: rows have shape {tuple(rows.shape)} but meta.json says {meta.get('num_frames')} frames"
         )
+    _check_columns(path, meta, rows)
+    if verify:
+        _verify_checksums(path, meta)
     return OfflineDataset(path=path, rows=rows, meta=meta)
+
+
+def verify_dataset(dataset: OfflineDataset | str | os.PathLike) -> list[str]:
+    """Check every column file of a dataset against the checksum recorded in ``meta.json`` at finalize.
+
+    Reads every byte (SHA-256, 8 MiB at a time): ~1 s per 1.4 GB when the files are in the page cache,
+    the disk's read speed otherwise. Returns the names of the verified columns; a dataset written
+    before checksums existed (format 1) has none: a warning is logged and ``[]`` returned.
+
+    Raises:
+        CorruptDatasetError: naming each column whose bytes changed (and the structural errors of
+            :func:`load_dataset`).
+
+    Examples:
+        >>> verify_dataset("data/tworoom_64")  # doctest: +SKIP
+        ['action', 'episode', 'goal_state', 'is_success', 'pixels', 'proprio', 'state', 'step']
+    """
+    path = Path(dataset.path if isinstance(dataset, OfflineDataset) else dataset)
+    meta = load_dataset(path, verify=False).meta  # the structural checks first: files exist, sizes match
+    return _verify_checksums(path, meta)
+
+
+def _verify_checksums(path: Path, meta: dict[str, Any]) -> list[str]:
+    sums = meta.get("checksums")
+    if not sums:
+        logger.warning(
+            "%s has no checksums (format %s, written before they were recorded): its content cannot be "
+            "verified; recollect it (overwrite=True) to get them",
+            path, meta.get("format_version"),
+        )
+        return []
+    algorithm = sums.get("algorithm", ALGORITHM)
+    start, changed, total = time.perf_counter(), [], 0
+    for name, expected in sums["columns"].items():
+        file = column_file(path / ROWS, name)
+        if not file.is_file():
+            changed.append(f"{name!r} ({file.relative_to(path)} is missing)")
+            continue
+        total += file.stat().st_size
+        found = file_digest(file, algorithm)
+        if found != expected:
+            where = file.relative_to(path)
+            changed.append(f"{name!r} ({where}: {algorithm} {found[:12]}..., recorded {expected[:12]}...)")
+    seconds = time.perf_counter() - start
+    logger.info("verified %s: %d columns, %.1f MB in %.2f s", path, len(sums["columns"]), total / 1e6, seconds)
+    if changed:
+        raise CorruptDatasetError(
+            f"{path}: the content of column{'s' if len(changed) > 1 else ''} {', '.join(changed)} changed "
+            "since the dataset was written (checksum mismatch); restore the files or recollect the dataset "
+            "(overwrite=True)"
+        )
+    return list(sums["columns"])
+
+
+def _column_nbytes(info: dict[str, Any], num_frames: int) -> int | None:
+    dtype = getattr(torch, str(info.get("dtype")), None)
+    if not isinstance(dtype, torch.dtype):
+        return None
+    return math.prod([int(num_frames), *map(int, info.get("shape", []))]) * dtype.itemsize
+
+
+def _check_column_files(path: Path, meta: dict[str, Any]) -> None:
+    """Every column of ``meta["columns"]`` has its memmap file, of the size its dtype and shape give."""
+    columns, num_frames = meta.get("columns"), meta.get("num_frames")
+    if not isinstance(columns, dict) or not isinstance(num_frames, int):
+        raise CorruptDatasetError(f"{path}: {META} has no 'columns' / 'num_frames': not a dataset of this library")
+    try:  # TensorDict's own record of the row count: a clearer message than every column's size
+        stored = json.loads((path / ROWS / META).read_text()).get("shape")
+    except (OSError, ValueError):
+        stored = None  # load_memmap will report it
+    if isinstance(stored, list) and stored != [num_frames]:
+        raise CorruptDatasetError(f"{path}: rows have shape {tuple(stored)} but {META} says {num_frames} frames")
+    problems = []
+    for name, info in columns.items():
+        file = column_file(path / ROWS, name)
+        expected = _column_nbytes(info, num_frames)
+        if not file.is_file():
+            problems.append(f"column {name!r}: {file.relative_to(path)} is missing")
+        elif expected is not None and file.stat().st_size != expected:
+            problems.append(
+                f"column {name!r}: {file.relative_to(path)} has {file.stat().st_size} bytes, {META} "
+                f"({num_frames} rows of {info.get('dtype')} {info.get('shape')}) needs {expected}"
+            )
+    if problems:
+        raise CorruptDatasetError(f"{path} is marked complete but its files are damaged: " + "; ".join(problems))
+
+
+def _check_columns(path: Path, meta: dict[str, Any], rows: TensorDict) -> None:
+    """The loaded columns are exactly ``meta["columns"]``, with the recorded dtypes and row shapes."""
+    loaded = {column_name(k): v for k, v in rows.items(include_nested=True, leaves_only=True)}
+    problems = []
+    for name, info in meta["columns"].items():
+        value = loaded.get(name)
+        if value is None:
+            problems.append(f"column {name!r} is listed in {META} but not in {ROWS}/")
+            continue
+        dtype, shape = str(value.dtype).replace("torch.", ""), list(value.shape[1:])
+        if dtype != info.get("dtype") or shape != info.get("shape"):
+            problems.append(
+                f"column {name!r} is {dtype} {shape}, {META} says {info.get('dtype')} {info.get('shape')}"
+            )
+    extra = sorted(set(loaded) - set(meta["columns"]))
+    if extra:
+        problems.append(f"{ROWS}/ holds columns {extra} that {META} does not list")
+    if problems:
+        raise CorruptDatasetError(f"{path} is marked complete but disagrees with its {META}: " + "; ".join(problems))
 
 
 # ---- writing -----------------------------------------------------------------------------------
@@ -275,14 +421,17 @@ def finished_shards(path: str | os.PathLike) -> set[int]:
 def write_shard(path: str | os.PathLike, index: int, rows: TensorDict) -> None:
     """Write shard ``index`` (a TensorDict ``[n]`` of rows) of the dataset at ``path``, atomically.
 
-    Safe to call from worker processes: each shard has its own directory.
+    Safe to call from worker processes: each shard has its own directory. A full disk raises ``OSError``
+    (ENOSPC, with the sizes) before any row is written (memmap_io.py), and leaves no ``shard_k``.
     """
     if rows.batch_dims != 1:
         raise ValueError(f"a shard must be a TensorDict with one batch dim, got {rows.batch_size}")
     final = _shard_dir(Path(path), index)
     tmp = final.with_name(final.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
-    rows.memmap(prefix=tmp)
+    out = empty_memmap(rows, tmp)  # blocks reserved: writing through mmap can no longer SIGBUS
+    out.update_(rows)
+    del out
     os.replace(tmp, final)  # why: a directory rename is atomic, so `final` exists only when complete
 
 
@@ -320,9 +469,17 @@ def finalize_dataset(
 ) -> OfflineDataset:
     """Concatenate shards ``0..num_shards-1`` into ``rows/``, write ``meta.json``, then ``COMPLETE``.
 
-    ``meta`` is completed with the counts, the action statistics, the column schema and ``plan``.
+    ``meta`` is completed with the counts, the action statistics, the action / state / proprio dims, the
+    column schema, a SHA-256 per column file (``"checksums"``) and ``plan``.
     Shards must hold whole episodes in increasing episode order, or split episodes only at shard
     boundaries in row order (imports); episodes must end up contiguous.
+
+    Raises:
+        IncompleteDatasetError: a shard is missing.
+        ValueError: no rows, no valid action (every episode a single frame: nothing to train on), or
+            episodes out of order.
+        OSError: ENOSPC, before any row is copied, when the disk cannot hold the rows (memmap_io.py).
+            The shards are kept, so a rerun after freeing space resumes; nothing is marked complete.
     """
     path = Path(path)
     missing = sorted(set(range(num_shards)) - finished_shards(path))
@@ -335,41 +492,57 @@ def finalize_dataset(
     tmp, final = path / (ROWS + ".tmp"), path / ROWS
     for stale in (tmp, final):
         shutil.rmtree(stale, ignore_errors=True)
-    out = shards[0][0].expand(total).memmap_like(prefix=tmp)
-    start = 0
-    for shard in shards:
-        for a in range(0, shard.shape[0], 4096):  # bounded copies: a shard may be large
-            piece = shard[a : a + 4096]
-            out[start + a : start + a + piece.shape[0]].update_(piece)
-        start += shard.shape[0]
-    episode = torch.as_tensor(out["episode"])
-    if (episode[1:] < episode[:-1]).any():
-        raise ValueError(f"{path}: episode ids must be non-decreasing in row order")
-    mean, std, n_valid = action_statistics(out["action"])
-    num_episodes = int(torch.unique_consecutive(episode).numel())
-    del out, shards
+    out = empty_memmap(shards[0][0].expand(total), tmp)  # free-space check + reserved blocks
+    try:
+        start = 0
+        for shard in shards:
+            for a in range(0, shard.shape[0], 4096):  # bounded copies: a shard may be large
+                piece = shard[a : a + 4096]
+                out[start + a : start + a + piece.shape[0]].update_(piece)
+            start += shard.shape[0]
+        episode = torch.as_tensor(out["episode"])
+        if (episode[1:] < episode[:-1]).any():
+            raise ValueError(f"{path}: episode ids must be non-decreasing in row order")
+        mean, std, n_valid = action_statistics(out["action"])
+        if n_valid == 0:
+            raise ValueError(
+                f"{path}: the dataset would have no valid action (every episode is a single frame): "
+                "nothing to train on"
+            )
+        num_episodes = int(torch.unique_consecutive(episode).numel())
+        columns = {
+            column_name(k): {"dtype": str(v.dtype).replace("torch.", ""), "shape": list(v.shape[1:])}
+            for k, v in out.items(include_nested=True, leaves_only=True)
+        }
+        del out, shards, episode
+        # hash the files as written (read back, in the page cache): verify_dataset re-reads the same bytes
+        checksums = {name: file_digest(column_file(tmp, name)) for name in columns}
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     os.replace(tmp, final)
 
     full_meta = dict(meta)
-    rows = TensorDict.load_memmap(final, mode="r")
     full_meta.update(
         format_version=FORMAT_VERSION,
         num_frames=total,
         num_episodes=num_episodes,
         num_valid_actions=n_valid,
-        action_dim=int(rows["action"].shape[-1]),
+        action_dim=int(columns["action"]["shape"][-1]),
         action_mean=mean,
         action_std=std,
-        columns={
-            k: {"dtype": str(v.dtype).replace("torch.", ""), "shape": list(v.shape[1:])}
-            for k, v in rows.items(include_nested=True, leaves_only=True)
-        },
+        columns=columns,
+        checksums={"algorithm": ALGORITHM, "columns": checksums},
         created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     )
+    for name in ("state", "proprio", "goal_state"):  # cheap from the schema; check_dataset_compatible
+        if name in columns and len(columns[name]["shape"]) == 1:
+            full_meta[f"{name}_dim"] = int(columns[name]["shape"][0])
     if plan is not None:
         full_meta["plan"] = json.loads(json.dumps(plan))
     _atomic_write_text(path / META, json.dumps(full_meta, indent=1))
-    (path / COMPLETE).write_text("ok\n")  # last: its presence is the completion signal
+    # last, and atomically (a disk full while writing it must not leave an empty marker that loads)
+    _atomic_write_text(path / COMPLETE, "ok\n")
     shutil.rmtree(path / SHARDS, ignore_errors=True)
     logger.info("dataset %s complete: %d episodes, %d frames", path, num_episodes, total)
-    return load_dataset(path)
+    return load_dataset(path, verify=False)  # just hashed

@@ -115,13 +115,17 @@ class GlobalBatchNorm1d(nn.BatchNorm1d):
 
 
 def convert_global_batchnorm(module: nn.Module, process_group=None) -> nn.Module:
-    """Replace every ``BatchNorm1d`` of ``module`` by a :class:`GlobalBatchNorm1d` (same state), in place."""
+    """Replace every ``BatchNorm1d`` of ``module`` by a :class:`GlobalBatchNorm1d` sharing its parameters and buffers."""
     for name, child in list(module.named_children()):
         if type(child) is nn.BatchNorm1d:
             new = GlobalBatchNorm1d(child.num_features, child.eps, child.momentum, child.affine,
-                                    child.track_running_stats, process_group=process_group,
-                                    device=child.weight.device if child.affine else None)
-            new.load_state_dict(child.state_dict())
+                                    child.track_running_stats, process_group=process_group)
+            # The same Parameter / buffer objects, not copies: an optimizer built before the conversion
+            # must keep updating them (copies would silently freeze the BatchNorm affine parameters).
+            for pname, param in child.named_parameters(recurse=False):
+                setattr(new, pname, param)
+            for bname, buf in child.named_buffers(recurse=False):
+                setattr(new, bname, buf)
             new.train(child.training)
             setattr(module, name, new)
         else:

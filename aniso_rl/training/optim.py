@@ -24,6 +24,7 @@ def make_optimizer(
     lr: float = 5e-5,
     weight_decay: float = 1e-3,
     betas: tuple[float, float] = (0.9, 0.999),
+    eps: float = 1e-8,
     clip_modules: tuple[nn.Module, ...] = (),
 ) -> torch.optim.AdamW:
     """AdamW with two groups: ``model`` (weight decay) and ``target`` (the Lambda-Reg logits, decay 0).
@@ -31,7 +32,7 @@ def make_optimizer(
     Args:
         model_parameters: encoder / predictor / projector / action-encoder parameters.
         target_parameters: the target logits (``LeWMLoss.target_parameters()``), possibly empty.
-        lr, weight_decay, betas: AdamW settings (LeWM: 5e-5, 1e-3).
+        lr, weight_decay, betas, eps: AdamW settings (LeWM: 5e-5, 1e-3, torch's defaults).
         clip_modules: modules with a ``clip_()`` method (e.g. the ``LeWMLoss``) called after every step.
 
     Example:
@@ -45,7 +46,7 @@ def make_optimizer(
     target_parameters = list(target_parameters)
     if target_parameters:
         groups.append({"params": target_parameters, "weight_decay": 0.0, "name": "target"})
-    opt = torch.optim.AdamW(groups, lr=lr, betas=betas)
+    opt = torch.optim.AdamW(groups, lr=lr, betas=betas, eps=eps)
     for module in clip_modules:
         opt.register_step_post_hook(lambda *_, m=module: m.clip_())
     return opt

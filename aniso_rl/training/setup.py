@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import torch
 
-from ..validation import as_real
+from ..validation import as_int, as_real
 from ..modules import LeWorldModel, world_model_config
 from ..objectives import LambdaReg, LeWMLoss, SIGReg
 from .optim import make_optimizer, warmup_cosine_schedule
 
-__all__ = ["make_world_model", "make_regularizer", "make_lewm_loss", "make_optimization", "training_steps"]
+__all__ = ["make_world_model", "make_regularizer", "make_lewm_loss", "make_optimization", "training_steps",
+           "check_train_settings"]
 
 
 def make_world_model(
@@ -65,9 +66,37 @@ def training_steps(
 
 
 def make_optimization(
-    loss: LeWMLoss, *, total_steps: int, lr: float = 5e-5, weight_decay: float = 1e-3, warmup_fraction: float = 0.01
+    loss: LeWMLoss, *, total_steps: int, lr: float = 5e-5, weight_decay: float = 1e-3, warmup_fraction: float = 0.01,
+    adam_eps: float = 1e-8,
 ) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LambdaLR]:
     """AdamW (model: weight decay; target logits: 0, clipped after every step) + warmup/cosine."""
     opt = make_optimizer(loss.model_parameters(), loss.target_parameters(), lr=lr, weight_decay=weight_decay,
-                         clip_modules=(loss,))
+                         eps=adam_eps, clip_modules=(loss,))
     return opt, warmup_cosine_schedule(opt, total_steps, warmup_fraction)
+
+
+def check_train_settings(
+    *, batch_size, steps, epochs, lr, weight_decay, warmup_fraction, grad_clip, num_frames, val_fraction,
+    log_every, checkpoint_every, world: int = 1,
+) -> None:
+    """Validate a run's training settings before any work (names as in the recipes' ``preset.train``)."""
+    b = as_int("batch_size", batch_size, low=1)
+    if b % world:
+        raise ValueError(f"batch_size {b} is not divisible by the {world} ranks")
+    if b // world < 2:
+        raise ValueError(f"batch_size {b} leaves {b // world} clip(s) per rank: SIGReg needs N >= 2 per time step")
+    if steps is None and epochs is None:
+        raise ValueError("give train.steps or train.epochs")
+    if steps is not None:
+        as_int("steps", steps, low=1)
+    if epochs is not None:
+        as_real("epochs", epochs, low=0.0, low_inclusive=False)
+    as_real("lr", lr, low=0.0, low_inclusive=False)
+    as_real("weight_decay", weight_decay, low=0.0)
+    as_real("warmup_fraction", warmup_fraction, low=0.0, high=1.0)
+    if grad_clip is not None:
+        as_real("grad_clip", grad_clip, low=0.0, low_inclusive=False)
+    as_int("num_frames", num_frames, low=2)  # teacher forcing predicts frames 2..T from 1..T-1
+    as_real("val_fraction", val_fraction, low=0.0, high=1.0)
+    as_int("log_every", log_every, low=1)
+    as_int("checkpoint_every", checkpoint_every, low=1)

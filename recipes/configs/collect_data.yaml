@@ -17,6 +17,7 @@ backend: gymnasium
 # (aniso_rl.data.reference_env_kwargs: TwoRoom episodes end on success). {} = the env's own defaults.
 env_kwargs: null
 overwrite: false      # replace a dataset written with other arguments
+verify: true          # check the column files against their recorded SHA-256 (~1 s per 1.4 GB)
 progress: true
 out_dir: data/${env.name}_${resolution}px_${episodes}ep   # same naming as train_lewm.yaml's data_dir
 

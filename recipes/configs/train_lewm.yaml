@@ -16,7 +16,7 @@ data_dir: data/${env.name}_${preset.resolution}px_${preset.data.episodes}ep
 out_dir: outputs/train_lewm/${env.name}_${preset.name}_kappa${kappa}_seed${seed}
 evaluate: true
 logger: csv           # csv | tensorboard | wandb | none
-verify_data: false    # check the dataset's column checksums before training
+verify_data: true     # check the dataset's column checksums before training (~1 s per 1.4 GB)
 allow_config_change: false  # resume a checkpoint written with other training arguments
 
 hydra:

@@ -1,6 +1,5 @@
 """Data collection: row layout, determinism, crash / kill / resume behaviour, real environments."""
 
-import importlib.util
 import json
 import os
 import signal
@@ -10,6 +9,8 @@ import textwrap
 import time
 from pathlib import Path
 
+import aniso_envs
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -66,8 +67,6 @@ def test_same_data_for_any_backend_and_shards(tmp_path, fake_env_name, fake_data
 
 def test_two_worker_processes_give_the_same_data(tmp_path):
     # spawned workers (both cores) on a real env id: registration, seeding and shard order must hold
-    if importlib.util.find_spec("aniso_envs.tworoom") is None:
-        pytest.skip("aniso_envs.tworoom is not written yet")
     kwargs = dict(episodes=6, resolution=32, seed=0, max_steps=15, progress=False)
     one = collect_dataset("tworoom", tmp_path / "w1", workers=1, **kwargs)
     two = collect_dataset("tworoom", tmp_path / "w2", workers=2, episodes_per_shard=1, backend="gymnasium", **kwargs)
@@ -156,13 +155,9 @@ REAL_ENVS = ["tworoom", "pusht", "reacher", "cube"]
 
 @pytest.mark.parametrize("name", REAL_ENVS)
 def test_real_env_collection_end_to_end(tmp_path, name):
-    if importlib.util.find_spec(f"aniso_envs.{name}") is None:
-        pytest.skip(f"aniso_envs.{name} is not written yet")
-    import gymnasium as gym
-
-    import aniso_envs
-
+    # no skip guard: a broken aniso_envs must fail here, not pass silently
     ds = collect_dataset(name, tmp_path / name, episodes=2, resolution=32, max_steps=10, progress=False)
+
     rows = ds.rows
     env = gym.make(aniso_envs.ENV_IDS[name], resolution=32).unwrapped
     assert ds.meta["env_id"] == aniso_envs.ENV_IDS[name] and ds.meta["policy"] == "aniso_envs.policies:make_policy"

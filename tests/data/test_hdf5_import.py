@@ -79,11 +79,11 @@ def test_streams_in_bounded_chunks(tmp_path, monkeypatch):
 
 def test_chw_pixels_and_resize_on_import(tmp_path):
     cols, _ = _write_reference(tmp_path / "ref.h5", chw=True)
-    ds = import_lewm_hdf5(tmp_path / "ref.h5", tmp_path / "ds", chunk_rows=5, resolution=12, progress=False)
+    ds = import_lewm_hdf5(tmp_path / "ref.h5", tmp_path / "ds", chunk_rows=5, resolution=16, progress=False)
     hwc = torch.from_numpy(cols["pixels"]).permute(0, 2, 3, 1)
-    assert ds.rows["pixels"].shape == (EP_LEN.sum(), 12, 12, 3)
-    assert torch.equal(ds.rows["pixels"], resize_uint8_pixels(hwc, 12))
-    assert ds.meta["resolution"] == 12 and ds.meta["source_resolution"] == 24
+    assert ds.rows["pixels"].shape == (EP_LEN.sum(), 16, 16, 3)
+    assert torch.equal(ds.rows["pixels"], resize_uint8_pixels(hwc, 16))
+    assert ds.meta["resolution"] == 16 and ds.meta["source_resolution"] == 24
 
 
 def test_interrupted_import_resumes(tmp_path, monkeypatch):

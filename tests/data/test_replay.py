@@ -133,8 +133,9 @@ def test_resolution_and_short_episodes(tmp_path, synthetic):
     rb = make_clip_replay_buffer(synthetic, batch_size=8, split="all", resolution=4)
     assert rb.sample()["pixels"].shape == (8, T, 3, 4, 4)
     short = write_dataset(tmp_path / "short", [[5, 19]])
-    with pytest.raises(RuntimeError, match="slice_len=20"):
-        make_clip_replay_buffer(short, split="all").sample()
+    # refused when the buffer is built, not at its first sample (inside a training loop)
+    with pytest.raises(ValueError, match=r"longest 19 rows\) has the slice_len=20 rows .*num_frames=4 x frameskip=5"):
+        make_clip_replay_buffer(short, split="all")
 
 
 def test_collected_dataset_clips(fake_dataset):

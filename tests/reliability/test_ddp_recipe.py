@@ -15,8 +15,12 @@ TORCHRUN = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--np
 
 def _args(data, out, *extra):
     # 8 steps of a global batch of 8 clips (4 per rank); kappa 2 so the target logits train too.
+    # adam_eps 1e-3 (instead of 1e-8) keeps AdamW's update Lipschitz in the gradient: the bias of the
+    # Linear before each BatchNorm has an analytic gradient of exactly 0, and with eps 1e-8 AdamW turns
+    # its +-4e-8 rounding noise into full +-lr steps whose sign depends on the summation order (measured:
+    # the gradients of the two runs agree to 1e-5 relative, the eps-1e-8 parameters after 8 steps by 5e-3).
     return smoke_overrides(data, out, "kappa=2.0", "preset.train.steps=8", "preset.train.checkpoint_every=4",
-                           *extra)
+                           "preset.train.adam_eps=1e-3", *extra)
 
 
 def test_torchrun_two_ranks_equal_one_process_on_the_same_batches(smoke_data, tmp_path):
@@ -35,15 +39,19 @@ def test_torchrun_two_ranks_equal_one_process_on_the_same_batches(smoke_data, tm
     other = run_recipe(_args(smoke_data, tmp_path / "other", "seed=7", f"data_dir={smoke_data}"))
     assert other.returncode == 0, other.stderr[-4000:]
     a, b, c = (model_tensors(tmp_path / d / "model.pt") for d in ("ddp", "one", "other"))
-    float_keys = [k for k in a if a[k].is_floating_point()]
-    gap = max(float((a[k] - b[k]).abs().max()) for k in float_keys)
-    seed_gap = max(float((c[k] - b[k]).abs().max()) for k in float_keys)
-    # Tolerance: the two runs differ only by float32 summation order (shard sums vs one sum, ~1e-7
-    # relative per reduction). Adam normalises updates, so a rounding-level gradient difference moves a
-    # parameter by at most ~lr x (relative gradient error) per step: 8 steps x 1e-3 x 1e-3 ~ 1e-5 even
-    # for gradients near 0. Another seed (other clips, other init) moves parameters by O(1e-1).
-    assert gap < 1e-4, f"DDP vs one process: max |diff| {gap:.3g} (another seed: {seed_gap:.3g})"
-    assert seed_gap > 100 * max(gap, 1e-7)
+    buffers = {k for k in a if "running_" in k or k.endswith("num_batches_tracked")}
+    params = [k for k in a if a[k].is_floating_point() and k not in buffers]
+    gap = max(float((a[k] - b[k]).abs().max()) for k in params)
+    seed_gap = max(float((c[k] - b[k]).abs().max()) for k in params)
+    # Tolerance: the runs differ only by float32 summation order (shard sums vs one sum): gradients agree
+    # to ~1e-5 relative, so each update agrees to ~lr x 1e-5 and 8 steps to ~1e-7 (measured: 1.3e-6 at
+    # most); 1e-5 leaves room. Another seed (other clips, other init) moves parameters by O(1).
+    assert gap < 1e-5, f"DDP vs one process: max |diff| {gap:.3g} (another seed: {seed_gap:.3g})"
+    assert seed_gap > 1e4 * gap
+    # BatchNorm running statistics are means / variances over the 32 rows of a step's activations: the
+    # ~1e-6 parameter differences of the 32 -> 64 layer before them add up to ~1e-5-1e-4 (measured 6e-5).
+    for k in buffers:
+        assert torch.allclose(a[k].double(), b[k].double(), rtol=1e-4, atol=1e-4), k
     # And the model files agree on what was trained.
     ma = torch.load(tmp_path / "ddp" / "model.pt", weights_only=True)
     assert ma["run_config"]["world_size"] == 2 and ma["data"]["env"] == "tworoom"

@@ -12,6 +12,7 @@ train:
   batch_size: 64
   lr: 1.0e-3
   weight_decay: 1.0e-3
+  adam_eps: 1.0e-8         # AdamW eps (torch's default, LeWM's)
   warmup_fraction: 0.01
   grad_clip: 1.0
   num_frames: 4

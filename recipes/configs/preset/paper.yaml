@@ -13,6 +13,7 @@ train:
   batch_size: 128
   lr: 5.0e-5
   weight_decay: 1.0e-3
+  adam_eps: 1.0e-8         # AdamW eps (torch's default, LeWM's)
   warmup_fraction: 0.01
   grad_clip: 1.0
   num_frames: 4

@@ -1,0 +1,122 @@
+"""Dataset integrity: columns checked against meta.json on load, per-column checksums, old datasets."""
+
+import hashlib
+import json
+import logging
+
+import pytest
+import torch
+
+from aniso_rl.data import CorruptDatasetError, IncompleteDatasetError, load_dataset, verify_dataset
+
+from .helpers import rows_equal, synthetic_rows, write_dataset
+
+COLUMNS = ["pixels", "action", "state", "proprio", "goal_state", "episode", "step"]
+
+
+@pytest.fixture()
+def dataset(tmp_path):
+    return write_dataset(tmp_path / "ds", [[5, 7], [3]])
+
+
+def _meta(ds):
+    return json.loads((ds.path / "meta.json").read_text())
+
+
+def _write_meta(ds, meta):
+    (ds.path / "meta.json").write_text(json.dumps(meta))
+
+
+def _flip_byte(file, offset):
+    with open(file, "r+b") as fh:
+        fh.seek(offset)
+        byte = fh.read(1)
+        fh.seek(offset)
+        fh.write(bytes([byte[0] ^ 0xFF]))
+
+
+def test_checksums_round_trip(dataset):
+    meta = _meta(dataset)
+    assert meta["format_version"] == 2 and meta["checksums"]["algorithm"] == "sha256"
+    assert sorted(meta["checksums"]["columns"]) == sorted(COLUMNS)
+    for name, digest in meta["checksums"]["columns"].items():  # the hash of the file's bytes, as written
+        assert hashlib.sha256((dataset.path / "rows" / f"{name}.memmap").read_bytes()).hexdigest() == digest
+    assert sorted(verify_dataset(dataset.path)) == sorted(COLUMNS)
+    expected = torch.cat([synthetic_rows([5, 7], seed=0), synthetic_rows([3], first_episode=2, seed=1)])
+    assert rows_equal(load_dataset(dataset.path, verify=True).rows, expected)
+
+
+def test_deleted_column_file_names_the_column(dataset):
+    (dataset.path / "rows" / "action.memmap").unlink()
+    with pytest.raises(CorruptDatasetError, match=r"column 'action': rows/action.memmap is missing"):
+        load_dataset(dataset.path, verify=False)
+    with pytest.raises(IncompleteDatasetError):  # the old except clauses still catch it
+        load_dataset(dataset.path)
+
+
+def test_truncated_column_file_names_the_column_and_sizes(dataset):
+    file = dataset.path / "rows" / "pixels.memmap"
+    size = file.stat().st_size
+    with open(file, "r+b") as fh:
+        fh.truncate(size - 64)
+    match = rf"column 'pixels': rows/pixels.memmap has {size - 64} bytes, .* needs {size}"
+    with pytest.raises(CorruptDatasetError, match=match):
+        load_dataset(dataset.path, verify=False)
+
+
+def test_meta_that_disagrees_with_the_columns(dataset):
+    meta = _meta(dataset)
+    meta["columns"]["step"]["dtype"] = "int32"  # same rows, half the bytes: caught by the size check
+    meta["columns"]["state"]["shape"] = [1, 3]  # same bytes, another shape: caught after loading
+    _write_meta(dataset, meta)
+    with pytest.raises(CorruptDatasetError, match=r"column 'step': rows/step.memmap has \d+ bytes"):
+        load_dataset(dataset.path, verify=False)
+    meta["columns"]["step"]["dtype"] = "int64"
+    _write_meta(dataset, meta)
+    with pytest.raises(CorruptDatasetError, match=r"column 'state' is float64 \[3\], meta.json says float64 \[1, 3\]"):
+        load_dataset(dataset.path, verify=False)
+    meta["columns"]["state"]["shape"] = [3]
+    del meta["columns"]["goal_state"]
+    _write_meta(dataset, meta)
+    with pytest.raises(CorruptDatasetError, match=r"holds columns \['goal_state'\] that meta.json does not list"):
+        load_dataset(dataset.path, verify=False)
+
+
+@pytest.mark.parametrize("column", ["pixels", "action"])
+def test_overwritten_bytes_are_detected(dataset, column):
+    file = dataset.path / "rows" / f"{column}.memmap"
+    _flip_byte(file, file.stat().st_size // 2)
+    loaded = load_dataset(dataset.path, verify=False)  # structurally intact: loads without verification
+    assert loaded.num_frames == 15
+    match = rf"column '{column}' \(rows/{column}.memmap: sha256 .*changed since the dataset was written"
+    with pytest.raises(CorruptDatasetError, match=match):
+        verify_dataset(dataset.path)
+    with pytest.raises(CorruptDatasetError, match=match):
+        load_dataset(dataset.path)  # verification is on by default (cheap: see checksums.py)
+
+
+def test_every_changed_column_is_listed(dataset):
+    for column in ("pixels", "step"):
+        _flip_byte(dataset.path / "rows" / f"{column}.memmap", 3)
+    with pytest.raises(CorruptDatasetError, match=r"columns 'pixels' .*, 'step' "):
+        verify_dataset(dataset)
+
+
+def test_old_dataset_without_checksums_still_loads(dataset, caplog):
+    meta = _meta(dataset)
+    del meta["checksums"], meta["state_dim"], meta["proprio_dim"], meta["goal_state_dim"]
+    meta["format_version"] = 1
+    _write_meta(dataset, meta)
+    with caplog.at_level(logging.WARNING, logger="aniso_rl.data.storage"):
+        load_dataset(dataset.path, verify=False)
+    assert caplog.text == ""  # nothing asked, nothing to warn about
+    with caplog.at_level(logging.WARNING, logger="aniso_rl.data.storage"):
+        assert load_dataset(dataset.path).num_frames == 15
+        assert verify_dataset(dataset.path) == []
+    assert caplog.text.count("has no checksums (format 1") == 2
+
+
+def test_unreadable_meta_is_corrupt(dataset):
+    (dataset.path / "meta.json").write_text("{not json")
+    with pytest.raises(CorruptDatasetError, match="meta.json cannot be read"):
+        load_dataset(dataset.path)
