@@ -1,10 +1,11 @@
-"""Benchmark: env step + render frames/s of the four environments at 64 and 224 px (one thread).
+"""Benchmark: env step + render frames/s of the aniso_envs environments at 64 and 224 px (one thread).
 
 Each env is made with ``gym.make(id, resolution=r)`` (the path data collection takes), stepped with
 pre-drawn uniform random actions for ``--seconds`` (resetting at the end of an episode, resets
 included), and every step renders its ``pixels`` observation. Targets at 64 px (issue 3):
-TwoRoom >= 3000, PushT >= 1500, Reacher >= 400, Cube >= 80 frames/s. An env that fails to import or
-build is skipped with a note in the JSON. Writes benchmarks/results/envs.json and prints a table.
+TwoRoom >= 3000, PushT >= 1500, Reacher >= 400, Cube >= 80 frames/s; PointMaze (UMaze and Medium,
+issue 13) >= 120 frames/s, what gymnasium-robotics' own renderer gave at 64 px with shadows on. An env
+that fails to import or build is skipped with a note in the JSON. Writes benchmarks/results/envs.json and prints a table.
 
     python benchmarks/bench_envs.py [--seconds 2] [--envs tworoom pusht] [--resolutions 64 224]
 """
@@ -29,7 +30,14 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
-TARGETS_64 = {"tworoom": 3000.0, "pusht": 1500.0, "reacher": 400.0, "cube": 80.0}
+TARGETS_64 = {
+    "tworoom": 3000.0,
+    "pusht": 1500.0,
+    "reacher": 400.0,
+    "cube": 80.0,
+    "pointmaze": 120.0,
+    "pointmaze_medium": 120.0,
+}
 
 
 def _limit_torch_threads() -> None:
@@ -38,6 +46,17 @@ def _limit_torch_threads() -> None:
     except ImportError:  # the envs never need torch
         return
     torch.set_num_threads(1)
+
+
+def _cpu_model() -> str:
+    """The CPU model name (lscpu's "Model name"), from /proc/cpuinfo where it exists."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
 
 
 def bench_env(env_id: str, resolution: int, seconds: float, seed: int = 0) -> dict:
@@ -112,6 +131,7 @@ def main() -> None:
         "machine": {
             "platform": platform.platform(),
             "processor": platform.processor(),
+            "cpu_model": _cpu_model(),
             "cpu_count": os.cpu_count(),
             "python": platform.python_version(),
             "numpy": np.__version__,
@@ -125,14 +145,14 @@ def main() -> None:
 
     cols = [str(r) for r in args.resolutions]
     print("frames/s, wall clock (CPU time)")
-    print(f"{'env':<9}" + "".join(f"{c + ' px':>16}" for c in cols) + f"{'target@64':>11}{'pass':>7}")
+    print(f"{'env':<17}" + "".join(f"{c + ' px':>16}" for c in cols) + f"{'target@64':>11}{'pass':>7}")
     for name, entry in results.items():
         nan = float("nan")
         row = "".join(
             f"{entry['fps'].get(c, nan):>8.0f} ({entry['fps_cpu'].get(c, nan):>5.0f})" for c in cols
         )
         status = "skip" if entry.get("skipped") else ("yes" if entry["pass"] else "NO")
-        print(f"{name:<9}{row}{entry['target_fps_64']:>11.0f}{status:>7}")
+        print(f"{name:<17}{row}{entry['target_fps_64']:>11.0f}{status:>7}")
         if entry.get("skipped"):
             print(f"  note: {entry['note']}")
     print(f"load average before: {report['load_average_before'][0]:.2f}; wrote {args.out}")

@@ -11,7 +11,7 @@ import atexit
 import os
 import weakref
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the mujoco import (STACK.md)
+os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the mujoco import
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
@@ -39,13 +39,16 @@ def forget(env) -> None:
     _OPEN.discard(env)
 
 
-class MujocoEnvMixin:
-    """``render`` / ``close`` / ``get_state`` shared by the mujoco envs (``self.model``, ``self.data``,
-    ``self._renderer`` and a ``_render()`` that draws the env's camera)."""
+def check_offscreen_size(model: "mujoco.MjModel", resolution: int, owner: str) -> None:
+    """Refuse a resolution larger than the model's offscreen buffer (mujoco would fail at first render)."""
+    limit = min(int(model.vis.global_.offwidth), int(model.vis.global_.offheight))
+    if resolution > limit:
+        raise ValueError(f"{owner}: resolution {resolution} exceeds the offscreen buffer ({limit} px)")
 
-    def render(self) -> np.ndarray:
-        """The current camera image, uint8 [H, W, 3]."""
-        return self._render()
+
+class MujocoEnvMixin:
+    """``close`` / ``get_state`` shared by the mujoco envs (``self.model``, ``self.data``,
+    ``self._renderer`` and a ``_render()`` that draws the env's camera; ``render()`` is GoalEnv's)."""
 
     def close(self) -> None:
         if self._renderer is not None:

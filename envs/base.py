@@ -1,16 +1,34 @@
 """The contract every aniso_envs environment follows (goal-conditioned, restorable, image-based).
 
 Observations are dicts with
-    "pixels"  uint8 [H, W, 3]   rendered at ``resolution`` (default 224, 64 for cpu presets)
-    "state"   float64 [S]        full simulator state (enough for ``set_state``)
-    "proprio" float64 [P]        proprioception (a subset of the state)
-    "goal_state" float64 [G]     the current success target (what ``set_goal_state`` takes); scripted
-                                 data policies read it, the world model never does
-``info`` always carries ``"is_success"`` (bool) and ``"outcome"`` (float, the normalised outcome scalar
-of ENVIRONMENTS.md: 1.0 is the success boundary, lower is better).
+    "pixels"        uint8 [H, W, 3]  rendered at ``resolution`` (default 224, 64 for cpu presets)
+    "state"         float64 [S]      full simulator state (enough for ``set_state``)
+    "proprio"       float64 [P]      proprioception (a subset of the state)
+    "goal_state"    float64 [G]      the current success target (what ``set_goal_state`` takes); scripted
+                                     data policies read it, the world model never does
+    "achieved_goal" float64 [G]      gymnasium-robotics' goal convention: the goal that the current
+    "desired_goal"  float64 [G]      state achieves (``goal_state_from_state(state)``) and the target
+                                     (equal to ``goal_state``), so HER-style relabelling and
+                                     goal-conditioned tools work unchanged
+``info`` always carries ``"is_success"`` (``np.bool_``) and ``"outcome"`` (``np.float64``, the normalised
+outcome scalar: 1.0 is the success boundary, lower is better). numpy scalars, not Python ``bool`` /
+``float``: TorchRL's ``default_info_dict_reader`` reads ``.dtype`` of every value.
+
+Goal-conditioned API (vectorised over leading dims, gymnasium-robotics' ``GoalEnv`` signatures):
+``compute_reward(achieved [..., G], desired [..., G], info) -> float64 [...]``,
+``compute_terminated(...) -> bool [...]``, ``compute_truncated(...) -> bool [...]``; a step's reward and
+terminated flag are exactly these functions of the step's ``achieved_goal`` / ``desired_goal``.
+
+Why not subclass ``gymnasium_robotics.core.GoalEnv``: its ``reset`` requires an ``"observation"`` key, and
+TorchRL's ``GymEnv`` renames our ``"state"`` entry to ``"observation"`` only while no ``"observation"``
+entry exists (the TorchRL factory renames it back); :class:`GoalObservation` adds ``"observation"`` for
+tools that insist on it (e.g. HER replay buffers).
 
 The goal is held separately from the image: ``set_goal_state`` sets the success target directly (the
 evaluation protocol takes the goal image from the dataset and the goal state from the dataset row).
+
+``render_mode``: ``"rgb_array"`` (default) or ``None`` (gymnasium's "no rendering": ``render()`` returns
+``None``). The ``"pixels"`` observation is rendered in both cases: it is part of the observation space.
 """
 
 from __future__ import annotations
@@ -19,18 +37,49 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
+
+MIN_RESOLUTION = 16  # below 16 px the 64-px layouts lose whole features (TwoRoom's 4-px border -> 0.3 px)
+RENDER_MODES = (None, "rgb_array")
+
+
+def check_resolution(resolution: Any, owner: str) -> int:
+    """An integer image side >= MIN_RESOLUTION (a float with a fractional part is refused, not truncated)."""
+    try:
+        value = int(resolution)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}: resolution must be an integer, got {resolution!r}") from None
+    if value != resolution or isinstance(resolution, bool):
+        raise ValueError(f"{owner}: resolution must be an integer, got {resolution!r}")
+    if value < MIN_RESOLUTION:
+        raise ValueError(f"{owner}: resolution must be >= {MIN_RESOLUTION} px to render meaningfully, got {value}")
+    return value
+
+
+def check_render_mode(render_mode: Any, owner: str) -> str | None:
+    if render_mode not in RENDER_MODES:
+        raise ValueError(f"{owner}: render_mode must be 'rgb_array' or None, got {render_mode!r}")
+    return render_mode
 
 
 class GoalEnv(gym.Env):
-    """Base class: input validation and the goal/state API shared by the four environments.
+    """Base class: input validation, the goal/state API and the goal convention shared by the envs.
 
-    Subclasses set ``state_dim``, ``goal_state_dim`` and ``action_space`` and implement
-    ``get_state``, ``set_state``, ``get_goal_state``, ``set_goal_state``, ``outcome`` and rendering.
+    Subclasses set ``state_dim``, ``goal_state_dim``, ``action_space``, optionally ``state_low`` /
+    ``state_high`` (float64 [S], the "wildly out of bounds" limits ``set_state`` enforces) and
+    ``reward_type`` (``"dense"``: ``-outcome``; ``"sparse"``: ``1.0`` on success), and implement
+    ``get_state``, ``set_state``, ``get_goal_state``, ``set_goal_state``, ``goal_state_from_state``,
+    ``compute_outcome`` (vectorised), ``_render`` and ``render_goal``.
     """
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 10}
     state_dim: int
     goal_state_dim: int
+    state_low: np.ndarray | None = None
+    state_high: np.ndarray | None = None
+    reward_type: str = "dense"
+    terminate_on_success: bool = False
+    render_mode: str | None = "rgb_array"
 
     # ---- API every env implements -------------------------------------------------------------
     def get_state(self) -> np.ndarray:
@@ -50,7 +99,7 @@ class GoalEnv(gym.Env):
         """The success target that a full state represents (the evaluation goal = a dataset row's state).
 
         E.g. TwoRoom: the agent position; Reacher: the joint angles; PushT: agent and block pose;
-        Cube: the cube position.
+        Cube: the cube position. It is also the observation's ``achieved_goal``.
         """
         raise NotImplementedError
 
@@ -58,12 +107,73 @@ class GoalEnv(gym.Env):
         """The image of the goal configuration (uint8 [H, W, 3]) where meaningful."""
         raise NotImplementedError
 
-    def outcome(self, state: np.ndarray | None = None, goal_state: np.ndarray | None = None) -> float:
-        """Normalised outcome scalar (1 = success boundary, lower is better)."""
+    def compute_outcome(self, achieved_goal: Any, desired_goal: Any) -> np.ndarray:
+        """Normalised outcome [...] of goals [..., G] (1 = success boundary, lower is better)."""
         raise NotImplementedError
 
+    def compute_success(self, achieved_goal: Any, desired_goal: Any) -> np.ndarray:
+        """The success test [...] (bool) of goals [..., G]; default ``outcome < 1``."""
+        return np.asarray(self.compute_outcome(achieved_goal, desired_goal)) < 1.0
+
+    def _render(self) -> np.ndarray:
+        """The current frame, uint8 [H, W, 3] (what the ``"pixels"`` observation holds)."""
+        raise NotImplementedError
+
+    # ---- shared behaviour ----------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        """The current frame, uint8 [H, W, 3]; ``None`` when ``render_mode`` is ``None``."""
+        if self.render_mode is None:
+            return None
+        return self._render()
+
+    def outcome(self, state: np.ndarray | None = None, goal_state: np.ndarray | None = None) -> float:
+        """Normalised outcome scalar of a full state (default: the current one) and a goal."""
+        s = self.get_state() if state is None else self._validate_state(state)
+        g = self.get_goal_state() if goal_state is None else self._validate_goal_state(goal_state)
+        return float(self.compute_outcome(self.goal_state_from_state(s), g))
+
     def is_success(self) -> bool:
-        return bool(self.outcome() < 1.0)
+        return bool(self.compute_success(self.goal_state_from_state(self.get_state()), self.get_goal_state()))
+
+    # ---- gymnasium-robotics goal convention (vectorised) ------------------------------------------
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any = None) -> np.ndarray:
+        """Reward [...] of goals [..., G]: ``-outcome`` (dense) or ``1.0`` on success (sparse)."""
+        if self.reward_type == "dense":
+            return -np.asarray(self.compute_outcome(achieved_goal, desired_goal), dtype=np.float64)
+        return np.asarray(self.compute_success(achieved_goal, desired_goal), dtype=np.float64)
+
+    def compute_terminated(self, achieved_goal: Any, desired_goal: Any, info: Any = None) -> np.ndarray:
+        """Terminated [...]: the success test when ``terminate_on_success``, else all False."""
+        success = np.asarray(self.compute_success(achieved_goal, desired_goal))
+        return success & bool(self.terminate_on_success)
+
+    def compute_truncated(self, achieved_goal: Any, desired_goal: Any, info: Any = None) -> np.ndarray:
+        """Truncated [...]: always False (the registered TimeLimit truncates episodes)."""
+        shape = np.broadcast_shapes(np.shape(achieved_goal)[:-1], np.shape(desired_goal)[:-1])
+        return np.zeros(shape, dtype=bool)
+
+    def _achieved_goal(self, state: np.ndarray) -> np.ndarray:
+        """``goal_state_from_state`` of an already valid state (envs override it to skip validation)."""
+        return self.goal_state_from_state(state)
+
+    def _goal_entries(self, state: np.ndarray, goal: np.ndarray) -> dict[str, np.ndarray]:
+        return {"achieved_goal": self._achieved_goal(state), "desired_goal": np.array(goal, dtype=np.float64)}
+
+    def _reward_terminated(self, obs: dict[str, np.ndarray], info: dict) -> tuple[float, bool]:
+        """The step's reward and terminated flag, from the convention's functions (so they agree)."""
+        achieved, desired = obs["achieved_goal"], obs["desired_goal"]
+        reward = float(self.compute_reward(achieved, desired, info))
+        return reward, bool(self.compute_terminated(achieved, desired, info))
+
+    @staticmethod
+    def _goal_spaces(goal_space: spaces.Box) -> dict[str, spaces.Box]:
+        return {"achieved_goal": goal_space, "desired_goal": goal_space}
+
+    @staticmethod
+    def _info(success: Any, outcome: Any, **extra: Any) -> dict[str, Any]:
+        info = {"is_success": np.bool_(success), "outcome": np.float64(outcome)}
+        info.update({k: np.float64(v) for k, v in extra.items()})
+        return info
 
     # ---- shared validation ---------------------------------------------------------------------
     def _validate_action(self, action: Any) -> np.ndarray:
@@ -89,7 +199,40 @@ class GoalEnv(gym.Env):
         return v
 
     def _validate_state(self, state: Any) -> np.ndarray:
-        return self._validate_vector(state, self.state_dim, "state", type(self).__name__)
+        """Shape, finiteness and the env's plausibility bounds (a corrupt row or another env's state)."""
+        s = self._validate_vector(state, self.state_dim, "state", type(self).__name__)
+        if self.state_low is not None:
+            bad = np.flatnonzero((s < self.state_low) | (s > self.state_high))
+            if bad.size:
+                i = int(bad[0])
+                raise ValueError(
+                    f"{type(self).__name__}: state[{i}] = {s[i]!r} is far outside the env's range "
+                    f"[{self.state_low[i]}, {self.state_high[i]}] (a state of another env, or a corrupt row?)"
+                )
+        return s
 
     def _validate_goal_state(self, goal_state: Any) -> np.ndarray:
         return self._validate_vector(goal_state, self.goal_state_dim, "goal_state", type(self).__name__)
+
+
+class GoalObservation(gym.ObservationWrapper):
+    """Adds ``"observation"`` (a copy of ``"state"``) for tools that require gymnasium-robotics' three keys.
+
+    Example:
+        >>> from aniso_envs.tworoom import TwoRoomEnv
+        >>> env = GoalObservation(TwoRoomEnv(resolution=16))
+        >>> obs, _ = env.reset(seed=0)
+        >>> sorted(k for k in obs if k in ("observation", "achieved_goal", "desired_goal"))
+        ['achieved_goal', 'desired_goal', 'observation']
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        inner = env.observation_space
+        self.observation_space = spaces.Dict({**inner.spaces, "observation": inner["state"]})
+
+    def observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {**observation, "observation": observation["state"].copy()}
+
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: Any = None) -> np.ndarray:
+        return self.env.unwrapped.compute_reward(achieved_goal, desired_goal, info)

@@ -1,17 +1,20 @@
 """Cube: single-cube pick-and-place with a floating parallel gripper (OGBench ``cube-single``, smaller).
 
-The reference is a UR5e arm with a Robotiq 2F-85 gripper driven through differential IK. Following
-ENVIRONMENTS.md ("a faithful smaller model is acceptable"), the arm is replaced by a floating,
-gravity-compensated hand (x, y, z slides + yaw hinge, PD position servos) with two coupled sliding
-fingers, tuned so that one control step moves it as the reference does (``assets/cube.xml``). Kept
+The reference is a UR5e arm with a Robotiq 2F-85 gripper driven through differential IK. As a
+faithful smaller model (docs/environments.md), the arm is replaced by a floating hand (x, y, z slides
++ yaw hinge, PD position servos, gravity partly compensated) with two coupled sliding fingers, tuned
+so that one control step moves it as the reference does (``assets/cube.xml``): the first step from
+rest (24.0 mm, 0.063 rad), the steady step (21.5 mm, 0.066 rad), the slower +z (18.3 mm) and the
+1.1 mm-per-step sag under a zero action of the reference's uncompensated arm. Kept
 exactly: physics options (dt 0.002 s x 25 substeps, implicitfast, elliptic cones, impratio 10), the
 cube (4 cm, density 1240, friction (1, 0.005, 0.0001), solref 0.004 1), the action semantics, the
 workspace, the sampling ranges, the ``front_pixels`` camera and the 0.04 m success rule.
 
 Action (A = 5), ``Box(-1, 1)``, de-normalised to increments relative to the *current* pose:
     (dx, dy, dz) * 0.05 m, dyaw * 0.3 rad, dclosure * 1.0
-    position target = hand position + (dx, dy, dz), clipped to the workspace
-                      [0.25, 0.6] x [-0.35, 0.35] x [0.02, 0.35] m
+    position target = hand position + (dx, dy, dz) - 0.0276 s |u| hand velocity, clipped to the
+                      workspace [0.25, 0.6] x [-0.35, 0.35] x [0.02, 0.35] m (u: the action in
+                      [-1, 1]; the velocity term reproduces the reference arm's transient)
     yaw target      = hand yaw + dyaw, clipped to [-pi, pi] (as the reference clips it)
     closure target  = current closure + dclosure, clipped to [0, 1]; +1 closes
 
@@ -22,11 +25,16 @@ State layout (S = 25, float64) = ``qpos`` (13) then ``qvel`` (12):
     [6:9]   cube position (m)            [9:13]  cube orientation quaternion (w, x, y, z)
     [13:16] hand linear velocity         [16]    hand yaw rate
     [17:19] finger velocities            [19:22] cube linear velocity   [22:25] cube angular velocity
-The servo targets are not state: every step recomputes them from the current pose and the action, and
-the model runs without solver warm start, so ``set_state(get_state())`` continues bit-for-bit.
+The servo targets are not state: every step recomputes them from the current pose, velocity and
+action, and the model runs without solver warm start, so ``set_state(get_state())`` continues
+bit-for-bit. ``set_state`` refuses states wildly outside the scene: hand beyond the workspace by
+0.1 m or yaw beyond pi + 0.5, fingers beyond their travel by 5 mm, cube outside
+[-1, 2] x [-1.5, 1.5] x [-0.02, 1] m, speeds beyond 10 m/s (hand), 20 m/s (cube), 100 / 500 rad/s.
 
 proprio (P = 5): hand x, y, z, yaw, closure.   goal_state (G = 3): target cube position (m). The
 target also has a yaw (sampled, used only to draw the goal image); it is not part of the success test.
+achieved_goal (3): cube position; desired_goal (3) = goal_state (gymnasium-robotics convention).
+Reward: 1.0 when ||cube - target|| <= 0.04 m, ``= compute_reward(achieved_goal, desired_goal)``.
 
 Example:
     >>> from aniso_envs.cube import CubeEnv
@@ -46,18 +54,18 @@ import os
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the mujoco import (STACK.md)
+os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the mujoco import
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
-from ._egl import MujocoEnvMixin, open_renderer  # noqa: E402
-from .base import GoalEnv  # noqa: E402
+from ._egl import MujocoEnvMixin, check_offscreen_size, open_renderer  # noqa: E402
+from .base import GoalEnv, check_render_mode, check_resolution  # noqa: E402
 
 ASSET = Path(__file__).resolve().parent / "assets" / "cube.xml"
 
-# ---- reference constants (ENVIRONMENTS.md / OGBench manipspace) ----------------------------------
+# ---- reference constants (OGBench manipspace) -------------------------------------------------------
 N_SUBSTEPS = 25  # 25 x 0.002 s = one 0.05 s control step
 ACTION_SCALE = np.array([0.05, 0.05, 0.05, 0.3, 1.0])  # m, m, m, rad, closure per unit action
 WORKSPACE_LOW = np.array([0.25, -0.35, 0.02])
@@ -70,6 +78,14 @@ CUBE_SAMPLING_HIGH = np.array([0.55, 0.3])
 CUBE_HALF_SIZE = 0.02  # resting cube centre height z = 0.02
 SUCCESS_RADIUS = 0.04  # m, position only
 FINGER_TRAVEL = 0.0425  # m per finger: 8.5 cm opening, as the 2F-85
+# Servo target = pose + action - VEL_COMP |u| velocity per axis (s; x, y, z, yaw; u = the normalised
+# action in [-1, 1]). The reference's arm moves further in its first step from rest than in steady
+# motion (-x: 24.0 vs ~21.5 mm): OGBench gives its joint PD a velocity-dependent gain, which weakens
+# the drive once the arm moves. A plain PD servo cannot do that (its first step is the shorter one:
+# 19.9 mm); a velocity term in the per-step target reproduces both numbers (tests/envs/test_cube.py).
+# Scaled by |u| so that a zero action just stops the hand (an unscaled term would pull it back
+# 2.5 mm after a saturated move); yaw needs none (0.063 / 0.066 rad from the servo gains alone).
+VEL_COMP = np.array([0.0276, 0.0276, 0.0276, 0.0])
 
 # ---- state layout (documented in the module docstring) ---------------------------------------------
 NQ, NV = 13, 12
@@ -81,6 +97,19 @@ CUBE_POS = slice(6, 9)
 CUBE_QUAT = slice(9, 13)
 PROPRIO_DIM = 5  # hand x, y, z, yaw, closure
 GOAL_DIM = 3
+
+# set_state plausibility limits (module docstring): qpos then qvel
+_M, _Y, _F = 0.1, np.pi + 0.5, 0.005  # workspace margin (m), yaw limit (rad), finger margin (m)
+STATE_LOW = np.r_[WORKSPACE_LOW - _M, -_Y, [-_F] * 2, [-1.0, -1.5, -0.02], [-1.01] * 4,
+                  [-10.0] * 3, -100.0, [-10.0] * 2, [-20.0] * 3, [-500.0] * 3]
+STATE_HIGH = np.r_[WORKSPACE_HIGH + _M, _Y, [FINGER_TRAVEL + _F] * 2, [2.0, 1.5, 1.0], [1.01] * 4,
+                   [10.0] * 3, 100.0, [10.0] * 2, [20.0] * 3, [500.0] * 3]
+
+
+def cube_outcome(achieved_goal, desired_goal) -> np.ndarray:
+    """Cube-target distance / 0.04 m [...] of positions [..., 3]."""
+    d = np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, dtype=np.float64)
+    return np.sqrt(np.sum(d * d, axis=-1)) / SUCCESS_RADIUS
 
 
 def yaw_quat(yaw: float) -> np.ndarray:
@@ -104,7 +133,7 @@ class CubeEnv(MujocoEnvMixin, GoalEnv):
 
     Args:
         resolution: side of the square "pixels" observation (224 reference, 64 for cpu presets).
-        render_mode: only ``"rgb_array"``.
+        render_mode: ``"rgb_array"`` or ``None`` (``render()`` returns None; observations keep pixels).
         pixels: include "pixels" in observations (False skips rendering: scripted tests, fast rollouts).
 
     Shapes: pixels uint8 [H, W, 3]; state float64 [25]; proprio float64 [5]; goal_state float64 [3];
@@ -113,15 +142,16 @@ class CubeEnv(MujocoEnvMixin, GoalEnv):
 
     state_dim = STATE_DIM
     goal_state_dim = GOAL_DIM
+    state_low, state_high = STATE_LOW, STATE_HIGH
+    reward_type = "sparse"
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     def __init__(self, resolution: int = 224, render_mode: str | None = "rgb_array", pixels: bool = True):
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"CubeEnv: render_mode must be 'rgb_array' or None, got {render_mode!r}")
-        self.resolution = int(resolution)
-        self.render_mode = render_mode
+        self.render_mode = check_render_mode(render_mode, "CubeEnv")
+        self.resolution = check_resolution(resolution, "CubeEnv")
         self.pixels = bool(pixels)
         self.model = mujoco.MjModel.from_xml_path(str(ASSET))
+        check_offscreen_size(self.model, self.resolution, "CubeEnv")
         self.data = mujoco.MjData(self.model)
         if self.model.nq != NQ or self.model.nv != NV:
             raise RuntimeError(f"cube.xml changed: nq={self.model.nq}, nv={self.model.nv}; update the layout")
@@ -139,12 +169,13 @@ class CubeEnv(MujocoEnvMixin, GoalEnv):
         obs_spaces["state"] = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float64)
         obs_spaces["proprio"] = spaces.Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float64)
         obs_spaces["goal_state"] = spaces.Box(-np.inf, np.inf, (GOAL_DIM,), np.float64)
+        obs_spaces.update(self._goal_spaces(obs_spaces["goal_state"]))
         self.observation_space = spaces.Dict(obs_spaces)
         self._place_hand_default()
 
     # ---- gymnasium API -------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Sample a start and a target (ENVIRONMENTS.md "Sampling").
+        """Sample a start and a target (OGBench's sampling ranges, docs/environments.md).
 
         options (all optional): ``"state"`` [25] explicit start (overrides sampling);
         ``"goal_state"`` [3] explicit target position; ``"target_yaw"`` (rad) its drawn yaw.
@@ -175,20 +206,25 @@ class CubeEnv(MujocoEnvMixin, GoalEnv):
         self._target_yaw = float(options.get("target_yaw", target_yaw))
         self.set_goal_state(goal)
         obs = self.set_state(state)
-        return obs, self._info()
+        return obs, self._step_info()
 
     def step(self, action):
         """Apply one 0.05 s control step; returns (obs, reward, terminated, truncated, info)."""
-        a = self._validate_action(action) * ACTION_SCALE
-        q = self.data.qpos
-        self.data.ctrl[0:3] = np.clip(q[HAND_POS] + a[:3], WORKSPACE_LOW, WORKSPACE_HIGH)
-        self.data.ctrl[3] = np.clip(q[HAND_YAW] + a[3], -YAW_LIMIT, YAW_LIMIT)
+        u = self._validate_action(action)
+        a = u * ACTION_SCALE
+        q, v = self.data.qpos, self.data.qvel
+        # Servo targets: pose + action, less a velocity term that grows with |action| (VEL_COMP)
+        comp = VEL_COMP * np.abs(u[:4]) * v[0:4]
+        self.data.ctrl[0:3] = np.clip(q[HAND_POS] + a[:3] - comp[:3], WORKSPACE_LOW, WORKSPACE_HIGH)
+        self.data.ctrl[3] = np.clip(q[HAND_YAW] + a[3] - comp[3], -YAW_LIMIT, YAW_LIMIT)
         self.data.ctrl[4] = np.clip(closure_from_state(q) + a[4], 0.0, 1.0) * FINGER_TRAVEL
         mujoco.mj_step(self.model, self.data, nstep=N_SUBSTEPS)
         # mj_step leaves body poses at the start of the last substep: refresh them for rendering.
         mujoco.mj_forward(self.model, self.data)
-        self._success = self.outcome() < 1.0 + 1e-12  # <= 0.04 m counts (the reference uses <=)
-        return self._obs(), float(self._success), False, False, self._info()
+        self._success = self.is_success_now()
+        obs, info = self._obs(), self._step_info()
+        reward, terminated = self._reward_terminated(obs, info)
+        return obs, reward, terminated, False, info
 
     # ---- GoalEnv API (render / close / get_state come from MujocoEnvMixin) -----------------------
 
@@ -204,12 +240,12 @@ class CubeEnv(MujocoEnvMixin, GoalEnv):
         self.data.qpos[:] = s[:NQ]
         self.data.qvel[:] = s[NQ:]
         self.data.qacc_warmstart[:] = 0.0
-        # Servo targets at the current pose: a restored state holds still until the next action.
+        # Servo targets at the current pose (nothing moves until the next step).
         self.data.ctrl[0:3] = np.clip(s[HAND_POS], WORKSPACE_LOW, WORKSPACE_HIGH)
         self.data.ctrl[3] = np.clip(s[HAND_YAW], -YAW_LIMIT, YAW_LIMIT)
         self.data.ctrl[4] = closure_from_state(s) * FINGER_TRAVEL
         mujoco.mj_forward(self.model, self.data)
-        self._success = self.outcome() < 1.0 + 1e-12
+        self._success = self.is_success_now()
         return self._obs()
 
     def get_goal_state(self) -> np.ndarray:
@@ -217,15 +253,17 @@ class CubeEnv(MujocoEnvMixin, GoalEnv):
 
     def goal_state_from_state(self, state) -> np.ndarray:
         """The goal a dataset row represents: the cube position [3] in that row (position-only success)."""
-        s = self._validate_state(state)
-        return s[self._cube_qposadr : self._cube_qposadr + 3].copy()
+        return self._achieved_goal(self._validate_state(state))
+
+    def _achieved_goal(self, state: np.ndarray) -> np.ndarray:
+        return state[self._cube_qposadr : self._cube_qposadr + 3].copy()
 
     def set_goal_state(self, goal_state) -> None:
         g = self._validate_goal_state(goal_state)
         self.data.mocap_pos[self._target_mocap] = g
         self.data.mocap_quat[self._target_mocap] = yaw_quat(self._target_yaw)
         mujoco.mj_kinematics(self.model, self.data)
-        self._success = self.outcome() < 1.0 + 1e-12
+        self._success = self.is_success_now()
 
     def render_goal(self) -> np.ndarray:
         """The scene with the cube drawn at the target pose (hand where it is), uint8 [H, W, 3]."""
@@ -240,11 +278,16 @@ class CubeEnv(MujocoEnvMixin, GoalEnv):
             self.data.qpos[:] = qpos
             mujoco.mj_forward(self.model, self.data)
 
-    def outcome(self, state: np.ndarray | None = None, goal_state: np.ndarray | None = None) -> float:
-        """Cube-target distance / 0.04 m (1 = success boundary)."""
-        s = self.get_state() if state is None else self._validate_state(state)
-        g = self.get_goal_state() if goal_state is None else self._validate_goal_state(goal_state)
-        return float(np.linalg.norm(s[CUBE_POS] - g) / SUCCESS_RADIUS)
+    def compute_outcome(self, achieved_goal, desired_goal) -> np.ndarray:
+        """Cube-target distance / 0.04 m [...] (1 = success boundary)."""
+        return cube_outcome(achieved_goal, desired_goal)
+
+    def compute_success(self, achieved_goal, desired_goal) -> np.ndarray:
+        """distance <= 0.04 m [...] (the reference uses <=; 1e-12 absorbs the division's rounding)."""
+        return np.asarray(cube_outcome(achieved_goal, desired_goal)) < 1.0 + 1e-12
+
+    def is_success_now(self) -> bool:
+        return bool(self.compute_success(self.data.qpos[CUBE_POS], self.get_goal_state()))
 
     def is_success(self) -> bool:
         """||cube - target|| <= 0.04 m at the last step (or after reset / set_state)."""
@@ -278,7 +321,8 @@ class CubeEnv(MujocoEnvMixin, GoalEnv):
         obs["state"] = self.get_state()
         obs["proprio"] = self._proprio()
         obs["goal_state"] = self.get_goal_state()
+        obs.update(self._goal_entries(obs["state"], obs["goal_state"]))
         return obs
 
-    def _info(self) -> dict[str, Any]:
-        return {"is_success": bool(self._success), "outcome": self.outcome()}
+    def _step_info(self) -> dict[str, Any]:
+        return self._info(self._success, self.outcome())

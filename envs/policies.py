@@ -7,12 +7,14 @@ Collection runs policies outside the env process, so a policy sees nothing but t
     policy.reset(obs)            # at the start of every episode
     action = policy(obs)         # float32 [A], inside the action space
 
-Policies (ENVIRONMENTS.md, "Data (reference)"):
+Policies (docs/environments.md, "Offline data"):
     tworoom  TwoRoomExpertPolicy: door centre first when the target is in the other room, then the
              target; unit direction + N(0, 2^2) per component, clipped to [-1, 1]
     pusht    PushTPushingPolicy: noisy pushing towards sampled target poses from all directions
     reacher  ReacherRandomPolicy (``aniso_envs._mujoco_policies``): i.i.d. uniform actions
     cube     CubeOraclePolicy (``aniso_envs._mujoco_policies``): noisy pick-and-place phase machine
+    pointmaze, pointmaze_medium
+             MazeWaypointPolicy (``aniso_envs._maze_policy``): noisy shortest-path waypoint controller
 
 Example:
     >>> import aniso_envs, gymnasium as gym
@@ -267,8 +269,8 @@ def make_policy(env_name: str, action_space: spaces.Box, seed: int | None = None
     """Build the data policy of an environment.
 
     Args:
-        env_name: ``"tworoom"``, ``"pusht"``, ``"reacher"`` or ``"cube"`` (a registered id such as
-            ``"aniso_envs/PushT-v0"`` works too).
+        env_name: ``"tworoom"``, ``"pusht"``, ``"reacher"``, ``"cube"``, ``"pointmaze"`` or
+            ``"pointmaze_medium"`` (a registered id such as ``"aniso_envs/PushT-v0"`` works too).
         action_space: the env's action space.
         seed: seed of the policy's own generator.
         **kwargs: forwarded to the policy class.
@@ -286,4 +288,15 @@ def make_policy(env_name: str, action_space: spaces.Box, seed: int | None = None
         from ._mujoco_policies import CubeOraclePolicy
 
         return CubeOraclePolicy(action_space, seed=seed, **kwargs)
-    raise ValueError(f"make_policy: unknown env {env_name!r}; expected tworoom, pusht, reacher or cube")
+    maze = _MAZE_KEYS.get(key.replace("-", "_"))
+    if maze is not None:
+        from ._maze_policy import MazeWaypointPolicy  # lazy: gymnasium-robotics only when needed
+
+        return MazeWaypointPolicy(action_space, seed=seed, maze=maze, **kwargs)
+    raise ValueError(
+        f"make_policy: unknown env {env_name!r}; expected tworoom, pusht, reacher, cube, pointmaze or pointmaze_medium"
+    )
+
+
+# short names and registered-id stems of the PointMaze envs -> their maze
+_MAZE_KEYS = {"pointmaze": "umaze", "pointmaze_umaze": "umaze", "pointmaze_medium": "medium"}

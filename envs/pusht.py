@@ -1,10 +1,18 @@
 """PushT: push a T-shaped block with a kinematic disk agent (pymunk 7, 512 x 512 world).
 
-Faithful to the reference ``swm/PushT-v1`` (LeWM action variant) as described in ENVIRONMENTS.md:
+Faithful to the reference ``swm/PushT-v1`` (LeWM action variant), see docs/environments.md:
 
     space     gravity 0, damping 0 (bodies lose all velocity each step: the T moves only while
               pushed), 10 solver iterations, dt = 0.01 s, 10 substeps per env step (10 Hz control)
-    walls     4 static segments through (5,5), (506,5), (506,506), (5,506), radius 2
+    walls     4 static segments through (5,5), (506,5), (506,506), (5,506), radius 2, built as the
+              reference builds them: the segment list (5,506)->(5,5), (5,5)->(506,5),
+              (506,5)->(506,506), (5,506)->(506,506) in that order and direction, added first,
+              then the agent (body + circle), then the T (body + bar + stem), each body created at
+              its pose. pymunk's contact order (and so the last bits of every solve) follows the
+              shapes' insertion order and their spatial-index history: with a ring of segments in
+              another order 7 % of 300 rollouts with the block against a wall left bit-exactness
+              (1.66 px at the first step in the worst recorded episode, then hundreds of px);
+              see docs/environments.md for the measurement
     agent     KINEMATIC disk, radius 15 (it can pass through walls); per substep a PD controller
               vel += (100 (target - pos) + 20 (0 - vel)) dt, with target = pos + 100 * action
     T block   mass 1, moment 3000 (legacy quirk: twice the bar's moment), centre of gravity (0, 45)
@@ -13,22 +21,36 @@ Faithful to the reference ``swm/PushT-v1`` (LeWM action variant) as described in
     shapes    friction 0, elasticity 0
 
 Vectors (float64, world units = px of the 512 world, y down in the image):
-    state       [7]  agent x, y, block x, y, block angle (mod 2 pi), agent vx, vy
+    state       [7]  agent x, y, block x, y, block angle (canonical: in [0, 2 pi)), agent vx, vy;
+                     ``set_state`` refuses positions outside [-512, 1024] (one world width past the
+                     walls), speeds above 1e4 px/s (the PD agent peaks near 700)
     proprio     [4]  agent x, y, vx, vy
     goal_state  [7]  the same layout as ``state`` (so a dataset row's state can be passed as is);
-                     only the first 5 entries (agent xy, block xy, angle) enter the success test
+                     only the first 5 entries (agent xy, block xy, angle) enter the success test;
+                     its angle is stored canonical too
+    achieved_goal [7] = state;  desired_goal [7] = goal_state (gymnasium-robotics convention)
 
 Success (LeWM): ||(agent xy, block xy) - goal||_2 < 20 px (the 4-D norm) AND the wrapped angle error
 < pi/9. ``outcome = max(pos_err / 20, angle_err / (pi/9))`` with the same 4-D ``pos_err``, so
 ``outcome < 1`` is exactly the success test. Reward: ``-outcome``. ``terminated`` on success only with
 ``terminate_on_success=True``.
 
+Angles: the reference (LeWM's version) compares ``min(|g - s|, 2 pi - |g - s|)`` on raw angles, which
+is the wrapped error whenever both angles lie in [0, 2 pi] and wrong (negative, so "success")
+otherwise, e.g. goal 7.2832 vs state 0.5. Every angle this env emits or stores (state, goal_state,
+achieved/desired goal, ``goal_state_from_state``) is canonical, in [0, 2 pi), so datasets collected
+here hold canonical goal angles and the two rules agree on every evaluation pair;
+:func:`reference_angle_error` is the reference's rule, for comparisons.
+
 ``set_state`` follows the reference: angle first, then position (pymunk keeps the centre of gravity
 fixed when the angle changes, so the other order would shift the body origin), then one
-``space.step(dt)``. Unlike the reference, the space is rebuilt and the agent is held still during that
-settling step (its velocity is restored afterwards), so the round trip ``get_state(set_state(s))``
-returns ``s`` (nothing drifts; the block position only picks up float64 rounding of ~1e-13 px from
-pymunk's centre-of-gravity transform) and what follows does not depend on the history before it.
+``space.step(dt)``. The space is rebuilt from scratch (the reference's construction, bodies created at the
+state's pose) and, unlike the reference, the agent is held still during that settling step (its
+velocity is restored afterwards), so the round trip ``get_state(set_state(s))`` returns ``s`` (nothing
+drifts; the block position only picks up float64 rounding of ~1e-13 px from pymunk's
+centre-of-gravity transform) and what follows does not depend on the history before it. (The
+reference's ``reset`` first visits the goal pose in the same space: that history changes the last
+bits of later wall contacts, so no state-only restore can follow it everywhere.)
 
 Rendering is drawn with OpenCV at the output size directly (no 512-px canvas and resize), in
 world coordinates scaled by ``resolution / 512``: white canvas, a fixed light-green T at
@@ -58,9 +80,9 @@ import numpy as np
 import pymunk
 from gymnasium import spaces
 
-from .base import GoalEnv
+from .base import GoalEnv, check_render_mode, check_resolution
 
-# ---- physics (ENVIRONMENTS.md) ------------------------------------------------------------------
+# ---- physics (the reference) ---------------------------------------------------------------------
 WORLD = 512.0
 DT = 0.01
 SUBSTEPS = 10  # 10 x 0.01 s = one 10 Hz control step
@@ -68,10 +90,18 @@ SOLVER_ITERATIONS = 10
 KP, KV = 100.0, 20.0  # PD gains (critically damped, time constant 0.1 s = one env step)
 ACTION_SCALE = 100.0  # PD target = agent position + 100 px * action (not clipped)
 AGENT_RADIUS = 15.0
-WALL_POINTS = ((5.0, 5.0), (506.0, 5.0), (506.0, 506.0), (5.0, 506.0))
+# The reference's segment list: this order and direction (left, top, right, bottom; the bottom one
+# runs left to right). pymunk solves contacts in an order that follows it.
+WALL_SEGMENTS = (
+    ((5.0, 506.0), (5.0, 5.0)),
+    ((5.0, 5.0), (506.0, 5.0)),
+    ((506.0, 5.0), (506.0, 506.0)),
+    ((5.0, 506.0), (506.0, 506.0)),
+)
 WALL_RADIUS = 2.0
-T_BAR = ((-60.0, 0.0), (60.0, 0.0), (60.0, 30.0), (-60.0, 30.0))
-T_STEM = ((-15.0, 30.0), (15.0, 30.0), (15.0, 120.0), (-15.0, 120.0))
+# T boxes with the reference's vertex order (pymunk takes their convex hull)
+T_BAR = ((-60.0, 30.0), (60.0, 30.0), (60.0, 0.0), (-60.0, 0.0))
+T_STEM = ((-15.0, 30.0), (-15.0, 120.0), (15.0, 120.0), (15.0, 30.0))
 T_MASS = 1.0
 T_MOMENT = 3000.0  # legacy reference value: 2 x moment_for_poly(bar) about the body origin
 T_COG = (0.0, 45.0)  # mean of the bar (0, 15) and stem (0, 75) centroids
@@ -79,6 +109,9 @@ T_COG = (0.0, 45.0)  # mean of the bar (0, 15) and stem (0, 75) centroids
 # ---- task ---------------------------------------------------------------------------------------
 SUCCESS_POS = 20.0  # px, on the 4-D (agent xy, block xy) error
 SUCCESS_ANGLE = math.pi / 9
+TWO_PI = 2.0 * math.pi
+POS_LIMIT = (-WORLD, 2.0 * WORLD)  # set_state: one world width past the walls ("wildly" beyond that)
+SPEED_LIMIT = 1e4  # px/s; the PD agent (target <= 141 px away) peaks near 700 px/s
 AGENT_RANGE = (50.0, 450.0)
 BLOCK_RANGE = (100.0, 400.0)
 
@@ -102,8 +135,8 @@ def _box(x0: float, y0: float, x1: float, y1: float) -> list[tuple[float, float]
 
 
 def _grow(box: tuple[tuple[float, float], ...], d: float) -> list[tuple[float, float]]:
-    (x0, y0), (x1, y1) = box[0], box[2]
-    return _box(x0 - d, y0 - d, x1 + d, y1 + d)
+    xs, ys = [p[0] for p in box], [p[1] for p in box]
+    return _box(min(xs) - d, min(ys) - d, max(xs) + d, max(ys) + d)
 
 
 # T polygons in body coordinates, drawn in this order: bar outline, bar fill, stem outline, stem
@@ -116,93 +149,125 @@ _T_SHAPES = np.array([T_BAR, T_STEM])
 
 def wrap_angle(a: float) -> float:
     """Angle difference wrapped to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+    return (a + math.pi) % TWO_PI - math.pi
 
 
-def _errors(s: np.ndarray, g: np.ndarray) -> tuple[float, float]:
-    pos = math.sqrt(sum((float(s[i]) - float(g[i])) ** 2 for i in range(4)))
-    return pos, abs(wrap_angle(float(s[4]) - float(g[4])))
+def canonical_angle(a: float) -> float:
+    """``a`` mod 2 pi in [0, 2 pi) strictly: Python's ``%`` returns 2 pi itself for tiny negative ``a``
+    (e.g. -1e-17), which the reference's raw comparison would then see as a different angle."""
+    r = a % TWO_PI
+    return 0.0 if r >= TWO_PI else r
+
+
+def reference_angle_error(goal_angle, angle) -> np.ndarray:
+    """The reference's angle error ``min(d, 2 pi - d)``, ``d = |goal - angle|`` on raw angles [...]:
+    the wrapped error for angles in [0, 2 pi], negative (a false success) for some others."""
+    d = np.abs(np.asarray(goal_angle, dtype=np.float64) - np.asarray(angle, dtype=np.float64))
+    return np.minimum(d, TWO_PI - d)
+
+
+def push_t_errors(achieved_goal, desired_goal) -> tuple[np.ndarray, np.ndarray]:
+    """(4-D position error in px, |wrapped angle error| in rad) [...] of states/goals [..., >= 5]."""
+    a = np.asarray(achieved_goal, dtype=np.float64)
+    g = np.asarray(desired_goal, dtype=np.float64)
+    d = a[..., :4] - g[..., :4]
+    pos = np.sqrt(np.sum(d * d, axis=-1))
+    ang = np.abs((a[..., 4] - g[..., 4] + math.pi) % TWO_PI - math.pi)
+    return pos, ang
+
+
+def push_t_outcome(achieved_goal, desired_goal) -> np.ndarray:
+    """max(pos_err / 20 px, angle_err / (pi/9)) [...]; < 1 exactly when the LeWM success test holds."""
+    pos, ang = push_t_errors(achieved_goal, desired_goal)
+    return np.maximum(pos / SUCCESS_POS, ang / SUCCESS_ANGLE)
 
 
 class PushTEnv(GoalEnv):
     """Push the T to a goal pose; the agent is a kinematic disk driven by a PD controller.
 
     Args:
-        resolution: output image size H = W (default 224; 64 for the cpu presets).
-        render_mode: only ``"rgb_array"``.
+        resolution: output image size H = W (default 224; 64 for the cpu presets; >= 16).
+        render_mode: ``"rgb_array"`` or ``None`` (``render()`` returns None; observations keep pixels).
         terminate_on_success: end the episode (``terminated=True``) when the success test holds.
 
-    Observation dict: ``pixels`` uint8 [H, W, 3], ``state`` [7], ``proprio`` [4], ``goal_state`` [7].
+    Observation dict: ``pixels`` uint8 [H, W, 3], ``state`` [7], ``proprio`` [4], ``goal_state`` [7],
+    ``achieved_goal`` [7], ``desired_goal`` [7].
     """
 
     state_dim = 7
     goal_state_dim = 7
+    state_low = np.array([POS_LIMIT[0]] * 4 + [-np.inf] + [-SPEED_LIMIT] * 2)  # any finite angle
+    state_high = np.array([POS_LIMIT[1]] * 4 + [np.inf] + [SPEED_LIMIT] * 2)
 
     def __init__(
         self,
         resolution: int = 224,
-        render_mode: str = "rgb_array",
+        render_mode: str | None = "rgb_array",
         terminate_on_success: bool = False,
     ) -> None:
-        if render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"PushTEnv: render_mode must be 'rgb_array', got {render_mode!r}")
-        resolution = int(resolution)
-        if resolution < 8:
-            raise ValueError(f"PushTEnv: resolution must be >= 8, got {resolution}")
-        self.render_mode = render_mode
-        self.resolution = resolution
+        self.render_mode = check_render_mode(render_mode, "PushTEnv")
+        self.resolution = resolution = check_resolution(resolution, "PushTEnv")
         self.terminate_on_success = bool(terminate_on_success)
         self._scale = resolution / WORLD
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         inf = np.inf
         # The kinematic agent can leave the arena (it passes through walls): positions are unbounded.
-        state_low = np.array([-inf, -inf, -inf, -inf, 0.0, -inf, -inf])
-        state_high = np.array([inf, inf, inf, inf, 2 * math.pi, inf, inf])
+        obs_low = np.array([-inf, -inf, -inf, -inf, 0.0, -inf, -inf])
+        obs_high = np.array([inf, inf, inf, inf, TWO_PI, inf, inf])
+        goal_space = spaces.Box(obs_low, obs_high, dtype=np.float64)
         self.observation_space = spaces.Dict(
             {
                 "pixels": spaces.Box(0, 255, shape=(resolution, resolution, 3), dtype=np.uint8),
-                "state": spaces.Box(state_low, state_high, dtype=np.float64),
+                "state": spaces.Box(obs_low, obs_high, dtype=np.float64),
                 "proprio": spaces.Box(-inf, inf, shape=(4,), dtype=np.float64),
-                "goal_state": spaces.Box(state_low, state_high, dtype=np.float64),
+                "goal_state": goal_space,
+                **self._goal_spaces(goal_space),
             }
         )
         self._background = self._draw_background()
         disks = ((AGENT_RADIUS, AGENT_COLOR), (AGENT_INNER_RADIUS, AGENT_INNER))
         self._agent_disks = [(round(r * self._scale * _ONE), color) for r, color in disks]
         self._goal = np.array([256.0, 256.0, 256.0, 256.0, math.pi / 4, 0.0, 0.0])
-        self._build_space()
         self.set_state(np.array([256.0, 400.0, 400.0, 100.0, 0.0, 0.0, 0.0]))
 
     # ---- physics -------------------------------------------------------------------------------
-    def _build_space(self) -> None:
-        """A fresh space: no contact caches (warm-start impulses) survive from the past."""
+    def _build_space(self, agent_pos: tuple[float, float], block_pos: tuple[float, float], angle: float) -> None:
+        """A fresh space built as the reference's ``_setup`` builds it (no contact caches survive).
+
+        Order matters for bit-exactness (pymunk's contact order): the walls in the reference's list,
+        then the agent body with its circle, then the T body with bar and stem; each body gets its
+        pose before it is added (the reference creates them at their start pose).
+        """
         space = pymunk.Space()
         space.gravity = (0.0, 0.0)
         space.damping = 0.0
         space.iterations = SOLVER_ITERATIONS
-        shapes: list[pymunk.Shape] = []
-        for a, b in zip(WALL_POINTS, WALL_POINTS[1:] + WALL_POINTS[:1]):
-            shapes.append(pymunk.Segment(space.static_body, a, b, WALL_RADIUS))
+        walls = [pymunk.Segment(space.static_body, a, b, WALL_RADIUS) for a, b in WALL_SEGMENTS]
+        space.add(*walls)
         agent = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-        shapes.append(pymunk.Circle(agent, AGENT_RADIUS))
+        agent.position = agent_pos
+        circle = pymunk.Circle(agent, AGENT_RADIUS)
+        space.add(agent, circle)
         block = pymunk.Body(T_MASS, T_MOMENT)
-        shapes += [pymunk.Poly(block, T_BAR), pymunk.Poly(block, T_STEM)]
+        bar, stem = pymunk.Poly(block, T_BAR), pymunk.Poly(block, T_STEM)
         block.center_of_gravity = T_COG
-        for shape in shapes:
+        block.position = block_pos
+        block.angle = angle
+        space.add(block, bar, stem)
+        for shape in (*walls, circle, bar, stem):  # pymunk's defaults, stated: no friction, no bounce
             shape.friction = 0.0
             shape.elasticity = 0.0
-        space.add(agent, block, *shapes)
         self._space, self._agent, self._block = space, agent, block
 
     def get_state(self) -> np.ndarray:
         (ax, ay), (bx, by), (vx, vy) = self._agent.position, self._block.position, self._agent.velocity
-        return np.array([ax, ay, bx, by, self._block.angle % (2.0 * math.pi), vx, vy])
+        return np.array([ax, ay, bx, by, canonical_angle(self._block.angle), vx, vy])
 
     def set_state(self, state: Any) -> dict[str, np.ndarray]:
         """Restore [agent xy, block xy, angle, agent vxy] (a dataset row); returns the observation."""
         s = self._validate_state(state)
-        self._build_space()
+        self._build_space((s[0], s[1]), (s[2], s[3]), s[4])
         agent, block = self._agent, self._block
         agent.position = (s[0], s[1])
         block.angle = s[4]  # angle first: setting it rotates about the centre of gravity
@@ -215,28 +280,39 @@ class PushTEnv(GoalEnv):
         return self._goal.copy()
 
     def goal_state_from_state(self, state: Any) -> np.ndarray:
-        """The goal a dataset row represents: the row's state itself (7-D; velocities are ignored)."""
-        return self._validate_state(state).copy()
+        """The goal a dataset row represents: the row's state (7-D, angle canonical; velocities ignored)."""
+        goal = self._validate_state(state).copy()
+        goal[4] = canonical_angle(goal[4])
+        return goal
+
+    def _achieved_goal(self, state: np.ndarray) -> np.ndarray:
+        return state.copy()  # get_state is canonical already
 
     def set_goal_state(self, goal_state: Any) -> None:
         """Set the success target (7-D, the state layout; velocities are ignored).
 
-        The angle is stored mod 2 pi, like the state's (the success test wraps it anyway).
+        The angle is stored canonical, in [0, 2 pi), like the state's.
         """
         goal = self._validate_goal_state(goal_state).copy()
-        goal[4] %= 2.0 * math.pi
+        goal[4] = canonical_angle(goal[4])
         self._goal = goal
 
     def errors(self, state: Any = None, goal_state: Any = None) -> tuple[float, float]:
         """(4-D position error in px, |wrapped angle error| in rad) between a state and the goal."""
         s = self.get_state() if state is None else self._validate_state(state)
         g = self._goal if goal_state is None else self._validate_goal_state(goal_state)
-        return _errors(s, g)
+        pos, ang = push_t_errors(s, g)
+        return float(pos), float(ang)
+
+    def compute_outcome(self, achieved_goal: Any, desired_goal: Any) -> np.ndarray:
+        """max(pos_err / 20 px, angle_err / (pi/9)) [...] of [..., 7] goals (vectorised)."""
+        return push_t_outcome(achieved_goal, desired_goal)
 
     def outcome(self, state: Any = None, goal_state: Any = None) -> float:
         """max(pos_err / 20 px, angle_err / (pi/9)); < 1 exactly when the LeWM success test holds."""
-        pos, ang = self.errors(state, goal_state)
-        return max(pos / SUCCESS_POS, ang / SUCCESS_ANGLE)
+        s = self.get_state() if state is None else self._validate_state(state)
+        g = self._goal if goal_state is None else self._validate_goal_state(goal_state)
+        return float(push_t_outcome(s, g))
 
     # ---- gym API -------------------------------------------------------------------------------
     def reset(
@@ -249,13 +325,13 @@ class PushTEnv(GoalEnv):
         goal = options.get("goal_state")
         self.set_goal_state(self._sample_state() if goal is None else goal)
         obs = self.set_state(state)
-        return obs, self._info()
+        return obs, self._step_info(obs["state"])
 
     def _sample_state(self) -> np.ndarray:
         rng = self.np_random
         agent = rng.uniform(*AGENT_RANGE, size=2)
         block = rng.uniform(*BLOCK_RANGE, size=2)
-        angle = rng.uniform(-math.pi, math.pi) % (2.0 * math.pi)
+        angle = canonical_angle(rng.uniform(-math.pi, math.pi))
         return np.array([agent[0], agent[1], block[0], block[1], angle, 0.0, 0.0])
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
@@ -273,9 +349,10 @@ class PushTEnv(GoalEnv):
             px += vx * DT
             py += vy * DT
         s = self.get_state()
-        info = self._info(s)
-        terminated = self.terminate_on_success and info["is_success"]
-        return self._obs(s), -info["outcome"], terminated, False, info
+        obs = self._obs(s)
+        info = self._step_info(s)
+        reward, terminated = self._reward_terminated(obs, info)
+        return obs, reward, terminated, False, info
 
     def _obs(self, s: np.ndarray | None = None) -> dict[str, np.ndarray]:
         s = self.get_state() if s is None else s
@@ -284,12 +361,13 @@ class PushTEnv(GoalEnv):
             "state": s,
             "proprio": s[[0, 1, 5, 6]],
             "goal_state": self._goal.copy(),
+            **self._goal_entries(s, self._goal),
         }
 
-    def _info(self, s: np.ndarray | None = None) -> dict[str, Any]:
-        pos, ang = _errors(self.get_state() if s is None else s, self._goal)
+    def _step_info(self, s: np.ndarray) -> dict[str, Any]:
+        pos, ang = push_t_errors(s, self._goal)
         out = max(pos / SUCCESS_POS, ang / SUCCESS_ANGLE)
-        return {"is_success": out < 1.0, "outcome": out, "pos_error": pos, "angle_error": ang}
+        return self._info(out < 1.0, out, pos_error=pos, angle_error=ang)
 
     # ---- rendering -----------------------------------------------------------------------------
     def _to_px(self, x: float) -> float:
@@ -313,8 +391,7 @@ class PushTEnv(GoalEnv):
         img = np.full((self.resolution, self.resolution, 3), WHITE, dtype=np.uint8)
         for poly in self._polys(_T_SHAPES, *DECOR_POSE):
             cv2.fillPoly(img, [poly], DECOR_COLOR, cv2.LINE_AA, _SHIFT)
-        for i in range(4):
-            (x0, y0), (x1, y1) = WALL_POINTS[i], WALL_POINTS[(i + 1) % 4]
+        for (x0, y0), (x1, y1) in WALL_SEGMENTS:
             r = WALL_RADIUS
             rect = _box(min(x0, x1) - r, min(y0, y1) - r, max(x0, x1) + r, max(y0, y1) + r)
             cv2.fillPoly(img, [self._px(np.array(rect))], WALL_COLOR, cv2.LINE_AA, _SHIFT)
@@ -329,8 +406,7 @@ class PushTEnv(GoalEnv):
             cv2.circle(img, center, radius, color, -1, cv2.LINE_AA, _SHIFT)
         return img
 
-    def render(self) -> np.ndarray:
-        """The current frame, uint8 [H, W, 3]."""
+    def _render(self) -> np.ndarray:
         return self._draw(self.get_state())
 
     def render_goal(self) -> np.ndarray:

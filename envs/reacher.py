@@ -9,9 +9,15 @@ angles, no wrapping), checked after each physics substep and held over the subst
 Action (A = 2): ``Box(-1, 1)`` motor controls (torque = 0.05 * u N m); out-of-range values are clipped,
 NaN/inf raise ValueError.
 
-State (S = 4, float64): qpos (shoulder, wrist; rad) then qvel (rad/s).
+State (S = 4, float64): qpos (shoulder, wrist; rad) then qvel (rad/s). ``set_state`` refuses a wrist
+beyond +-180 deg (limit 160; full torque presses ~5 deg into the soft limit), a shoulder beyond
++-1000 rad and speeds beyond 1000 rad/s (random torques reach ~10): such rows are not Reacher states.
 proprio (P = 4): the same vector (the arm's joints are all of its state).
 goal_state (G = 2): goal qpos (shoulder, wrist; rad).
+achieved_goal (2): qpos; desired_goal (2) = goal_state (gymnasium-robotics convention).
+Reward: 1.0 when both joints are within 0.05 rad at the end of the step, ``= compute_reward(achieved_goal,
+desired_goal)``; ``info["is_success"]`` is the reference's test (any physics substep of the step), so in
+the rare step that passes through the goal between substeps it is True while the reward is 0.
 pixels: uint8 [R, R, 3] from the top-down camera "fixed" (the target sphere is invisible).
 
 Reset (dm_control's ``randomize_limited_and_rotational_joints``): shoulder U[-pi, pi], wrist
@@ -26,8 +32,8 @@ Example:
     >>> obs["pixels"].shape, obs["state"].shape, obs["goal_state"].shape
     ((64, 64, 3), (4,), (2,))
     >>> obs, reward, terminated, truncated, info = env.step([0.5, -1.0])
-    >>> info["is_success"], info["outcome"] > 0
-    (False, True)
+    >>> bool(info["is_success"]), bool(info["outcome"] > 0), sorted(obs)
+    (False, True, ['achieved_goal', 'desired_goal', 'goal_state', 'pixels', 'proprio', 'state'])
     >>> env.close()
 """
 
@@ -37,14 +43,14 @@ import os
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the mujoco import (STACK.md)
+os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the mujoco import
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
-from ._egl import MujocoEnvMixin, open_renderer  # noqa: E402
-from .base import GoalEnv  # noqa: E402
+from ._egl import MujocoEnvMixin, check_offscreen_size, open_renderer  # noqa: E402
+from .base import GoalEnv, check_render_mode, check_resolution  # noqa: E402
 
 ASSET = Path(__file__).resolve().parent / "assets" / "reacher.xml"
 
@@ -55,6 +61,14 @@ ARM_LENGTH = 0.12  # shoulder -> wrist (m)
 HAND_LENGTH = 0.12  # wrist -> finger centre (m)
 TARGET_RADIUS = (0.05, 0.20)  # dm_control target radius range (m)
 STATE_DIM, GOAL_DIM = 4, 2
+# set_state plausibility limits: wrist limit + 20 deg, 1000 rad of shoulder winding, 1000 rad/s
+STATE_LIMIT = np.array([1000.0, np.deg2rad(180.0), 1000.0, 1000.0])
+
+
+def reacher_outcome(achieved_goal, desired_goal) -> np.ndarray:
+    """Largest joint-angle error / 0.05 rad [...] of joint angles [..., 2] (raw angles)."""
+    d = np.abs(np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, dtype=np.float64))
+    return np.max(d, axis=-1) / SUCCESS_TOLERANCE
 
 
 def forward_kinematics(qpos: np.ndarray) -> np.ndarray:
@@ -86,8 +100,8 @@ class ReacherEnv(MujocoEnvMixin, GoalEnv):
     """Two-link planar reacher with a joint-space goal (see the module docstring for the layouts).
 
     Args:
-        resolution: side of the square "pixels" observation (224 reference, 64 for cpu presets).
-        render_mode: only ``"rgb_array"``.
+        resolution: side of the square "pixels" observation (224 reference, 64 for cpu presets; 16..640).
+        render_mode: ``"rgb_array"`` or ``None`` (``render()`` returns None; observations keep pixels).
         pixels: include "pixels" in observations (False skips rendering).
         goal_sampling: ``"qpos"`` (goal angles drawn like the start) or ``"target"`` (from a target
             position, dm_control's distribution).
@@ -102,6 +116,8 @@ class ReacherEnv(MujocoEnvMixin, GoalEnv):
 
     state_dim = STATE_DIM
     goal_state_dim = GOAL_DIM
+    state_low, state_high = -STATE_LIMIT, STATE_LIMIT
+    reward_type = "sparse"
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
 
     def __init__(
@@ -113,17 +129,17 @@ class ReacherEnv(MujocoEnvMixin, GoalEnv):
         action_repeat: int = ACTION_REPEAT,
         reflections: bool = False,
     ):
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"ReacherEnv: render_mode must be 'rgb_array' or None, got {render_mode!r}")
+        render_mode = check_render_mode(render_mode, "ReacherEnv")
         if goal_sampling not in ("qpos", "target"):
             raise ValueError(f"ReacherEnv: goal_sampling must be 'qpos' or 'target', got {goal_sampling!r}")
-        self.resolution = int(resolution)
+        self.resolution = check_resolution(resolution, "ReacherEnv")
         self.render_mode = render_mode
         self.pixels = bool(pixels)
         self.goal_sampling = goal_sampling
         self.action_repeat = int(action_repeat)
         self.reflections = bool(reflections)
         self.model = mujoco.MjModel.from_xml_path(str(ASSET))
+        check_offscreen_size(self.model, self.resolution, "ReacherEnv")
         self.data = mujoco.MjData(self.model)
         self._camera = self.model.camera("fixed").id
         self._target_geom = self.model.geom("target").id
@@ -138,6 +154,7 @@ class ReacherEnv(MujocoEnvMixin, GoalEnv):
         obs_spaces["state"] = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float64)
         obs_spaces["proprio"] = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float64)
         obs_spaces["goal_state"] = spaces.Box(-np.inf, np.inf, (GOAL_DIM,), np.float64)
+        obs_spaces.update(self._goal_spaces(obs_spaces["goal_state"]))
         self.observation_space = spaces.Dict(obs_spaces)
         mujoco.mj_forward(self.model, self.data)
 
@@ -174,7 +191,7 @@ class ReacherEnv(MujocoEnvMixin, GoalEnv):
             goal = goal_qpos
         self.set_goal_state(goal)
         obs = self.set_state(start)
-        return obs, self._info()
+        return obs, self._step_info()
 
     def step(self, action):
         """Apply ``action`` for ``action_repeat`` physics steps; returns (obs, reward, terminated,
@@ -188,7 +205,9 @@ class ReacherEnv(MujocoEnvMixin, GoalEnv):
         # mj_step leaves body poses at the start of the last substep: refresh them for rendering.
         mujoco.mj_forward(self.model, self.data)
         self._success = success
-        return self._obs(), float(success), False, False, self._info()
+        obs, info = self._obs(), self._step_info()
+        reward, terminated = self._reward_terminated(obs, info)
+        return obs, reward, terminated, False, info
 
     # ---- GoalEnv API (render / close / get_state come from MujocoEnvMixin) -----------------------
 
@@ -208,6 +227,9 @@ class ReacherEnv(MujocoEnvMixin, GoalEnv):
         """The goal a dataset row represents: its joint angles qpos [2] (``qpos_match``)."""
         return self._validate_state(state)[:2].copy()
 
+    def _achieved_goal(self, state: np.ndarray) -> np.ndarray:
+        return state[:2].copy()
+
     def set_goal_state(self, goal_state) -> None:
         self._goal = self._validate_goal_state(goal_state).copy()
         # The (invisible) target sphere sits at the goal finger position, as dm_control places it.
@@ -225,11 +247,14 @@ class ReacherEnv(MujocoEnvMixin, GoalEnv):
             self.data.qpos[:] = qpos
             mujoco.mj_forward(self.model, self.data)
 
-    def outcome(self, state: np.ndarray | None = None, goal_state: np.ndarray | None = None) -> float:
-        """Largest joint-angle error / 0.05 rad (raw angles; 1 = success boundary)."""
-        s = self.get_state() if state is None else self._validate_state(state)
-        g = self._goal if goal_state is None else self._validate_goal_state(goal_state)
-        return float(np.max(np.abs(s[:2] - g)) / SUCCESS_TOLERANCE)
+    def compute_outcome(self, achieved_goal, desired_goal) -> np.ndarray:
+        """Largest joint-angle error / 0.05 rad [...] (raw angles; 1 = success boundary)."""
+        return reacher_outcome(achieved_goal, desired_goal)
+
+    def compute_success(self, achieved_goal, desired_goal) -> np.ndarray:
+        """Both |qpos - goal| < 0.05 rad [...] (the ``qpos_match`` test at one instant)."""
+        d = np.abs(np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, dtype=np.float64))
+        return np.all(d < SUCCESS_TOLERANCE, axis=-1)
 
     def is_success(self) -> bool:
         """The qpos_match test of the last step (any substep), or of the state after reset/set_state."""
@@ -257,7 +282,8 @@ class ReacherEnv(MujocoEnvMixin, GoalEnv):
         obs["state"] = state
         obs["proprio"] = state.copy()
         obs["goal_state"] = self._goal.copy()
+        obs.update(self._goal_entries(state, self._goal))
         return obs
 
-    def _info(self) -> dict[str, Any]:
-        return {"is_success": bool(self._success), "outcome": self.outcome()}
+    def _step_info(self) -> dict[str, Any]:
+        return self._info(self._success, self.outcome())

@@ -209,8 +209,12 @@ class GoalInjector(Transform):
                 obs.update(gym_env.set_state(start_state.cpu().numpy()) or {})
             gym_env.set_goal_state(goal_state.cpu().numpy())
             # Re-read what the target may change (the state holds it; PushT draws the goal in the frame).
-            obs.update({self.pixels_key: gym_env.render(), "state": gym_env.get_state(),
+            state = gym_env.get_state()
+            obs.update({self.pixels_key: gym_env.render(), "state": state,
                         self.env_goal_state_key: gym_env.get_goal_state()})
+            if hasattr(gym_env, "goal_state_from_state"):  # the goal-conditioned convention's entries
+                obs.update({"desired_goal": gym_env.get_goal_state(),
+                            "achieved_goal": gym_env.goal_state_from_state(state)})
             for name, value in obs.items():
                 if name in tensordict_reset.keys(True):
                     old = tensordict_reset.get(name)

@@ -62,7 +62,9 @@ log = logging.getLogger(__name__)
 
 #: Diagnostic horizon H in environment steps (paper Table ``outcome_scalars``); independent of the
 #: CEM planning horizon and fixed before the compared models are loaded.
-DIAGNOSTIC_HORIZONS: dict[str, int] = {"tworoom": 20, "reacher": 25, "pusht": 25, "cube": 15}
+# PointMaze is not in the paper: 20 env steps as TwoRoom (the other 2-D navigation task).
+DIAGNOSTIC_HORIZONS: dict[str, int] = {"tworoom": 20, "reacher": 25, "pusht": 25, "cube": 15, "pointmaze": 20,
+                                       "pointmaze_medium": 20}
 #: Cases with fewer candidates are discarded (paper App. "Latent-cost ordering diagnostic").
 MIN_CANDIDATES = 8
 

@@ -1,12 +1,16 @@
 <!--
-  Cube pick-and-place: the "faithful smaller model" of OGBench cube-single (facts:
-  /work/shared/ENVIRONMENTS.md, "Cube"). The UR5e arm and its IK are replaced by a floating,
-  gravity-compensated hand (x, y, z slides + yaw hinge, PD position servos) with two coupled sliding
-  fingers. The servo gains below are tuned (tests/envs/test_cube.py checks them) so that, under the
-  relative-action semantics implemented in envs/cube.py, one 0.05 s control step reproduces the
-  reference's measured response:
-    saturated translation  ~2.15 cm / step   (reference 2.1-2.2)
-    saturated yaw          ~0.066 rad / step (reference 0.065-0.067)
+  Cube pick-and-place: the "faithful smaller model" of OGBench cube-single (docs/environments.md,
+  "Cube"). The UR5e arm and its IK are replaced by a floating hand (x, y, z slides + yaw hinge, PD
+  position servos, gravity partly compensated) with two coupled sliding fingers. The servo gains
+  below are tuned (tests/envs/test_cube.py checks them) so that, under the relative-action semantics
+  implemented in envs/cube.py (servo target = pose + action - 0.0276 s |u| velocity), one 0.05 s
+  control step reproduces the reference's measured response:
+    saturated x / y        24.0 mm in the first step from rest, then ~21.5 mm / step
+                           (reference: 24.0 mm; 2.1-2.2 cm)
+    saturated z            +z 18.3 mm / step (-z 20.1); a zero action sags 1.1 mm / step
+                           (reference: +z 18.3 mm, sag 1.1 mm: its arm is not gravity compensated)
+    saturated yaw          0.063 rad in the first step from rest, then 0.066 rad / step
+                           (reference: 0.063; 0.065-0.067)
     closure holding +1     0, .35, .60, .76, .85, .91, .95;  holding -1 from closed .65, .40, .24, .15
   Kept from the reference: physics options, the 4 cm cube (density 1240, friction 1 0.005 0.0001,
   solref 0.004 1, free joint), the workspace, the camera "front_pixels", floor, light and colours.
@@ -30,7 +34,7 @@
   <visual>
     <headlight ambient=".3 .3 .3" diffuse=".4 .4 .4" specular=".1 .1 .1"/>
     <map znear="0.1" zfar="10"/>
-    <!-- shadows off: software EGL renders ~100x faster without them (STACK.md) -->
+    <!-- shadows off: software EGL renders ~100x faster without them -->
     <quality shadowsize="0" offsamples="0"/>
     <global offwidth="640" offheight="640"/>
   </visual>
@@ -50,9 +54,10 @@
 
   <default>
     <default class="hand">
-      <!-- PD servos, strongly overdamped: kp/kv = 11 /s covers ~43 % of the commanded 5 cm per
-           0.05 s step, i.e. 2.15 cm (the hand + fingers weigh 1.3 kg: lag m/kv = 7 ms) -->
-      <position kp="2000" kv="182" forcelimited="false"/>
+      <!-- PD servos, overdamped (hand + fingers 1.3 kg: lag m/kv = 9 ms); kv fitted together with
+           the target's velocity term (envs/cube.py VEL_COMP) to the reference's 24.0 mm first step
+           and ~21.5 mm steady step of a saturated x / y action -->
+      <position kp="2000" kv="139.4" forcelimited="false"/>
     </default>
     <default class="pad">
       <geom type="box" material="gripper" friction="1 0.005 0.0001" condim="4" solref="0.004 1"/>
@@ -64,10 +69,11 @@
     <camera name="front_pixels" pos="1.053 -0.014 0.639" xyaxes="0 1 0 -0.628 0.001 0.778" fovy="45"/>
     <geom name="floor" type="plane" size="3 3 0.1" material="floor"/>
 
-    <!-- Hand. gravcomp cancels gravity on the hand and fingers (the reference's arm is position
-         controlled and does not sag); a held cube (0.079 kg) sags the z servo by 0.775 N / 2000 N/m
-         = 0.4 mm. -->
-    <body name="hand" pos="0 0 0" gravcomp="1">
+    <!-- Hand. gravcomp 0.627 leaves 0.373 x 1.3 kg x g = 4.8 N of weight on the z servo: the
+         reference's arm is not gravity compensated and its hand sinks 1.1 mm per step under a zero
+         action (each step re-targets the current, sagged pose). A held cube (0.079 kg) adds
+         0.78 N. -->
+    <body name="hand" pos="0 0 0" gravcomp="0.627">
       <joint name="hand_x" type="slide" axis="1 0 0"/>
       <joint name="hand_y" type="slide" axis="0 1 0"/>
       <joint name="hand_z" type="slide" axis="0 0 1"/>
@@ -82,14 +88,14 @@
            allow kp = 1224 N/m, so a grasp squeezes ~24 N at full command and ~3 N once the closure
            target is 0.06 past contact (the 2F-85 drive saturates at 5 N about as early), which keeps
            the cube through moderate gripper noise. -->
-      <body name="finger_left" pos="0 0.0475 0" gravcomp="1">
+      <body name="finger_left" pos="0 0.0475 0" gravcomp="0.627">
         <!-- axis -y: positive travel closes -->
         <joint name="finger_left" type="slide" axis="0 -1 0" range="0 0.0425" damping="0"/>
         <geom name="pad_left" class="pad" pos="0 0 0.01" size="0.011 0.005 0.02" mass="0.32"/>
         <geom name="link_left" type="box" pos="0 0.002 0.042" size="0.008 0.003 0.012"
               material="gripper" mass="0.08"/>
       </body>
-      <body name="finger_right" pos="0 -0.0475 0" gravcomp="1">
+      <body name="finger_right" pos="0 -0.0475 0" gravcomp="0.627">
         <joint name="finger_right" type="slide" axis="0 1 0" range="0 0.0425" damping="0"/>
         <geom name="pad_right" class="pad" pos="0 0 0.01" size="0.011 0.005 0.02" mass="0.32"/>
         <geom name="link_right" type="box" pos="0 -0.002 0.042" size="0.008 0.003 0.012"
@@ -123,9 +129,12 @@
   <actuator>
     <position name="hand_x" class="hand" joint="hand_x" ctrlrange="0.25 0.6"/>
     <position name="hand_y" class="hand" joint="hand_y" ctrlrange="-0.35 0.35"/>
-    <position name="hand_z" class="hand" joint="hand_z" ctrlrange="0.02 0.35"/>
-    <!-- kp/kv = 4.9 /s: ~22 % of the commanded 0.3 rad per step = 0.066 rad -->
-    <position name="hand_yaw" joint="hand_yaw" kp="0.585" kv="0.1185" ctrlrange="-3.14159265359 3.14159265359"/>
+    <!-- z: more damping (kp/kv = 12.1 /s against 14.3 for x / y), fitted with the weight above to
+         the reference's +z 18.3 mm per step and 1.1 mm sag per step -->
+    <position name="hand_z" class="hand" joint="hand_z" kv="165.9" ctrlrange="0.02 0.35"/>
+    <!-- kp/kv = 4.9 /s: ~22 % of the commanded 0.3 rad per step = 0.066 rad; stiff enough against
+         the hand's rotational inertia that the first step from rest makes 0.063 rad (the reference) -->
+    <position name="hand_yaw" joint="hand_yaw" kp="3.844" kv="0.7786" ctrlrange="-3.14159265359 3.14159265359"/>
     <position name="gripper" joint="finger_left" kp="1224" kv="131.6" ctrlrange="0 0.0425"/>
   </actuator>
 </mujoco>

@@ -1,7 +1,7 @@
 <!--
   Two-link planar reacher: a re-statement of dm_control's suite/reacher.xml (with its common/ skybox,
   visual and materials includes inlined) so that plain mujoco reproduces dm_control's joint trajectories
-  exactly under the same torques (facts: /work/shared/ENVIRONMENTS.md, "Reacher").
+  exactly under the same torques (docs/environments.md, "Reacher").
 
   Dynamics-relevant facts, each checked by tests/envs/test_reacher.py:
     timestep 0.02 s, Euler integrator, contacts disabled (only the wrist limit is a constraint);
@@ -9,7 +9,7 @@
     motors gear 0.05, ctrlrange [-1, 1];
     density 1000 (MuJoCo default) -> masses arm 0.04189, hand 0.03560, finger 0.00419 kg.
   Rendering differences from dm_control, both deliberate: shadows off (software EGL renders ~100x
-  faster, STACK.md) and the target sphere fully transparent (it is invisible in the reference data).
+  faster) and the target sphere fully transparent (it is invisible in the reference data).
   The floor keeps dm_control's reflectance 0.2; ReacherEnv skips drawing the reflection unless
   reflections=True (3x cheaper, ~1.5/255 mean image difference).
 -->

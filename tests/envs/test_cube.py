@@ -13,9 +13,14 @@ import aniso_envs.cube as cube_module
 from aniso_envs._mujoco_policies import CubeOraclePolicy
 from aniso_envs.cube import CubeEnv
 
-# ---- measured response of the reference (ENVIRONMENTS.md, "Cube") ---------------------------------
+# ---- measured response of the reference (docs/environments.md, "Cube") ------------------------------
 REACH_PER_STEP = 0.0215  # m, saturated translation ("~2.1-2.2 cm")
 YAW_PER_STEP = 0.066  # rad, saturated yaw ("~0.065-0.067")
+FIRST_STEP = 0.0240  # m, first saturated -x step from rest (recorded reference episodes)
+FIRST_YAW_STEP = 0.063  # rad, first saturated yaw step from rest
+UP_PER_STEP = 0.0183  # m, saturated +z step
+SAG_PER_STEP = 0.0011  # m per step under a zero action (the reference's arm is not gravity compensated)
+SAG_OFFSET = 0.0024  # m: static offset of the z servo under the 4.8 N uncompensated weight
 CLOSING = [0.35, 0.60, 0.76, 0.85, 0.91, 0.95]  # holding +1 from open
 OPENING = [0.65, 0.40, 0.24, 0.15]  # holding -1 from closed
 TOL = 0.10  # relative
@@ -70,7 +75,7 @@ def test_saturated_translation_per_step(env, axis):
     xs = _hold(env, action, 6)[:, axis]
     steps = np.abs(np.diff(xs))  # steady state: step 1 onwards (the first step starts from rest)
     np.testing.assert_allclose(steps, REACH_PER_STEP, rtol=TOL)
-    others = [i for i in range(3) if i != axis]
+    others = [i for i in range(2) if i != axis]  # z sags by design (test_zero_action_sags_like_the_reference)
     assert np.abs(_hold(env, np.zeros(5), 1)[0, others] - np.array((0.3, -0.2, 0.3))[others]).max() < 1e-4
 
 
@@ -91,19 +96,63 @@ def test_gripper_closing_and_opening_curves(env):
 
 def test_workspace_and_yaw_clipping(env):
     env.set_state(_state(hand=(0.55, 0.3, 0.3), yaw=3.0))
-    s = _hold(env, [1, 1, 1, 1, 0], 10)[-1]
-    np.testing.assert_allclose(s[:3], [0.6, 0.35, 0.35], atol=1e-3)
+    s = _hold(env, [1, 1, 1, 1, 0], 20)[-1]  # yaw closes ~22 % of its gap to the pi limit per step
+    # z: the uncompensated weight (4.8 N) holds the hand 4.8 N / 2000 N/m = 2.4 mm under a target
+    np.testing.assert_allclose(s[:3], [0.6, 0.35, 0.35 - SAG_OFFSET], atol=1e-3)
     assert s[3] == pytest.approx(np.pi, abs=1e-2)
     s = _hold(env, [-1, -1, -1, 0, 0], 40)[-1]  # 0.7 m in y at 2.15 cm per step
-    np.testing.assert_allclose(s[:3], [0.25, -0.35, 0.02], atol=1e-3)
+    np.testing.assert_allclose(s[:3], [0.25, -0.35, 0.02 - SAG_OFFSET], atol=1e-3)
 
 
-def test_hand_holds_still_without_action(env):
-    """Gravity compensation: zero action keeps the pose (no sag, no drift)."""
+def test_zero_action_sags_like_the_reference(env):
+    """The reference arm is not gravity compensated: under a zero action its hand sinks 1.1 mm per
+    step (each step re-targets the sagged pose); x, y and yaw hold still."""
     start = _state(hand=(0.5, -0.1, 0.3), yaw=0.7)
     env.set_state(start)
-    s = _hold(env, np.zeros(5), 20)[-1]
-    np.testing.assert_allclose(s[:4], start[:4], atol=1e-6)
+    states = _hold(env, np.zeros(5), 20)
+    np.testing.assert_allclose(states[-1][[0, 1, 3]], start[[0, 1, 3]], atol=1e-6)
+    sag = -np.diff(states[:, 2])[5:]  # steady after ~3 steps
+    np.testing.assert_allclose(sag, SAG_PER_STEP, rtol=0.02)
+
+
+def _first_steps(env, axis, sign, start=None, n=6):
+    env.set_state(start if start is not None else _state(hand=(0.45, 0.0, 0.15), yaw=-1.0))
+    action = np.zeros(5)
+    action[axis] = sign
+    trace = np.r_[env.get_state()[axis], _hold(env, action, n)[:, axis]]
+    return np.abs(np.diff(trace))
+
+
+@pytest.mark.parametrize("axis,sign", [(0, -1.0), (0, 1.0), (1, 1.0)])
+def test_first_step_from_rest_matches_the_reference_transient(env, axis, sign):
+    """The reference arm's first saturated step from rest is its longest (24.0 mm in -x; a plain PD
+    servo made 19.9 mm), then ~21.5 mm per step."""
+    steps = _first_steps(env, axis, sign)
+    assert steps[0] == pytest.approx(FIRST_STEP, rel=0.01)
+    np.testing.assert_allclose(steps[3:], REACH_PER_STEP, rtol=0.01)
+
+
+def test_vertical_gain_matches_the_reference(env):
+    """+z is slower than x / y in the reference (18.3 mm per step; ours made 21.3 before)."""
+    up = _first_steps(env, 2, 1.0)
+    np.testing.assert_allclose(up[3:], UP_PER_STEP, rtol=0.01)
+    down = _first_steps(env, 2, -1.0, n=4)  # gravity helps: faster down than up
+    assert down[-1] > up[-1] + 2 * SAG_PER_STEP * 0.8
+
+
+def test_first_yaw_step_from_rest_matches_the_reference(env):
+    steps = _first_steps(env, 3, 1.0)
+    assert steps[0] == pytest.approx(FIRST_YAW_STEP, rel=0.02)  # a plain servo with more lag made 0.045
+    np.testing.assert_allclose(steps[2:], YAW_PER_STEP, rtol=0.02)
+
+
+def test_zero_action_after_a_move_stops_the_hand(env):
+    """The velocity term scales with |action|: a zero action stops the hand (it does not pull back)."""
+    env.set_state(_state(hand=(0.45, 0.0, 0.25)))
+    _hold(env, [-1, 0, 0, 0, 0], 6)
+    x = np.r_[env.get_state()[0], _hold(env, np.zeros(5), 6)[:, 0]]
+    coast = np.diff(x)
+    assert np.all(coast[:1] < 0) and np.abs(coast).max() < 0.004 and np.abs(coast[2:]).max() < 5e-4
 
 
 def test_success_rule(env):
@@ -114,7 +163,7 @@ def test_success_rule(env):
         assert env.is_success() is expected
         assert env.outcome() == pytest.approx(dx / 0.04)
         obs, reward, terminated, truncated, info = env.step(np.zeros(5))  # the cube rests
-        assert info["is_success"] is expected and reward == float(expected) and not terminated
+        assert bool(info["is_success"]) is expected and reward == float(expected) and not terminated
     assert env.outcome(_state(cube=(0.4, 0.1, 0.06)), target) == pytest.approx(1.0)  # 3-D distance
 
 

@@ -135,7 +135,7 @@ def test_info_and_terminate_on_success():
     env = PushTEnv(resolution=64, terminate_on_success=True)
     goal = [100.0, 100.0, 300.0, 300.0, 0.5, 0.0, 0.0]
     obs, info = env.reset(options={"state": goal, "goal_state": goal})
-    assert info["is_success"] is True and info["outcome"] == 0.0
+    assert info["is_success"] and info["outcome"] == 0.0
     _, reward, terminated, truncated, info = env.step([0.0, 0.0])
     assert terminated and not truncated and reward == -info["outcome"]
     assert set(info) >= {"is_success", "outcome"}
@@ -225,3 +225,102 @@ def test_registered_id_and_env_checker():
 
 def test_docstring_example_runs():
     assert doctest.testmod(pusht_module).failed == 0
+
+
+# ---- walls: the reference's construction, restated (stable-worldmodel PushT ``_setup``) ------------
+REF_WALLS = [((5, 506), (5, 5)), ((5, 5), (506, 5)), ((506, 5), (506, 506)), ((5, 506), (506, 506))]
+
+
+def _reference_rollout(state, actions):
+    """The reference: walls from its list, then the agent, then the T (bodies created at their pose,
+    T vertices in its order), ``_set_state`` (settling step), then its PD step loop."""
+    space = pymunk.Space()
+    space.gravity, space.damping = (0, 0), 0
+    space.add(*[pymunk.Segment(space.static_body, a, b, 2) for a, b in REF_WALLS])
+    agent = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+    agent.position = tuple(state[:2])
+    space.add(agent, pymunk.Circle(agent, 0.375 * 40))
+    bar = [(-60, 30), (60, 30), (60, 0), (-60, 0)]
+    stem = [(-15, 30), (-15, 120), (15, 120), (15, 30)]
+    block = pymunk.Body(1, 2 * pymunk.moment_for_poly(1, vertices=bar))
+    s1, s2 = pymunk.Poly(block, bar), pymunk.Poly(block, stem)
+    block.center_of_gravity = (s1.center_of_gravity + s2.center_of_gravity) / 2
+    block.position, block.angle = tuple(state[2:4]), state[4]
+    space.add(block, s1, s2)
+    agent.velocity, agent.position = (0, 0), tuple(state[:2])
+    block.angle, block.position = state[4], tuple(state[2:4])
+    space.step(0.01)
+    out = []
+    for a in actions:
+        target = agent.position + pymunk.Vec2d(*a) * 100
+        for _ in range(10):
+            agent.velocity += (100 * (target - agent.position) + 20 * (pymunk.Vec2d(0, 0) - agent.velocity)) * 0.01
+            space.step(0.01)
+        out.append([*agent.position, *block.position, block.angle % (2 * math.pi), *agent.velocity])
+    return np.array(out)
+
+
+def _against_wall(rng, side):
+    """A T touching (or pressed up to 3 px into) wall ``side`` and an agent behind it pushing into it."""
+    angle = rng.uniform(0, 2 * math.pi)
+    rot = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+    corners = np.array(pusht_module.T_BAR + pusht_module.T_STEM) @ rot.T
+    bx, by = rng.uniform(150, 350, 2)
+    pen = rng.uniform(-2, 3)
+    bx = {0: 7 - corners[:, 0].min() - pen, 1: 504 - corners[:, 0].max() + pen}.get(side, bx)
+    by = {2: 7 - corners[:, 1].min() - pen, 3: 504 - corners[:, 1].max() + pen}.get(side, by)
+    push = np.array([[-1, 0], [1, 0], [0, -1], [0, 1]][side], dtype=float)
+    cog = np.array([bx, by]) + rot @ np.array([0.0, 45.0])
+    actions = [np.clip(0.5 * push + rng.normal(0, 0.3, 2), -1, 1) for _ in range(20)]
+    return np.array([*(cog - 110 * push), bx, by, angle, 0.0, 0.0]), actions
+
+
+@pytest.mark.parametrize("side", ["left", "right", "top", "bottom"])
+def test_block_pushed_into_each_wall_is_bit_exact_with_the_reference_construction(side):
+    """With the segment ring in another order (and bodies added after the walls in one call, then
+    moved), 11 of these 160 wall pushes left bit-exactness, by up to 53 px within 20 steps."""
+    rng = np.random.default_rng(["left", "right", "top", "bottom"].index(side))
+    env = PushTEnv(resolution=16)
+    for _ in range(40):
+        state, actions = _against_wall(rng, ["left", "right", "top", "bottom"].index(side))
+        env.set_state(state)
+        ours = np.array([env.step(a)[0]["state"] for a in actions])
+        np.testing.assert_array_equal(ours, _reference_rollout(state, actions))
+
+
+def test_wall_segments_are_the_reference_list():
+    walls = [s for s in PushTEnv(resolution=16)._space.shapes if isinstance(s, pymunk.Segment)]
+    assert [(tuple(w.a), tuple(w.b)) for w in walls] == [tuple(map(tuple, seg)) for seg in REF_WALLS]
+
+
+# ---- angles: canonical everywhere, so the reference's raw rule and ours agree --------------------------
+def test_angles_are_canonical_in_state_goal_and_dataset_goals(env):
+    obs = env.set_state([100.0, 100.0, 250.0, 250.0, -1e-17, 0.0, 0.0])
+    assert obs["state"][4] == 0.0  # -1e-17 % 2 pi == 2 pi in floats: mapped to 0, not 2 pi
+    env.set_goal_state([100.0, 100.0, 250.0, 250.0, 2 * math.pi + 1.0, 0.0, 0.0])
+    assert env.get_goal_state()[4] == pytest.approx(1.0) and env.get_goal_state()[4] < 2 * math.pi
+    assert env.goal_state_from_state([1, 2, 3, 4, -0.5, 0, 0])[4] == pytest.approx(2 * math.pi - 0.5)
+    for s in (7.2832, -3.0, 4 * math.pi, -1e-17):
+        a = pusht_module.canonical_angle(s)
+        assert 0.0 <= a < 2 * math.pi
+
+
+def test_reference_angle_rule_agrees_with_ours_on_canonical_angles():
+    rng = np.random.default_rng(0)
+    g = np.r_[rng.uniform(0, 2 * math.pi, 20000), [0.0, 2 * math.pi - 1e-9, 0.1]]
+    s = np.r_[rng.uniform(0, 2 * math.pi, 20000), [2 * math.pi - 1e-9, 0.0, 2 * math.pi - 0.1]]
+    ours = np.abs((g - s + math.pi) % (2 * math.pi) - math.pi)
+    np.testing.assert_allclose(pusht_module.reference_angle_error(g, s), ours, atol=1e-12)
+    # a raw goal angle outside [0, 2 pi) is where they part: the reference reports "success"
+    assert pusht_module.reference_angle_error(7.2832, 0.5) < 0 < math.pi / 9
+    assert abs(pusht_module.wrap_angle(0.5 - 7.2832)) > math.pi / 9
+
+
+def test_render_mode_none_and_wild_states():
+    env = PushTEnv(resolution=64, render_mode=None)
+    obs, _ = env.reset(seed=0)
+    assert env.render() is None and obs["pixels"].shape == (64, 64, 3)
+    with pytest.raises(ValueError, match=r"state\[5\]"):
+        env.set_state([100.0, 100.0, 250.0, 250.0, 0.0, 1e5, 0.0])
+    with pytest.raises(ValueError, match="resolution"):
+        PushTEnv(resolution=8)

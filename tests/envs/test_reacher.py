@@ -10,7 +10,7 @@ import aniso_envs  # noqa: F401  (registers the ids)
 import aniso_envs.reacher as reacher_module
 from aniso_envs.reacher import ReacherEnv, forward_kinematics, inverse_kinematics
 
-# ---- reference facts (ENVIRONMENTS.md, "Reacher"), restated here independently of the MJCF --------
+# ---- reference facts (docs/environments.md, "Reacher"), restated here independently of the MJCF --------
 DT = 0.02  # physics timestep (s)
 GEAR = 0.05  # N m per unit control
 DAMPING = 0.01  # N m s / rad, both hinges
@@ -137,8 +137,9 @@ def test_success_is_checked_after_each_substep(env):
     env.set_goal_state(np.array([0.0, 0.0]))
     env.set_state(np.array([-0.07, 0.0, 4.0, 0.0]))  # 4 rad/s: inside after substep 1, out after 2
     obs, reward, terminated, truncated, info = env.step([0.0, 0.0])
-    assert info["is_success"] and reward == 1.0 and env.is_success()
-    assert info["outcome"] > 1.0
+    assert info["is_success"] and env.is_success()
+    # the reward is the goal convention's compute_reward of the step's end state: outside the goal
+    assert info["outcome"] > 1.0 and reward == 0.0
     assert not terminated and not truncated
 
 

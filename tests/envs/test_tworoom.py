@@ -52,8 +52,8 @@ def test_agent_blob_is_red_gaussian_sigma_7():
     env = TwoRoomEnv(resolution=224)
     img = _place(env, (60.0, 150.0))["pixels"].astype(int)
     assert tuple(img[150, 60]) == (255, 0, 0)
-    # One sigma (7 px) away on white: G = B = 255 * (1 - exp(-1/2)) rounded, R stays 255.
-    g = round(255 * (1 - math.exp(-0.5)))
+    # One sigma (7 px) away on white: G = B = 255 * (1 - exp(-1/2)) truncated (the reference), R stays 255.
+    g = int(255 * (1 - math.exp(-0.5)))
     assert tuple(img[150, 67]) == (255, g, g) and tuple(img[143, 60]) == (255, g, g)
 
 
@@ -108,7 +108,7 @@ def test_success_radius_is_16px(env):
 def test_info_carries_success_and_outcome(env):
     _place(env, (50.0, 50.0), target=(58.0, 50.0))
     obs, reward, terminated, truncated, info = env.step([0.0, 0.0])
-    assert info["is_success"] is True and info["outcome"] == pytest.approx(0.5)
+    assert info["is_success"] and info["outcome"] == pytest.approx(0.5)
     assert reward == pytest.approx(-0.5) and not terminated and not truncated
 
 
@@ -193,3 +193,80 @@ def test_registered_id_and_env_checker():
 
 def test_docstring_example_runs():
     assert doctest.testmod(tworoom_module).failed == 0
+
+
+# ---- the reference's frames (swm/TwoRoom-v1 _render_frame, restated in torch as it computes them) ----
+def _reference_frame(agent_xy):
+    """224-px frame of the reference: masks over the whole image, normalised blob, truncation."""
+    torch = pytest.importorskip("torch")
+    n = 224
+    grid = torch.arange(n, dtype=torch.float32)
+    gy, gx = torch.meshgrid(grid, grid, indexing="ij")
+    img = torch.full((3, n, n), 255, dtype=torch.uint8)
+    stripe = (gx >= 112 - 5) & (gx <= 112 + 5)  # wall_thickness // 2 = 5
+    door = (gy >= 49 - 14) & (gy <= 49 + 14)
+    wall = stripe & ~door
+    wall[:, 10:14] = True  # border lines: BORDER_SIZE 14, thickness 4, full length
+    wall[:, 210:214] = True
+    wall[10:14, :] = True
+    wall[210:214, :] = True
+    img[:, wall] = 0
+    pos = torch.as_tensor(agent_xy, dtype=torch.float32)
+    dx, dy = gx - float(pos[0]), gy - float(pos[1])
+    dot = torch.exp(-(dx * dx + dy * dy) / (2.0 * 7.0 * 7.0))
+    dot = dot / dot.max()
+    a = dot.clamp(0, 1)
+    out = img.to(torch.float32)
+    for c, color in enumerate((255, 0, 0)):
+        out[c] = out[c] * (1.0 - a) + float(color) * a
+    return out.to(torch.uint8).numpy().transpose(1, 2, 0)
+
+
+def test_frames_match_the_reference_pixels_at_224():
+    """Before: 537 pixels per frame differed by 255 (lines stopped at the box) and ~6 % of the values
+    by 1-2 grey levels (rounding). Now only float32 exp's last bit (numpy vs torch) can flip a value
+    by 1 after truncation: measured 472 of 30.1 M values over 200 frames."""
+    env = TwoRoomEnv(resolution=224)
+    rng = np.random.default_rng(0)
+    n_diff = n_values = 0
+    for _ in range(40):
+        agent = rng.uniform(21, 203, 2).astype(np.float32).astype(np.float64)  # the reference holds float32
+        ours = env.set_state(np.r_[agent, 100.0, 100.0])["pixels"].astype(int)
+        diff = np.abs(ours - _reference_frame(agent))
+        assert diff.max() <= 1
+        n_diff += int((diff > 0).sum())
+        n_values += diff.size
+    assert n_diff / n_values < 1e-4
+
+
+def test_border_lines_and_wall_run_through_the_margin():
+    img = _place(TwoRoomEnv(resolution=224), (30.0, 180.0))["pixels"][..., 1]
+    assert np.all(img[10:14, :] == 0) and np.all(img[:, 210:214] == 0)  # full-length lines
+    assert np.all(img[0:10, 107:118] == 0) and np.all(img[214:, 107:118] == 0)  # wall into the margin
+    assert np.all(img[0:10, 0:10] == 255) and np.all(img[0:10, 14:107] == 255)  # margin otherwise white
+    assert np.all(img[35:64, 107:118] == 255)  # the door gap
+
+
+def test_blend_truncates_like_the_reference():
+    # Far from the agent the blob's alpha is tiny but not 0: the reference's uint8 cast truncates
+    # 255 (1 - a) to 254 out to ~41 px (where 1 - a rounds back to 1 in float32).
+    img = _place(TwoRoomEnv(resolution=224), (60.0, 150.0))["pixels"].astype(int)
+    assert tuple(img[150, 60 + 35, 1:]) == (254, 254)  # (R: 255 (1 - a) + 255 a lands on 254 or 255)
+    assert tuple(img[150, 60 + 45]) == (255, 255, 255)
+    g = int(255 * (1 - math.exp(-0.5)))  # one sigma: truncated, not rounded (100, not 101)
+    assert tuple(img[150, 67]) == (255, g, g) and g == 100
+
+
+def test_render_mode_none_and_bad_resolutions():
+    env = TwoRoomEnv(resolution=64, render_mode=None)
+    obs, _ = env.reset(seed=0)
+    assert env.render() is None and obs["pixels"].shape == (64, 64, 3)
+    for bad in (8, 15, 64.5):
+        with pytest.raises(ValueError, match="resolution"):
+            TwoRoomEnv(resolution=bad)
+
+
+def test_set_state_refuses_states_outside_the_image(env):
+    with pytest.raises(ValueError, match=r"state\[2\]"):
+        env.set_state([50.0, 50.0, 300.0, 50.0])
+    env.set_state([-20.0, 0.0, 240.0, 224.0])  # within the 10 % margin: accepted

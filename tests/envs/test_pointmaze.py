@@ -1,0 +1,147 @@
+"""PointMaze: gymnasium-robotics' dynamics bit for bit, pixels, state API, the waypoint data policy."""
+
+import contextlib
+import doctest
+import io
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import aniso_envs  # noqa: F401  (registers the ids)
+import aniso_envs._maze_policy as maze_policy_module
+import aniso_envs.pointmaze as pointmaze_module
+from aniso_envs._maze_policy import MazeWaypointPolicy
+from aniso_envs.pointmaze import PointMazeEnv
+from aniso_envs.policies import make_policy
+
+with contextlib.redirect_stderr(io.StringIO()):
+    import gymnasium_robotics  # noqa: F401  (registers PointMaze_*-v3)
+
+
+@pytest.fixture
+def env():
+    e = PointMazeEnv(resolution=64, pixels=False)
+    e.reset(seed=0)
+    yield e
+    e.close()
+
+
+@pytest.mark.parametrize("ours,reference", [("aniso_envs/PointMaze-UMaze-v0", "PointMaze_UMaze-v3"),
+                                            ("aniso_envs/PointMaze-Medium-v0", "PointMaze_Medium-v3")])
+def test_episodes_equal_gymnasium_robotics_bit_for_bit(ours, reference):
+    a_env = gym.make(ours, resolution=16, pixels=False)
+    b_env = gym.make(reference)
+    assert a_env.spec.max_episode_steps == b_env.spec.max_episode_steps
+    for seed in range(2):
+        a, _ = a_env.reset(seed=seed)
+        b, _ = b_env.reset(seed=seed)
+        np.testing.assert_array_equal(a["state"], b["observation"])
+        np.testing.assert_array_equal(a["desired_goal"], b["desired_goal"])
+        rng = np.random.default_rng(seed)
+        for _ in range(150):  # random forces: many wall contacts
+            action = rng.uniform(-1, 1, 2).astype(np.float32)
+            a, ra, _, ta, ia = a_env.step(action)
+            b, rb, _, tb, ib = b_env.step(action)
+            np.testing.assert_array_equal(a["state"], b["observation"])
+            assert ra == rb and bool(ia["is_success"]) == ib["success"]
+    a_env.close()
+    b_env.close()
+
+
+def test_pixels_top_down_view_and_hidden_goal():
+    env = PointMazeEnv(resolution=64)
+    obs, _ = env.reset(seed=0, options={"state": [-1.0, 1.0, 0.0, 0.0], "goal_state": [1.0, -1.0]})
+    img = obs["pixels"].astype(int)
+    assert obs["pixels"].dtype == np.uint8 and env.observation_space.contains(obs)
+    ball = np.argwhere((img[..., 1] > 120) & (img[..., 0] < 110))  # the green ball (0.3, 0.6, 0.3)
+    # UMaze interior spans [-1.5, 1.5] m (+0.15 m margin) over 64 px: x = -1 -> col ~12, y = +1 -> row ~12
+    assert np.abs(ball.mean(0) - [12.6, 12.6]).max() < 2.0
+    assert not np.any((img[..., 0] > 200) & (img[..., 1] < 80))  # no red goal marker
+    env.set_goal_state([0.5, 1.0])
+    np.testing.assert_array_equal(env.render(), obs["pixels"])  # the goal is invisible
+    goal_img = env.render_goal()
+    assert np.abs(goal_img.astype(int) - img).sum() > 0
+    at_goal = env.set_state([0.5, 1.0, 0.0, 0.0])["pixels"]
+    np.testing.assert_array_equal(at_goal, goal_img)
+    env.close()
+
+
+def test_success_radius_and_outcome(env):
+    env.set_goal_state([1.0, 1.0])
+    for dx, expected in ((0.44, True), (0.46, False)):
+        obs = env.set_state([1.0 + dx, 1.0, 0.0, 0.0])
+        assert env.is_success() is expected
+        assert env.outcome() == pytest.approx(dx / 0.45)
+        assert env.compute_reward(obs["achieved_goal"], obs["desired_goal"], {}) == float(expected)
+
+
+def test_state_round_trip_and_continuation(env):
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        env.step(rng.uniform(-1, 1, 2))
+    saved = env.get_state()
+    actions = rng.uniform(-0.3, 0.3, (10, 2))  # away from walls: no contact warm start involved
+    env.set_state(saved)
+    first = np.array([env.step(a)[0]["state"] for a in actions])
+    np.testing.assert_array_equal(env.set_state(saved)["state"], saved)
+    second = np.array([env.step(a)[0]["state"] for a in actions])
+    np.testing.assert_array_equal(first, second)
+
+
+def test_reset_options(env):
+    obs, info = env.reset(seed=3, options={"state": [0.1, 0.2, 0.0, 0.0], "goal_state": [0.3, 0.2]})
+    assert obs["state"].tolist() == [0.1, 0.2, 0.0, 0.0] and obs["goal_state"].tolist() == [0.3, 0.2]
+    assert info["is_success"] and isinstance(info["is_success"], np.bool_)
+    obs, _ = env.reset(seed=3, options={"goal_cell": (1, 1), "reset_cell": (3, 1)})
+    assert np.abs(obs["goal_state"] - [-1.0, 1.0]).max() <= 0.25  # cell centre + gymnasium-robotics' noise
+    assert np.abs(obs["state"][:2] - [-1.0, -1.0]).max() <= 0.25
+
+
+def test_bad_input(env):
+    with pytest.raises(ValueError, match="NaN"):
+        env.step([np.nan, 0.0])
+    with pytest.raises(ValueError, match="far outside"):
+        env.set_state([0.0, 3.1, 0.0, 0.0])  # UMaze outer walls end at 2.5 m
+    with pytest.raises(ValueError, match=r"\(2,\)"):
+        env.set_goal_state([0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="maze"):
+        PointMazeEnv(maze="large")
+
+
+@pytest.mark.parametrize("name,maze", [("pointmaze", "umaze"), ("pointmaze_medium", "medium")])
+def test_waypoint_policy_reaches_the_goal_through_the_maze(name, maze):
+    env = gym.make(aniso_envs.ENV_IDS[name], resolution=16, pixels=False)
+    limit = env.spec.max_episode_steps
+    reached = 0
+    for seed in range(6):
+        obs, _ = env.reset(seed=seed)
+        policy = make_policy(name, env.action_space, seed=seed)
+        assert isinstance(policy, MazeWaypointPolicy) and policy.free.shape == (len(env.unwrapped.maze_map),) * 2
+        policy.reset(obs)
+        for _ in range(limit):
+            action = policy(obs)
+            assert action.dtype == np.float32 and np.all(np.abs(action) <= 1)
+            obs, _, _, truncated, info = env.step(action)
+            if info["is_success"]:
+                reached += 1
+                break
+    assert reached == 6  # measured: 40 / 40 episodes reach the env goal (UMaze by step ~120, Medium ~190)
+    env.close()
+
+
+def test_policy_shortest_path_waypoints():
+    from gymnasium import spaces
+
+    policy = MazeWaypointPolicy(spaces.Box(-1, 1, (2,), np.float32), seed=0, maze="umaze")
+    policy.target = np.array([-1.0, -1.0])  # bottom-left cell (3, 1); start top-left cell (1, 1)
+    # the U: right along the top row, down the right column, left along the bottom row
+    assert policy.waypoint(np.array([-1.0, 1.0])).tolist() == [0.0, 1.0]
+    assert policy.waypoint(np.array([1.0, 1.0])).tolist() == [1.0, 0.0]
+    assert policy.waypoint(np.array([0.0, -1.0])).tolist() == [-1.0, -1.0]
+    assert policy.distances((3, 1))[1, 1] == 6
+
+
+def test_docstring_examples():
+    assert doctest.testmod(pointmaze_module).failed == 0
+    assert doctest.testmod(maze_policy_module).failed == 0
