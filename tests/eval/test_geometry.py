@@ -33,6 +33,7 @@ from ._synthetic import PointEnv, position_pixels
 # ---- Spearman --------------------------------------------------------------------------------------------
 def test_spearman_of_a_monotone_map_is_one_and_of_its_reverse_minus_one():
     x = np.random.default_rng(0).normal(size=300)
+    # equal (or exactly negated) centred ranks: numerator and sqrt(S * S) = S are the same float: exact
     assert spearman_rho(x, np.exp(3 * x)) == 1.0
     assert spearman_rho(x, -np.tanh(x)) == -1.0
 
@@ -40,20 +41,20 @@ def test_spearman_of_a_monotone_map_is_one_and_of_its_reverse_minus_one():
 def test_spearman_matches_scipy_with_ties_and_constant_is_nan():
     rng = np.random.default_rng(1)
     x, y = rng.integers(0, 6, 200), rng.integers(0, 6, 200) + rng.integers(0, 6, 200)
-    assert spearman_rho(x, y) == pytest.approx(scipy.stats.spearmanr(x, y).statistic, abs=1e-12)
+    assert spearman_rho(x, y) == pytest.approx(scipy.stats.spearmanr(x, y).statistic, abs=1e-12)  # 200 terms: 4e-14
     assert math.isnan(spearman_rho(x, np.ones(200)))
 
 
 # ---- effective rank and the feature spectrum ----------------------------------------------------------------
 def test_effective_rank_of_known_spectra():
-    assert effective_rank(np.full(192, 0.37)) == pytest.approx(192.0, rel=1e-12)
+    assert effective_rank(np.full(192, 0.37)) == pytest.approx(192.0, rel=1e-12)  # 192-term entropy: <= 2.2e-13
     assert effective_rank(np.eye(16)[3]) == 1.0
     # geometric spectrum r^j, j = 0..D-1: p_j = r^j (1 - r) / (1 - r^D), closed-form entropy
     r, d = 0.9, 64
     z = (1 - r**d) / (1 - r)
     mean_j = r / (1 - r) - d * r**d / (1 - r**d)
     entropy = math.log(z) - math.log(r) * mean_j
-    assert effective_rank(r ** np.arange(d)) == pytest.approx(math.exp(entropy), rel=1e-10)
+    assert effective_rank(r ** np.arange(d)) == pytest.approx(math.exp(entropy), rel=1e-10)  # 64 terms: ~1e-14
     assert 1 < math.exp(entropy) < d
     with pytest.raises(ValueError):
         effective_rank(np.zeros(4))
@@ -73,10 +74,11 @@ def _embeddings_with_covariance(eigs, n=500, seed=0):
 def test_feature_spectrum_recovers_a_known_covariance():
     eigs = np.array([8.0, 4.0, 2.0, 1.0, 0.5, 0.25, 0.0, 0.0])
     fs = feature_spectrum(torch.tensor(_embeddings_with_covariance(eigs)))
+    # float64 covariance of 500 rows offset by ~10: ~eps x 30^2 x sqrt(500) = 1e-12 in each eigenvalue
     np.testing.assert_allclose(fs.eigenvalues, eigs, atol=1e-9)
     np.testing.assert_allclose(fs.normalized, eigs / eigs.mean(), atol=1e-9)
     assert fs.effective_rank == pytest.approx(effective_rank(eigs), rel=1e-8)
-    assert np.all(np.diff(fs.eigenvalues) <= 1e-12)  # decreasing
+    assert np.all(np.diff(fs.eigenvalues) <= 1e-12)  # decreasing (sorted: exactly)
 
 
 def test_feature_spectrum_flattens_leading_dims_and_rejects_collapse():
@@ -92,10 +94,10 @@ def test_count_above_mean_and_condition_number_of_a_known_alpha():
     alpha = torch.tensor([1.0, 0.1, 0.1, 0.1, -1.0])
     s = target_spectrum(alpha)
     v = 5 * np.exp(alpha.numpy().astype(np.float64)) / np.exp(alpha.numpy().astype(np.float64)).sum()
-    np.testing.assert_allclose(s.variances, np.sort(v)[::-1], rtol=1e-12)
+    np.testing.assert_allclose(s.variances, np.sort(v)[::-1], rtol=1e-12)  # both float64 from float32 alpha: ~4 eps
     assert s.variances.sum() == pytest.approx(5.0)
     assert s.count_above_mean == 1
-    assert s.condition_number == pytest.approx(math.e**2, rel=1e-6)
+    assert s.condition_number == pytest.approx(math.e**2, rel=1e-6)  # alpha +-1 exact in float32
 
 
 def test_isotropic_target_has_nothing_above_the_mean():
@@ -113,7 +115,7 @@ def test_target_spectrum_from_module_state_dict_and_checkpoint_agree(tmp_path):
     from_module, from_state, from_file = target_spectrum(reg), target_spectrum(loss_state), target_spectrum(path)
     for s in (from_module, from_state, from_file):
         assert s.count_above_mean == 3
-        assert s.condition_number == pytest.approx(2.0, rel=1e-6)  # at the bound
+        assert s.condition_number == pytest.approx(2.0, rel=1e-6)  # at the bound; float32 b: exp(2 b) to 3e-8
     np.testing.assert_allclose(from_file.variances, from_module.variances, rtol=1e-6)
     assert from_file.step == 1234 and from_state.step is None
     with pytest.raises(KeyError):
@@ -129,7 +131,7 @@ def _ck(step, a):
 def test_spectrum_evolution_is_sorted_by_step():
     ev = target_spectrum_evolution([_ck(30, 0.3), _ck(10, 0.1), _ck(20, 0.2)])
     assert ev.steps.tolist() == [10, 20, 30]
-    np.testing.assert_allclose(ev.condition_numbers, np.exp([0.2, 0.4, 0.6]), rtol=1e-6)
+    np.testing.assert_allclose(ev.condition_numbers, np.exp([0.2, 0.4, 0.6]), rtol=1e-6)  # float32 alpha: 6e-8
     assert ev.variances.shape == (3, 3)
     with pytest.raises(ValueError, match="step"):
         target_spectrum_evolution([{"regularizer.target.alpha": torch.zeros(3)}])
@@ -192,7 +194,7 @@ def test_isotropic_linear_latent_gives_rho_one_and_matches_the_circle():
                            np.arange(-10.0, 11.0, 2.0), center=center, batch_size=16)
     assert grid.latent_cost.shape == (11, 11)
     d2 = (grid.positions - center) ** 2
-    np.testing.assert_allclose(grid.latent_cost, 4 * d2.sum(-1))
+    np.testing.assert_allclose(grid.latent_cost, 4 * d2.sum(-1))  # integer positions: exact in float32
     assert grid.spearman == 1.0
     assert grid.iou == 1.0 and grid.inside_circle == 1.0
     assert grid.latent_low.sum() >= math.ceil(0.1 * 121)
@@ -204,6 +206,7 @@ def test_anisotropic_latent_has_lower_rho_and_an_elongated_low_region():
     grid = local_cost_grid(_linear_encoder(np.diag([1.0, 0.1])), _render, np.zeros(4), np.zeros(4), _set_position,
                            np.linspace(-5, 5, 21), center=center)
     dx, dy = grid.positions[..., 0], grid.positions[..., 1]
+    # float32 encoder: 0.1f^2 = 0.01 (1 + 3e-8), rounding ~eps32 -> rtol 1e-5; the centre cell is exactly 0
     np.testing.assert_allclose(grid.latent_cost, dx**2 + 0.01 * dy**2, rtol=1e-5, atol=1e-9)
     assert grid.spearman < 0.9
     assert grid.iou < 0.6 and grid.inside_circle < 0.8

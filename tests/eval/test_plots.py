@@ -128,7 +128,7 @@ def test_ranking_table_holds_the_means_and_signed_gaps():
     cells = [c.strip() for c in lines[2].strip("|").split("|")]
     c = comps[0]
     assert cells[0] == "TwoRoom"
-    assert float(cells[1]) == pytest.approx(c.mean("enc", "LeWM"), abs=5e-4)
+    assert float(cells[1]) == pytest.approx(c.mean("enc", "LeWM"), abs=5e-4)  # the table's 3 decimals: <= 5e-4
     assert cells[3] == f"{c.gap('enc'):+.3f}" and cells[3][0] in "+-"
     assert cells[-1] == "20"
 

@@ -46,9 +46,9 @@ def test_goal_state_comes_from_the_goal_row(tworoom_dataset):
 
 
 def test_wilson_interval_known_values():
-    assert wilson_interval(0, 50)[0] == pytest.approx(0.0, abs=1e-12)
+    assert wilson_interval(0, 50)[0] == pytest.approx(0.0, abs=1e-12)  # cancellation of O(0.04) terms: ~1e-17
     lo, hi = wilson_interval(25, 50)
-    assert lo == pytest.approx(0.3664, abs=1e-4) and hi == pytest.approx(0.6336, abs=1e-4)
+    assert lo == pytest.approx(0.3664, abs=1e-4) and hi == pytest.approx(0.6336, abs=1e-4)  # 4-decimal references
     with pytest.raises(ValueError):
         wilson_interval(51, 50)
 
@@ -81,6 +81,6 @@ def test_budget_is_respected_and_success_is_ever():
     assert res["first_success_step"].tolist() == [5, 5]
     # Pair 0 (y = 150, no door): the wall stops the agent at x = 99.5, 19.5 px from the goal at the
     # end, yet it counts as a success because the test held at some step.
-    assert float(res["final_outcome"][0]) == pytest.approx(19.5 / 16, rel=1e-6)
+    assert float(res["final_outcome"][0]) == pytest.approx(19.5 / 16, rel=1e-6)  # sums of 5 px steps: exact
     # Pair 1 (y = 60, the door): the agent passes through and ends far away, 50 steps x 5 px.
     assert float(res["final_outcome"][1]) == pytest.approx((min(40 + 250, 203) - 80) / 16, rel=1e-6)

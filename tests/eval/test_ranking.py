@@ -202,7 +202,8 @@ def test_isotropic_model_orders_point_outcomes_perfectly_under_both_costs():
     case = _point_case(rng)
     assert pairwise_ordering_accuracy(encoded_costs(model, case), case.outcomes) == 1.0
     assert pairwise_ordering_accuracy(predicted_costs(model, case), case.outcomes) == 1.0
-    # exact integration: J_pred equals J_enc
+    # exact integration: J_pred equals J_enc, up to float32 rounding of two paths (6 summed steps vs encoded
+    # pixels; |z - z_g|^2 amplifies it where a candidate ends near the goal): measured <= 1.7e-6 over 300 cases
     np.testing.assert_allclose(predicted_costs(model, case), encoded_costs(model, case), rtol=1e-5)
 
 
@@ -242,6 +243,7 @@ def test_action_transform_blocks_and_zscores_before_the_rollout():
     case.actions = raw * std + mean
     model = LinearWorldModel(torch.eye(2), frameskip=5)
     costs = predicted_costs(model, case, action_transform=lambda u: action_blocks(u, 5, mean, std))
+    # + the float32 z-score round trip of 10 raw steps: measured <= 1 % of this tolerance over 300 cases
     np.testing.assert_allclose(costs, encoded_costs(model, case), rtol=1e-4, atol=1e-5)
     blocks = action_blocks(np.arange(20.0).reshape(10, 2), 5, mean=[1.0, 0.0], std=[1.0, 2.0])
     assert blocks.shape == (2, 10)
@@ -275,6 +277,8 @@ def test_predicted_costs_on_the_real_world_model_match_a_manual_rollout_in_chunk
         want = (pred - zg).pow(2).sum(-1).double().numpy()
         z_reached = model.encode(to_model_pixels(torch.as_tensor(case.reached_pixels)))
         want_enc = (z_reached - zg).pow(2).sum(-1).double().numpy()
+    # float32, other batch sizes (other kernels): measured <= 1.2e-7 (chunks), 6e-8 (manual rollout),
+    # 3e-7 (encoded) relative, over 8 models x 1 and 2 threads
     np.testing.assert_allclose(chunked, whole, rtol=1e-5)
     np.testing.assert_allclose(whole, want, rtol=1e-4)
     np.testing.assert_allclose(encoded_costs(model, case, batch_size=2), want_enc, rtol=1e-4)
@@ -292,4 +296,4 @@ def test_paired_bootstrap_gap_brackets_the_mean_difference():
     b = a + 0.05 + rng.normal(scale=0.02, size=40)
     lo, hi = paired_bootstrap_gap(a, b, num_samples=4000)
     assert lo < (b - a).mean() < hi
-    assert 0.03 < lo and hi < 0.07
+    assert 0.03 < lo and hi < 0.07  # gap 0.05 +- SE 0.0032: both bounds ~6 SE away

@@ -38,9 +38,12 @@ def test_two_rank_gloo_statistic_and_gradients_match_single_process(tmp_path):
     stat, enc_grad, alpha_grad = _single_process()
     for r in range(2):
         out = torch.load(tmp_path / f"out{r}.pt", weights_only=True)
-        assert abs(float(out["stat"]) - float(stat)) < 1e-5 * max(1.0, abs(float(stat)))
-        assert torch.allclose(out["enc_grad"], enc_grad, rtol=1e-5, atol=1e-8)
-        assert torch.allclose(out["alpha_grad"], alpha_grad, rtol=1e-5, atol=1e-8)
+        # float64: the all-reduce only regroups the N = 64 cos/sin sums (32 + 32) and averages two gradients;
+        # ~64 eps x the statistic's amplification |ecf| / |ecf - phi| (~8) = 1e-13 (measured 2e-16 relative,
+        # gradients of size 0.07-3 to 2e-15) -> 1e-10 relative
+        assert abs(float(out["stat"]) - float(stat)) < 1e-10 * max(1.0, abs(float(stat)))
+        assert torch.allclose(out["enc_grad"], enc_grad, rtol=1e-10, atol=1e-12)
+        assert torch.allclose(out["alpha_grad"], alpha_grad, rtol=1e-10, atol=1e-12)
     # Without the all-reduce each rank would see a different statistic (N = 32, its own half).
     gen = torch.Generator().manual_seed(0)
     x = torch.randn(4, 64, 12, generator=gen, dtype=torch.float64)
@@ -49,4 +52,4 @@ def test_two_rank_gloo_statistic_and_gradients_match_single_process(tmp_path):
     with torch.no_grad():
         reg.target.alpha.copy_(torch.linspace(-0.3, 0.3, 8, dtype=torch.float64))
     half = reg(x[:, :32] @ w.T, step=5)
-    assert abs(float(half) - float(stat)) > 1e-3
+    assert abs(float(half) - float(stat)) > 1e-3  # measured 4.2 apart

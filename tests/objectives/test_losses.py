@@ -27,6 +27,7 @@ def test_default_keys_and_outputs():
     for k in out.keys():
         if not k.startswith("loss_"):
             assert not out[k].requires_grad, k
+    # one float32 product (coeff 0.09 stored in float32): <= 1 ulp, 6e-8 relative
     assert float(out["loss_lambdareg"].detach()) == pytest.approx(0.09 * float(out["lambdareg_statistic"]), rel=1e-6)
 
 
@@ -50,11 +51,12 @@ def test_per_slice_statistic_matches_manual_slicing():
     td = _td(b=20, t=3)
     z = td["embedding"]
     manual = SIGReg(num_directions=32)(z.transpose(0, 1), step=0)
+    # the same ops on the same [T, N, D] view (kappa = 1 skips the scaling, coeff 1.0 is exact): bit-equal
     assert torch.equal(loss(td)["loss_lambdareg"], manual)
     # Several leading dims: [B1, B2, T, D] with time at -2 -> T slices of B1 * B2.
     z4 = torch.randn(5, 4, 3, 16)
     assert slice_embeddings(z4, -2).shape == (3, 20, 16)
-    assert torch.equal(slice_embeddings(z4, -2)[1], z4[:, :, 1].reshape(20, 16))
+    assert torch.equal(slice_embeddings(z4, -2)[1], z4[:, :, 1].reshape(20, 16))  # data movement only
     assert slice_embeddings(torch.randn(50, 16), None).shape == (1, 50, 16)
 
 
@@ -95,6 +97,8 @@ def test_lewm_loss_matches_manual_computation():
     z = model.encode(td["pixels"])
     u = model.encode_actions(torch.nan_to_num(td["action"]))
     pred = model.predict(z[:, :3], u[:, :3])
+    # the loss runs the same float32 ops (measured equal); only the coeff product may round differently
+    # (1 ulp = 6e-8): rtol 1e-5
     assert torch.allclose(out["loss_prediction"], F.mse_loss(pred, z[:, 1:]), rtol=1e-5)
     expected_reg = reg(z.transpose(0, 1), step=0)
     assert torch.allclose(out["loss_lambdareg"], 0.09 * expected_reg, rtol=1e-5)

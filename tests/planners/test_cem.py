@@ -30,7 +30,7 @@ def test_action_inside_the_spec_and_other_keys_untouched(smoke_model):
     assert out["action"].shape == (3, 10)
     assert spec.is_in(out["action"])
     # Clamped candidates: the whole plan stays in the box too (unclamped N(0, 1) samples would not).
-    assert out["planner", "mean"].abs().max() <= 0.3 + 1e-6
+    assert out["planner", "mean"].abs().max() <= 0.3 + 1e-6  # mean of clamped float32 values: <= 0.3 + 1 ulp
     written = {"action", ("planner", "mean"), ("planner", "std"), ("planner", "remaining"), ("planner", "cost")}
     assert set(out.keys(True, True)) == set(before.keys(True, True)) | written
     for key in before.keys(True, True):
@@ -54,6 +54,8 @@ def test_converges_to_the_optimum_of_a_quadratic_cost(linear_model):
     planner = _planner(linear_model)
     mean, std, cost = planner.plan(z0, goal)
     start_cost = TerminalGoalCost()(linear_model.rollout(z0[:, None], torch.zeros(2, 1, 3, 2)), goal)
+    # CEM has no stopping rule (30 iterations): over planner seeds 0-19 x 1 and 2 threads it ends at
+    # |mean - best| <= 5.4e-7, cost <= 2.5e-14 x start, std <= 9.2e-8 (float32 resolution), far inside
     assert torch.allclose(mean, best, atol=1e-3), (mean - best).abs().max()
     assert (cost < 1e-5 * start_cost[:, 0]).all()
     assert std.max() < 1e-2  # the distribution collapsed on the optimum
@@ -65,7 +67,7 @@ def test_one_rollout_call_per_iteration_for_all_envs(linear_model):
     out = planner(_latent_td(z0, goal))
     assert linear_model.rollout_calls == [(3, 200, 3, 2)] * 25
     # Each env reached its own optimum (the batch is not mixed up).
-    assert torch.allclose(out["planner", "mean"], best, atol=1e-2)
+    assert torch.allclose(out["planner", "mean"], best, atol=1e-2)  # seeds 0-19: <= 3.3e-7
     assert torch.allclose(out["action"], best[:, 0], atol=1e-2)
 
 
@@ -75,7 +77,10 @@ def test_current_mean_is_kept_as_a_candidate(linear_model):
     goal = linear_model.rollout(z0[:, None], torch.zeros(2, 3, 2))[:, -1]
     kept = _planner(linear_model, optim_steps=1).plan(z0, goal)[2]
     dropped = _planner(linear_model, optim_steps=1, keep_mean=False).plan(z0, goal)[2]
-    assert torch.all(kept < 1e-10)
+    # candidate 0 (the zero plan) re-runs the goal's own rollout in another batch shape: float32 rounding of
+    # 3 steps x 12 products of |z| ~ 2 is <= 9e-6 per coordinate, <= 5e-10 squared and summed over 6
+    # (measured 0): 1e-8, still 1e5 below the dropped-mean cost (>= 0.12 over seeds 0-19)
+    assert torch.all(kept < 1e-8)
     assert torch.all(dropped > 1e-3)
 
 
@@ -108,7 +113,7 @@ def test_is_init_resets_the_warm_start(linear_model):
     # env 0 (is_init): the garbage warm start is dropped; it replans from mean 0 and reaches the optimum
     # a fresh planner reaches (a mean-100 warm start would not, with 30 iterations from std 1).
     # env 1: no reset, blocks left: it keeps executing its stored plan (block 1 of 3) without planning.
-    assert torch.allclose(reset["planner", "mean"][0], fresh["planner", "mean"][0], atol=1e-3)
+    assert torch.allclose(reset["planner", "mean"][0], fresh["planner", "mean"][0], atol=1e-3)  # measured 3.6e-7
     assert torch.equal(reset["action"][1], torch.full((2,), 100.0))
     assert reset["planner", "remaining"].tolist() == [[2], [1]]
 
@@ -123,7 +128,7 @@ def test_planning_is_stateless_and_never_calls_item(linear_model, monkeypatch):
     monkeypatch.setattr(torch.Tensor, "item", no_item)
     td = _latent_td(z0, goal)
     action = planner.planning(td)
-    assert torch.allclose(action, best[:, 0], atol=1e-3)
+    assert torch.allclose(action, best[:, 0], atol=1e-3)  # seeds 0-19: <= 4.8e-7
     assert set(td.keys(True, True)) == {"embedding", ("goal", "embedding")}
 
 
@@ -133,9 +138,11 @@ def test_cumulative_cost_is_swappable(linear_model):
     mean, _, cost = LatentCEMPlanner(env, 3, 30, 300, 30).plan(z0, goal)
     pred = linear_model.rollout(z0[:, None], mean)
     expected = sum(0.5 ** (2 - t) * (pred[:, t] - goal).pow(2).sum(-1) for t in range(3))
-    assert cost.item() == pytest.approx(expected.item(), rel=1e-3, abs=1e-4)
+    # the planner's cost of its mean recomputed in another batch shape: float32 rounding, measured <= 2.4e-7
+    # at costs up to 1.9 (seeds 0-19) -> rel 1e-5 (~80 eps32)
+    assert cost.item() == pytest.approx(expected.item(), rel=1e-5, abs=1e-6)
     # The optimum now trades intermediate distances against the terminal one: not the terminal optimum.
-    assert (pred[:, -1] - goal).pow(2).sum() > 1e-4
+    assert (pred[:, -1] - goal).pow(2).sum() > 1e-4  # measured >= 0.26
 
 
 def test_bad_arguments(linear_model):

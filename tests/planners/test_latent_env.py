@@ -39,6 +39,8 @@ def test_stepping_gives_the_model_rollout_and_minus_the_cost(smoke_model, cost):
     with torch.no_grad():
         latents, rewards = _step_through(env, start, actions)
         expected = smoke_model.rollout(z0[:, None], actions)
+    # env steps (window per step) vs the cached rollout: float32 paths, 5 steps; measured <= 14 % (latents) and
+    # 2 % (rewards) of these tolerances over 10 models x 1 and 2 threads
     assert torch.allclose(latents, expected, atol=1e-5), (latents - expected).abs().max()
     assert torch.allclose(rewards.sum(1), -cost(expected[:, None], goal)[:, 0], rtol=1e-5, atol=1e-5)
     if isinstance(cost, TerminalGoalCost):
@@ -53,7 +55,7 @@ def test_reset_on_a_context_of_real_latents(smoke_model):
     with torch.no_grad():
         latents, _ = _step_through(env, start, actions)
         expected = smoke_model.rollout(z, actions, context_actions=ctx)
-    assert torch.allclose(latents, expected, atol=1e-5)
+    assert torch.allclose(latents, expected, atol=1e-5)  # as above: measured <= 10 % of the tolerance
 
 
 def test_rows_with_different_window_lengths(smoke_model):
@@ -66,6 +68,7 @@ def test_rows_with_different_window_lengths(smoke_model):
         out = env.step(mixed.set("action", actions[:, 1]))["next", "embedding"]
         row0 = smoke_model.rollout(z0[:1, None], actions[:1, 1:2])[:, 0]
         row1 = smoke_model.rollout(z0[1:, None], actions[1:, :2])[:, 1]
+    # mixed window lengths vs per-row rollouts: measured <= 5 % of the tolerance
     assert torch.allclose(out[0], row0[0], atol=1e-5) and torch.allclose(out[1], row1[0], atol=1e-5)
 
 
@@ -78,6 +81,7 @@ def test_ours_and_torchrl_cem_reach_the_same_optimum(linear_model):
     a_ours = ours.planning(start.clone())
     torch.manual_seed(0)  # TorchRL's planner samples from the global RNG
     a_theirs = theirs.planning(start.clone())
+    # both CEMs end at float32 resolution (seeds 0-19: <= 4.8e-7 from the optimum, <= 4.2e-7 apart)
     assert torch.allclose(a_ours, best[:, 0], atol=1e-3)
     assert torch.allclose(a_theirs, best[:, 0], atol=1e-3)
     assert torch.allclose(a_ours, a_theirs, atol=2e-3)

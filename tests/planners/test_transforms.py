@@ -35,6 +35,7 @@ def test_block_normalisation_round_trip_and_layout():
     raw = torch.randn(3, 5, 2)
     blocks = normalize_blocks(raw, MEAN, STD)
     assert blocks.shape == (3, 10)
+    # float32 z-score round trip: 2-3 ulp of |raw| <= 4; allclose's default rtol 1e-5 x |raw| covers it
     assert torch.allclose(denormalize_blocks(blocks, MEAN, STD, 5), raw, atol=1e-6)
     # Per-block-dim statistics [F*A] give the same map.
     assert torch.allclose(denormalize_blocks(blocks, MEAN.repeat(5), STD.repeat(5), 5), raw, atol=1e-6)
@@ -49,6 +50,7 @@ def test_block_runs_frameskip_raw_steps_in_order_denormalised():
     raw = [[1.0, 0.0], [0.0, 1.0], [-0.5, 0.5], [0.2, 0.2], [0.0, -1.0]]
     out = env.step(td.set("action", _block(raw)))["next"]
     path = torch.tensor(start, dtype=torch.float64) + STEP_PX * torch.tensor(raw, dtype=torch.float64).cumsum(0)
+    # actions through the float32 round trip (<= 1e-7 each) x 5 px: <= 5e-6 px, + rtol 1e-5 x ~150 px
     assert torch.allclose(out["substeps", "proprio"], path, atol=1e-5)
     assert torch.allclose(out["proprio"], path[-1], atol=1e-5)
     assert out["block_steps"].item() == 5

@@ -22,7 +22,7 @@ def test_reachable_radius_and_constant_sequence():
     v = v / v.norm() * con.radius  # on the sphere of radius r_H
     u = con.constant_sequence(v)
     assert float(u.norm(dim=1).max()) == pytest.approx(con.action_bound)  # feasible, on the bound
-    assert torch.allclose(con.terminal_mean(u, 0.0), v, atol=1e-14)  # eta = 0: F = alpha I
+    assert torch.allclose(con.terminal_mean(u, 0.0), v, atol=1e-14)  # eta = 0: F = alpha I (3 steps: 6e-17)
 
 
 def test_construction_is_stationary():
@@ -31,6 +31,7 @@ def test_construction_is_stationary():
     eta = 0.5 * con.max_noise()
     f = con.transition(eta)
     cov = f @ sigma @ f.T + con.action_cov() + eta * torch.eye(4, dtype=torch.float64)
+    # eigh square root of a 4 x 4, cond 17, |Sigma| 3.3: ~eps x cond x |Sigma| = 1e-14 (measured 1.3e-15)
     assert torch.allclose(cov, sigma, atol=1e-12)
     assert torch.allclose(f @ sigma, sigma @ f, atol=1e-12)  # commutes with Sigma
     assert torch.allclose(con.noise_shape(), torch.linalg.inv(sigma))
@@ -44,9 +45,10 @@ def test_latent_terminal_state_and_gap(dim):
     r = fh.reachable_radius(1.0, 0.6, 4)
     y = fh.separating_goal(sigma, r, scale=1.8)
     v_b, nu = fh.latent_terminal(sigma, y, r)
-    assert float(v_b.norm()) == pytest.approx(r, rel=1e-12)  # ||v_B|| = r_H
+    assert float(v_b.norm()) == pytest.approx(r, rel=1e-12)  # ||v_B|| = r_H: renormalised, exact to eps
     assert nu > 0
     eye = torch.eye(dim, dtype=torch.float64)
+    # bisection on nu to rel 1e-15, solve with cond <= 10: ~1e-15 (measured 7e-16)
     assert torch.allclose(v_b, torch.linalg.solve(eye + nu * sigma, y), atol=1e-9)  # v_B = (I + nu Sigma)^-1 y
     gap = fh.separation_gap(sigma, y, r)
     closed = float((v_b - y).square().sum()) - (float(y.norm()) - r) ** 2
@@ -57,6 +59,7 @@ def test_latent_terminal_state_and_gap(dim):
     pts = pts / pts.norm(dim=1, keepdim=True) * r * torch.rand(20000, 1, generator=gen, dtype=torch.float64) ** (1 / dim)
     sinv = torch.linalg.inv(sigma)
     cost = lambda v: ((v - y) @ sinv * (v - y)).sum(-1)  # noqa: E731
+    # the nearest random point is >= 0.016 worse; cost's rounding ~eps x 4 = 1e-15
     assert float(cost(pts).min()) >= float(cost(v_b[None])[0]) - 1e-12
 
 
@@ -79,8 +82,9 @@ def test_2d_gap_against_dense_circle_search():
     sinv = torch.linalg.inv(sigma)
     v_dense = circle[((circle - y) @ sinv * (circle - y)).sum(-1).argmin()]
     v_b, _ = fh.latent_terminal(sigma, y, r)
-    assert torch.allclose(v_b, v_dense, atol=1e-4)
-    # the toy system's reference: normalised gap 0.2271 (aniso_rl.theory.toy_system)
+    assert torch.allclose(v_b, v_dense, atol=1e-4)  # grid step 2 pi r / 2e5 = 1.6e-5 (measured 6e-6)
+    # the toy system's reference: normalised gap 0.2271 (aniso_rl.theory.toy_system); 4-decimal reference
+    # (rounding <= 5e-5; measured 4.1e-5)
     assert fh.separation_gap(sigma, y, r) / (1 - r) ** 2 == pytest.approx(0.2271, abs=1e-4)
 
 
@@ -94,11 +98,14 @@ def test_finite_noise_planner_regret_tends_to_gap(dim, horizon):
     regrets = []
     for eta in (1e-2 * con.max_noise(), 1e-4 * con.max_noise()):
         u_b = con.plan(torch.linalg.inv(sigma), y, eta, iters=1500)
-        assert float(u_b.norm(dim=1).max()) <= con.action_bound + 1e-12
+        assert float(u_b.norm(dim=1).max()) <= con.action_bound + 1e-12  # projected: norm <= bound (1 + eps)
         regrets.append(con.regret(u_b, y, eta, iters=1500))
+    # FISTA at 1500 iterations equals 30000 iterations to 2e-16 (measured), so the error is the O(eta)
+    # finite-noise offset: measured <= 2.6e-5 relative at eta = 1e-4 eta_max -> rel 2e-3
     assert regrets[-1] == pytest.approx(gap, rel=2e-3, abs=1e-6)
     assert abs(regrets[-1] - gap) <= abs(regrets[0] - gap) + 1e-6
     u_t = con.plan(torch.eye(dim, dtype=torch.float64), y, 1e-4 * con.max_noise(), iters=1500)
+    # the task planner against itself (regret's reference is the same plan): 0 up to rounding (measured 0)
     assert con.regret(u_t, y, 1e-4 * con.max_noise(), iters=1500) == pytest.approx(0.0, abs=1e-7)
 
 
@@ -109,6 +116,7 @@ def test_two_level_compensation():
         assert float(torch.trace(sigma)) == pytest.approx(dim)
         assert float(torch.linalg.cond(sigma)) == pytest.approx(c)
         l_star = selected_target(torch.linalg.inv(sigma), c)  # R = Sigma^-1 (W = I)
+        # eigh of an O(1) matrix, cond <= 4: a few eps (measured 0 .. 2e-16 here and below)
         assert torch.allclose(l_star, sigma, atol=1e-12)
         metric = torch.linalg.inv(sigma).sqrt() @ l_star @ torch.linalg.inv(sigma).sqrt()
         assert torch.allclose(metric, torch.eye(dim, dtype=torch.float64), atol=1e-12)

@@ -22,6 +22,7 @@ def model():
 
 def test_regret_limits_closed_forms():
     for delta in (0.1, 0.5, 0.8):
+        # closed form vs closed form (a few float ops, error ~1e-16): pytest.approx's default rel 1e-6 is ample
         assert lg2.baseline_regret_limit(delta) == pytest.approx(2 * delta**2)
         c = lg2.condition_number(delta)
         for kappa in (1.5, 2.0, c, c**2, 20.0):
@@ -58,7 +59,7 @@ def test_rescaling_path():
     for h in (0.0, 0.2, u_b, 0.7, 0.95):
         metric = torch.diag(torch.tensor([(1 + h) * m1, (1 - h) * m2], dtype=torch.float64))
         u = -(metric[0, 0] - metric[1, 1]) / (metric[0, 0] + metric[1, 1])  # argmin (d + g u)^T M (d + g u)
-        assert float(u) == pytest.approx(lg2.path_action(u_b, h), abs=1e-14)
+        assert float(u) == pytest.approx(lg2.path_action(u_b, h), abs=1e-14)  # ~5 float ops on O(1) values: ~1e-16
         assert lg2.path_regret(u_b, h) == pytest.approx(2 * float(u) ** 2)
     hs = torch.linspace(0, u_b, 50).tolist()
     regrets = [lg2.path_regret(u_b, h) for h in hs]
@@ -84,6 +85,7 @@ def test_model_is_covariance_preserving_and_prediction_bound(model):
     eta = 0.02
     f = model.transition(eta)
     cov = f @ model.sigma @ f.T + model.action_var * torch.outer(model.control, model.control) + model.noise_cov(eta)
+    # eigh-based square roots of 2 x 2 O(1) matrices: error ~ few eps (measured 1e-15); allclose adds rtol 1e-5
     assert torch.allclose(cov, model.sigma, atol=1e-13)
     assert torch.allclose(f @ model.evaluation_state(eta), model.residual, atol=1e-13)
     gen = torch.Generator().manual_seed(0)
@@ -91,7 +93,9 @@ def test_model_is_covariance_preserving_and_prediction_bound(model):
     k = model.gram(a)
     p, h = model.exact_predictor(a, eta)
     bound = 0.5 * eta * float(torch.trace(k @ model.noise_shape))
-    assert float(model.prediction_loss(a, p, h, eta)) == pytest.approx(bound, rel=1e-12)  # Eq. predictionbound
+    # Eq. predictionbound: at the exact predictor the loss is tr(A W A^T)/2 = (eta/2) tr(K R), the same sum
+    # in another order (2 x 2: ~10 float ops, measured rel 2e-16) -> rel 1e-12
+    assert float(model.prediction_loss(a, p, h, eta)) == pytest.approx(bound, rel=1e-12)
     for _ in range(5):
         p2 = p + 0.1 * torch.randn(2, 2, generator=gen, dtype=torch.float64)
         h2 = h + 0.1 * torch.randn(2, generator=gen, dtype=torch.float64)
@@ -104,6 +108,7 @@ def test_model_is_covariance_preserving_and_prediction_bound(model):
     xn = x @ f.T + u[:, None] * model.control + xi
     p2 = p + 0.2
     mc = 0.5 * ((x @ a.T) @ p2.T + u[:, None] * h - xn @ a.T).square().sum(-1).mean()
+    # Monte Carlo over 200k seeded draws: SE = 0.27 % of the value (measured), so rel 2e-2 is 7.5 SE
     assert float(mc) == pytest.approx(float(model.prediction_loss(a, p2, h, eta)), rel=2e-2)
     with pytest.raises(ValueError):
         model.transition(10.0)
@@ -127,17 +132,26 @@ def test_task_regret_is_two_u_squared(model):
 def test_isotropic_fit_converges(model, eta):
     fit = fit_linear_model(model, eta, lam=1.0, kappa=1.0)
     k = fit.gram(model)
+    # The fit's stopping rule (optimisation.py): projected gradient < 1e-10, or L-BFGS-B stalls where f's
+    # float noise (~1e-13) hides further descent; stalls measured at 5e-12 .. 5e-8 (eta = 1e-2: 1.7e-8).
+    # First-order sensitivities |dQ/dx . H^+| at the fit: K 0.09, beta 0.07, u 5.1, so at |grad| < 1e-6
+    # K moves < 1e-7 and u < 5e-6: far inside every O(eta) / O(eta^2) (>= 2e-5) tolerance below.
     assert fit.grad_norm < 1e-6
-    # Eq. Kexp: the O(eta) expansion is accurate to O(eta^2) (measured ~7 eta^2)
+    # Eq. Kexp: the O(eta) expansion is accurate to O(eta^2) (measured 0.007 eta^2 at eta = 1e-2 and 1e-3)
     k1 = isotropic_gram_first_order(model.noise_shape, eta, 1.0, Q, C_N)
     assert float((k - k1).abs().max()) < 20 * eta**2
-    assert float((k - Q * torch.eye(2, dtype=torch.float64)).abs().max()) < 2 * eta  # -> q I
+    assert float((k - Q * torch.eye(2, dtype=torch.float64)).abs().max()) < 2 * eta  # -> q I (measured 0.08 eta)
     u = float(fit.action(model))
     assert abs(u - DELTA) < eta  # u_B -> delta at rate eta (measured ~0.024 eta)
-    assert float(model.task_regret(u)) == pytest.approx(2 * DELTA**2, abs=10 * eta)
+    assert float(model.task_regret(u)) == pytest.approx(2 * DELTA**2, abs=10 * eta)  # measured 0.05 eta
     beta = float((k[0, 0] - k[1, 1]) / (k[0, 0] + k[1, 1]))
+    # Eq. betaexp: the O(eta^2) remainder (measured 0.002 eta^2)
     assert beta == pytest.approx(lg2.baseline_beta_first_order(eta, 1.0, Q, C_N, *RHO), abs=20 * eta**2)
-    assert u == pytest.approx(lg2.baseline_action(DELTA, beta), abs=1e-8)
+    # u = u_B(beta) holds exactly only at the stationary point (exact predictor, diagonal K). At the fit
+    # it is off by grad(u - u_B(beta)) . H^+ . grad f: |grad(u - u_B)| = 1.49 and the smallest non-gauge
+    # Hessian eigenvalue is 0.099 (tau^2 = 0.1), so |u - u_B(beta)| <= 15 |grad f| (measured 5.1 |grad f|;
+    # -1.0e-8 at eta = 1e-2 where the fit stalls at |grad f| = 1.7e-8), + 1e-12 for the float evaluation.
+    assert u == pytest.approx(lg2.baseline_action(DELTA, beta), abs=15 * fit.grad_norm + 1e-12)
 
 
 @pytest.mark.parametrize("kappa", [2.0, 3.0, 12.0])
@@ -147,7 +161,11 @@ def test_learned_target_fit_converges(model, kappa):
     fit = fit_linear_model(model, eta, lam=1.0, kappa=kappa)
     b = lg2.target_bound(kappa)
     k = fit.gram(model)
+    # O(eta) limits (measured: K 0.06-0.16 eta, u <= 0.03 eta, regret <= 0.08 eta); the fits stall at
+    # |grad| 1.5e-9 .. 5.3e-8, which moves these by < 1e-6 (sensitivities as in the isotropic test)
     assert torch.allclose(k / Q, lg2.target_gram_limit(1.0, kappa, *RHO), atol=3 * eta)  # q diag(1 + b, 1 - b)
+    # alpha ends on its box bound, which L-BFGS-B honours exactly (an interior alpha would leave an O(eta)
+    # projected gradient): v = D softmax(+-b) to float rounding (measured <= 1.1e-16)
     assert sorted(fit.variances.tolist()) == pytest.approx([1 - b, 1 + b], abs=1e-9)  # cond = kappa exactly
     u = float(fit.action(model))
     assert u == pytest.approx(lg2.target_action_limit(c, kappa), abs=3 * eta)
@@ -158,6 +176,7 @@ def test_reverse_ordering_fit(model):
     eta, kappa = 1e-3, 2.0
     rev = lg2.specialization(DELTA, 2.0, 1.0, tau2=0.1)
     fit = fit_linear_model(rev, eta, lam=1.0, kappa=kappa)
+    # O(eta) limits (measured: K 0.06 eta, u 4e-6 eta)
     assert torch.allclose(fit.gram(rev) / Q, lg2.target_gram_limit(1.0, kappa, 2.0, 1.0), atol=3 * eta)
     c = lg2.condition_number(DELTA)
     assert float(fit.action(rev)) == pytest.approx((c * kappa - 1) / (c * kappa + 1), abs=3 * eta)

@@ -81,6 +81,7 @@ def test_effective_dimension_bound():
                 t.alpha.uniform_(-t.bound, t.bound, generator=gen)
             v = t.variances().detach()
             assert sp.is_admissible(v, kappa)
+            # float64 softmax of <= 8 logits: rounding ~8 eps = 2e-15 at the vertices, where equality holds
             assert sp.effective_dimension(v) >= sp.effective_dimension_bound(dim, kappa) - 1e-12
             assert float(v.min()) >= lo - 1e-12 and float(v.max()) <= hi + 1e-12
 
@@ -102,7 +103,7 @@ def test_logit_parameterisation_covers_the_family():
         t = GaussianTarget(3, 2.0).double()
         with torch.no_grad():
             t.alpha.copy_(v.log() - (v.max().log() + v.min().log()) / 2)
-        assert float(t.alpha.detach().abs().max()) <= t.bound + 1e-12
+        assert float(t.alpha.detach().abs().max()) <= t.bound + 1e-12  # logs of O(1) values: a few eps
         assert torch.allclose(t.variances(), v)
 
 
@@ -123,7 +124,7 @@ def test_selector_is_the_trace_minimiser_against_random_search():
             t.alpha.uniform_(-t.bound, t.bound, generator=gen)
         o, _ = torch.linalg.qr(torch.randn(dim, dim, generator=gen, dtype=torch.float64))
         L = o @ torch.diag(t.variances().detach()) @ o.T
-        assert float(torch.trace(L @ r_mat)) >= best - 1e-10
+        assert float(torch.trace(L @ r_mat)) >= best - 1e-10  # 4 x 4 trace, |R| ~ 10: rounding ~1e-14
 
 
 def test_aligned_target():
@@ -145,7 +146,11 @@ def test_three_dimensional_fit_selects_the_spectrum(index):
     model = sp.two_spectrum_models()[index]
     q = expected_statistic_minimizer(128)
     fit = fit_linear_model(model, eta, lam=1.0, kappa=2.0)
+    # every alpha ends on its box bound (L-BFGS-B projects exactly; an interior alpha would leave an O(eta)
+    # projected gradient): the spectrum is a vertex to float rounding (measured <= 2.2e-16)
     assert sorted(fit.variances.tolist(), reverse=True) == pytest.approx(sorted(torch.diagonal(model.sigma).tolist(), reverse=True), abs=1e-8)
+    # O(eta) limits (measured: L 8e-5 eta, A^T A / q 0.58 eta, u 0.36 eta, regret 0.26 eta^2, base u 0.48 eta);
+    # the fits stall at |grad| <= 4e-8, which moves them by < 1e-6
     assert torch.allclose(fit.target_geometry(model), model.sigma, atol=3 * eta)
     assert torch.allclose(fit.metric() / q, torch.eye(3, dtype=torch.float64), atol=3 * eta)
     u_t = float(fit.action(model))

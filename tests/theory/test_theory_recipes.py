@@ -30,12 +30,12 @@ def test_theory_check_quick_converges(tmp_path):
     assert not failed, failed
     # the isotropic Gram converges to q I at rate eta: error <= 2 eta, decreasing in eta
     k_rows = sorted((r for r in rows if r["section"] == "2-D isotropic" and r["quantity"] == "K / q -> I"), key=lambda r: r["eta"])
-    assert len(k_rows) == 3 and all(r["error"] <= 2 * r["eta"] for r in k_rows)
+    assert len(k_rows) == 3 and all(r["error"] <= 2 * r["eta"] for r in k_rows)  # measured 0.08 eta
     assert k_rows[0]["error"] < k_rows[1]["error"] < k_rows[2]["error"]
     # kappa = c: the learned-target regret vanishes; the improvement tends to Delta_imp(3, 3) = 1/2
     imp = [r for r in rows if r["section"] == "2-D learned target kappa=3" and r["quantity"].startswith("Regret_B - Regret_T")]
-    assert imp and all(abs(r["computed"] - 0.5) <= r["eta"] for r in imp)
-    # the 3-D model 2 selects (6/5, 6/5, 3/5)
+    assert imp and all(abs(r["computed"] - 0.5) <= r["eta"] for r in imp)  # measured 0.048 eta
+    # the 3-D model 2 selects (6/5, 6/5, 3/5): alphas on their box bounds, exact to rounding (measured 2e-16)
     spec = [r for r in rows if r["quantity"] == "sorted target variances -> selected spectrum"]
     assert spec and all(r["error"] < 1e-8 for r in spec)
 
@@ -78,20 +78,27 @@ def test_toy_separation_quick_sigreg_matches_reference(toy_quick):
     sig = [r for k, r in runs.items() if k.startswith("sigreg/")]
     for r in sig:
         # isotropic SIGReg: the planner's regret follows the analytic Sigma^-1 reference (0.2271) and the learned
-        # pullback metric is Sigma^-1 up to scale, even after 200 steps (measured: regret 0.18-0.22, distance <= 0.03)
-        assert r["normalized_regret"] == pytest.approx(0.2271, abs=0.07)
-        assert r["metric_vs_sigma_inv"]["relative_distance"] < 0.1
-        assert r["metric_vs_sigma_inv"]["axis_angle_deg"] < 5.0
+        # pullback metric is Sigma^-1 up to scale, even after 200 steps. Each run is one draw over training
+        # seeds. Over seeds 0-9 x both noises (this quick config): regret mean 0.207 (bias -0.03 / -0.01 at
+        # noise 0.3 / 0.03 after 200 steps), sd 0.028, range 0.140-0.261; distance mean 0.029, sd 0.022, max
+        # 0.089; angle mean 1.0 deg, sd 1.1, max 3.5. Tolerances = |bias| + ~4.5 sd: regret 0.03 + 4.3 x 0.028
+        # = 0.15; distance 0.029 + 5 x 0.022 = 0.14 -> 0.15; angle 1.0 + 5 x 1.1 = 6.5 -> 7 deg. (Seeds 0, 1:
+        # regret 0.18-0.22, distance <= 0.03; a 1e-6 change of the learning rate moves them by < 2e-7.)
+        assert r["normalized_regret"] == pytest.approx(0.2271, abs=0.15)
+        assert r["metric_vs_sigma_inv"]["relative_distance"] < 0.15
+        assert r["metric_vs_sigma_inv"]["axis_angle_deg"] < 7.0
     for r in runs.values():
+        # float32 softmax of 2 logits: ratio and sum exact to a few float32 eps (1.2e-7; measured <= 1.8e-7)
         assert max(r["target_variances"]) / min(r["target_variances"]) <= r["kappa"] * (1 + 1e-5)  # cond <= kappa
         assert sum(r["target_variances"]) == pytest.approx(2.0, abs=1e-5)  # trace D
-    # lower process noise -> lower held-out prediction error (the MSE includes the noise; 100x less variance)
+    # lower process noise -> lower held-out prediction error (the MSE includes the noise; 100x less variance).
+    # The ratio lo / hi over seeds 0-9, both methods: mean 0.09, sd 0.09, max 0.34: 0.5 is mean + 4.5 sd.
     for label in ("sigreg", "lambdareg_k4"):
         for seed in (0, 1):
             hi, lo = runs[f"{label}/noise=0.3/seed={seed}"], runs[f"{label}/noise=0.03/seed={seed}"]
             assert lo["prediction_mse"] < 0.5 * hi["prediction_mse"]
     rows = {(r["label"], r["noise_std"]): r for r in summary["rows"]}
-    assert rows[("sigreg", 0.3)]["reference_regret"] == pytest.approx(0.2271, abs=1e-4)
+    assert rows[("sigreg", 0.3)]["reference_regret"] == pytest.approx(0.2271, abs=1e-4)  # 4-decimal reference
     assert rows[("lambdareg_k4", 0.3)]["reference_regret"] == pytest.approx(0.0, abs=1e-9)  # kappa = c: Euclidean
 
 
@@ -110,8 +117,9 @@ def test_toy_separation_resumes(toy_quick, tmp_path):
     assert set(after) == set(data["runs"])
     for k in kept:
         assert after[k] == kept[k]  # resumed entries untouched
-    # deterministic: the re-run entry reproduces the original one
-    assert after[dropped]["normalized_regret"] == pytest.approx(data["runs"][dropped]["normalized_regret"])
+    # deterministic: the re-run entry reproduces the original one. The same computation (every run sets one
+    # thread and seeds itself; JSON keeps floats exactly), so bit-equal, with any OMP_NUM_THREADS here.
+    assert after[dropped]["normalized_regret"] == data["runs"][dropped]["normalized_regret"]
     assert not list(work.glob("*.tmp"))
     # a different configuration refuses to resume unless overwrite=true
     with pytest.raises(SystemExit):

@@ -19,7 +19,7 @@ def test_two_process_training_steps_stay_in_sync(tmp_path):
         assert p.wait(timeout=180) == 0
     r0, r1 = (torch.load(tmp_path / f"r{r}.pt", weights_only=True) for r in range(2))
     # Different data on each rank, yet identical parameters after 3 steps: gradients were averaged.
-    assert torch.equal(r0["params"], r1["params"])
+    assert torch.equal(r0["params"], r1["params"])  # both ranks apply the same all-reduced gradients: bit-equal
     assert math.isfinite(r0["loss"]) and math.isfinite(r1["loss"])
     assert float(r0["alpha"].abs().max()) > 0  # the target logits trained (and stayed in sync)
     # And training did change them from the common initialisation.

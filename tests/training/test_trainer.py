@@ -42,8 +42,8 @@ def test_optimizer_groups_and_clipping_during_training(tmp_path):
     assert groups["model"]["weight_decay"] == 1e-3 and groups["target"]["weight_decay"] == 0.0
     target = trainer.loss_module.regularizer.target
     trainer.train()
-    assert float(target.alpha.abs().max()) <= 0.5 * math.log(1.5) + 1e-7
-    assert float(target.condition_number()) <= 1.5 + 1e-5
+    assert float(target.alpha.abs().max()) <= 0.5 * math.log(1.5) + 1e-7  # clamped to the float32 bound: <= 1e-8
+    assert float(target.condition_number()) <= 1.5 + 1e-5  # exp(2 b) in float32: a few eps32 = 5e-7
     assert float(target.alpha.abs().max()) > 0  # the logits did train
 
 
@@ -59,7 +59,7 @@ def test_resume_gives_the_same_parameters_as_an_uninterrupted_run(tmp_path):
     a, b = full.loss_module.state_dict(), resumed.loss_module.state_dict()
     assert a.keys() == b.keys()
     for k in a:
-        assert torch.equal(a[k], b[k]), k
+        assert torch.equal(a[k], b[k]), k  # resume = the same computation in the same process: bit-equal
     ckpt = load_checkpoint(tmp_path / "full.pt")  # weights_only=True
     assert ckpt["step"] == 6 and ckpt["config"] == {"preset": "smoke"}
 
