@@ -252,14 +252,18 @@ def check_path(t: Table, cfg, ctx) -> None:
     sec = f"path (Prop. path), eta={eta:g}"
     base_pred = model.prediction_loss(a_b, p_b, g_b, eta)
     base_reg = float(ex.expected_regularizer(model.feature_covariance(a_b), cfg["n"]))
+    # The path identities hold at the exact optimum; a fit stopped at gradient norm g is off by about
+    # 5 g in u (|grad(u - u_B)| = 1.49 over the smallest non-symmetric Hessian eigenvalue 0.099 bounds
+    # it by 15 g), so the tolerance is the larger of 1e-7 and 15 g.
+    path_tol = max(1e-7, 15 * fit.grad_norm)
     for h in sorted(set(cfg["path_h"] + [u_b])):
         s = torch.diag(torch.tensor([1 + h, 1 - h], dtype=torch.float64)).sqrt()
         a_h = s @ a_b
         p_h = s @ p_b @ torch.linalg.inv(s)
         g_h = s @ g_b
         u_h = float(model.planned_action(a_h, p_h, g_h, eta))
-        t.add(sec, f"u_h at h={h:.4g} vs (u_B - h)/(1 - u_B h)", eta, u_h, lg2.path_action(u_b, h), tol=1e-7)
-        t.add(sec, f"Regret(u_h) at h={h:.4g} vs 2((u_B-h)/(1-u_B h))^2", eta, float(model.task_regret(u_h)), lg2.path_regret(u_b, h), tol=1e-7)
+        t.add(sec, f"u_h at h={h:.4g} vs (u_B - h)/(1 - u_B h)", eta, u_h, lg2.path_action(u_b, h), tol=path_tol)
+        t.add(sec, f"Regret(u_h) at h={h:.4g} vs 2((u_B-h)/(1-u_B h))^2", eta, float(model.task_regret(u_h)), lg2.path_regret(u_b, h), tol=path_tol)
         d_pred = float(model.prediction_loss(a_h, p_h, g_h, eta) - base_pred)
         t.add(sec, f"Delta L_pred at h={h:.4g} vs (eta h/2)(c1 rho1 - c2 rho2)", eta, d_pred,
               lg2.path_prediction_change(eta, h, c1, c2, rho1, rho2), tol=1e-7 * eta)

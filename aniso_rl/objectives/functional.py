@@ -30,6 +30,7 @@ __all__ = [
     "lewm_quadrature",
     "sample_directions",
     "epps_pulley_statistic",
+    "characteristic_sums",
     "expected_statistic",
     "expected_statistic_derivative",
     "expected_statistic_second_derivative",
@@ -38,10 +39,15 @@ __all__ = [
 
 
 class Quadrature(NamedTuple):
-    """Knots ``t`` [K] and weights ``w`` [K] (weights include the Gaussian window)."""
+    """Knots ``t`` [K] and weights ``w`` [K] (weights include the Gaussian window).
+
+    ``spacing``: ``dt`` when the knots are ``0, dt, 2 dt, ...`` (enables the angle-addition recurrence
+    of :func:`characteristic_sums`), else ``None``.
+    """
 
     knots: Tensor
     weights: Tensor
+    spacing: float | None = None
 
 
 def lewm_quadrature(
@@ -65,7 +71,7 @@ def lewm_quadrature(
     c = torch.full((num_knots,), 2.0, dtype=torch.float64)
     c[0] = c[-1] = 1.0
     w = c * dt * torch.exp(-0.5 * t**2)
-    return Quadrature(t.to(dtype=dtype, device=device), w.to(dtype=dtype, device=device))
+    return Quadrature(t.to(dtype=dtype, device=device), w.to(dtype=dtype, device=device), float(dt))
 
 
 def sample_directions(
@@ -109,6 +115,65 @@ def _all_reduce_sum(x: Tensor, process_group) -> Tensor:
         # Deprecated in favour of _functional_collectives, whose all_reduce has no autograd here.
         warnings.simplefilter("ignore", FutureWarning)
         return dist_fn.all_reduce(x, group=process_group)
+
+
+class _EquispacedCharacteristicSums(torch.autograd.Function):
+    """sum_n cos(k dt x_n), sum_n sin(k dt x_n) for k = 0..K-1 by the angle-addition recurrence.
+
+    cos((k+1) a) = cos(k a) cos(a) - sin(k a) sin(a), sin((k+1) a) = sin(k a) cos(a) + cos(k a) sin(a):
+    two transcendental evaluations per element instead of 2K (K = 17 in LeWM), and the [T, N, M, K]
+    tensor is never materialised (each k is reduced over N as it is produced). The backward,
+    d/dx_n = sum_k k dt (-g_cos_k sin(k dt x_n) + g_sin_k cos(k dt x_n)), re-runs the recurrence from the
+    saved cos(dt x), sin(dt x). Float32 error: the recurrence adds ~1 ulp per step, ~2e-6 relative at
+    k = 16 (tests/objectives: equal to the direct cos/sin to float tolerance, values and gradients).
+    """
+
+    @staticmethod
+    def forward(ctx, x: Tensor, dt: float, num_knots: int):
+        t_, n, m = x.shape
+        cos_sum, sin_sum = x.new_empty(t_, m, num_knots), x.new_empty(t_, m, num_knots)
+        cos_sum[..., 0], sin_sum[..., 0] = n, 0.0
+        c1, s1 = torch.cos(x * dt), torch.sin(x * dt)
+        ck, sk = c1, s1
+        for k in range(1, num_knots):
+            if k > 1:
+                ck, sk = torch.addcmul(ck * c1, sk, s1, value=-1.0), torch.addcmul(sk * c1, ck, s1)
+            cos_sum[..., k], sin_sum[..., k] = ck.sum(1), sk.sum(1)
+        ctx.save_for_backward(c1, s1)
+        ctx.dt, ctx.num_knots = dt, num_knots
+        return cos_sum, sin_sum
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_cos: Tensor, grad_sin: Tensor):
+        c1, s1 = ctx.saved_tensors
+        knots = torch.arange(ctx.num_knots, dtype=grad_cos.dtype, device=grad_cos.device) * ctx.dt
+        a = (-grad_cos * knots).unsqueeze(1)  # [T, 1, M, K]
+        b = (grad_sin * knots).unsqueeze(1)
+        ck, sk = c1, s1
+        grad = a[..., 1] * sk + b[..., 1] * ck
+        for k in range(2, ctx.num_knots):
+            ck, sk = torch.addcmul(ck * c1, sk, s1, value=-1.0), torch.addcmul(sk * c1, ck, s1)
+            grad = grad.addcmul_(a[..., k], sk).addcmul_(b[..., k], ck)
+        return grad, None, None
+
+
+def characteristic_sums(x: Tensor, knots: Tensor, spacing: float | None = None) -> tuple[Tensor, Tensor]:
+    """``(sum_n cos(t_k x_n), sum_n sin(t_k x_n))`` [T, M, K] of projections ``x`` [T, N, M].
+
+    With ``spacing = dt`` (knots ``t_k = k dt``, LeWM's) the angle-addition recurrence is used (~2x faster
+    forward + backward at T = 4, N = 128, M = 1024, K = 17: benchmarks/bench_objectives.py); otherwise
+    the direct cos / sin of ``x t_k``.
+
+    Example:
+        >>> c, s = characteristic_sums(torch.zeros(1, 5, 2), torch.linspace(0, 3, 17), spacing=3 / 16)
+        >>> c.shape, float(c[0, 0, 3]), float(s.abs().max())
+        (torch.Size([1, 2, 17]), 5.0, 0.0)
+    """
+    if spacing is not None and knots.numel() >= 2 and x.dtype in (torch.float32, torch.float64):
+        return _EquispacedCharacteristicSums.apply(x, float(spacing), knots.numel())
+    tx = x.unsqueeze(-1) * knots  # [T, N, M, K]
+    return tx.cos().sum(1), tx.sin().sum(1)
 
 
 def epps_pulley_statistic(
@@ -156,8 +221,7 @@ def epps_pulley_statistic(
         raise ValueError(f"the statistic needs at least N = 2 samples per slice, got N = {n_local}")
     t, w = quadrature.knots.to(z), quadrature.weights.to(z)
     x = z @ directions.to(z)  # [T, N, M]
-    tx = x.unsqueeze(-1) * t  # [T, N, M, K]
-    cos_sum, sin_sum = tx.cos().sum(1), tx.sin().sum(1)  # [T, M, K]
+    cos_sum, sin_sum = characteristic_sums(x, t, quadrature.spacing)  # [T, M, K]
     if process_group is not None:
         group = None if process_group == "world" else process_group
         # Sum the characteristic-function sums and the counts: unequal local batches stay exact.

@@ -67,7 +67,7 @@ __all__ = [
 def _quad64(quadrature: Quadrature | None) -> Quadrature:
     if quadrature is None:
         return lewm_quadrature(dtype=torch.float64)
-    return Quadrature(quadrature.knots.to(torch.float64), quadrature.weights.to(torch.float64))
+    return Quadrature(quadrature.knots.to(torch.float64), quadrature.weights.to(torch.float64), quadrature.spacing)
 
 
 def curvature(n: int, quadrature: Quadrature | None = None) -> float:
