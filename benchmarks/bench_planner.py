@@ -1,12 +1,13 @@
-"""Benchmark: seconds per CEM plan, LatentCEMPlanner vs TorchRL's CEMPlanner over LatentWorldModelEnv.
+"""Benchmark: seconds per CEM plan: ours in bf16 and fp32, the pre-0.2 kernels, TorchRL's CEMPlanner.
 
 Same model, same budget, same start / goal latents, measured in the same run: a plan is ``optim_steps``
-identical CEM iterations, so one-iteration plans of the two planners are timed alternately and each
-plan's time is the sum of its iterations (load changes on a shared machine hit both alike; TorchRL's
-per-plan set-up, a TensorDict expand + clone of milliseconds, is then counted once per iteration). Planning only runs the predictor after encoding the start and goal frames, so
-the encoder is skipped (random latents). FLOPs of one plan are counted with
-``torch.utils.flop_counter`` (matmuls and attention; element-wise ops are not counted) and compared with
-a fp32 matmul peak measured in the same run.
+identical CEM iterations, so one-iteration plans of the four variants are timed round-robin and each
+plan's time is the sum of its iterations (load changes on a shared machine hit all alike).
+``reference_fp32`` is our planner with the training kernels (SDPA attention, separate GELU): the
+baseline the speed-ups are stated against. Planning only runs the predictor after encoding the start
+and goal frames, so the encoder is skipped (random latents). FLOPs of one plan are counted with
+``torch.utils.flop_counter`` (matmuls and attention) and compared with the fp32 and bf16 matmul peaks
+measured in the same run; the CPU model and flags are recorded (benchmarks/machine.py).
 
 Presets: ``paper`` (LeWM: 300 candidates / 30 elites / 30 iterations, horizon 5, history 3, the paper
 predictor) and ``cpu`` (the cpu predictor with ``cem_budget("cpu")``). Writes
@@ -31,22 +32,12 @@ from torch.utils.flop_counter import FlopCounterMode
 from torchrl.modules import CEMPlanner
 
 from aniso_rl.modules import LeWorldModel, world_model_config
+from aniso_rl.modules.predictors import reference_kernels
 from aniso_rl.planners import LatentCEMPlanner, LatentWorldModelEnv, cem_budget
 
+from machine import machine_record, print_machine
+
 RESULTS = Path(__file__).parent / "results"
-TARGET_SPEEDUP = 3.0  # issue 4, section 6: >= 3x TorchRL's CEMPlanner at the paper budget, 2 threads
-
-
-def matmul_peak_gflops(n: int = 2048, repeats: int = 5) -> float:
-    """Best fp32 GEMM throughput (n x n x n) at the current thread count."""
-    a, b = torch.randn(n, n), torch.randn(n, n)
-    a @ b
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        a @ b
-        best = min(best, time.perf_counter() - t0)
-    return 2 * n**3 / best / 1e9
 
 
 def _model(preset: str) -> LeWorldModel:
@@ -83,29 +74,35 @@ def bench_preset(preset: str, repeats: int, envs: int, quick: bool) -> dict:
     # of its iterations, and load changes on this shared machine hit both planners alike (a first run
     # that timed whole plans back to back saw the load average go from 2.7 to 5.9 in between).
     one = dict(budget, optim_steps=1)
-    ours = LatentCEMPlanner(env, **one, seed=0)
+    fp32 = LatentCEMPlanner(env, **one, seed=0)
+    bf16 = LatentCEMPlanner(env, **one, seed=0, precision="bf16")
     theirs = CEMPlanner(env, **one)
 
-    def run_ours():
-        ours.plan(z0, goal)
+    def run_reference():  # the pre-0.2 computation: SDPA and separate GELU kernels, fp32
+        with reference_kernels():
+            fp32.plan(z0, goal)
 
     def run_theirs():
         with torch.inference_mode():  # equal footing: no autograd graph for the baseline either
             theirs.planning(start.clone())
 
-    flops = {"ours": _flops(run_ours) * budget["optim_steps"], "torchrl": _flops(run_theirs) * budget["optim_steps"]}
-    run_ours(), run_theirs()  # warm-up (allocator, MKL / oneDNN kernel selection)
-    iters = {"ours": [], "torchrl": []}
+    runs = {"reference_fp32": run_reference, "ours_fp32": lambda: fp32.plan(z0, goal),
+            "ours_bf16": lambda: bf16.plan(z0, goal), "torchrl": run_theirs}
+    flops = {name: _flops(fn) * budget["optim_steps"] for name, fn in runs.items()}
+    for fn in runs.values():  # warm-up (allocator, oneDNN kernel selection, the bf16 weight copy)
+        fn()
+    iters = {name: [] for name in runs}
+    order = list(runs.items())
     for i in range(budget["optim_steps"] * repeats):
-        pair = (("ours", run_ours), ("torchrl", run_theirs))
-        for name, fn in pair if i % 2 == 0 else pair[::-1]:
+        for name, fn in order if i % 2 == 0 else order[::-1]:
             t0 = time.perf_counter()
             fn()
             iters[name].append(time.perf_counter() - t0)
     k = budget["optim_steps"]
     times = {name: [sum(v[j * k:(j + 1) * k]) for j in range(repeats)] for name, v in iters.items()}
     med = {name: statistics.median(v) for name, v in times.items()}
-    med_iter = {name: statistics.median(v) for name, v in iters.items()}
+    # Ranking agreement of the bf16 costs with fp32 costs on the same candidates (the elite choice).
+    agreement = ranking_agreement(model, z0, goal, budget, top_k=budget["top_k"])
     return {
         "budget": budget,
         "envs": envs,
@@ -114,13 +111,28 @@ def bench_preset(preset: str, repeats: int, envs: int, quick: bool) -> dict:
         "predictor_parameters": model.parameter_counts()["predictor"],
         "seconds_per_plan": times,
         "median_seconds_per_plan": med,
-        "speedup_vs_torchrl": med["torchrl"] / med["ours"],
-        "median_seconds_per_iteration": med_iter,
-        "speedup_median_iteration": med_iter["torchrl"] / med_iter["ours"],
+        "speedup_vs_reference_fp32": {name: med["reference_fp32"] / v for name, v in med.items()},
+        "speedup_vs_torchrl": med["torchrl"] / med["ours_fp32"],
         "flops_per_plan": flops,
-        "flops_ratio_torchrl_over_ours": flops["torchrl"] / flops["ours"],
         "achieved_gflops": {name: flops[name] / med[name] / 1e9 for name in med},
+        "bf16_ranking_vs_fp32_random_weights": agreement,
     }
+
+
+def ranking_agreement(model, z0, goal, budget, top_k: int) -> dict:
+    """Spearman rho and top-k overlap of bf16 vs fp32 terminal costs of the same candidates (random weights:
+    the hardest case, costs nearly equal; trained checkpoints: docs/performance.md)."""
+    from aniso_rl.eval.geometry import spearman_rho
+
+    gen = torch.Generator().manual_seed(2)
+    cand = torch.randn(1, budget["num_candidates"], budget["planning_horizon"], model.config.action_dim, generator=gen)
+    with torch.inference_mode():
+        c32 = (model.rollout(z0[:1, None], cand)[:, :, -1] - goal[:1, None]).square().sum(-1)[0]
+        c16 = (model.rollout(z0[:1, None], cand, compute_dtype=torch.bfloat16)[:, :, -1]
+               - goal[:1, None]).square().sum(-1)[0]
+    top32, top16 = set(c32.topk(top_k, largest=False).indices.tolist()), set(c16.topk(top_k, largest=False).indices.tolist())
+    return {"spearman": float(spearman_rho(c32.double().numpy(), c16.double().numpy())), "top_k_overlap": len(top32 & top16),
+            "top_k": top_k, "cost_spread_relative": float((c32.max() - c32.min()) / c32.mean())}
 
 
 def main() -> None:
@@ -133,41 +145,35 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=RESULTS / "planner.json")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    load_start = os.getloadavg()
-    peak = matmul_peak_gflops()
+    machine = machine_record(args.threads)
     results = {}
     for preset in args.presets:
         repeats = args.repeats or (1 if preset == "paper" else 3)
         results[preset] = bench_preset(preset, repeats, args.envs, args.quick)
-    peak_end = matmul_peak_gflops()
-    best_peak = max(peak, peak_end)  # the less loaded of the two measurements: do not flatter the ratio
+    machine_end = machine_record(args.threads)
+    # the less loaded of the two peak measurements: do not flatter the fractions
+    peak = {k: max(machine["matmul_peak_gflops"][k], machine_end["matmul_peak_gflops"][k]) for k in ("fp32", "bf16")}
     for r in results.values():
-        r["fraction_of_peak"] = {k: v / best_peak for k, v in r["achieved_gflops"].items()}
-    report = {
-        "machine": {"processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
-                    "torch": torch.__version__, "threads": args.threads,
-                    "load_average_start": load_start, "load_average_end": os.getloadavg()},
-        "matmul_peak_gflops": {"start": peak, "end": peak_end, "reference": best_peak,
-                               "shape": "2048 x 2048 x 2048 fp32"},
-        "quick": args.quick,
-        "presets": results,
-        "target": {"speedup_paper": TARGET_SPEEDUP,
-                   "met": bool(results.get("paper", {}).get("speedup_vs_torchrl", 0.0) >= TARGET_SPEEDUP)},
-    }
+        gf = r["achieved_gflops"]
+        r["fraction_of_matmul_peak"] = {"ours_fp32_of_fp32": gf["ours_fp32"] / peak["fp32"],
+                                        "ours_bf16_of_bf16": gf["ours_bf16"] / peak["bf16"]}
+    report = {"machine": machine, "machine_end": machine_end, "matmul_peak_gflops": peak, "quick": args.quick,
+              "presets": results,
+              "target": {"bf16_speedup_vs_reference_paper": 5.0, "fraction_of_bf16_peak": 0.35}}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
 
-    print(f"threads {args.threads}, matmul peak {peak:.1f} GFLOP/s (end of run {peak_end:.1f}), "
-          f"load average {load_start[0]:.2f} -> {os.getloadavg()[0]:.2f}")
-    header = f"{'preset':<7} {'budget N/K/iters':<17} {'ours s/plan':>11} {'TorchRL s/plan':>14} {'speedup':>8} " \
-             f"{'(median iter)':>13} {'GFLOP ours/TRL':>15} {'GFLOP/s ours/TRL':>17} {'% peak ours':>11}"
-    print(header)
+    print_machine(machine)
+    print(f"{'preset':<7} {'budget':<11} " + " ".join(f"{n + ' s/plan':>21}" for n in results[args.presets[0]]["median_seconds_per_plan"])
+          + f" {'bf16 speedup':>12} {'% bf16 peak':>11} {'rank rho/top-k':>15}")
     for preset, r in results.items():
-        b, med, fl, gf = r["budget"], r["median_seconds_per_plan"], r["flops_per_plan"], r["achieved_gflops"]
-        print(f"{preset:<7} {b['num_candidates']}/{b['top_k']}/{b['optim_steps']:<10} {med['ours']:>11.2f} "
-              f"{med['torchrl']:>14.2f} {r['speedup_vs_torchrl']:>7.2f}x {r['speedup_median_iteration']:>12.2f}x "
-              f"{fl['ours'] / 1e9:>7.0f}/{fl['torchrl'] / 1e9:<7.0f} {gf['ours']:>8.1f}/{gf['torchrl']:<8.1f} "
-              f"{100 * r['fraction_of_peak']['ours']:>10.0f}%")
+        b, med = r["budget"], r["median_seconds_per_plan"]
+        ag = r["bf16_ranking_vs_fp32_random_weights"]
+        print(f"{preset:<7} {b['num_candidates']}/{b['top_k']}/{b['optim_steps']:<5} "
+              + " ".join(f"{v:>21.2f}" for v in med.values())
+              + f" {r['speedup_vs_reference_fp32']['ours_bf16']:>11.2f}x"
+              f" {100 * r['fraction_of_matmul_peak']['ours_bf16_of_bf16']:>10.0f}%"
+              f" {ag['spearman']:>7.3f}/{ag['top_k_overlap']}")
     print(f"wrote {args.out}")
 
 

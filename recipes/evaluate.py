@@ -22,10 +22,10 @@ def main(cfg: DictConfig) -> None:
     ev = evaluate_checkpoint(
         cfg.checkpoint, cfg.data_dir, env_name=cfg.env.name, out_dir=cfg.out_dir, num_pairs=e.num_pairs,
         goal_offset=cfg.env.eval_offset, budget=cfg.env.eval_budget, seed=e.seed, split=e.split,
-        val_fraction=cfg.preset.train.val_fraction, split_seed=cfg.split_seed, num_envs=e.num_envs,
+        val_fraction=None, split_seed=cfg.split_seed, num_envs=e.num_envs,  # None: model.pt's split
         num_candidates=cem.num_candidates, top_k=cem.top_k, optim_steps=cem.optim_steps,
         planning_horizon=cem.planning_horizon, replan_every=cem.replan_every, device=cfg.device,
-        with_random_baseline=cfg.random_baseline, parallel=e.parallel,
+        with_random_baseline=cfg.random_baseline, parallel=e.parallel, precision=cfg.preset.precision,
     )
     lo, hi = ev["success_ci"]
     print(f"{cfg.env.name}: success {100 * ev['success_rate']:.1f} % [95 % CI {100 * lo:.1f}, {100 * hi:.1f}] "

@@ -27,10 +27,12 @@ from aniso_rl.data import check_dataset_compatible, collect_dataset, load_datase
 from aniso_rl.data.collection import reference_env_kwargs
 from aniso_rl.data.storage import is_complete
 from aniso_rl.envs.factory import resolve_env_id
-from aniso_rl.eval.tables import write_json
+from aniso_rl.eval.plots import plot_training_curves
+from aniso_rl.eval.tables import retire_evaluation, write_json
 from aniso_rl.training import (Trainer, check_train_settings, make_lewm_loss, make_optimization, make_world_model, save_world_model,
                                setup_distributed, training_steps)
 from aniso_rl.training.loggers import SpectrumRecorder, make_logger
+from aniso_rl.precision import resolve_precision
 from aniso_rl.validation import check_device
 
 log = logging.getLogger("train_lewm")
@@ -55,6 +57,7 @@ def train(cfg: DictConfig) -> dict:
     # 1. Everything that can be checked without data first: a bad kappa, device or logger must not wait
     #    for a collection that takes minutes (cpu preset) to hours (paper preset).
     check_device(cfg.device)
+    resolve_precision(cfg.preset.precision, cfg.device)  # validates the name before any work
     ctx = setup_distributed(cfg.device)
     rank, world, device = ctx.rank, ctx.world, ctx.device
     env_id = resolve_env_id(cfg.env.name)
@@ -65,11 +68,12 @@ def train(cfg: DictConfig) -> dict:
                          checkpoint_every=t.checkpoint_every, world=world)
     torch.manual_seed(cfg.seed)  # the same initial model on every rank (DDP also broadcasts rank 0's)
     frameskip = cfg.env.frameskip
-    model = make_world_model(cfg.preset.model, action_dim=cfg.env.action_dim, frameskip=frameskip,
-                             history=cfg.env.history, device=device)
+    model = make_world_model(action_dim=cfg.env.action_dim, frameskip=frameskip, history=cfg.env.history,
+                             device=device, **OmegaConf.to_container(cfg.preset.model, resolve=True))
     loss = make_lewm_loss(model, kappa=cfg.kappa, coeff=cfg.coeff, num_directions=cfg.num_directions,
                           seed=cfg.seed, process_group=ctx.process_group)
     out_dir = Path(cfg.out_dir)
+    # out_dir/metrics.csv (every logger but "none"), plus TensorBoard / W&B event files if chosen
     logger = make_logger(cfg.logger, out_dir, f"{cfg.env.name}_kappa{cfg.kappa}", create=ctx.is_main)
 
     # 2. Data: collected once (rank 0), checked against the env it is meant for.
@@ -93,7 +97,7 @@ def train(cfg: DictConfig) -> dict:
     config = {**OmegaConf.to_container(cfg, resolve=True), "world_size": world}
     spectrum = SpectrumRecorder(out_dir / "target_spectrum.jsonl") if ctx.is_main and cfg.kappa > 1 else None
     torch.manual_seed(cfg.seed + rank)  # dropout masks: independent across ranks, reproducible per rank
-    trainer = Trainer(loss, optimizer, sample, steps, scheduler=scheduler, device=device,
+    trainer = Trainer(loss, optimizer, sample, steps, scheduler=scheduler, device=device, precision=cfg.preset.precision,
                       grad_clip=t.grad_clip, logger=logger, log_every=t.log_every,
                       checkpoint_path=out_dir / (f"checkpoint_rank{rank}.pt" if world > 1 else "checkpoint.pt"),
                       checkpoint_every=t.checkpoint_every, config=config, config_ignore=RESUMABLE_CHANGES,
@@ -104,6 +108,8 @@ def train(cfg: DictConfig) -> dict:
         log.info("resumed at step %d / %d", trainer.step, steps)
         if spectrum is not None:
             spectrum.truncate_after(trainer.step)  # entries a killed run logged after its last checkpoint
+    if logger is not None:  # also without a checkpoint (step 0): a run killed before its first one
+        logger.truncate_after(trainer.step)  # metrics.csv rows the resume will log again
     t0 = time.time()
     metrics = trainer.train()
     train_seconds = time.time() - t0
@@ -130,7 +136,7 @@ def evaluate(cfg: DictConfig, model_path: str, dataset_path: str) -> dict:
         num_candidates=cfg.preset.cem.num_candidates, top_k=cfg.preset.cem.top_k,
         optim_steps=cfg.preset.cem.optim_steps, planning_horizon=cfg.preset.cem.planning_horizon,
         replan_every=cfg.preset.cem.replan_every, resolution=cfg.preset.resolution, device=cfg.device,
-        with_random_baseline=True, parallel=e.parallel,
+        with_random_baseline=True, parallel=e.parallel, precision=cfg.preset.precision,
     )
 
 

@@ -34,6 +34,7 @@ hands the same object to the sampler, the storage and the writer). :meth:`ClipRe
 
 from __future__ import annotations
 
+import inspect
 import os
 from collections.abc import Sequence
 from typing import Literal
@@ -97,6 +98,40 @@ def episodes_of_split(
     return chosen
 
 
+# TorchRL 0.15 has no public way to restrict SliceSampler to some trajectories or to weight them (no
+# trajectory-weights or filter argument; ``trajectories=`` only names the runs). ``sample()`` goes
+# through two private methods, and TorchRL's own subclasses extend it through them
+# (``SliceSamplerWithoutReplacement`` both, ``PrioritizedSliceSampler`` the first), so they are the de
+# facto subclass contract: ``_get_stop_and_length(storage)`` -> (start [n, ndim], stop [n, ndim], lengths [n]) and
+# ``_sample_slices(lengths, start_idx, stop_idx, seq_length, num_slices, storage_length, traj_idx, *,
+# storage)``. pyproject pins torchrl < 0.16; the names below are checked when a sampler is built, and
+# tests/data/test_replay.py pins the exact signatures and that ``sample()`` reaches both overrides, so a
+# release that changes them fails loudly instead of silently sampling every episode uniformly.
+_SLICE_SAMPLER_CONTRACT = {
+    "_get_stop_and_length": ("storage", "fallback"),
+    "_sample_slices": ("lengths", "start_idx", "stop_idx", "seq_length", "num_slices", "storage_length", "traj_idx",
+                       "storage"),
+}
+
+
+def check_slice_sampler_contract(cls: type = SliceSampler) -> None:
+    """Raise ``RuntimeError`` if ``cls`` lacks the private methods (and parameters) that
+    :class:`EpisodeSliceSampler` overrides; see ``_SLICE_SAMPLER_CONTRACT``."""
+    import torchrl
+
+    for name, expected in _SLICE_SAMPLER_CONTRACT.items():
+        method = getattr(cls, name, None)
+        params = [] if method is None else list(inspect.signature(method).parameters)
+        missing = [p for p in expected if p not in params]
+        if method is None or missing:
+            found = "gone" if method is None else f"{name}({', '.join(params)}), without {missing}"
+            raise RuntimeError(
+                f"torchrl {torchrl.__version__}: SliceSampler.{name} is {found}; EpisodeSliceSampler "
+                "(episode-level split, clip weighting) overrides it as in torchrl 0.15: install torchrl "
+                "0.15.x (pyproject pins it)"
+            )
+
+
 class EpisodeSliceSampler(SliceSampler):
     """``SliceSampler`` restricted to a set of episodes, with optional clip-uniform weighting.
 
@@ -108,6 +143,9 @@ class EpisodeSliceSampler(SliceSampler):
 
     Trajectories shorter than ``slice_len`` are dropped here, before sampling: the stock strict-length
     path de-duplicates explicitly passed trajectory indices and would return fewer slices.
+
+    It overrides two private ``SliceSampler`` methods (TorchRL 0.15 has no public hook for either
+    change; see ``_SLICE_SAMPLER_CONTRACT`` above); the constructor checks that they still exist.
     """
 
     def __init__(
@@ -117,6 +155,7 @@ class EpisodeSliceSampler(SliceSampler):
         weighting: Literal["clip", "episode"] = "clip",
         **kwargs,
     ) -> None:
+        check_slice_sampler_contract()
         super().__init__(**kwargs)
         if weighting not in ("clip", "episode"):
             raise ValueError(f"weighting must be 'clip' or 'episode', got {weighting!r}")
@@ -129,7 +168,7 @@ class EpisodeSliceSampler(SliceSampler):
     def _get_stop_and_length(self, storage, fallback=True):
         # The dataset is static: compute the filtered trajectory table once.
         if self._split_cache is None:
-            start, stop, lengths = super()._get_stop_and_length(storage, fallback)
+            start, stop, lengths = super()._get_stop_and_length(storage, fallback=fallback)
             traj_ids = storage[:][self.traj_key]
             ids = torch.as_tensor(traj_ids)[start[:, 0]].to(torch.int64)
             keep = lengths >= self.slice_len
@@ -149,8 +188,10 @@ class EpisodeSliceSampler(SliceSampler):
         if traj_idx is None and self.weighting == "clip":
             weights = (lengths - seq_length + 1).clamp_min(0).to(torch.float64)
             traj_idx = torch.multinomial(weights, num_slices, replacement=True, generator=self._rng)
+        # by name: a reordering in a later torchrl raises a TypeError instead of binding wrongly
         return super()._sample_slices(
-            lengths, start_idx, stop_idx, seq_length, num_slices, storage_length, traj_idx, storage=storage
+            lengths=lengths, start_idx=start_idx, stop_idx=stop_idx, seq_length=seq_length, num_slices=num_slices,
+            storage_length=storage_length, traj_idx=traj_idx, storage=storage,
         )
 
     def num_clips(self, storage) -> int:

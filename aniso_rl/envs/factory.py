@@ -5,8 +5,12 @@ The gymnasium envs already put rendered pixels in their observation dict, so the
 
 * TorchRL renames an observation entry called ``"state"`` to ``"observation"`` (its convention for the
   single vector observation); a ``RenameTransform`` restores our key ``"state"`` (keys.STATE).
-* gymnasium's ``info`` is dropped by TorchRL unless an info reader is set; ours writes ``"is_success"``
-  (bool) and ``"outcome"`` (float32) with a fixed spec, so rollouts stack them without spec inference.
+* gymnasium's ``info`` is dropped by TorchRL unless an info reader is set. The aniso_envs envs report
+  numpy scalars (``np.bool_`` / ``np.float64``, envs/base.py), so TorchRL's own
+  ``default_info_dict_reader(["is_success", "outcome"])`` reads them, with a fixed spec (:func:`info_spec`:
+  bool and float64 ``[]``) so that rollouts stack them without spec inference. Other gymnasium ids go
+  through :class:`GoalInfoReader` (same keys and spec), which also takes Python ``bool`` / ``float`` and
+  missing keys: the stock reader calls ``.dtype`` on every value and has no NaN default.
 """
 
 from __future__ import annotations
@@ -16,9 +20,11 @@ from typing import Any
 import torch
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import GymEnv, RenameTransform, TransformedEnv
-from torchrl.envs.gym_like import BaseInfoDictReader
+from torchrl.envs.gym_like import BaseInfoDictReader, default_info_dict_reader
 
-__all__ = ["make_env", "resolve_env_id", "short_env_name", "GoalInfoReader"]
+__all__ = ["make_env", "resolve_env_id", "short_env_name", "GoalInfoReader", "info_spec", "INFO_KEYS"]
+
+INFO_KEYS = ("is_success", "outcome")  # what the protocol reads from ``info`` (envs/base.py contract)
 
 
 def _env_ids() -> dict[str, str]:
@@ -59,28 +65,42 @@ def short_env_name(env_name: str) -> str:
     return env_name
 
 
-class GoalInfoReader(BaseInfoDictReader):
-    """Copies ``info["is_success"]`` (bool ``[]``) and ``info["outcome"]`` (float32 ``[]``) into the step.
+def info_spec() -> Composite:
+    """The spec of the info entries: ``"is_success"`` bool ``[]``, ``"outcome"`` float64 ``[]`` (the envs' dtypes)."""
+    return Composite(is_success=Unbounded((), dtype=torch.bool), outcome=Unbounded((), dtype=torch.float64), shape=())
 
-    torchrl's ``default_info_dict_reader`` calls ``.dtype`` on every value and fails on Python bools,
-    which is what our envs report; missing keys give ``False`` / NaN.
+
+def _is_aniso_envs_id(env_id: str) -> bool:
+    """An id of the aniso_envs envs (also in gymnasium's ``"module:EnvId"`` form)."""
+    return env_id.split(":")[-1] in set(_env_ids().values())
+
+
+class GoalInfoReader(BaseInfoDictReader):
+    """Copies ``info["is_success"]`` (bool ``[]``) and ``info["outcome"]`` (float64 ``[]``) into the step.
+
+    The reader of gymnasium ids outside aniso_envs (:func:`make_env` gives the aniso_envs envs TorchRL's
+    ``default_info_dict_reader``, same keys and spec): torchrl's reader calls ``.dtype`` on every value
+    and fails on the Python ``bool`` / ``float`` that many envs report; missing keys give ``False`` / NaN
+    (the stock reader would write 0.0, an outcome deep inside the success region).
     """
 
     def __init__(self) -> None:
-        self._info_spec = Composite(
-            is_success=Unbounded((), dtype=torch.bool),
-            outcome=Unbounded((), dtype=torch.float32),
-            shape=(),
-        )
+        self._info_spec = info_spec()
 
     def __call__(self, info_dict: dict[str, Any], tensordict):
         tensordict.set("is_success", torch.tensor(bool(info_dict.get("is_success", False))))
-        tensordict.set("outcome", torch.tensor(float(info_dict.get("outcome", float("nan"))), dtype=torch.float32))
+        tensordict.set("outcome", torch.tensor(float(info_dict.get("outcome", float("nan"))), dtype=torch.float64))
         return tensordict
 
     @property
     def info_spec(self) -> Composite:
         return self._info_spec
+
+
+def _info_reader(env_id: str) -> BaseInfoDictReader:
+    if _is_aniso_envs_id(env_id):
+        return default_info_dict_reader(list(INFO_KEYS), spec=info_spec())
+    return GoalInfoReader()
 
 
 def make_env(
@@ -93,7 +113,7 @@ def make_env(
     """A TorchRL env for ``env_name`` rendering ``resolution`` x ``resolution`` pixels.
 
     Output keys (unbatched env): ``"pixels"`` uint8 ``[H, W, 3]``, ``"state"`` / ``"proprio"`` /
-    ``"goal_state"`` float64 vectors, ``"is_success"`` bool ``[]``, ``"outcome"`` float32 ``[]``, and the
+    ``"goal_state"`` float64 vectors, ``"is_success"`` bool ``[]``, ``"outcome"`` float64 ``[]``, and the
     usual ``"done"`` / ``"terminated"`` / ``"truncated"`` ``[1]``; action ``"action"`` ``[A]``.
 
     Args:
@@ -114,7 +134,7 @@ def make_env(
     if resolution is not None:
         env_kwargs["resolution"] = int(resolution)
     base = GymEnv(env_id, device=device, **env_kwargs)
-    base.set_info_dict_reader(GoalInfoReader())
+    base.set_info_dict_reader(_info_reader(env_id))
     env = TransformedEnv(base, RenameTransform(["observation"], ["state"], create_copy=False))
     if seed is not None:
         env.set_seed(int(seed))

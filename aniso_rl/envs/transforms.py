@@ -4,19 +4,21 @@ Shape letters: F frameskip (raw steps per block), A raw action dim, F*A block di
 H W image size, S model image size, G goal-state dim.
 
 * :class:`ModelPixels`: uint8 ``[.., H, W, 3]`` -> float ``[.., 3, S, S]`` ImageNet-normalised (resize with
-  ``interpolate``: torchvision is not usable here), for ``"pixels"`` and ``("goal", "pixels")``.
+  ``interpolate``: torchvision does not import beside CPU torch 2.13, see the class), for ``"pixels"`` and
+  ``("goal", "pixels")``.
 * :class:`GoalInjector`: writes the goal image ``("goal", "pixels")`` and the goal state
-  ``("goal", "state")`` at every reset (from a list of goals, cycled, or the env's own goal), sets the
-  env's success target (``set_goal_state``) and optionally its start state (``set_state``), and carries
-  both keys through the steps.
+  ``("goal", "state")`` at every reset (from a list of goals, cycled, or the env's own goal), chooses the
+  env's success target and optionally its start state through gymnasium's reset options
+  (``options={"goal_state": ..., "state": ...}``), and carries both keys through the steps.
 * :class:`ActionBlockExpander`: the env takes one normalised block ``[F*A]`` per step; it is de-normalised
   with the dataset statistics and executed as F raw env steps (rewards summed, ``is_success`` true if it
   held after any raw step, the block cut short at ``done``).
 
 :func:`make_planning_env` assembles them (plus ``InitTracker`` and the planner's state primer) so that a
-:class:`~aniso_rl.planners.LatentCEMPlanner` runs as the policy of ``env.rollout`` or of a ``Collector``.
+:class:`~aniso_rl.planners.LatentCEMPlanner` runs as the policy of ``env.rollout`` or of a ``Collector`` (so do
+TorchRL's ``CEMPlanner`` / ``MPPIPlanner`` after :class:`~aniso_rl.planners.LatentStateFromPixels`).
 Put these transforms on each single env (inside the workers of a ``ParallelEnv`` / ``SerialEnv``): the
-goal injector talks to the gymnasium env and the expander cuts a block at that env's ``done``.
+goal injector resets its env with options and the expander cuts a block at that env's ``done``.
 """
 
 from __future__ import annotations
@@ -89,6 +91,13 @@ class ModelPixels(Transform):
         out_keys: where to write the float frames (default: in place, as the model path expects).
         size: S, the model's image size (``world_model.config.image_size``); ``None`` keeps H x W.
 
+    Why not TorchRL's ``ToTensorImage`` + ``Resize`` + ``ObservationNorm``: ``Resize`` needs torchvision,
+    and no torchvision imports beside the CPU torch 2.13.0 the project installs (checked: 0.28.0, the
+    release built for torch 2.13, fails at import with ``RuntimeError: operator torchvision::nms does not
+    exist``; the working pairs are a 5.5 GB CUDA torch 2.14.1 or torch 2.9.1). Ours is the same chain in
+    one function (:func:`~aniso_rl.envs.pixels.to_model_pixels`: /255, bilinear antialiased resize, ImageNet
+    mean/std), the one the training data path uses, so planning frames match the training frames.
+
     Example:
         >>> t = ModelPixels(["pixels"], size=32)
         >>> td = TensorDict({"pixels": torch.zeros(4, 64, 64, 3, dtype=torch.uint8)}, [4])
@@ -140,16 +149,17 @@ class GoalInjector(Transform):
         goals: ``None`` (use the env's own goal: its ``"goal_state"`` and ``render_goal()``) or goals to
             cycle through, one per reset: a TensorDict / dict of ``"pixels"`` uint8 ``[P, H, W, 3]`` (the
             goal image, e.g. the recorded dataset frame 25 steps later), ``"goal_state"`` ``[P, G]`` (the
-            success target) and optionally ``"state"`` ``[P, S]`` (a start state restored with
-            ``set_state``). The reset's observations are then re-read from the env (``render``,
-            ``get_state``, ``get_goal_state``; the other entries of ``set_state``'s observation, e.g.
-            ``"proprio"``, by name), as are ``"is_success"`` and ``"outcome"``.
+            success target) and optionally ``"state"`` ``[P, S]`` (the start state). Each reset then
+            resets the env with ``options={"goal_state": ..., "state": ...}`` (gymnasium's reset options,
+            which every aniso_envs env takes), so all its observations and ``"is_success"`` /
+            ``"outcome"`` are the env's own for that start and target; the env is never mutated.
         goal_pixels_key, goal_state_key: where the goal goes (``("goal", "pixels")``, ``("goal", "state")``).
         pixels_key, env_goal_state_key: the env's image and success-target observations (their specs
-            are copied for the goal keys; ``env_goal_state_key`` is updated after ``set_goal_state``).
+            are copied for the goal keys).
 
-    The env must expose the aniso_envs API (``set_goal_state``, ``set_state``, ``render_goal``) through
-    an unbatched TorchRL ``GymEnv``: put the transform on each single env.
+    With ``goals``, the env's ``reset`` must honour the ``"state"`` / ``"goal_state"`` options; without,
+    it must have ``render_goal()`` (aniso_envs, read only). Put the transform on each single (unbatched)
+    env.
 
     Example:
         >>> from aniso_rl.envs import make_env
@@ -202,30 +212,18 @@ class GoalInjector(Transform):
         if tensordict_reset.batch_dims:
             raise RuntimeError("GoalInjector works on single (unbatched) envs: apply it inside each worker")
         pixels, goal_state, start_state = self._next_goal(tensordict_reset)
-        gym_env = _gym_env(self.parent)
-        if gym_env is not None and hasattr(gym_env, "set_goal_state"):
-            obs = {}
+        if self.goals is not None:
+            # gymnasium's way to choose an episode: reset the env again with options (every aniso_envs env
+            # takes {"state", "goal_state"}; envs/*.py reset). The reset's observations and info (pixels,
+            # state, is_success, outcome) then hold for the injected target, as the env computed them.
+            # A transform cannot hand options to the reset that TorchRL already ran, hence a second one.
+            # Cheaper than the set_state / set_goal_state / re-render it replaces (best of 3 x 100 resets,
+            # 64 px, plain reset / that path / this one): TwoRoom 0.34 / 0.99 / 0.81 ms, PushT 0.66 / 1.82 /
+            # 1.59 ms, Cube 1.67 / 3.92 / 2.28 ms; an episode runs 10 blocks x 5 raw steps of 0.3 - 1.3 ms.
+            options = {"goal_state": goal_state.cpu().numpy()}
             if start_state is not None:
-                obs.update(gym_env.set_state(start_state.cpu().numpy()) or {})
-            gym_env.set_goal_state(goal_state.cpu().numpy())
-            # Re-read what the target may change (the state holds it; PushT draws the goal in the frame).
-            state = gym_env.get_state()
-            obs.update({self.pixels_key: gym_env.render(), "state": state,
-                        self.env_goal_state_key: gym_env.get_goal_state()})
-            if hasattr(gym_env, "goal_state_from_state"):  # the goal-conditioned convention's entries
-                obs.update({"desired_goal": gym_env.get_goal_state(),
-                            "achieved_goal": gym_env.goal_state_from_state(state)})
-            for name, value in obs.items():
-                if name in tensordict_reset.keys(True):
-                    old = tensordict_reset.get(name)
-                    tensordict_reset.set(name, torch.as_tensor(np.asarray(value)).to(old))
-            # the reset's success flag was computed for the previous target
-            if "is_success" in tensordict_reset.keys():
-                tensordict_reset.set("is_success", torch.tensor(bool(gym_env.is_success())))
-            if "outcome" in tensordict_reset.keys():
-                tensordict_reset.set("outcome", torch.tensor(float(gym_env.outcome()), dtype=torch.float32))
-        elif start_state is not None or self.goals is not None:
-            raise RuntimeError("GoalInjector could not reach the gymnasium env to set its goal/start state")
+                options["state"] = start_state.cpu().numpy()
+            tensordict_reset = self.parent.reset(options=options)
         device = tensordict_reset.device
         spec = self.parent.observation_spec[self.env_goal_state_key]
         # Kept here (not read back from the td, where later transforms may have converted the image).
@@ -271,6 +269,15 @@ class ActionBlockExpander(Transform):
     projection keeps raw actions inside the env's range. Like TorchRL's ``FrameSkipTransform`` it re-runs
     its parent (the base env and the transforms before it) for each raw step, so the transforms before it
     must be step-wise (key renames, :class:`GoalInjector`) with no inverse of their own.
+
+    Why not torchrl 0.15's ``MultiAction`` (+ an affine de-normalisation), checked on TwoRoom: its action
+    spec is the chunk ``[-1, A]`` (dynamic length; ``rand()`` draws one raw step ``[1, 2]``), not a fixed
+    ``[F*A]`` block, so neither the planners (candidates ``[N, H, *action_spec.shape]``,
+    ``LatentWorldModelEnv`` checks ``(A,)``) nor ``RandomPolicy`` can use it; its ``"is_success"`` is the
+    last raw step's (``False`` after a block that was inside the goal at raw steps 1-2, where the protocol
+    counts a success), and ``stack_observations=True``, the only way to see the raw steps, stacks every
+    observation F times (pixels and goal pixels included) with no key selection, ragged after a ``done``;
+    it reports no count of the raw steps run. Its summed reward (``reward_aggregation="sum"``) matches ours.
 
     Example:
         >>> from aniso_rl.envs import make_env

@@ -49,6 +49,7 @@ def evaluate_checkpoint(
     with_random_baseline: bool = True,
     media_episodes: int = 3,
     parallel: bool = True,
+    precision: str = "fp32",
 ) -> dict[str, Any]:
     """Plan from ``num_pairs`` start/goal pairs of the dataset and report success (and a random policy's).
 
@@ -74,7 +75,7 @@ def evaluate_checkpoint(
                               split_seed=split_seed)
     planner = LatentCEMPlanner.from_world_model(
         model, planning_horizon=planning_horizon, optim_steps=optim_steps, num_candidates=num_candidates,
-        top_k=top_k, receding_horizon=replan_every, seed=seed,
+        top_k=top_k, receding_horizon=replan_every, seed=seed, precision=precision,
     )
     common = dict(env_name=env_name, resolution=resolution, image_size=model.config.image_size, action_mean=mean,
                   action_std=std, frameskip=frameskip, budget=budget, num_envs=num_envs, parallel=parallel,
@@ -88,12 +89,12 @@ def evaluate_checkpoint(
         "model_path": str(model_path), "dataset_path": str(dataset_path), "env": env_name, "num_pairs": num_pairs,
         "goal_offset": goal_offset, "budget": budget, "seed": seed, "split": split, "num_envs": num_envs,
         "cem": {"num_candidates": num_candidates, "top_k": top_k, "optim_steps": optim_steps,
-                "planning_horizon": planning_horizon, "replan_every": replan_every},
+                "planning_horizon": planning_horizon, "replan_every": replan_every, "precision": precision},
         "resolution": resolution, "frameskip": frameskip, "kappa": ckpt.get("kappa"), "split_seed": split_seed,
         "val_fraction": val_fraction,
     }
     if with_random_baseline:
-        random_policy = RandomBlockPolicy(frameskip, mean.numel(), mean, std, seed=seed)
+        random_policy = RandomBlockPolicy(seed=seed)  # the block spec: set by the collector from the env
         rnd = evaluate_planning(random_policy, pairs, **common)
         summary["random"] = summarize(rnd, pairs)
         summary["random"].pop("per_pair")

@@ -23,10 +23,10 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.collectors import Collector
 from torchrl.envs import ParallelEnv, SerialEnv, StepCounter
+from torchrl.envs.utils import RandomPolicy
 from tqdm.auto import tqdm
 
 from .. import keys
@@ -41,27 +41,40 @@ SUBSTEP_OUTCOME = ("substeps", "outcome")
 SUBSTEP_PIXELS = ("substeps", "pixels")
 
 
-class RandomBlockPolicy(TensorDictModuleBase):
-    """Uniformly random raw actions in ``[low, high]^A``, written as normalised blocks ``[.., F*A]``.
+class RandomBlockPolicy(RandomPolicy):
+    """TorchRL's ``RandomPolicy`` over the planning env's block spec, drawing from its own seeded stream.
 
     The baseline of the LeWM protocol ("a random policy succeeds ~26 % of the time on TwoRoom"),
-    evaluated on the same pairs as the planner. Seeded with its own generator.
+    evaluated on the same pairs as the planner. The block spec of
+    :class:`~aniso_rl.envs.transforms.ActionBlockExpander` is ``Bounded`` (the env's raw bounds mapped to
+    normalised space), so a uniform block is a uniform raw action in the env's range, de-normalised by
+    the env. Without ``action_spec`` the spec is the env's ``full_action_spec``, set by the ``Collector``.
+
+    Seeding: ``TensorSpec.rand()`` takes no generator in torchrl 0.15 (it draws from torch's global CPU
+    RNG), so each call runs under ``torch.random.fork_rng`` with this policy's own RNG state, seeded with
+    ``seed``: the draws are reproducible whatever else uses the global RNG, and leave it untouched. The
+    stream is the CPU generator's: keep the spec on the CPU (the evaluation envs are).
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> spec = Bounded(-torch.ones(10), torch.ones(10), (10,))
+        >>> a = RandomBlockPolicy(spec, seed=0)(TensorDict())["action"]
+        >>> b = RandomBlockPolicy(spec, seed=0)(TensorDict())["action"]
+        >>> a.shape, bool(torch.equal(a, b)), bool(spec.is_in(a))
+        (torch.Size([10]), True, True)
     """
 
-    def __init__(self, frameskip: int, action_dim: int, action_mean, action_std, low: float = -1.0,
-                 high: float = 1.0, seed: int = 0, action_key=keys.ACTION):
-        super().__init__()
-        self.in_keys, self.out_keys = [], [action_key]
-        self.frameskip, self.action_dim, self.low, self.high = frameskip, action_dim, low, high
-        self.register_buffer("mean", torch.as_tensor(action_mean, dtype=torch.float32).repeat(frameskip))
-        self.register_buffer("std", torch.as_tensor(action_std, dtype=torch.float32).repeat(frameskip))
-        self.action_key = action_key
-        self._gen = torch.Generator().manual_seed(int(seed))
+    def __init__(self, action_spec=None, *, seed: int = 0, action_key=keys.ACTION):
+        super().__init__(action_spec, action_key=action_key)
+        self.seed = int(seed)
+        self._rng_state = torch.Generator().manual_seed(self.seed).get_state()
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        shape = (*tensordict.batch_size, self.frameskip * self.action_dim)
-        raw = torch.rand(shape, generator=self._gen) * (self.high - self.low) + self.low
-        tensordict.set(self.action_key, ((raw - self.mean) / self.std).to(tensordict.device))
+    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
+        with torch.random.fork_rng(devices=[]):
+            torch.set_rng_state(self._rng_state)
+            tensordict = super().__call__(tensordict)
+            self._rng_state = torch.get_rng_state()
         return tensordict
 
 
@@ -240,29 +253,31 @@ def _strip(frames: np.ndarray, goal: np.ndarray, every: int = 5) -> np.ndarray:
 
 def write_episode_media(result: dict, pairs: EvalPairs, out_dir: str | Path, num_episodes: int = 3, fps: int = 10,
                         upscale: int = 2) -> list[Path]:
-    """A PNG strip (start, steps, goal) per episode and one MP4 of the first ``num_episodes``."""
+    """``episodes.png`` and ``episodes.mp4`` of the first ``num_episodes`` episodes.
+
+    The PNG (:func:`~aniso_rl.eval.plots.plot_episode_strips`): one row per episode, frames every 5 raw
+    steps then the goal column (titled "goal"), each row labelled with its pair index (as in
+    ``evaluation.json``'s ``per_pair``), dataset episode, success / failure and first success step.
+    The MP4: each frame beside the goal, ``upscale`` x nearest-neighbour, ``fps`` frames per second.
+    """
     import cv2
+
+    from . import plots
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    strips = []
-    for i in range(min(num_episodes, len(pairs))):
-        frames = result["frames"][i].numpy()
-        strip = _strip(frames, pairs.goal_pixels[i].numpy())
-        strip = cv2.resize(strip, None, fx=upscale, fy=upscale, interpolation=cv2.INTER_NEAREST)
-        strips.append(strip)
-    if strips:
-        width = max(s.shape[1] for s in strips)
-        panel = np.concatenate([np.pad(s, ((0, 4), (0, width - s.shape[1]), (0, 0)), constant_values=255)
-                                for s in strips], axis=0)
-        path = out_dir / "episodes.png"
-        cv2.imwrite(str(path), cv2.cvtColor(panel, cv2.COLOR_RGB2BGR))
+    n = min(num_episodes, len(pairs))
+    if n:
+        path = plots.plot_episode_strips(
+            result["frames"][:n].numpy(), pairs.goal_pixels[:n].numpy(), out_dir / "episodes.png",
+            success=result["success"][:n].numpy(), first_success_step=result["first_success_step"][:n].numpy(),
+            pair_ids=np.arange(n), episode_ids=pairs.episodes[:n].numpy())
         written.append(path)
         h, w = result["frames"].shape[2:4]
         path = out_dir / "episodes.mp4"
         writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (2 * w * upscale, h * upscale))
-        for i in range(min(num_episodes, len(pairs))):
+        for i in range(n):
             goal = pairs.goal_pixels[i].numpy()
             for frame in result["frames"][i].numpy():
                 both = np.concatenate([frame, goal], axis=1)

@@ -13,6 +13,10 @@ Figures (paper):
     :func:`plot_local_cost_geometry`  Figs. ``cost-main`` / ``cost-additional``
     :func:`plot_success_vs_kappa`     Fig. ``kappa_sweep`` (+ realised condition number vs bound)
     :func:`plot_prediction_vs_success` Fig. ``prediction_planning``
+
+Run outputs:
+    :func:`plot_training_curves`      ``curves.png`` of a training run (from its ``metrics.csv``)
+    :func:`plot_episode_strips`       ``episodes.png`` of an evaluation (labelled start .. goal strips)
 """
 
 from __future__ import annotations
@@ -48,6 +52,9 @@ __all__ = [
     "plot_local_cost_geometry",
     "plot_success_vs_kappa",
     "plot_prediction_vs_success",
+    "plot_training_curves",
+    "episode_strips_figure",
+    "plot_episode_strips",
 ]
 
 KIND_LABELS = {"enc": r"$J_{\mathrm{enc}}$", "pred": r"$J_{\mathrm{pred}}$"}
@@ -341,4 +348,154 @@ def plot_prediction_vs_success(runs: Sequence[RunSummary], path, *, dpi: int = 1
     ax.legend(fontsize=7)
     if not math.isnan(d["spearman"]):
         ax.set_title(f"Spearman rho = {d['spearman']:.2f}", fontsize=9)
+    return _save(fig, path, dpi)
+
+
+# ---- run outputs ---------------------------------------------------------------------------------------------
+def _regularizer_column(names: Sequence[str]) -> str | None:
+    """The regulariser's loss term: the ``loss_*`` column other than the prediction loss and the total."""
+    terms = [n for n in names if n.startswith("loss_") and n not in ("loss_prediction", "loss_total")]
+    return terms[0] if terms else None
+
+
+def plot_training_curves(metrics, path, *, kappa: float | None = None, title: str = "", dpi: int = 120) -> Path:
+    """``curves.png`` of a training run: prediction loss, regulariser, target condition number and
+    learning rate against the training step (2 x 2 panels).
+
+    Args:
+        metrics: a ``metrics.csv`` path (:class:`~aniso_rl.training.loggers.MetricsLogger`) or what
+            :func:`~aniso_rl.training.loggers.read_metrics` returns (``{"step": [R], name: [R]}``, NaN
+            where a step did not log a metric).
+        kappa: the condition-number bound, drawn dotted (Lambda-Reg); SIGReg logs no condition number
+            (its target is isotropic: 1) and the panel says so.
+        title: figure title (e.g. ``"tworoom, kappa 2"``).
+
+    Example:
+        >>> import tempfile
+        >>> steps = np.arange(10, 110, 10)
+        >>> m = {"step": steps, "loss_prediction": 1.0 / steps, "loss_lambdareg": 0.1 + 0 * steps,
+        ...      "target_condition_number": np.minimum(2.0, 1 + steps / 50), "lr": 5e-5 + 0 * steps}
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     plot_training_curves(m, Path(tmp) / "curves.png", kappa=2.0).stat().st_size > 0
+        True
+    """
+    if isinstance(metrics, (str, os.PathLike)):
+        from ..training.loggers import read_metrics
+
+        metrics = read_metrics(metrics)
+    steps = np.asarray(metrics.get("step", []))
+    if steps.size == 0:
+        raise ValueError("no logged steps to plot")
+    reg = _regularizer_column(list(metrics))
+    panels = [("loss_prediction", "prediction loss", True), (reg, f"regulariser ({reg})" if reg else "regulariser", False),
+              ("target_condition_number", "target condition number", False), ("lr", "learning rate", False)]
+    fig = _figure(9.0, 6.0)
+    axes = fig.subplots(2, 2, squeeze=False).ravel()
+    for ax, (name, label, log_y) in zip(axes, panels):
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("training step", fontsize=8)
+        values = np.asarray(metrics[name], dtype=np.float64) if name in metrics else None
+        ok = None if values is None else np.isfinite(values)
+        if values is None or not ok.any():
+            note = ("isotropic target (SIGReg): 1" if name == "target_condition_number" else "not logged")
+            ax.text(0.5, 0.5, note, ha="center", va="center", transform=ax.transAxes, fontsize=9, color="0.4")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            continue
+        x, y = steps[ok], values[ok]
+        ax.plot(x, y, lw=1.2, color="tab:red", marker="o" if x.size < 3 else None, markersize=3)
+        if name == "target_condition_number" and kappa is not None:
+            ax.axhline(kappa, color="0.3", ls=":", lw=1.0, label=f"bound kappa = {kappa:g}")
+            ax.legend(fontsize=7)
+        if log_y and np.all(y > 0):
+            ax.set_yscale("log")
+        ax.tick_params(which="both", labelsize=7)  # after set_yscale: the log axis resets its minor labels
+        ax.yaxis.get_offset_text().set_fontsize(7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return _save(fig, path, dpi)
+
+
+def episode_row_label(pair: int, success: bool, first_success_step: int, episode: int | None = None) -> str:
+    r"""``"pair 3 (episode 12)\nsuccess at step 17"`` / ``"pair 3\nfailure"`` (steps are raw env steps).
+
+    Example:
+        >>> episode_row_label(3, True, 17, episode=12)
+        'pair 3 (episode 12)\nsuccess at step 17'
+        >>> episode_row_label(4, False, -1)
+        'pair 4\nfailure'
+    """
+    head = f"pair {pair}" + (f" (episode {episode})" if episode is not None else "")
+    if not success:
+        return f"{head}\nfailure"
+    return f"{head}\nsuccess" + (f" at step {first_success_step}" if first_success_step >= 0 else "")
+
+
+def episode_strips_figure(frames, goals, *, success, first_success_step, pair_ids=None, episode_ids=None,
+                          every: int = 5) -> Figure:
+    """The figure of :func:`plot_episode_strips` (returned for embedding or inspection).
+
+    One row per episode: frames 0, ``every``, 2 ``every``, ... (column titles ``t = ..``, raw env
+    steps) and the goal frame in the last column (titled ``goal``, boxed); the row label gives the
+    pair, success / failure and the first success step, green for success and red for failure.
+
+    Args:
+        frames: uint8 [N, T + 1, H, W, 3] (start, then after each raw step).
+        goals: uint8 [N, H, W, 3].
+        success: [N] bool.
+        first_success_step: [N] int, raw steps (-1: never).
+        pair_ids: [N] the pairs' indices in the evaluation (default 0 .. N - 1).
+        episode_ids: [N] the pairs' dataset episodes (optional, shown after the pair).
+    """
+    frames, goals = np.asarray(frames), np.asarray(goals)
+    if frames.ndim != 5 or goals.ndim != 4 or len(frames) != len(goals) or len(frames) == 0:
+        raise ValueError(f"frames [N, T+1, H, W, 3] and goals [N, H, W, 3] with N >= 1, got {frames.shape}, {goals.shape}")
+    n = len(frames)
+    success = np.asarray(success, dtype=bool).reshape(n)
+    first = np.asarray(first_success_step, dtype=np.int64).reshape(n)
+    pair_ids = np.arange(n) if pair_ids is None else np.asarray(pair_ids).reshape(n)
+    picks = list(range(0, frames.shape[1], max(1, int(every))))
+    ncols = len(picks) + 1
+    h, w = frames.shape[2:4]
+    cell = 0.85
+    fig = _figure(1.3 + cell * ncols * w / max(h, w), 0.35 + cell * n * h / max(h, w) * 1.05)
+    axes = fig.subplots(n, ncols, squeeze=False)
+    for i in range(n):
+        for j, t in enumerate(picks):
+            axes[i, j].imshow(frames[i, t])
+            if i == 0:
+                axes[i, j].set_title(f"t = {t}", fontsize=7)
+        goal_ax = axes[i, -1]
+        goal_ax.imshow(goals[i])
+        for spine in goal_ax.spines.values():
+            spine.set_edgecolor("gold")
+            spine.set_linewidth(2.0)
+        if i == 0:
+            goal_ax.set_title("goal", fontsize=8, fontweight="bold")
+        for ax in axes[i]:
+            ax.set_xticks([])
+            ax.set_yticks([])
+        episode = None if episode_ids is None else int(np.asarray(episode_ids).reshape(n)[i])
+        axes[i, 0].set_ylabel(episode_row_label(int(pair_ids[i]), bool(success[i]), int(first[i]), episode),
+                              fontsize=7, rotation=0, ha="right", va="center",
+                              color="tab:green" if success[i] else "tab:red")
+    return fig
+
+
+def plot_episode_strips(frames, goals, path, *, success, first_success_step, pair_ids=None, episode_ids=None,
+                        every: int = 5, dpi: int = 120) -> Path:
+    """``episodes.png``: labelled start .. goal strips of evaluation episodes (see
+    :func:`episode_strips_figure` for the layout and arguments).
+
+    Example:
+        >>> import tempfile
+        >>> frames = np.zeros((2, 11, 8, 8, 3), np.uint8); frames[:, :, 2:6, 2:6] = 200
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     p = plot_episode_strips(frames, frames[:, -1], Path(tmp) / "episodes.png", success=[True, False],
+        ...                             first_success_step=[7, -1])
+        ...     p.stat().st_size > 0
+        True
+    """
+    fig = episode_strips_figure(frames, goals, success=success, first_success_step=first_success_step,
+                                pair_ids=pair_ids, episode_ids=episode_ids, every=every)
     return _save(fig, path, dpi)

@@ -10,7 +10,6 @@ step. The reference drew pairs from training episodes; we default to held-out va
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
@@ -103,20 +102,25 @@ def sample_eval_pairs(
     )
 
 
-def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """Wilson score interval for a binomial proportion (95 % by default).
+def wilson_interval(successes: int, trials: int, confidence_level: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion (95 % by default), as ``(low, high)`` floats.
+
+    SciPy's ``binomtest(k, n).proportion_ci(method="wilson")`` (no continuity correction); it agrees
+    with the closed form to 4e-16 for every k <= n <= 200 (``tests/eval/test_protocol_stats.py``) and
+    returns exactly 0 at k = 0 and 1 at k = n (the closed form's cancellation left ~1e-17 there).
 
     Example:
         >>> lo, hi = wilson_interval(45, 50)
         >>> round(lo, 3), round(hi, 3)
         (0.786, 0.957)
+        >>> wilson_interval(0, 50)[0]
+        0.0
     """
-    if trials <= 0:
-        raise ValueError(f"trials must be positive, got {trials}")
-    if not 0 <= successes <= trials:
-        raise ValueError(f"successes must be in [0, {trials}], got {successes}")
-    p = successes / trials
-    denom = 1 + z**2 / trials
-    centre = (p + z**2 / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z**2 / (4 * trials**2)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    from scipy.stats import binomtest
+
+    if isinstance(trials, bool) or int(trials) != trials or trials <= 0:
+        raise ValueError(f"trials must be a positive integer, got {trials}")
+    if int(successes) != successes or not 0 <= successes <= trials:
+        raise ValueError(f"successes must be an integer in [0, {trials}], got {successes}")
+    ci = binomtest(int(successes), int(trials)).proportion_ci(confidence_level=confidence_level, method="wilson")
+    return float(ci.low), float(ci.high)

@@ -12,6 +12,7 @@ import dataclasses
 import json
 import math
 import os
+from datetime import datetime
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -22,7 +23,7 @@ from .geometry import TargetSpectrum
 from .ranking import OrderingComparison
 
 __all__ = ["to_jsonable", "write_json", "write_markdown", "markdown_table", "ranking_table",
-           "kappa_sweep_table", "spectrum_table"]
+           "kappa_sweep_table", "spectrum_table", "retire_evaluation"]
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -66,6 +67,47 @@ def write_json(obj: Any, path) -> Path:
     tmp.write_text(json.dumps(to_jsonable(obj), indent=2) + "\n")
     tmp.replace(path)
     return path
+
+
+def retire_evaluation(eval_dir, *, reason: str) -> dict[str, Any] | None:
+    """Move an earlier evaluation out of the way: ``eval_dir`` -> ``<eval_dir>.stale-<its time>``.
+
+    ``recipes/train_lewm.py evaluate=false`` rewrites ``model.pt`` without evaluating it, so what
+    ``eval/`` holds (``evaluation.json``, ``rollouts.pt``, the media) belongs to an earlier model; left
+    in place it would pass for this model's (``rank_diagnostic`` reads ``eval/rollouts.pt``). Nothing
+    is deleted. Returns what ``result.json`` records as ``"previous_evaluation"`` (``None`` if there
+    was no ``eval_dir``): the moved ``evaluation.json``'s path, time and success rate, and ``reason``.
+
+    Example:
+        >>> import tempfile
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     _ = write_json({"success_rate": 0.5, "success_ci": [0.2, 0.8], "num_pairs": 4}, Path(tmp, "eval", "evaluation.json"))
+        ...     prev = retire_evaluation(Path(tmp, "eval"), reason="an earlier run's")
+        ...     Path(tmp, "eval").exists(), Path(prev["path"]).is_file(), prev["success_rate"]
+        (False, True, 0.5)
+    """
+    eval_dir = Path(eval_dir)
+    if not eval_dir.is_dir() or not any(eval_dir.iterdir()):
+        return None
+    evaluation = eval_dir / "evaluation.json"
+    stamp_of = evaluation if evaluation.is_file() else eval_dir
+    when = datetime.fromtimestamp(stamp_of.stat().st_mtime)
+    dest = eval_dir.with_name(f"{eval_dir.name}.stale-{when:%Y-%m-%d_%H-%M-%S}")
+    n = 1
+    while dest.exists():  # two retirements within a second
+        n += 1
+        dest = eval_dir.with_name(f"{eval_dir.name}.stale-{when:%Y-%m-%d_%H-%M-%S}-{n}")
+    summary: dict[str, Any] = {"path": str(dest / evaluation.name) if evaluation.is_file() else None,
+                               "written_at": when.isoformat(timespec="seconds"), "reason": reason}
+    if evaluation.is_file():
+        try:
+            ev = json.loads(evaluation.read_text())
+        except (OSError, ValueError):
+            ev = {}
+        summary.update({k: ev.get(k) for k in ("success_rate", "success_ci", "num_pairs")})
+        summary["model_path"] = (ev.get("config") or {}).get("model_path")
+    eval_dir.rename(dest)
+    return summary
 
 
 def write_markdown(text: str, path) -> Path:

@@ -14,6 +14,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from ..precision import fp32_attention_region
+
 __all__ = ["ViTEncoder", "CNNEncoder", "MLPProjector", "flatten_leading"]
 
 
@@ -38,7 +40,13 @@ class _SelfAttention(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         b, n, d = x.shape
         q, k, v = self.qkv(x).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
-        y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
+        drop = self.dropout if self.training else 0.0
+        if fp32_attention_region(x):
+            # CPU bf16 autocast: attention in fp32 (its bf16 backward is ~5x slower on CPU, precision.py)
+            with torch.autocast("cpu", enabled=False):
+                y = F.scaled_dot_product_attention(q.float(), k.float(), v.float(), dropout_p=drop).to(q.dtype)
+        else:
+            y = F.scaled_dot_product_attention(q, k, v, dropout_p=drop)
         return self.proj(y.transpose(1, 2).reshape(b, n, d))
 
 

@@ -15,17 +15,75 @@ The token at time t is (z_t, a_t) and its output predicts z_{t+1}.
 
 from __future__ import annotations
 
+import contextlib
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["CausalAttention", "AdaLNBlock", "ARPredictor", "KVCache"]
+from ..precision import fp32_attention_region
+
+__all__ = ["CausalAttention", "AdaLNBlock", "ARPredictor", "KVCache", "linear_gelu", "reference_kernels"]
 
 KVCache = list[tuple[Tensor, Tensor]]  # per block: keys, values [B, heads, p, dim_head]
 
 
+# Windows up to this many keys take the matmul attention path at inference (exact to float tolerance):
+# torch 2.13's CPU flash-attention kernel costs ~1.8 ms for 300 candidates x 16 heads x 3 tokens in fp32
+# (3.6 ms in bf16) vs ~1.1 ms for two batched matmuls and a softmax.
+SHORT_WINDOW = 8
+
+
 def _modulate(x: Tensor, shift: Tensor, scale: Tensor) -> Tensor:
     return x * (1 + scale) + shift
+
+
+def _short_attention(q: Tensor, k: Tensor, v: Tensor, causal_from: int | None) -> Tensor:
+    """Softmax attention for short windows: q [B, h, n, d], k / v [B, h, L, d] -> [B, h, n, d].
+
+    The two matmuls run in the inputs' dtype (bf16 matmuls accumulate in fp32), the softmax in fp32
+    (casting q / k / v to fp32 instead costs more than the attention itself at n, L <= 3).
+    ``causal_from``: new token i (absolute position L - n + i) sees keys 0 .. L - n + i; ``None``: all.
+    """
+    if k.shape[2] == 1:  # one key: its softmax weight is exactly 1 (a rollout's first step)
+        return v.expand_as(q) if q.shape == v.shape else v.expand(*q.shape[:-1], v.shape[-1])
+    scores = torch.matmul(q, k.transpose(-1, -2)).float() * q.shape[-1] ** -0.5  # [B, h, n, L]
+    if causal_from is not None and q.shape[2] > 1:
+        n, length = q.shape[2], k.shape[2]
+        mask = torch.ones(n, length, dtype=torch.bool, device=q.device).tril(diagonal=length - n)
+        scores = scores.masked_fill(~mask, float("-inf"))
+    return torch.matmul(scores.softmax(-1).to(v.dtype), v)
+
+
+def linear_gelu(x: Tensor, linear: nn.Linear) -> Tensor:
+    """``gelu(linear(x))``; at CPU inference one fused oneDNN call (GELU in the GEMM epilogue).
+
+    Measured for [900, 192] -> [900, 2048] bf16: 0.96 ms fused vs 3.2 ms as two ops (the separate GELU
+    pass over the 2048-wide activations dominates). Same exact (erf) GELU; bf16 output rounding only.
+    """
+    if (_FAST_PATHS["enabled"] and x.device.type == "cpu" and not torch.is_grad_enabled()
+            and not torch.is_autocast_enabled("cpu") and x.dtype == linear.weight.dtype and _HAS_FUSED_LINEAR):
+        lead = x.shape[:-1]
+        y = torch.ops.mkldnn._linear_pointwise(x.reshape(-1, x.shape[-1]), linear.weight, linear.bias, "gelu", [],
+                                               "none")
+        return y.reshape(*lead, -1)
+    return F.gelu(linear(x))
+
+
+_HAS_FUSED_LINEAR = torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+_FAST_PATHS = {"enabled": True}
+
+
+@contextlib.contextmanager
+def reference_kernels():
+    """Within this context inference uses the training kernels (SDPA, separate GELU): the computation the
+    fast paths must equal, and the baseline benchmarks/bench_planner.py times them against."""
+    previous = _FAST_PATHS["enabled"]
+    _FAST_PATHS["enabled"] = False
+    try:
+        yield
+    finally:
+        _FAST_PATHS["enabled"] = previous
 
 
 class CausalAttention(nn.Module):
@@ -47,15 +105,26 @@ class CausalAttention(nn.Module):
             k, v = torch.cat([past[0], k], dim=2), torch.cat([past[1], v], dim=2)
         p = k.shape[2] - n
         drop = self.dropout if self.training else 0.0
+        if fp32_attention_region(x):
+            # bf16 autocast on CPU: attention in fp32 (bf16 CPU attention is 2-5x slower, precision.py)
+            with torch.autocast("cpu", enabled=False):
+                y = self._attend(q.float(), k.float(), v.float(), p, n, drop).to(q.dtype)
+        else:
+            y = self._attend(q, k, v, p, n, drop)
+        y = y.transpose(1, 2).reshape(b, n, self.heads * self.dim_head)
+        return self.to_out(y), (k, v)
+
+    def _attend(self, q: Tensor, k: Tensor, v: Tensor, p: int, n: int, drop: float) -> Tensor:
+        if not self.training and k.shape[2] <= SHORT_WINDOW and _FAST_PATHS["enabled"]:
+            return _short_attention(q, k, v, causal_from=p)
         if p == 0:
             y = F.scaled_dot_product_attention(q, k, v, dropout_p=drop, is_causal=True)
         elif n == 1:  # one new token sees every cached token: no mask needed
             y = F.scaled_dot_product_attention(q, k, v, dropout_p=drop)
         else:  # new token i (absolute position p + i) sees keys 0 .. p + i
-            mask = torch.ones(n, p + n, dtype=torch.bool, device=x.device).tril(diagonal=p)
+            mask = torch.ones(n, p + n, dtype=torch.bool, device=q.device).tril(diagonal=p)
             y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=drop)
-        y = y.transpose(1, 2).reshape(b, n, self.heads * self.dim_head)
-        return self.to_out(y), (k, v)
+        return y
 
 
 class AdaLNBlock(nn.Module):
@@ -75,11 +144,20 @@ class AdaLNBlock(nn.Module):
         nn.init.zeros_(self.adaLN_modulation[-1].weight)
         nn.init.zeros_(self.adaLN_modulation[-1].bias)
 
-    def forward(self, x: Tensor, c: Tensor, past: tuple[Tensor, Tensor] | None = None):
-        shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = self.adaLN_modulation(c).chunk(6, dim=-1)
+    def modulation(self, c: Tensor) -> Tensor:
+        """The AdaLN-zero modulation [.., 6 D] of conditioning ``c`` [.., D] (reusable across windows)."""
+        return self.adaLN_modulation(c)
+
+    def forward(self, x: Tensor, c: Tensor | None, past: tuple[Tensor, Tensor] | None = None,
+                modulation: Tensor | None = None):
+        """x [B, n, D], c [B, n, D] (or its precomputed ``modulation`` [B, n, 6 D]) -> (x', (k, v))."""
+        mod = self.adaLN_modulation(c) if modulation is None else modulation
+        shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = mod.chunk(6, dim=-1)
         y, kv = self.attn(_modulate(self.norm1(x), shift_a, scale_a), past)
         x = x + gate_a * y
-        x = x + gate_m * self.mlp(_modulate(self.norm2(x), shift_m, scale_m))
+        norm, fc1, _, drop1, fc2, drop2 = self.mlp
+        h = linear_gelu(norm(_modulate(self.norm2(x), shift_m, scale_m)), fc1)
+        x = x + gate_m * drop2(fc2(drop1(h)))
         return x, kv
 
 
@@ -122,9 +200,20 @@ class ARPredictor(nn.Module):
         self.blocks = nn.ModuleList(AdaLNBlock(dim, heads, dim_head, mlp_dim, dropout) for _ in range(depth))
         self.norm = nn.LayerNorm(dim)
 
-    def forward(self, z: Tensor, a: Tensor, past: KVCache | None = None, return_cache: bool = False):
-        if z.shape != a.shape or z.ndim != 3 or z.shape[-1] != self.dim:
-            raise ValueError(f"z and a must both be [B, T, {self.dim}], got {tuple(z.shape)} and {tuple(a.shape)}")
+    def modulations(self, a: Tensor) -> list[Tensor]:
+        """Per block, the AdaLN modulation [.., 6 D] of action embeddings ``a`` [.., D] (see ``forward``)."""
+        return [block.modulation(a) for block in self.blocks]
+
+    def forward(self, z: Tensor, a: Tensor | None, past: KVCache | None = None, return_cache: bool = False,
+                modulations: list[Tensor] | None = None, final_norm: bool = True):
+        """``a`` [B, T, D] or, instead, ``modulations`` (per block [B, T, 6 D], from :meth:`modulations`:
+        a rollout computes each action token's modulation once, not once per window it appears in).
+        ``final_norm=False`` returns the tokens before the final LayerNorm (the caller applies it)."""
+        if modulations is None and (a is None or z.shape != a.shape):
+            raise ValueError(f"z and a must both be [B, T, {self.dim}], got {tuple(z.shape)} and "
+                             f"{None if a is None else tuple(a.shape)}")
+        if z.ndim != 3 or z.shape[-1] != self.dim:
+            raise ValueError(f"z must be [B, T, {self.dim}], got {tuple(z.shape)}")
         p = 0 if past is None else past[0][0].shape[2]
         n = z.shape[1]
         if p + n > self.history:
@@ -132,7 +221,8 @@ class ARPredictor(nn.Module):
         x = self.dropout(z + self.pos_embedding[:, p : p + n])
         cache: KVCache = []
         for i, block in enumerate(self.blocks):
-            x, kv = block(x, a, None if past is None else past[i])
+            x, kv = block(x, a, None if past is None else past[i], None if modulations is None else modulations[i])
             cache.append(kv)
-        x = self.norm(x)
+        if final_norm:
+            x = self.norm(x)
         return (x, cache) if return_cache else x

@@ -150,6 +150,8 @@ class LeWorldModel(nn.Module):
         super().__init__()
         cfg = config or WorldModelConfig()
         self.config = cfg
+        # Low-precision copies of the predictor blocks for planning (not parameters, not in the state_dict).
+        self._compute_copies: dict[torch.dtype, tuple] = {}
         if cfg.encoder == "vit":
             backbone = ViTEncoder(cfg.image_size, cfg.patch_size, cfg.encoder_dim, cfg.encoder_depth,
                                   cfg.encoder_heads, cfg.encoder_mlp_dim)
@@ -200,6 +202,7 @@ class LeWorldModel(nn.Module):
         context_actions: Tensor | None = None,
         *,
         use_cache: bool = True,
+        compute_dtype: torch.dtype | None = None,
     ) -> Tensor:
         """Autoregressive rollout of candidate action blocks from real context latents.
 
@@ -210,6 +213,10 @@ class LeWorldModel(nn.Module):
             context_actions: the executed blocks between context frames [B, c-1, A] (needed if c > 1).
             use_cache: reuse keys/values while the window grows (exact); ``False`` recomputes every
                 window from scratch (the reference computation, kept for tests and benchmarks).
+            compute_dtype: run the predictor's transformer blocks in this dtype (``torch.bfloat16`` on
+                CUDA / AMX CPUs: a cached low-precision copy of the blocks, refreshed when the weights
+                change); the action encoder, the final LayerNorm, ``pred_proj`` and the returned latents
+                stay float32, so costs computed from them are fp32 sums.
 
         Returns:
             predicted latents z_c .. z_{c+H-1}: [B, H, D] or [B, N, H, D].
@@ -227,15 +234,19 @@ class LeWorldModel(nn.Module):
         if c > 1 and (context_actions is None or context_actions.shape[:2] != (b, c - 1)):
             raise ValueError(f"{c} context frames need context_actions [B={b}, {c - 1}, A]")
         h = self.history
+        transformer, proj = self.predictor.module.transformer, self.predictor.module.pred_proj
+        blocks = self._compute_copy(transformer, compute_dtype)
+        cdtype = compute_dtype or embeddings.dtype
         act_emb = self.encode_actions(actions).reshape(b * n, horizon, d)  # [BN, H, D]
+        # Each action token's AdaLN modulation once per rollout (a token is in up to `history` windows).
+        act_mod = blocks.modulations(act_emb.to(cdtype))  # per block [BN, H, 6D]
         # Shared tokens (z_j, executed a_j), j < c-1: only the last h-1 can ever be in a window.
         n_shared = min(c - 1, h - 1)
-        shared_z = embeddings[:, c - 1 - n_shared : c - 1]
-        shared_a = (self.encode_actions(context_actions)[:, c - 1 - n_shared :] if n_shared
-                    else embeddings.new_zeros(b, 0, d))
+        shared_z = embeddings[:, c - 1 - n_shared : c - 1].to(cdtype)
+        shared_mod = (blocks.modulations(self.encode_actions(context_actions)[:, c - 1 - n_shared :].to(cdtype))
+                      if n_shared else None)
         # Per-candidate tokens, the first is the latest real frame with candidate block 0.
-        cand_z = [embeddings[:, c - 1].repeat_interleave(n, dim=0)]
-        transformer, proj = self.predictor.module.transformer, self.predictor.module.pred_proj
+        cand_z = [embeddings[:, c - 1].repeat_interleave(n, dim=0).to(cdtype)]
         outputs = []
         cache: KVCache | None = None
         cache_start = cache_len = -1
@@ -243,26 +254,45 @@ class LeWorldModel(nn.Module):
             total = n_shared + i + 1  # tokens so far (shared + candidate)
             start = max(0, total - h)
             if use_cache and cache is not None and cache_start == start and cache_len == total - start - 1:
-                y, cache = transformer(cand_z[-1].unsqueeze(1), act_emb[:, i : i + 1], past=cache, return_cache=True)
+                y, cache = blocks(cand_z[-1].unsqueeze(1), None, past=cache, return_cache=True, final_norm=False,
+                                  modulations=[m[:, i : i + 1] for m in act_mod])
             else:
-                y, cache = self._window(transformer, shared_z, shared_a, cand_z, act_emb, start, n_shared, i, n)
+                y, cache = self._window(blocks, shared_z, shared_mod, cand_z, act_mod, start, n_shared, i, n)
             cache_start, cache_len = start, total - start
-            z_next = proj(y[:, -1])  # [BN, D]
+            # Final LayerNorm and projector in the latents' dtype (fp32): the planner ranks candidates by
+            # sums over these, and bf16's 8-bit mantissa would blur cost differences of 1e-4 relative.
+            z_next = proj(transformer.norm(y[:, -1].to(embeddings.dtype)))  # [BN, D]
             outputs.append(z_next)
-            cand_z.append(z_next)
+            cand_z.append(z_next.to(cdtype))
         out = torch.stack(outputs, dim=1).reshape(b, n, horizon, d)
         return out.squeeze(1) if squeeze else out
 
+    def _compute_copy(self, transformer: nn.Module, dtype: torch.dtype | None) -> nn.Module:
+        """``transformer`` itself, or its cached copy in ``dtype`` (rebuilt when any weight changed)."""
+        if dtype is None or dtype == next(transformer.parameters()).dtype:
+            return transformer
+        version = tuple((p.data_ptr(), p._version, p.device) for p in transformer.parameters())
+        cached = self._compute_copies.get(dtype)
+        if cached is None or cached[0] != version:
+            import copy
+
+            with torch.no_grad():
+                low = copy.deepcopy(transformer).to(dtype).eval()
+            cached = self._compute_copies[dtype] = (version, low)
+        return cached[1]
+
     @staticmethod
-    def _window(transformer, shared_z, shared_a, cand_z, act_emb, start, n_shared, i, n):
+    def _window(blocks, shared_z, shared_mod, cand_z, act_mod, start, n_shared, i, n):
         """Compute the window of tokens [start, n_shared + i] from scratch; shared tokens once per env."""
         past = None
         if start < n_shared:  # leading shared tokens: batch B, then broadcast their cache to B*N
-            _, past = transformer(shared_z[:, start:], shared_a[:, start:], return_cache=True)
+            _, past = blocks(shared_z[:, start:], None, modulations=[m[:, start:] for m in shared_mod],
+                             return_cache=True, final_norm=False)
             past = [tuple(t.repeat_interleave(n, dim=0) for t in kv) for kv in past]
         first = max(0, start - n_shared)  # first candidate token in the window
         z = torch.stack(cand_z[first : i + 1], dim=1)
-        return transformer(z, act_emb[:, first : i + 1], past=past, return_cache=True)
+        return blocks(z, None, past=past, return_cache=True, final_norm=False,
+                      modulations=[m[:, first : i + 1] for m in act_mod])
 
     # ---- TensorDict API ----------------------------------------------------------------------------
     def forward(self, tensordict):
@@ -291,3 +321,13 @@ class LeWorldModel(nn.Module):
         model = cls(WorldModelConfig(**checkpoint["config"]), **kwargs)
         model.load_state_dict(checkpoint["state_dict"])
         return model
+
+    @classmethod
+    def from_lewm_state_dict(cls, state_dict, config=None, *, prefix: str | None = None, **kwargs) -> "LeWorldModel":
+        """A model (in ``eval()`` mode) holding a LeWM checkpoint's weights: ``weights.pt`` of LeWM's
+        reference code or of stable-worldmodel (or its Lightning checkpoint). ``config``: a
+        :class:`WorldModelConfig`, the run's ``config.json`` mapping, or ``None`` (read from the shapes).
+        See :mod:`aniso_rl.modules.lewm_checkpoint`."""
+        from .lewm_checkpoint import load_lewm_world_model
+
+        return load_lewm_world_model(state_dict, config, prefix=prefix, **kwargs)

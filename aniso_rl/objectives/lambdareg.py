@@ -17,10 +17,10 @@ from torch import Tensor
 from torchrl.objectives import LossModule
 
 from .. import keys
-from ..validation import as_real
+from ..validation import as_int, as_real
 from .regularizers import LambdaReg
 
-__all__ = ["LambdaRegLoss", "slice_embeddings"]
+__all__ = ["LambdaRegLoss", "slice_embeddings", "unflatten_slices"]
 
 
 def slice_embeddings(z: Tensor, time_dim: int | None) -> Tensor:
@@ -43,9 +43,31 @@ def slice_embeddings(z: Tensor, time_dim: int | None) -> Tensor:
     if z.ndim == 2:
         raise ValueError(
             f"embeddings of shape {tuple(z.shape)} have no time dim besides N; pass time_dim=None "
-            f"for one slice, or give [*batch, T, D]"
+            f"for one slice, slice_len=T for a flat [B * T] SliceSampler batch, or give [*batch, T, D]"
         )
     return z.movedim(dim, 0).reshape(z.shape[dim], -1, z.shape[-1])
+
+
+def unflatten_slices(z: Tensor, slice_len: int) -> Tensor:
+    """Reshape a flat batch of slices [B * T, D] (``SliceSampler``'s default layout) to [B, T, D].
+
+    The sampler concatenates B slices of T = ``slice_len`` consecutive frames, slice after slice, so
+    row b of the result is slice b in time order.
+
+    Example:
+        >>> unflatten_slices(torch.randn(512, 32), 4).shape
+        torch.Size([128, 4, 32])
+    """
+    if not isinstance(z, Tensor) or z.ndim != 2:
+        shape = tuple(z.shape) if isinstance(z, Tensor) else type(z).__name__
+        raise ValueError(f"slice_len reshapes a flat batch of embeddings [B * T, D], got {shape}; for "
+                         f"embeddings already shaped [B, T, D] (e.g. output_layout='batch_time') leave "
+                         f"slice_len=None")
+    if z.shape[0] % slice_len:
+        raise ValueError(f"a flat batch of {z.shape[0]} embeddings is not a whole number of slices of "
+                         f"slice_len={slice_len}: sample with SliceSampler(slice_len={slice_len}, "
+                         f"strict_length=True) and a batch_size that is a multiple of {slice_len}")
+    return z.reshape(z.shape[0] // slice_len, slice_len, z.shape[-1])
 
 
 class LambdaRegLoss(LossModule):
@@ -55,16 +77,37 @@ class LambdaRegLoss(LossModule):
         dim: latent dimension D.
         kappa: anisotropy bound of the learnable target (>= 1; 1 = SIGReg exactly). Paper: 2.
         coeff: the weight lambda of the regulariser (LeWM / AnisoWM: 0.09). A schedulable buffer:
-            ``loss.coeff = 0.05`` changes it in place.
+            ``loss.coeff = 0.05`` changes it in place. Its effective weight grows with N (below).
         time_dim: the dim of the embedding tensor holding time: one statistic per slice, averaged
             (LeWM: [B, T, D] with ``time_dim=-2``). ``None``: all samples form one slice.
+        slice_len: T, for the flat batches of a TorchRL ``SliceSampler`` (``rb.sample()`` returns
+            [B * T] by default, slice after slice): the embeddings [B * T, D] are reshaped to
+            [B, T, D] (B * T must be divisible by T, and each slice must have T frames:
+            ``strict_length=True``, the sampler's default), then sliced along ``time_dim``.
+            ``None`` (default): the embeddings keep their shape, e.g. [B, T, D] from
+            ``SliceSampler(..., output_layout="batch_time")``.
+        check_finite: raise ``ValueError`` on NaN / inf embeddings: ``None`` (default) checks only
+            CPU tensors (free there) and skips the check on accelerators, where it would be a host
+            sync per call: a NaN then makes ``loss_lambdareg`` NaN, which the
+            :class:`~aniso_rl.training.Trainer` reports as ``FloatingPointError`` at its next log step
+            or checkpoint. ``True``: always check (one sync per call); ``False``: never.
         num_directions, num_knots, seed, process_group: see :class:`~aniso_rl.objectives.SIGReg`.
 
     Keys (``set_keys``): ``embedding`` (default ``"embedding"``, nested keys allowed).
 
+    Shapes: embedding [*batch, D] with ``time_dim`` among the batch dims ([B, T, D]: T slices of
+    N = B), or [B * T, D] with ``slice_len=T``. Output: scalars.
+
     Output TensorDict: ``loss_lambdareg`` = coeff * statistic (the only term with gradient), and
     detached diagnostics ``lambdareg_statistic``, ``target_condition_number``,
     ``target_variance_min``, ``target_variance_max``.
+
+    The statistic, and so coeff's effective weight, scales with N, the samples per slice:
+    ``N * sum_k w_k |ecf - cf|^2`` is about 1 for Gaussian embeddings at any N (measured 1.03-1.09
+    for N = 8..512, D = 192, 1024 directions) but 0.402 N for embeddings collapsed to a point
+    (12.9 at N = 32, 51.5 at N = 128; 34 and 133 for a point off the origin). LeWM's lambda = 0.09 was
+    tuned at N = 128 per time step (batch 128, ``time_dim=-2``): with N = 32 per slice the pull
+    against collapse is 4x weaker; to keep LeWM's balance scale coeff by 128 / N.
 
     Its only parameters are the target logits: give them their own optimizer group with weight decay 0
     and call ``loss.clip_()`` after every step (or ``loss.attach(optimizer)``).
@@ -79,6 +122,14 @@ class LambdaRegLoss(LossModule):
         >>> out["loss_lambdareg"].backward()
         >>> loss.target.alpha.grad.shape
         torch.Size([32])
+
+        A flat replay batch ([B * T] from ``SliceSampler(slice_len=4)``, B = 128 slices):
+
+        >>> batch = TensorDict({"embedding": torch.randn(512, 32)}, [512])
+        >>> flat = LambdaRegLoss(dim=32, num_directions=128, slice_len=4)(batch)
+        >>> shaped = LambdaRegLoss(dim=32, num_directions=128)(batch.reshape(128, 4))
+        >>> bool(flat["loss_lambdareg"] == shaped["loss_lambdareg"])
+        True
     """
 
     @dataclass
@@ -98,6 +149,8 @@ class LambdaRegLoss(LossModule):
         *,
         coeff: float = 0.09,
         time_dim: int | None = -2,
+        slice_len: int | None = None,
+        check_finite: bool | None = None,
         num_directions: int = 1024,
         num_knots: int = 17,
         seed: int | None = 0,
@@ -105,9 +158,11 @@ class LambdaRegLoss(LossModule):
     ):
         super().__init__()
         self.regularizer = LambdaReg(
-            dim, kappa, num_directions=num_directions, num_knots=num_knots, seed=seed, process_group=process_group
+            dim, kappa, num_directions=num_directions, num_knots=num_knots, seed=seed, process_group=process_group,
+            check_finite=check_finite,
         )
         self.time_dim = time_dim
+        self.slice_len = None if slice_len is None else as_int("slice_len", slice_len, low=1)
         self.register_buffer("coeff", torch.tensor(as_real("coeff", coeff, low=0.0)))  # < 0 rewards collapse
 
     @property
@@ -146,6 +201,8 @@ class LambdaRegLoss(LossModule):
         z = tensordict.get(key, None)
         if z is None:
             raise KeyError(f"LambdaRegLoss: key {key!r} not found in the input TensorDict")
+        if self.slice_len is not None:
+            z = unflatten_slices(z, self.slice_len)
         statistic = self.regularizer(slice_embeddings(z, self.time_dim))
         out = {
             keys.LOSS_LAMBDAREG: self.coeff * statistic,

@@ -32,6 +32,10 @@ from .regularizers import LambdaReg, SIGReg
 
 __all__ = ["LeWMLoss"]
 
+_REDUCTIONS = ("mean", "sum", "none")
+# What GaussianTarget.diagnostics() writes (a LambdaReg only).
+_TARGET_DIAGNOSTICS = ("target_condition_number", "target_variance_min", "target_variance_max")
+
 
 class LeWMLoss(LossModule):
     """LeWM / AnisoWM training loss on a batch of clips.
@@ -42,12 +46,21 @@ class LeWMLoss(LossModule):
         regularizer: ``SIGReg()``, ``LambdaReg(D, kappa)`` or ``None``.
         coeff: lambda (LeWM: 0.09). A schedulable buffer: assign ``loss.coeff = value`` (e.g. from a
             schedule each step) to change it in place.
+        reduction: the reduction of the prediction term over its B x (T - 1) x D squared errors, as
+            TorchRL losses name it: ``"mean"`` (default, LeWM's; a scalar), ``"sum"`` (a scalar, B (T - 1) D
+            times the mean: 73,728 at LeWM's 128 x 3 x 192, so lambda would need the same factor to
+            keep LeWM's balance) or ``"none"`` (the squared errors [B, T - 1, D]; ``.mean(-1)`` gives one
+            value per predicted frame, ``.mean((-2, -1))`` one per clip, e.g. for prioritised replay).
+            ``loss_lambdareg`` is a scalar whatever the reduction: the statistic is a property of the
+            whole batch, not a sum over samples. The :class:`~aniso_rl.training.Trainer` needs scalar
+            terms (``"mean"`` or ``"sum"``).
 
     Keys (``set_keys``): ``pixels`` (float [B, T, 3, H, W]), ``action`` (z-scored blocks [B, T, A]).
 
-    Output: ``loss_prediction``, ``loss_lambdareg`` (0 without regulariser) and detached
-    ``regularizer_statistic``, ``target_condition_number``, ``target_variance_min/max``,
-    ``embedding_std`` (mean per-dim std of z, a collapse monitor).
+    Output: ``loss_prediction`` (see ``reduction``), ``loss_lambdareg`` (0 without regulariser) and
+    detached scalars ``regularizer_statistic``, ``embedding_std`` (mean per-dim std of z, a collapse
+    monitor) and, with a ``LambdaReg``, ``target_condition_number``, ``target_variance_min/max``
+    (``out_keys`` lists exactly the keys written).
 
     Example:
         >>> from aniso_rl.modules import LeWorldModel, world_model_config
@@ -69,10 +82,15 @@ class LeWMLoss(LossModule):
     tensor_keys: _AcceptedKeys
     _schedulable_buffers = frozenset({"coeff"})
 
-    def __init__(self, world_model, regularizer: SIGReg | None = None, *, coeff: float = 0.09):
+    def __init__(
+        self, world_model, regularizer: SIGReg | None = None, *, coeff: float = 0.09, reduction: str = "mean"
+    ):
         super().__init__()
         if regularizer is not None and not isinstance(regularizer, SIGReg):
             raise TypeError(f"regularizer must be SIGReg, LambdaReg or None, got {type(regularizer).__name__}")
+        if reduction not in _REDUCTIONS:
+            raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}")
+        self.reduction = reduction
         self.world_model = world_model
         self.regularizer = regularizer
         self.register_buffer("coeff", torch.tensor(as_real("coeff", coeff, low=0.0)))  # < 0 rewards collapse
@@ -86,7 +104,10 @@ class LeWMLoss(LossModule):
 
     @property
     def out_keys(self):
-        return [keys.LOSS_PREDICTION, keys.LOSS_LAMBDAREG, "regularizer_statistic", "embedding_std"]
+        out = [keys.LOSS_PREDICTION, keys.LOSS_LAMBDAREG, "regularizer_statistic", "embedding_std"]
+        if isinstance(self.regularizer, LambdaReg):
+            out += list(_TARGET_DIAGNOSTICS)
+        return out
 
     def clip_(self) -> None:
         """Clip the Lambda-Reg logits (no-op for SIGReg / None); call after every optimizer step."""
@@ -118,7 +139,7 @@ class LeWMLoss(LossModule):
         z = self.world_model.encode(pixels)  # [B, T, D]
         u = self.world_model.encode_actions(actions)  # [B, T, D]
         pred = self.world_model.predict(z[:, :ctx], u[:, :ctx])
-        loss_pred = F.mse_loss(pred.float(), z[:, 1:].float())
+        loss_pred = F.mse_loss(pred.float(), z[:, 1:].float(), reduction=self.reduction)
         out = {keys.LOSS_PREDICTION: loss_pred, "embedding_std": z.detach().float().std(0).mean(0).mean()}
         if self.regularizer is None:
             out[keys.LOSS_LAMBDAREG] = torch.zeros((), device=loss_pred.device)

@@ -103,9 +103,15 @@ class SIGReg(nn.Module):
             RNG (LeWM's unseeded behaviour; not reproducible, differs across DDP ranks).
         process_group: a ``torch.distributed`` group (or ``"world"``) to all-reduce the characteristic
             function over; then N is the global batch and the value equals the single-device one.
+        check_finite: raise ``ValueError`` on NaN / inf embeddings. ``None`` (default): check CPU
+            tensors only; on an accelerator reading the values would be a host sync per call, so a NaN
+            there propagates into the statistic (the :class:`~aniso_rl.training.Trainer` raises
+            ``FloatingPointError`` on a non-finite loss at its next log step or checkpoint).
+            ``True``: always check (one sync per call on a GPU). ``False``: never.
 
     ``step`` is a buffer (saved in the state_dict, so a resumed run draws the same directions); each
-    call in training mode without an explicit ``step`` uses the buffer and then increments it.
+    call in training mode without an explicit ``step`` uses the buffer and then increments it. Its value
+    is mirrored on the host (:meth:`host_step`), so seeding the directions reads no device memory.
 
     Inputs: z [T, N, D] (T slices) or [N, D]. Output: the scalar statistic (mean over directions and
     slices).
@@ -125,43 +131,68 @@ class SIGReg(nn.Module):
         *,
         seed: int | None = 0,
         process_group=None,
+        check_finite: bool | None = None,
     ):
         super().__init__()
+        if check_finite not in (None, True, False):
+            raise TypeError(f"check_finite must be None, True or False, got {check_finite!r}")
         num_directions = as_int("num_directions", num_directions, low=1)
         num_knots = as_int("num_knots", num_knots, low=2)
         t_max = as_real("t_max", t_max, low=0.0, low_inclusive=False)  # 0 or NaN: a degenerate quadrature
         self.num_directions = int(num_directions)
         self.seed = seed
         self.process_group = process_group
-        knots, weights = lewm_quadrature(num_knots, t_max)
+        knots, weights, self.spacing = lewm_quadrature(num_knots, t_max)
         self.register_buffer("knots", knots)
         self.register_buffer("weights", weights)
         self.register_buffer("step", torch.zeros((), dtype=torch.int64))
+        self.check_finite = check_finite
+        self._step_mirror: tuple[Tensor, int, int] | None = None  # (buffer, its version, its value)
 
     def directions(self, dim: int, step: int | None = None, *, device=None) -> Tensor:
         """The [D, M] unit directions used at ``step`` (defaults to the current step buffer)."""
         if self.seed is None:
             return sample_directions(dim, self.num_directions, device=device)
-        step = int(self.step) if step is None else int(step)
+        step = self.host_step() if step is None else int(step)
         return sample_directions(dim, self.num_directions, seed=self.seed + step, device=device)
 
     def statistic(self, z: Tensor, step: int | None = None) -> Tensor:
         """The statistic of ``z`` as is (no standardisation), without touching the step buffer."""
-        _check_embeddings(z, local_min=1 if self.process_group is not None else 2)
+        _check_embeddings(z, local_min=1 if self.process_group is not None else 2, check_finite=self.check_finite)
         # bf16 autocast would run the projections and cos/sin in bf16 (3 significant digits): the
         # statistic is a sum of 17 x 1024 squared small differences, so compute it in float32.
         with torch.autocast(device_type=z.device.type, enabled=False):
             z32 = z.float() if z.dtype in (torch.float16, torch.bfloat16) else z
             a = self.directions(z.shape[-1], step, device=z.device)
-            quad = Quadrature(self.knots, self.weights)
+            quad = Quadrature(self.knots, self.weights, self.spacing)
             return epps_pulley_statistic(z32, a, quad, process_group=self.process_group)
+
+    def host_step(self) -> int:
+        """The ``step`` buffer's value as a Python int, without reading device memory on every call.
+
+        ``int(self.step)`` of a CUDA buffer is a host sync (it waits for the whole queued step). The
+        value is mirrored here and re-read (one sync) only when the buffer was replaced (``.to()``,
+        assignment) or written in place by anyone else (``load_state_dict``, ``step.fill_``, DDP's
+        buffer broadcast): its version counter then differs from the mirrored one.
+        """
+        buf = self.step
+        mirror = self._step_mirror
+        try:
+            version = buf._version
+        except RuntimeError:  # an inference-mode tensor has no version counter: read it every time
+            return int(buf)
+        if mirror is None or mirror[0] is not buf or mirror[1] != version:
+            mirror = self._step_mirror = (buf, version, int(buf))
+        return mirror[2]
 
     def _next_step(self, step: int | None) -> int:
         if step is not None:
             return int(step)
-        current = int(self.step)
+        current = self.host_step()
         if self.training:
             self.step += 1
+            if self._step_mirror is not None and self._step_mirror[0] is self.step:
+                self._step_mirror = (self.step, self.step._version, current + 1)
         return current
 
     def forward(self, z: Tensor, step: int | None = None) -> Tensor:
@@ -204,11 +235,11 @@ class LambdaReg(SIGReg):
         return z * self.target.variances().to(z.dtype).rsqrt()
 
     def forward(self, z: Tensor, step: int | None = None) -> Tensor:
-        _check_embeddings(z, local_min=1 if self.process_group is not None else 2)
+        _check_embeddings(z, local_min=1 if self.process_group is not None else 2, check_finite=self.check_finite)
         return self.statistic(self.standardize(z), self._next_step(step))
 
 
-def _check_embeddings(z: Tensor, local_min: int = 2) -> None:
+def _check_embeddings(z: Tensor, local_min: int = 2, check_finite: bool | None = None) -> None:
     if not isinstance(z, Tensor):
         raise TypeError(f"embeddings must be a tensor, got {type(z).__name__}")
     if not z.is_floating_point():
@@ -217,5 +248,14 @@ def _check_embeddings(z: Tensor, local_min: int = 2) -> None:
         raise ValueError(f"embeddings must be [T, N, D] or [N, D], got shape {tuple(z.shape)}")
     if z.shape[-2] < local_min:
         raise ValueError(f"the statistic needs at least N = 2 samples per slice, got N = {z.shape[-2]}")
-    if not torch.isfinite(z).all():
-        raise ValueError("embeddings contain NaN or inf (the regulariser would be NaN)")
+    if check_finite is None:
+        # On the CPU the values are already on the host: the pass costs 0.4 ms for LeWM's [4, 128, 192]
+        # (measured on 2 shared cores), < 1 % of the statistic's 48 ms forward.
+        # On a GPU, bool() of a device tensor waits for every queued kernel (a host sync per step), so
+        # the check is left to the Trainer, which reads the loss once per log interval. Not
+        # torch._assert_async: a failed CUDA device assert poisons the context (no checkpoint can be
+        # written afterwards) and does not show our message.
+        check_finite = z.device.type == "cpu"
+    if check_finite and not bool(torch.isfinite(z).all()):
+        raise ValueError("embeddings contain NaN or inf (the regulariser would be NaN); on a GPU this is "
+                         "checked only with check_finite=True")

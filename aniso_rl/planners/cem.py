@@ -32,6 +32,7 @@ from torchrl.envs import TensorDictPrimer
 from torchrl.modules.planners import MPCPlannerBase
 
 from .. import keys
+from ..precision import resolve_precision
 from ..validation import as_real
 from .costs import GoalCost
 from .latent_env import LatentWorldModelEnv
@@ -73,6 +74,9 @@ class LatentCEMPlanner(MPCPlannerBase):
         keep_mean: evaluate the current mean as candidate 0 of every iteration (LeWM: True).
         clamp_candidates: clip sampled plans into a ``Bounded`` action spec (as TorchRL's planners do).
         seed: seed of the planner's own ``torch.Generator`` (the global RNG is never touched).
+        precision: ``"fp32"``, ``"bf16"`` or ``"auto"`` (:mod:`aniso_rl.precision`): the dtype of the
+            predictor's transformer blocks in the rollout. Candidates, elites, the final LayerNorm,
+            ``pred_proj`` and the cost stay fp32 in every mode.
         pixels_key, goal_pixels_key: float, normalised ``[.., 3, H, W]`` frames (see
             :class:`~aniso_rl.envs.transforms.ModelPixels`), encoded when the latents below are absent.
         embedding_key, goal_embedding_key: latents ``[.., D]`` used instead of pixels when present
@@ -108,6 +112,7 @@ class LatentCEMPlanner(MPCPlannerBase):
         keep_mean: bool = True,
         clamp_candidates: bool = True,
         seed: int = 0,
+        precision: str = "fp32",
         pixels_key: NestedKey = keys.PIXELS,
         goal_pixels_key: NestedKey = keys.GOAL_PIXELS,
         embedding_key: NestedKey | None = None,
@@ -130,6 +135,8 @@ class LatentCEMPlanner(MPCPlannerBase):
         if not 1 <= receding_horizon <= planning_horizon:
             raise ValueError(f"receding_horizon must be in [1, {planning_horizon}], got {receding_horizon}")
         init_std = as_real("init_std", init_std, low=0.0, low_inclusive=False)  # nan passed `<= 0` before
+        resolve_precision(precision)  # validates the name
+        self.precision = precision
         super().__init__(env=env, action_key=action_key)
         self.planning_horizon, self.optim_steps = int(planning_horizon), int(optim_steps)
         self.num_candidates, self.top_k = int(num_candidates), int(top_k)
@@ -265,6 +272,9 @@ class LatentCEMPlanner(MPCPlannerBase):
             high = self.action_spec.space.high.to(device, dtype)
         gen = self.generator(device)
         model, cost_fn = self.world_model, self.cost
+        compute = resolve_precision(self.precision, device)
+        # only a low-precision rollout passes the argument: any module with rollout(z, u) can be planned on
+        extra = {} if compute == torch.float32 else {"compute_dtype": compute}
         with self._eval_mode(), torch.inference_mode():
             for _ in range(self.optim_steps):
                 noise = torch.randn((b, n, h, a), generator=gen, device=device, dtype=dtype)
@@ -274,7 +284,7 @@ class LatentCEMPlanner(MPCPlannerBase):
                 if low is not None:
                     cand = torch.maximum(torch.minimum(cand, high), low)
                 # All candidates of all envs in one rollout call: [B, N, H, D].
-                pred = model.rollout(embeddings, cand, context_actions=context_actions)
+                pred = model.rollout(embeddings, cand, context_actions=context_actions, **extra)
                 cost = cost_fn(pred, goal)  # [B, N]
                 top_cost, top_idx = cost.topk(k, dim=1, largest=False)
                 elites = cand.gather(1, top_idx[:, :, None, None].expand(b, k, h, a))  # [B, K, H, A]

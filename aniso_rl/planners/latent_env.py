@@ -15,6 +15,10 @@ and 0 before, so the H-step return of TorchRL's ``CEMPlanner`` / ``MPPIPlanner``
 objective :class:`~aniso_rl.planners.LatentCEMPlanner` minimises. (A per-step negative goal distance would
 optimise a different, cumulative objective.) The env never reports ``done``.
 
+The stock planners roll out with ``auto_reset=False`` from the TensorDict they are called on: on a real
+env's observations, put :class:`~aniso_rl.planners.LatentStateFromPixels` before them (it encodes the
+frame and the goal and writes this env's reset state), e.g. as the policy of a ``Collector``.
+
 ``WorldModelEnv`` is not used: in torchrl 0.15 it mis-expands action specs over an unbatched base env.
 """
 
@@ -102,6 +106,7 @@ class LatentWorldModelEnv(ModelBasedEnvBase):
 
     State / observation keys: ``embedding_key``, ``goal_embedding_key`` and ``("latent", ...)``:
     ``embeddings`` [h, D], ``actions`` [h - 1, A] (absent when h = 1), ``length`` and ``step`` int64 [1].
+    From pixels (a real env's frames), :class:`~aniso_rl.planners.LatentStateFromPixels` writes them.
 
     Example:
         >>> from torchrl.modules import CEMPlanner

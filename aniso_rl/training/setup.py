@@ -6,11 +6,12 @@ can build the same objects without hydra.
 
 from __future__ import annotations
 
+import dataclasses
 
 import torch
 
 from ..validation import as_int, as_real
-from ..modules import LeWorldModel, world_model_config
+from ..modules import LeWorldModel, WorldModelConfig, world_model_config
 from ..objectives import LambdaReg, LeWMLoss, SIGReg
 from .optim import make_optimizer, warmup_cosine_schedule
 
@@ -18,11 +19,45 @@ __all__ = ["make_world_model", "make_regularizer", "make_lewm_loss", "make_optim
            "check_train_settings"]
 
 
+# What the env decides, not the architecture: the action-block size and the predictor's context.
+_ENV_FIELDS = ("action_dim", "history")
+
+
 def make_world_model(
-    preset: str, *, action_dim: int, frameskip: int = 5, history: int = 3, device="cpu", **overrides
+    preset: str = "paper", *, action_dim: int, frameskip: int = 5, history: int = 3, device="cpu", **architecture
 ) -> LeWorldModel:
-    """The preset's world model for an env with ``action_dim``-D raw actions (blocks of ``frameskip``)."""
-    cfg = world_model_config(preset, action_dim=int(action_dim) * int(frameskip), history=int(history), **overrides)
+    """The world model for an env with ``action_dim``-D raw actions (blocks of ``frameskip``).
+
+    Args:
+        preset: the architecture to start from (``"paper"``, ``"cpu"``, ``"smoke"``).
+        action_dim, frameskip: the predictor sees blocks of ``action_dim * frameskip`` values.
+        history: the predictor's context (positional slots).
+        device: where the model goes.
+        **architecture: any other :class:`~aniso_rl.modules.WorldModelConfig` field, replacing the
+            preset's (the recipes pass their whole ``preset.model`` node, e.g.
+            ``make_world_model(action_dim=2, **cfg.preset.model)``). Counts must be integers.
+
+    Example:
+        >>> make_world_model("smoke", action_dim=2, latent_dim=48).config.latent_dim
+        48
+    """
+    fields = {f.name: f for f in dataclasses.fields(WorldModelConfig)}
+    for name in _ENV_FIELDS:
+        if name in architecture:
+            raise ValueError(f"{name} comes from the env (action_dim x frameskip, history), not from the "
+                             f"architecture; pass it as make_world_model({name}=...)")
+    unknown = sorted(set(architecture) - set(fields))
+    if unknown:
+        raise ValueError(f"unknown world-model fields {unknown}; the architecture fields are "
+                         f"{sorted(set(fields) - set(_ENV_FIELDS))}")
+    checked = {}
+    for name, value in architecture.items():
+        kind = type(fields[name].default)
+        # hydra passes what the command line says: 48.0 or "48" must not reach nn.Linear
+        checked[name] = (as_int(name, value, low=1) if kind is int else
+                         as_real(name, value) if kind is float else value)
+    cfg = world_model_config(preset, action_dim=as_int("action_dim", action_dim, low=1) * as_int(
+        "frameskip", frameskip, low=1), history=as_int("history", history, low=1), **checked)
     return LeWorldModel(cfg).to(device)
 
 

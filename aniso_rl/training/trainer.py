@@ -1,6 +1,6 @@
 """The training loop: LeWM's recipe around any ``LossModule`` whose ``loss_*`` terms are summed.
 
-One step: sample a batch, (bf16 autocast on CUDA), sum the ``loss_*`` keys, backward (under a process
+One step: sample a batch, (bf16 autocast where ``precision`` resolves to bf16), sum the ``loss_*`` keys, backward (under a process
 group through ``DistributedDataParallel``, which averages the gradients), clip the gradient norm at 1.0,
 AdamW step (its post-hook clips the Lambda-Reg logits), scheduler step. Logs every term with a TorchRL
 logger, shows a progress bar, writes atomic, digest-verified checkpoints (state_dicts + optimiser +
@@ -27,6 +27,7 @@ from tensordict import TensorDictBase
 from torch import Tensor
 from tqdm.auto import tqdm
 
+from ..precision import autocast, resolve_precision
 from .checkpoints import check_finite_state, config_diff, load_checkpoint, remove_stale_temporaries, save_checkpoint
 
 __all__ = ["Trainer", "ConfigMismatchError"]
@@ -69,7 +70,9 @@ class Trainer:
         scheduler: stepped after every optimizer step (optional).
         device: where batches go (the model must already be there).
         grad_clip: max gradient norm (LeWM: 1.0; ``None`` disables).
-        autocast: ``"auto"`` = bf16 on CUDA, off on CPU; or a bool.
+        precision: ``"fp32"`` (default: the same numbers on every machine), ``"bf16"`` (autocast), or
+            ``"auto"`` (bf16 on CUDA and on CPUs with bf16 matrix hardware, fp32 elsewhere); see
+            :mod:`aniso_rl.precision` for what stays fp32 inside.
         logger: a TorchRL logger (``CSVLogger`` ...) or ``None``.
         log_every: log scalars every this many steps.
         checkpoint_path: where to save/resume (``None``: no checkpoints).
@@ -111,7 +114,7 @@ class Trainer:
         scheduler=None,
         device: str | torch.device = "cpu",
         grad_clip: float | None = 1.0,
-        autocast: str | bool = "auto",
+        precision: str = "fp32",
         logger=None,
         log_every: int = 10,
         checkpoint_path: str | Path | None = None,
@@ -132,7 +135,8 @@ class Trainer:
         self.sample, self.total_steps = sample, int(total_steps)
         self.device = torch.device(device)
         self.grad_clip = grad_clip
-        self.use_autocast = self.device.type == "cuda" if autocast == "auto" else bool(autocast)
+        self.precision = precision
+        self.compute_dtype = resolve_precision(precision, self.device)
         self.logger, self.log_every = logger, max(1, int(log_every))
         self.checkpoint_path = None if checkpoint_path is None else Path(checkpoint_path)
         self.checkpoint_every = max(1, int(checkpoint_every))
@@ -235,7 +239,7 @@ class Trainer:
         """One optimisation step; returns the step's scalar metrics as detached tensors (no host sync)."""
         self.loss_module.train()
         batch = self.sample().to(self.device)
-        with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.use_autocast):
+        with autocast(self.compute_dtype, self.device):
             out = self._forward_module(batch)
         loss_keys = [k for k in out.keys() if isinstance(k, str) and k.startswith("loss_")]
         total = sum(out[k] for k in loss_keys)

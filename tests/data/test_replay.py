@@ -146,3 +146,44 @@ def test_collected_dataset_clips(fake_dataset):
     assert torch.equal(batch["proprio"], fake_dataset.rows["proprio"][rows])
     assert (batch["step"][:, 1:] - batch["step"][:, :-1] == 2).all()
     np.testing.assert_array_equal(batch["action"].shape, (16, 3, 4))
+
+
+def test_torchrl_slice_sampler_contract(synthetic, monkeypatch):
+    """EpisodeSliceSampler overrides two private SliceSampler methods (torchrl 0.15 has no public hook):
+    pin their signatures, their return layout, and that ``sample()`` still goes through both."""
+    import inspect
+
+    from torchrl.data.replay_buffers.samplers import SliceSampler
+
+    from aniso_rl.data import replay
+
+    assert list(inspect.signature(SliceSampler._get_stop_and_length).parameters) == ["self", "storage", "fallback"]
+    params = inspect.signature(SliceSampler._sample_slices).parameters
+    assert list(params) == ["self", "lengths", "start_idx", "stop_idx", "seq_length", "num_slices", "storage_length",
+                            "traj_idx", "storage"]
+    assert params["traj_idx"].default is None and params["storage"].kind is inspect.Parameter.KEYWORD_ONLY
+    calls = {}
+
+    class Spy(replay.EpisodeSliceSampler):
+        def _get_stop_and_length(self, storage, fallback=True):
+            calls["stop"] = SliceSampler._get_stop_and_length(self, storage, fallback)  # torchrl's own
+            return super()._get_stop_and_length(storage, fallback)
+
+        def _sample_slices(self, *args, **kwargs):
+            calls["slices"] = kwargs.get("traj_idx", args[6] if len(args) > 6 else None)
+            return super()._sample_slices(*args, **kwargs)
+
+    monkeypatch.setattr(replay, "EpisodeSliceSampler", Spy)
+    rb = make_clip_replay_buffer(synthetic, batch_size=8, split="all", seed=0)
+    assert isinstance(rb.sampler, Spy) and rb.sample().shape == (8, T)
+    start, stop, lengths = calls["stop"]  # torchrl's table: one row per trajectory in storage
+    assert start.shape == stop.shape == (40, 1) and lengths.shape == (40,) and int(lengths.sum()) == len(rb.storage)
+    assert torch.equal(stop[:, 0] - start[:, 0] + 1, lengths)
+    assert "slices" in calls  # the weighting hook was reached (traj_idx None: it draws the clip weights)
+    # A torchrl without them fails at construction, not by silently sampling every episode uniformly.
+    class Renamed(SliceSampler):
+        def _sample_slices(self, lengths, start_idx, stop_idx, seq_length, num_slices, storage_length, *, storage):
+            raise AssertionError("never reached")
+
+    with pytest.raises(RuntimeError, match="_sample_slices.*traj_idx"):
+        replay.check_slice_sampler_contract(Renamed)

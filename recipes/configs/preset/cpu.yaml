@@ -1,7 +1,29 @@
 # What runs end to end on 2 CPU cores in <= 30 minutes (data, training, evaluation).
 # Chosen by measurement (see CHANGELOG / issue notes): 64 px, CNN encoder, 3-layer predictor.
+precision: fp32              # auto | fp32 | bf16 (training and planning): auto / bf16 on AMX CPUs: see docs/performance.md
 name: cpu
-model: cpu
+# The world model: a width-16 CNN at 64 px, 3-block predictor. Every WorldModelConfig field (aniso_rl/modules/
+# world_model.py) is listed, so any can be overridden on the command line (preset.model.latent_dim=64);
+# action_dim and history come from the env.
+model:
+  image_size: ${..resolution}   # input side in px: the data's resolution
+  encoder: cnn                  # vit | cnn
+  patch_size: 14                # vit
+  encoder_dim: 192              # backbone output (ViT width)
+  encoder_depth: 12             # vit layers
+  encoder_heads: 3              # vit
+  encoder_mlp_dim: 768          # vit
+  cnn_width: 16                 # cnn
+  cnn_depth: 4                  # cnn layers (stride 2 each)
+  latent_dim: 128               # D
+  projector_hidden: 512         # projector and pred_proj hidden width
+  predictor_depth: 3            # AdaLN transformer blocks
+  predictor_heads: 4
+  predictor_dim_head: 32
+  predictor_mlp_dim: 512
+  dropout: 0.1                  # predictor
+  action_hidden: 256            # action encoder MLP width
+  action_conv_dim: 10           # action encoder Conv1d channels
 resolution: 64
 data:
   episodes: 2000

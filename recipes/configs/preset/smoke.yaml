@@ -1,6 +1,28 @@
 # Seconds: CI smoke runs of the whole pipeline on a tiny dataset.
+precision: fp32              # auto | fp32 | bf16 (training and planning): the same numbers on every machine (tests)
 name: smoke
-model: smoke
+# The world model: the smallest that runs the pipeline. Every WorldModelConfig field (aniso_rl/modules/
+# world_model.py) is listed, so any can be overridden on the command line (preset.model.latent_dim=64);
+# action_dim and history come from the env.
+model:
+  image_size: ${..resolution}   # input side in px: the data's resolution
+  encoder: cnn                  # vit | cnn
+  patch_size: 14                # vit
+  encoder_dim: 192              # backbone output (ViT width)
+  encoder_depth: 12             # vit layers
+  encoder_heads: 3              # vit
+  encoder_mlp_dim: 768          # vit
+  cnn_width: 8                  # cnn
+  cnn_depth: 3                  # cnn layers (stride 2 each)
+  latent_dim: 32                # D
+  projector_hidden: 64          # projector and pred_proj hidden width
+  predictor_depth: 1            # AdaLN transformer blocks
+  predictor_heads: 2
+  predictor_dim_head: 16
+  predictor_mlp_dim: 64
+  dropout: 0.0                  # predictor
+  action_hidden: 32             # action encoder MLP width
+  action_conv_dim: 10           # action encoder Conv1d channels
 resolution: 32
 data:
   episodes: 12

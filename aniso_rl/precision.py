@@ -1,0 +1,73 @@
+"""Numeric precision of training, planning and evaluation: ``"auto" | "fp32" | "bf16"``.
+
+``"auto"`` is bf16 on CUDA and on CPUs whose matrix units compute bf16 in hardware, fp32 elsewhere.
+Detection on CPU (:func:`cpu_has_bf16_matmul`): the ``amx_bf16`` or ``avx512_bf16`` flag in
+``/proc/cpuinfo`` (Linux; Intel Sapphire Rapids and later, AMD Zen 4 and later). Without those flags
+oneDNN emulates bf16 with fp32 arithmetic plus conversions, which is slower than fp32, so ``auto``
+stays fp32 there (measured on an AVX2-only CPU: bf16 brought nothing).
+
+What runs in bf16 where bf16 is chosen (measured on a Sapphire Rapids CPU, 2 threads,
+benchmarks/bench_planner.py and bench_objectives.py): matmuls and convolutions (AMX: 2.0 TFLOP/s bf16
+vs 0.33 fp32 for 2048^3); attention stays fp32 on CPU (torch 2.13's CPU flash attention is 2x slower in
+bf16 than fp32 at the predictor's 3-token windows, and its backward ~5x slower at 64 px ViT-Tiny);
+SIGReg / Lambda-Reg always compute in fp32 (a sum of 17 x 1024 squared small differences); the planner's
+cost, the predictor's final LayerNorm and projector run in fp32 so candidates are ranked at fp32 precision.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+from pathlib import Path
+
+import torch
+
+__all__ = ["PRECISIONS", "cpu_has_bf16_matmul", "resolve_precision", "autocast", "fp32_attention_region"]
+
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_has_bf16_matmul() -> bool:
+    """Whether this CPU has bf16 matrix / dot-product instructions (``amx_bf16`` or ``avx512_bf16``)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:  # not Linux: assume no (fp32 is always correct)
+        return False
+    for line in text.splitlines():
+        if line.startswith("flags"):
+            flags = set(line.split(":", 1)[1].split())
+            return bool(flags & {"amx_bf16", "avx512_bf16"})
+    return False
+
+
+def resolve_precision(precision: str, device: str | torch.device = "cpu") -> torch.dtype:
+    """``torch.float32`` or ``torch.bfloat16`` for ``precision`` on ``device``.
+
+    Example:
+        >>> resolve_precision("fp32", "cpu")
+        torch.float32
+    """
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    if precision == "fp32":
+        return torch.float32
+    if precision == "bf16":
+        return torch.bfloat16
+    dev = torch.device(device)
+    if dev.type == "cuda" or (dev.type == "cpu" and cpu_has_bf16_matmul()):
+        return torch.bfloat16
+    return torch.float32
+
+
+def autocast(dtype: torch.dtype, device: str | torch.device):
+    """``torch.autocast`` to ``dtype`` on ``device``'s type, or a no-op context for fp32."""
+    dev = torch.device(device)
+    if dtype == torch.float32:
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=dev.type, dtype=dtype)
+
+
+def fp32_attention_region(x: torch.Tensor) -> bool:
+    """Inside CPU bf16 autocast: attention should leave it and run in fp32 (see the module docstring)."""
+    return x.device.type == "cpu" and torch.is_autocast_enabled("cpu")

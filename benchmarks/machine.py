@@ -1,0 +1,62 @@
+"""What every benchmark JSON records about the machine: CPU model and flags, threads, load, matmul peaks.
+
+Machines differ between runs (an AVX2-only CPU at ~75 GFLOP/s fp32, a Sapphire Rapids with AMX-BF16 at
+~330 fp32 / ~2,000 bf16 GFLOP/s): a number without its CPU is meaningless.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+import time
+
+import torch
+
+FLAGS_OF_INTEREST = ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile", "avx512_fp16")
+
+
+def cpu_description() -> dict:
+    model, flags = platform.processor() or platform.machine(), set()
+    try:
+        text = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
+        for line in text.splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "Model name":
+                model = value.strip()
+            elif key.strip() == "Flags":
+                flags = set(value.split())
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return {"model": model, "flags": [f for f in FLAGS_OF_INTEREST if f in flags], "cpus": os.cpu_count()}
+
+
+def matmul_peak_gflops(dtype: torch.dtype = torch.float32, n: int = 2048, repeats: int = 5) -> float:
+    """Best n x n x n GEMM throughput in ``dtype`` at the current thread count."""
+    a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
+    a @ b
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - t0)
+    return 2 * n**3 / best / 1e9
+
+
+def machine_record(threads: int) -> dict:
+    """The ``"machine"`` entry of a benchmark JSON (matmul peaks measured now, at ``threads`` threads)."""
+    return {
+        "cpu": cpu_description(), "torch": torch.__version__, "threads": threads,
+        "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
+        "load_average": os.getloadavg(),
+        "matmul_peak_gflops": {"fp32": matmul_peak_gflops(torch.float32),
+                               "bf16": matmul_peak_gflops(torch.bfloat16)},
+    }
+
+
+def print_machine(record: dict) -> None:
+    cpu = record["cpu"]
+    peaks = record["matmul_peak_gflops"]
+    print(f"CPU: {cpu['model']} ({cpu['cpus']} cpus; flags: {' '.join(cpu['flags']) or 'none of interest'}), "
+          f"{record['threads']} threads, load {record['load_average'][0]:.2f}; matmul 2048^3: "
+          f"{peaks['fp32']:.0f} GFLOP/s fp32, {peaks['bf16']:.0f} GFLOP/s bf16")

@@ -1,0 +1,67 @@
+"""The inference-only fast paths equal the training-mode computation (float tolerance)."""
+
+import pytest
+import torch
+
+from aniso_rl.modules import LeWorldModel, world_model_config
+from aniso_rl.modules.predictors import ARPredictor, linear_gelu
+
+
+def _randomised(model):
+    # AdaLN-zero starts every block as the identity: random weights exercise every term.
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.copy_(torch.randn(p.shape, generator=g) * 0.05)
+    return model
+
+
+@pytest.mark.parametrize("n_past, n_new", [(0, 1), (0, 3), (1, 1), (2, 1), (1, 2)])
+def test_short_window_attention_and_fused_mlp_equal_the_training_path(n_past, n_new):
+    pred = _randomised(ARPredictor(dim=32, depth=2, heads=4, dim_head=8, mlp_dim=64, dropout=0.0))
+    z, a = torch.randn(5, 3, 32), torch.randn(5, 3, 32)
+    pred.train()  # SDPA kernels, separate GELU: the reference computation
+    full = pred(z, a)
+    pred.eval()
+    with torch.inference_mode():
+        past = None
+        if n_past:
+            _, past = pred(z[:, :n_past], a[:, :n_past], return_cache=True)
+        y = pred(z[:, n_past:n_past + n_new], a[:, n_past:n_past + n_new], past=past)
+        mods = pred.modulations(a[:, n_past:n_past + n_new])
+        y_mod = pred(z[:, n_past:n_past + n_new], None, past=past, modulations=mods)
+    # float32, 2 blocks: differences are summation-order rounding, ~1e-6 of activations of size ~1
+    torch.testing.assert_close(y, full[:, n_past:n_past + n_new], rtol=1e-5, atol=1e-5)
+    assert torch.equal(y, y_mod)
+
+
+def test_fused_linear_gelu_equals_linear_then_gelu():
+    lin = torch.nn.Linear(16, 40)
+    x = torch.randn(7, 3, 16)
+    ref = torch.nn.functional.gelu(lin(x))
+    with torch.inference_mode():
+        fused = linear_gelu(x, lin)
+        fused16 = linear_gelu(x.bfloat16(), lin.bfloat16())
+    torch.testing.assert_close(fused, ref, rtol=1e-5, atol=1e-6)
+    # bf16: inputs and weights rounded to 8-bit mantissas (2^-8 relative each), 16 products summed
+    torch.testing.assert_close(fused16.float(), ref, rtol=0.03, atol=0.03)
+
+
+def test_bf16_rollout_keeps_fp32_outputs_close_to_fp32():
+    model = _randomised(LeWorldModel(world_model_config("smoke"))).eval()
+    z = torch.randn(2, 1, model.latent_dim)
+    u = torch.randn(2, 6, 5, model.config.action_dim)
+    with torch.inference_mode():
+        ref = model.rollout(z, u)
+        low = model.rollout(z, u, compute_dtype=torch.bfloat16)
+        again = model.rollout(z, u, compute_dtype=torch.bfloat16)
+    assert low.dtype == torch.float32 and torch.equal(low, again)  # the cached copy is reused
+    # bf16 blocks: ~2^-8 relative per rounding through 1 block and 5 autoregressive steps
+    rel = (low - ref).norm() / ref.norm()
+    assert float(rel) < 0.05
+    # the copy follows weight updates (in-place, as an optimizer does)
+    with torch.no_grad():
+        next(model.predictor.module.transformer.blocks[0].parameters()).mul_(2.0)
+    with torch.inference_mode():
+        changed = model.rollout(z, u, compute_dtype=torch.bfloat16)
+    assert not torch.equal(changed, low)
