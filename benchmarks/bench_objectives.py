@@ -1,8 +1,11 @@
-"""Benchmark: Lambda-Reg vs SIGReg overhead, and one LeWM training step (images/s) per preset.
+"""Benchmark: SIGReg / Lambda-Reg fwd+bwd, and one LeWM training step (images/s) per preset, fp32 vs bf16.
 
-Writes benchmarks/results/objectives.json and prints a table. Baselines are measured in the same run:
-SIGReg for Lambda-Reg's overhead (target ratio <= 1.05), and LeWM's own complex-exponential SIGReg
-formulation for our cos/sin one.
+Writes benchmarks/results/objectives.json and prints a table. Baselines are measured in the same run,
+interleaved: SIGReg for Lambda-Reg's overhead (target ratio <= 1.05); the direct cos/sin of all 17 knots
+(the pre-0.2 implementation, ``Quadrature`` without ``spacing``) for the angle-addition recurrence
+(target <= 0.5x, same value); LeWM's own complex-exponential formulation; and, per training preset, the
+fp32 step for the bf16-autocast step (``aniso_rl.precision``; target >= 2x on CPUs with AMX-BF16). The
+CPU model and flags are recorded (benchmarks/machine.py).
 
     python benchmarks/bench_objectives.py [--threads 2] [--repeats 30] [--quick]
 """
@@ -21,7 +24,11 @@ from tensordict import TensorDict
 
 from aniso_rl.modules import LeWorldModel, world_model_config
 from aniso_rl.objectives import LambdaReg, LeWMLoss, SIGReg
+from aniso_rl.objectives.functional import Quadrature
+from aniso_rl.precision import autocast
 from aniso_rl.training import make_optimizer
+
+from machine import machine_record, print_machine
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -50,10 +57,21 @@ def _time(fn, repeats: int, warmup: int = 2) -> list[float]:
     return times
 
 
+class _DirectSIGReg(SIGReg):
+    """SIGReg with the direct cos / sin of every knot (the pre-0.2 computation): the recurrence's baseline."""
+
+    def statistic(self, z, step=None):
+        spacing, self.spacing = self.spacing, None
+        try:
+            return super().statistic(z, step)
+        finally:
+            self.spacing = spacing
+
+
 def bench_regularizers(repeats: int) -> dict:
     n, d, t = 128, 192, 4
     z0 = torch.randn(t, n, d)
-    sig, lam = SIGReg(), LambdaReg(d, kappa=2.0)
+    sig, lam, direct = SIGReg(), LambdaReg(d, kappa=2.0), _DirectSIGReg()
     lam.target.alpha.data.uniform_(-0.3, 0.3)
 
     def run(reg):
@@ -67,26 +85,30 @@ def bench_regularizers(repeats: int) -> dict:
         lewm_reference_sigreg(z, 0).backward()
 
     # Interleave the measurements so machine noise hits all of them alike.
-    res = {"sigreg": [], "lambdareg": [], "lewm_reference": []}
+    fns = {"sigreg": run(sig), "lambdareg": run(lam), "sigreg_direct": run(direct), "lewm_reference": ref}
+    res = {k: [] for k in fns}
     for _ in range(repeats):
-        res["sigreg"] += _time(run(sig), 1, warmup=0 if res["sigreg"] else 2)
-        res["lambdareg"] += _time(run(lam), 1, warmup=0 if res["lambdareg"] else 2)
-        res["lewm_reference"] += _time(ref, 1, warmup=0 if res["lewm_reference"] else 2)
+        for k, f in fns.items():
+            res[k] += _time(f, 1, warmup=0 if res[k] else 2)
     med = {k: statistics.median(v) for k, v in res.items()}
-    check = float(sig(z0, step=0)), float(lewm_reference_sigreg(z0, 0))
+    check = float(sig(z0, step=0)), float(direct(z0, step=0)), float(lewm_reference_sigreg(z0, 0))
     return {
         "shape": {"T": t, "N": n, "D": d, "directions": 1024, "knots": 17},
         "median_seconds_fwd_bwd": med,
         "lambdareg_over_sigreg": med["lambdareg"] / med["sigreg"],
         "target_ratio": 1.05,
         "meets_target": med["lambdareg"] / med["sigreg"] <= 1.05,
+        "recurrence_over_direct": med["sigreg"] / med["sigreg_direct"],
+        "recurrence_target": 0.5,
         "lewm_reference_over_ours": med["lewm_reference"] / med["sigreg"],
-        "value_ours_vs_reference": check,
+        "value_ours_direct_reference": check,
     }
 
 
-def bench_train_step(preset: str, batch: int, repeats: int) -> dict:
-    cfg = world_model_config(preset)
+def bench_train_step(name: str, preset: str, batch: int, repeats: int, **overrides) -> dict:
+    """One LeWM step (forward, backward, clip, AdamW) in fp32 and under bf16 autocast, interleaved."""
+    cfg = world_model_config(preset, **overrides)
+    torch.manual_seed(0)
     model = LeWorldModel(cfg)
     loss = LeWMLoss(model, LambdaReg(cfg.latent_dim, kappa=2.0))
     opt = make_optimizer(loss.model_parameters(), loss.target_parameters(), clip_modules=(loss,))
@@ -95,19 +117,27 @@ def bench_train_step(preset: str, batch: int, repeats: int) -> dict:
         [batch, 4],
     )
 
-    def step():
-        out = loss(td)
-        opt.zero_grad()
-        (out["loss_prediction"] + out["loss_lambdareg"]).backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-        opt.step()
+    def step(dtype):
+        def f():
+            with autocast(dtype, "cpu"):
+                out = loss(td)
+            opt.zero_grad()
+            (out["loss_prediction"] + out["loss_lambdareg"]).backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+        return f
 
-    times = _time(step, repeats, warmup=1)
-    sec = statistics.median(times)
+    fns = {"fp32": step(torch.float32), "bf16": step(torch.bfloat16)}
+    times = {k: [] for k in fns}
+    for i in range(repeats):
+        for k, f in (fns.items() if i % 2 == 0 else list(fns.items())[::-1]):
+            times[k] += _time(f, 1, warmup=1 if i == 0 else 0)
+    sec = {k: statistics.median(v) for k, v in times.items()}
     return {
-        "preset": preset, "clips_per_batch": batch, "images_per_batch": 4 * batch,
-        "median_seconds_per_step": sec, "images_per_second": 4 * batch / sec,
-        "parameters": model.parameter_counts()["total"],
+        "name": name, "preset": preset, "overrides": overrides, "clips_per_batch": batch,
+        "images_per_batch": 4 * batch, "median_seconds_per_step": sec,
+        "images_per_second": {k: 4 * batch / v for k, v in sec.items()},
+        "bf16_speedup": sec["fp32"] / sec["bf16"], "parameters": model.parameter_counts()["total"],
     }
 
 
@@ -121,23 +151,28 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     reps = 5 if args.quick else args.repeats
+    q = args.quick
     result = {
-        "machine": {"threads": args.threads, "torch": torch.__version__, "processor": platform.processor()},
+        "machine": machine_record(args.threads),
         "regularizer": bench_regularizers(reps),
         "train_step": [
-            bench_train_step("cpu", 16 if args.quick else 64, 2 if args.quick else 4),
-            bench_train_step("paper", 2 if args.quick else 8, 1 if args.quick else 2),
+            bench_train_step("cpu preset (CNN, 64 px)", "cpu", 16 if q else 64, 2 if q else 6),
+            bench_train_step("ViT-Tiny/8 at 64 px", "paper", 4 if q else 32, 2 if q else 4, image_size=64, patch_size=8),
+            bench_train_step("paper preset (ViT-Tiny/14, 224 px)", "paper", 2 if q else 8, 2 if q else 3),
         ],
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
+    print_machine(result["machine"])
     r = result["regularizer"]
-    print(f"SIGReg fwd+bwd (T=4, N=128, D=192): {r['median_seconds_fwd_bwd']['sigreg'] * 1e3:.1f} ms; "
-          f"Lambda-Reg {r['median_seconds_fwd_bwd']['lambdareg'] * 1e3:.1f} ms; ratio {r['lambdareg_over_sigreg']:.3f} "
-          f"(target <= 1.05); LeWM complex formulation {r['median_seconds_fwd_bwd']['lewm_reference'] * 1e3:.1f} ms")
-    for s in result["train_step"]:
-        print(f"train step {s['preset']:>5}: {s['images_per_second']:.1f} images/s "
-              f"({s['clips_per_batch']} clips, {s['median_seconds_per_step']:.2f} s/step)")
+    ms = {k: v * 1e3 for k, v in r["median_seconds_fwd_bwd"].items()}
+    print(f"SIGReg fwd+bwd (T=4, N=128, D=192): {ms['sigreg']:.1f} ms (recurrence) vs {ms['sigreg_direct']:.1f} ms "
+          f"direct ({r['recurrence_over_direct']:.2f}x, target <= 0.5); Lambda-Reg {ms['lambdareg']:.1f} ms "
+          f"(ratio {r['lambdareg_over_sigreg']:.3f}, target <= 1.05); LeWM complex {ms['lewm_reference']:.1f} ms")
+    for st in result["train_step"]:
+        ips = st["images_per_second"]
+        print(f"train step {st['name']:<36}: fp32 {ips['fp32']:7.1f} images/s, bf16 {ips['bf16']:7.1f} images/s "
+              f"({st['bf16_speedup']:.2f}x; {st['clips_per_batch']} clips)")
     print(f"wrote {args.out}")
 
 

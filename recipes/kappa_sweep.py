@@ -25,6 +25,7 @@ from aniso_rl.eval import (
     RunSummary, condition_number_trace, final_scalar, spectrum_evolution_from_log, target_spectrum,
 )
 from aniso_rl.eval import plots, tables
+from aniso_rl.training.loggers import METRICS_FILE
 
 RECIPE = Path(__file__).with_name("train_lewm.py")
 
@@ -42,12 +43,18 @@ def run_one(cfg: DictConfig, kappa: float, seed: int) -> Path:
     return run_dir
 
 
+def scalar_log(run_dir: Path) -> Path:
+    """The run's ``metrics.csv``; a run directory from before it holds TorchRL's per-metric CSVs instead
+    (``geometry.read_scalar_log`` finds those under the directory)."""
+    return run_dir / METRICS_FILE if (run_dir / METRICS_FILE).is_file() else run_dir
+
+
 def summarize_run(run_dir: Path, kappa: float, seed: int) -> dict:
     result = json.loads((run_dir / "result.json").read_text())
     ev = result.get("evaluation", {})
     row = {"kappa": kappa, "seed": seed, "success": ev.get("success_rate"), "success_ci": ev.get("success_ci"),
            "random_success": ev.get("random", {}).get("success_rate"), "steps": result["steps"],
-           "prediction_loss": final_scalar(run_dir, "loss_prediction", last=5)}
+           "prediction_loss": final_scalar(scalar_log(run_dir), "loss_prediction", last=5)}
     if kappa > 1:
         spec = target_spectrum(run_dir / "checkpoint.pt")
         row.update(condition_number=spec.condition_number, count_above_mean=spec.count_above_mean)
@@ -66,7 +73,7 @@ def main(cfg: DictConfig) -> None:
             rows.append(summarize_run(run_dir, kappa, seed))
             if kappa > 1:
                 label = f"kappa {kappa:g} (seed {seed})"
-                traces[label] = condition_number_trace(run_dir, kappa=kappa)
+                traces[label] = condition_number_trace(scalar_log(run_dir), kappa=kappa)
                 spectra[label] = target_spectrum(run_dir / "checkpoint.pt")
                 log = run_dir / "target_spectrum.jsonl"
                 if evolution is None and log.is_file():  # the first AnisoWM run's spectrum over training

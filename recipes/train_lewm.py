@@ -120,6 +120,10 @@ def train(cfg: DictConfig) -> dict:
                          action_dim=cfg.env.action_dim, frameskip=frameskip, split_seed=cfg.seed,
                          val_fraction=t.val_fraction, dataset=dataset.path, dataset_meta=dataset.meta,
                          kappa=cfg.kappa, run_config=config)
+    if logger is not None:  # rank 0: curves.png from metrics.csv (the whole run, resumes included)
+        logger.flush()
+        plot_training_curves(logger.path, out_dir / "curves.png", kappa=cfg.kappa if cfg.kappa > 1 else None,
+                             title=f"{cfg.env.name}, kappa {cfg.kappa:g}")
     ctx.barrier()
     return {"rank": rank, "world": world, "steps": steps, "train_seconds": train_seconds,
             "final_metrics": metrics, "model_path": str(model_path), "dataset": str(dataset.path), "ctx": ctx}
@@ -151,6 +155,11 @@ def main(cfg: DictConfig) -> None:
               f"random policy: {100 * ev['random']['success_rate']:.1f} %")
     ctx = result.pop("ctx")
     if ctx.is_main:
+        if not cfg.evaluate:  # eval/ holds an earlier model's evaluation: move it aside, record it as such
+            previous = retire_evaluation(Path(cfg.out_dir) / "eval", reason="an earlier run's evaluation of an "
+                                         "earlier model.pt; this run did not evaluate (evaluate=false)")
+            if previous is not None:
+                result["previous_evaluation"] = previous
         write_json(result, Path(cfg.out_dir) / "result.json")  # atomic: kappa_sweep treats it as "done"
         print(f"trained {result['steps']} steps in {result['train_seconds']:.0f} s; results in {cfg.out_dir}")
     ctx.close()

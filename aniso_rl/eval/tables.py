@@ -12,8 +12,8 @@ import dataclasses
 import json
 import math
 import os
-from datetime import datetime
 from collections.abc import Mapping, Sequence
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 

@@ -105,6 +105,9 @@ def _model_entries(state_dict: Mapping, prefix: str | None) -> dict[str, Tensor]
     if prefix is None:  # auto: "" for weights.pt, "model." for the stable-pretraining Lightning module
         prefix = "" if any(k.startswith("encoder.") for k in state_dict) else "model."
     out = {k[len(prefix):]: v for k, v in state_dict.items() if k.startswith(prefix)}
+    if any(k.startswith(("encoder.module.", "predictor.module.")) for k in out):
+        raise LeWMCheckpointError("this is already LeWorldModel's layout (names with '.module.'): load it with "
+                                  "model.load_state_dict(...) or LeWorldModel.from_checkpoint(...)")
     if not out:
         raise LeWMCheckpointError(f"no entry of the state_dict starts with prefix {prefix!r} "
                                   f"(first keys: {sorted(state_dict)[:5]})")

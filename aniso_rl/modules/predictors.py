@@ -47,7 +47,8 @@ def _short_attention(q: Tensor, k: Tensor, v: Tensor, causal_from: int | None) -
     """
     if k.shape[2] == 1:  # one key: its softmax weight is exactly 1 (a rollout's first step)
         return v.expand_as(q) if q.shape == v.shape else v.expand(*q.shape[:-1], v.shape[-1])
-    scores = torch.matmul(q, k.transpose(-1, -2)).float() * q.shape[-1] ** -0.5  # [B, h, n, L]
+    scores = torch.matmul(q, k.transpose(-1, -2))
+    scores = scores.to(torch.promote_types(scores.dtype, torch.float32)) * q.shape[-1] ** -0.5  # [B, h, n, L]
     if causal_from is not None and q.shape[2] > 1:
         n, length = q.shape[2], k.shape[2]
         mask = torch.ones(n, length, dtype=torch.bool, device=q.device).tril(diagonal=length - n)
@@ -62,7 +63,8 @@ def linear_gelu(x: Tensor, linear: nn.Linear) -> Tensor:
     pass over the 2048-wide activations dominates). Same exact (erf) GELU; bf16 output rounding only.
     """
     if (_FAST_PATHS["enabled"] and x.device.type == "cpu" and not torch.is_grad_enabled()
-            and not torch.is_autocast_enabled("cpu") and x.dtype == linear.weight.dtype and _HAS_FUSED_LINEAR):
+            and not torch.is_autocast_enabled("cpu") and x.dtype == linear.weight.dtype and _HAS_FUSED_LINEAR
+            and x.dtype in (torch.float32, torch.bfloat16)):  # oneDNN's fused op: fp32 / bf16 only
         lead = x.shape[:-1]
         y = torch.ops.mkldnn._linear_pointwise(x.reshape(-1, x.shape[-1]), linear.weight, linear.bias, "gelu", [],
                                                "none")
@@ -166,7 +168,8 @@ class ARPredictor(nn.Module):
 
     Args:
         dim: latent / token dim D (192). depth: blocks (6). heads, dim_head: 16 x 64. mlp_dim: 2048.
-        dropout: 0.1. history: positional slots = longest context (3).
+        dropout: 0.1 (inside the blocks). history: positional slots = longest context (3).
+        emb_dropout: dropout on the input tokens (LeWM: 0.0).
 
     ``forward(z [B, T, D], a [B, T, D])`` returns [B, T, D] (causal: output t sees tokens <= t).
     ``forward(..., past=cache, return_cache=True)`` appends n new tokens after p cached ones (their
@@ -192,11 +195,14 @@ class ARPredictor(nn.Module):
         mlp_dim: int = 2048,
         dropout: float = 0.1,
         history: int = 3,
+        emb_dropout: float = 0.0,
     ):
         super().__init__()
         self.dim, self.history = dim, history
         self.pos_embedding = nn.Parameter(torch.randn(1, history, dim))
-        self.dropout = nn.Dropout(dropout)
+        # LeWM's emb_dropout is 0.0 (its config: dropout 0.1 inside the blocks only): no dropout on the
+        # input tokens; the module is kept so state_dict and call structure stay the same.
+        self.dropout = nn.Dropout(emb_dropout)
         self.blocks = nn.ModuleList(AdaLNBlock(dim, heads, dim_head, mlp_dim, dropout) for _ in range(depth))
         self.norm = nn.LayerNorm(dim)
 

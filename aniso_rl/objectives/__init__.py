@@ -10,7 +10,7 @@ from .functional import (
     lewm_quadrature,
     sample_directions,
 )
-from .lambdareg import LambdaRegLoss, slice_embeddings
+from .lambdareg import LambdaRegLoss, slice_embeddings, unflatten_slices
 from .lewm import LeWMLoss
 from .regularizers import GaussianTarget, LambdaReg, SIGReg
 
@@ -26,6 +26,7 @@ __all__ = [
     "LambdaRegLoss",
     "LeWMLoss",
     "slice_embeddings",
+    "unflatten_slices",
     "GaussianTarget",
     "LambdaReg",
     "SIGReg",

@@ -69,17 +69,19 @@ def make_logger(kind: str, log_dir: str | Path, exp_name: str, create: bool = Tr
 
 
 def _format(value: float) -> str:
-    # repr: the shortest text that reads back to the same float (0.1 -> "0.1", not "0.10000000149")
+    # repr: the shortest text that reads back to the same float64, so read_metrics returns exactly what
+    # was logged (a float32 loss 0.1 is 0.10000000149011612 as a float64, and is written so)
     return repr(float(value))
 
 
 class MetricsCSV:
     """``step,<name>,...`` rows in one CSV file, written as they come (see the module docstring).
 
-    :meth:`log` may be called once per (step, name); every call leaves a complete file on disk: the
-    current step's row is rewritten in place as its metrics arrive (a killed run loses nothing it
-    logged), and the header is rewritten (the whole file, atomically) only when a new name appears,
-    which after the first logging step is rare. An existing file is continued, not overwritten (a
+    :meth:`log` takes one (step, name) at a time; the current step's row is rewritten in place as its
+    metrics arrive, so the file on disk holds everything logged up to the last call (a killed run loses
+    at most the value being written). The header, and with it the whole file (atomically: temporary
+    file + rename), is rewritten only when a new name appears: once per metric in the first logging
+    step (~11 for LeWMLoss), rarely after. An existing file is continued, not overwritten (a
     resumed run appends to it; :meth:`truncate_after` first drops what the resume will redo).
 
     Example:
@@ -107,7 +109,7 @@ class MetricsCSV:
                 raise ValueError(f"{self.path} is not a metrics CSV (its first column is not 'step': {header})")
             self.columns = header
         self._step: int | None = None  # the step of the row being filled
-        self._row: dict[str, float] = {}
+        self._row: dict[str, str] = {}  # column -> formatted cell
         self._row_offset: int | None = None  # where that row starts in the file (None: not written yet)
 
     def _line(self, row: dict) -> str:

@@ -34,18 +34,17 @@ def make_world_model(
         history: the predictor's context (positional slots).
         device: where the model goes.
         **architecture: any other :class:`~aniso_rl.modules.WorldModelConfig` field, replacing the
-            preset's (the recipes pass their whole ``preset.model`` node, e.g.
-            ``make_world_model(action_dim=2, **cfg.preset.model)``). Counts must be integers.
+            preset's. The recipes pass their whole ``preset.model`` node (every field):
+            ``make_world_model(action_dim=..., **OmegaConf.to_container(cfg.preset.model, resolve=True))``.
+            Counts must be integers (``latent_dim=48.0`` is refused).
 
     Example:
         >>> make_world_model("smoke", action_dim=2, latent_dim=48).config.latent_dim
         48
     """
     fields = {f.name: f for f in dataclasses.fields(WorldModelConfig)}
-    for name in _ENV_FIELDS:
-        if name in architecture:
-            raise ValueError(f"{name} comes from the env (action_dim x frameskip, history), not from the "
-                             f"architecture; pass it as make_world_model({name}=...)")
+    # action_dim / history in `architecture` cannot happen: Python binds them to the named arguments (or
+    # raises "got multiple values for keyword argument" when a config node repeats them).
     unknown = sorted(set(architecture) - set(fields))
     if unknown:
         raise ValueError(f"unknown world-model fields {unknown}; the architecture fields are "

@@ -23,6 +23,6 @@ out_dir: data/${env.name}_${resolution}px_${episodes}ep   # same naming as train
 
 hydra:
   run:
-    dir: outputs/collect_data/${env.name}_${resolution}px_${episodes}ep/hydra
+    dir: outputs/collect_data/${env.name}_${resolution}px_${episodes}ep/hydra/${now:%Y-%m-%d_%H-%M-%S}  # one folder per invocation
   job:
     chdir: false

@@ -13,6 +13,6 @@ out_dir: outputs/evaluate/${env.name}_${preset.name}
 
 hydra:
   run:
-    dir: ${out_dir}/hydra
+    dir: ${out_dir}/hydra/${now:%Y-%m-%d_%H-%M-%S}  # one folder per invocation: a rerun keeps the first .hydra/overrides.yaml
   job:
     chdir: false

@@ -13,6 +13,6 @@ train_overrides: []     # extra hydra overrides for every run, e.g. ["preset.tra
 
 hydra:
   run:
-    dir: ${out_dir}/hydra
+    dir: ${out_dir}/hydra/${now:%Y-%m-%d_%H-%M-%S}  # one folder per invocation: a rerun keeps the first .hydra/overrides.yaml
   job:
     chdir: false

@@ -16,6 +16,6 @@ out_dir: outputs/local_cost_geometry/${env.name}
 
 hydra:
   run:
-    dir: ${out_dir}/hydra
+    dir: ${out_dir}/hydra/${now:%Y-%m-%d_%H-%M-%S}  # one folder per invocation: a rerun keeps the first .hydra/overrides.yaml
   job:
     chdir: false

@@ -19,6 +19,6 @@ out_dir: outputs/rank_diagnostic/${env.name}
 
 hydra:
   run:
-    dir: ${out_dir}/hydra
+    dir: ${out_dir}/hydra/${now:%Y-%m-%d_%H-%M-%S}  # one folder per invocation: a rerun keeps the first .hydra/overrides.yaml
   job:
     chdir: false

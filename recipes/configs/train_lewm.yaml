@@ -21,6 +21,6 @@ allow_config_change: false  # resume a checkpoint written with other training ar
 
 hydra:
   run:
-    dir: ${out_dir}/hydra
+    dir: ${out_dir}/hydra/${now:%Y-%m-%d_%H-%M-%S}  # one folder per invocation: a rerun keeps the first .hydra/overrides.yaml
   job:
     chdir: false

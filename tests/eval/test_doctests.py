@@ -5,7 +5,8 @@ import importlib
 
 import pytest
 
-MODULES = ["aniso_rl.eval.ranking", "aniso_rl.eval.geometry", "aniso_rl.eval.plots", "aniso_rl.eval.tables"]
+MODULES = ["aniso_rl.eval.ranking", "aniso_rl.eval.geometry", "aniso_rl.eval.plots", "aniso_rl.eval.tables",
+           "aniso_rl.eval.protocol"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -240,6 +240,8 @@ def test_entries_without_counterpart_are_listed():
     assert "encoder layer 0: query.bias" in msg  # an incomplete q/k/v triple
     with pytest.raises(LeWMCheckpointError, match="shapes that differ"):
         convert_lewm_state_dict(sd, world_model_config("paper", latent_dim=128))
+    with pytest.raises(LeWMCheckpointError, match="already LeWorldModel's layout"):
+        convert_lewm_state_dict(LeWorldModel(world_model_config("smoke")).state_dict())
 
 
 def test_config_json_of_a_lewm_run():

@@ -8,7 +8,11 @@ import math
 import pytest
 import torch
 
-from aniso_rl.training import make_optimizer, warmup_cosine_factor, warmup_cosine_schedule
+from aniso_rl.training import (
+    make_optimizer,
+    warmup_cosine_factor,
+    warmup_cosine_schedule,
+)
 from aniso_rl.training.optim import WarmupCosineLR
 
 LR = 5e-5  # LeWM's
