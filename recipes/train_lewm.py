@@ -106,8 +106,8 @@ def train(cfg: DictConfig) -> dict:
                       extra_state={"replay_rng": (replay.get_rng_state, replay.set_rng_state)})
     if trainer.maybe_resume():
         log.info("resumed at step %d / %d", trainer.step, steps)
-        if spectrum is not None:
-            spectrum.truncate_after(trainer.step)  # entries a killed run logged after its last checkpoint
+    if spectrum is not None:  # also at step 0: a run killed before its first checkpoint logged entries too
+        spectrum.truncate_after(trainer.step)  # entries a killed run logged after its last checkpoint
     if logger is not None:  # also without a checkpoint (step 0): a run killed before its first one
         logger.truncate_after(trainer.step)  # metrics.csv rows the resume will log again
     t0 = time.time()

@@ -20,13 +20,23 @@ def test_ci_runs_the_readme_test_command():
     assert commands[0] in ci
 
 
-def test_readme_python_example_runs(tmp_path):
-    readme = (ROOT / "README.md").read_text()
-    blocks = re.findall(r"```python\n(.*?)\n```", readme, flags=re.S)
-    assert blocks
-    script = tmp_path / "example.py"
-    script.write_text(blocks[0])
+def _run_block(tmp_path, block, i):
+    script = tmp_path / f"example{i}.py"
+    script.write_text(block)
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    stat, cond = map(float, out.stdout.split())
+    return out.stdout
+
+
+def test_readme_python_examples_run(tmp_path):
+    readme = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)\n```", readme, flags=re.S)
+    assert len(blocks) >= 2
+    stat, cond = map(float, _run_block(tmp_path, blocks[0], 0).strip().splitlines()[-1].split())
     assert stat > 0 and 1.0 <= cond <= 2.0 + 1e-6
+    # the SliceSampler example (torchrl logs to stdout: the printed value is the last line): linear
+    # embeddings of Gaussian inputs, not unit-variance (statistic > 1) but far from collapsed (0.402 N = 51)
+    flat_stat = float(_run_block(tmp_path, blocks[1], 1).strip().splitlines()[-1])
+    assert 1.0 < flat_stat < 0.402 * 128
+    for i, block in enumerate(blocks[2:], start=2):
+        _run_block(tmp_path, block, i)

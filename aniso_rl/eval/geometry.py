@@ -227,7 +227,7 @@ def spectrum_evolution_from_log(path: PathLike, *, rtol: float = 1e-6) -> Spectr
 def _locate_scalar_file(path: Path, name: str) -> Path:
     if path.is_file():
         return path
-    for candidate in (path / "scalars" / f"{name}.csv", path / f"{name}.csv"):
+    for candidate in (path / "metrics.csv", path / "scalars" / f"{name}.csv", path / f"{name}.csv"):
         if candidate.is_file():
             return candidate
     hits = sorted(path.rglob(f"{name}.csv")) if path.is_dir() else []
@@ -240,9 +240,9 @@ def read_scalar_log(path: PathLike, name: str) -> tuple[np.ndarray, np.ndarray]:
     """Read one logged scalar as (steps [T], values [T]), sorted by step.
 
     Args:
-        path: a TorchRL ``CSVLogger`` folder (``<dir>/scalars/<name>.csv``, searched recursively,
-            headerless ``step,value`` lines), that file itself, or a CSV with a header row holding a
-            ``step`` column and a ``name`` column.
+        path: a run folder with ``metrics.csv`` (header ``step,<names>``), a TorchRL ``CSVLogger`` folder
+            (``<dir>/scalars/<name>.csv``, searched recursively, headerless ``step,value`` lines), that
+            file itself, or a CSV with a header row holding a ``step`` column and a ``name`` column.
         name: e.g. ``"target_condition_number"`` or ``"loss_prediction"``.
 
     Example:

@@ -241,16 +241,6 @@ def evaluate_planning(
     return out
 
 
-def _strip(frames: np.ndarray, goal: np.ndarray, every: int = 5) -> np.ndarray:
-    """Start, every ``every``-th frame, then the goal, left to right with 2-px white gaps."""
-    picks = list(frames[::every]) + [np.full_like(goal, 255), goal]
-    gap = np.full((goal.shape[0], 2, 3), 255, np.uint8)
-    row = []
-    for img in picks:
-        row += [img, gap]
-    return np.concatenate(row[:-1], axis=1)
-
-
 def write_episode_media(result: dict, pairs: EvalPairs, out_dir: str | Path, num_episodes: int = 3, fps: int = 10,
                         upscale: int = 2) -> list[Path]:
     """``episodes.png`` and ``episodes.mp4`` of the first ``num_episodes`` episodes.

@@ -102,7 +102,7 @@ def training_steps(
 def make_optimization(
     loss: LeWMLoss, *, total_steps: int, lr: float = 5e-5, weight_decay: float = 1e-3, warmup_fraction: float = 0.01,
     adam_eps: float = 1e-8,
-) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LambdaLR]:
+) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LRScheduler]:
     """AdamW (model: weight decay; target logits: 0, clipped after every step) + warmup/cosine."""
     opt = make_optimizer(loss.model_parameters(), loss.target_parameters(), lr=lr, weight_decay=weight_decay,
                          eps=adam_eps, clip_modules=(loss,))

@@ -73,7 +73,7 @@ class Trainer:
         precision: ``"fp32"`` (default: the same numbers on every machine), ``"bf16"`` (autocast), or
             ``"auto"`` (bf16 on CUDA and on CPUs with bf16 matrix hardware, fp32 elsewhere); see
             :mod:`aniso_rl.precision` for what stays fp32 inside.
-        logger: a TorchRL logger (``CSVLogger`` ...) or ``None``.
+        logger: a TorchRL ``Logger`` (:func:`~aniso_rl.training.loggers.make_logger`: ``metrics.csv``) or ``None``.
         log_every: log scalars every this many steps.
         checkpoint_path: where to save/resume (``None``: no checkpoints).
         checkpoint_every: save every this many steps (and at the end).
@@ -248,6 +248,7 @@ class Trainer:
         metrics = {k: v.detach() for k, v in out.items() if isinstance(k, str) and v.numel() == 1}
         if self.grad_clip is not None:
             metrics["grad_norm"] = torch.nn.utils.clip_grad_norm_(self._params, self.grad_clip).detach()
+        metrics["lr"] = torch.tensor(float(self.optimizer.param_groups[0]["lr"]))  # the rate this step used
         self.optimizer.step()
         if self.scheduler is not None:
             self.scheduler.step()
@@ -269,7 +270,6 @@ class Trainer:
                 if self.step % self.log_every == 0 or self.step == end:
                     self._check_finite()
                     metrics = {k: float(v) for k, v in step_metrics.items()}
-                    metrics["lr"] = float(self.optimizer.param_groups[0]["lr"])
                     self.history.append({"step": self.step, **metrics})
                     if self.logger is not None:
                         for name, value in metrics.items():
