@@ -28,10 +28,12 @@ __all__ = ["CausalAttention", "AdaLNBlock", "ARPredictor", "KVCache", "linear_ge
 KVCache = list[tuple[Tensor, Tensor]]  # per block: keys, values [B, heads, p, dim_head]
 
 
-# Windows up to this many keys take the matmul attention path at inference (exact to float tolerance):
-# torch 2.13's CPU flash-attention kernel costs ~1.8 ms for 300 candidates x 16 heads x 3 tokens in fp32
-# (3.6 ms in bf16) vs ~1.1 ms for two batched matmuls and a softmax.
+# bf16 windows up to this many keys take the matmul attention path at inference (exact to float
+# tolerance): torch 2.13's CPU flash-attention kernel in bf16 is ~2x slower than in fp32 at 300
+# candidates x 16 heads x 3 tokens. Measured per CEM iteration of the paper predictor (2 threads, AMX):
+# bf16 0.218 -> 0.168 s with this path; in fp32 it brings nothing (0.336 vs 0.328 s), so fp32 keeps SDPA.
 SHORT_WINDOW = 8
+_LOW_PRECISION = (torch.bfloat16, torch.float16)
 
 
 def _modulate(x: Tensor, shift: Tensor, scale: Tensor) -> Tensor:
@@ -45,8 +47,6 @@ def _short_attention(q: Tensor, k: Tensor, v: Tensor, causal_from: int | None) -
     (casting q / k / v to fp32 instead costs more than the attention itself at n, L <= 3).
     ``causal_from``: new token i (absolute position L - n + i) sees keys 0 .. L - n + i; ``None``: all.
     """
-    if k.shape[2] == 1:  # one key: its softmax weight is exactly 1 (a rollout's first step)
-        return v.expand_as(q) if q.shape == v.shape else v.expand(*q.shape[:-1], v.shape[-1])
     scores = torch.matmul(q, k.transpose(-1, -2))
     scores = scores.to(torch.promote_types(scores.dtype, torch.float32)) * q.shape[-1] ** -0.5  # [B, h, n, L]
     if causal_from is not None and q.shape[2] > 1:
@@ -57,14 +57,14 @@ def _short_attention(q: Tensor, k: Tensor, v: Tensor, causal_from: int | None) -
 
 
 def linear_gelu(x: Tensor, linear: nn.Linear) -> Tensor:
-    """``gelu(linear(x))``; at CPU inference one fused oneDNN call (GELU in the GEMM epilogue).
+    """``gelu(linear(x))``; at bf16 CPU inference one fused oneDNN call (GELU in the GEMM epilogue).
 
     Measured for [900, 192] -> [900, 2048] bf16: 0.96 ms fused vs 3.2 ms as two ops (the separate GELU
     pass over the 2048-wide activations dominates). Same exact (erf) GELU; bf16 output rounding only.
     """
     if (_FAST_PATHS["enabled"] and x.device.type == "cpu" and not torch.is_grad_enabled()
             and not torch.is_autocast_enabled("cpu") and x.dtype == linear.weight.dtype and _HAS_FUSED_LINEAR
-            and x.dtype in (torch.float32, torch.bfloat16)):  # oneDNN's fused op: fp32 / bf16 only
+            and x.dtype == torch.bfloat16):  # fp32: MKL's addmm + GELU is as fast (0.334 vs 0.350 s / iter)
         lead = x.shape[:-1]
         y = torch.ops.mkldnn._linear_pointwise(x.reshape(-1, x.shape[-1]), linear.weight, linear.bias, "gelu", [],
                                                "none")
@@ -117,7 +117,8 @@ class CausalAttention(nn.Module):
         return self.to_out(y), (k, v)
 
     def _attend(self, q: Tensor, k: Tensor, v: Tensor, p: int, n: int, drop: float) -> Tensor:
-        if not self.training and k.shape[2] <= SHORT_WINDOW and _FAST_PATHS["enabled"]:
+        if (not self.training and k.shape[2] <= SHORT_WINDOW and q.dtype in _LOW_PRECISION
+                and _FAST_PATHS["enabled"]):
             return _short_attention(q, k, v, causal_from=p)
         if p == 0:
             y = F.scaled_dot_product_attention(q, k, v, dropout_p=drop, is_causal=True)

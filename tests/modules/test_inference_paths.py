@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from aniso_rl.modules import LeWorldModel, world_model_config
-from aniso_rl.modules.predictors import ARPredictor, linear_gelu
+from aniso_rl.modules.predictors import ARPredictor, linear_gelu, reference_kernels
 
 
 def _randomised(model):
@@ -35,6 +35,29 @@ def test_short_window_attention_and_fused_mlp_equal_the_training_path(n_past, n_
     assert torch.equal(y, y_mod)
 
 
+@pytest.mark.parametrize("n_past, n_new", [(0, 1), (0, 3), (2, 1), (1, 2)])
+def test_bf16_fast_paths_equal_the_reference_kernels(n_past, n_new):
+    """In bf16 the matmul attention (fp32 softmax) and the fused Linear + GELU replace SDPA and F.gelu."""
+    pred = _randomised(ARPredictor(dim=32, depth=2, heads=4, dim_head=8, mlp_dim=64, dropout=0.0)).eval()
+    pred = pred.to(torch.bfloat16)
+    z, a = torch.randn(5, 3, 32, dtype=torch.bfloat16), torch.randn(5, 3, 32, dtype=torch.bfloat16)
+
+    def run():
+        with torch.inference_mode():
+            past = None
+            if n_past:
+                _, past = pred(z[:, :n_past], a[:, :n_past], return_cache=True)
+            return pred(z[:, n_past:n_past + n_new], a[:, n_past:n_past + n_new], past=past).float()
+
+    fast = run()
+    with reference_kernels():
+        ref = run()
+    # bf16 activations: 2^-8 = 0.4 % relative per rounding, a few roundings differ per block (softmax in
+    # fp32 vs bf16, fused epilogue) over 2 blocks
+    torch.testing.assert_close(fast, ref, rtol=0.05, atol=0.05)
+    assert float((fast - ref).abs().mean()) < 0.01
+
+
 def test_fused_linear_gelu_equals_linear_then_gelu():
     lin = torch.nn.Linear(16, 40)
     x = torch.randn(7, 3, 16)
@@ -42,7 +65,7 @@ def test_fused_linear_gelu_equals_linear_then_gelu():
     with torch.inference_mode():
         fused = linear_gelu(x, lin)
         fused16 = linear_gelu(x.bfloat16(), lin.bfloat16())
-    torch.testing.assert_close(fused, ref, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(fused, ref, rtol=1e-5, atol=1e-6)  # fp32 takes the unfused path
     # bf16: inputs and weights rounded to 8-bit mantissas (2^-8 relative each), 16 products summed
     torch.testing.assert_close(fused16.float(), ref, rtol=0.03, atol=0.03)
 
