@@ -23,6 +23,6 @@ PLANNER_STD = ("planner", "std")
 LOSS_PREDICTION = "loss_prediction"
 LOSS_LAMBDAREG = "loss_lambdareg"
 
-# ImageNet statistics: LeWM normalises uint8 RGB -> float with these (LEWM_REFERENCE.md, Encoder).
+# ImageNet statistics: LeWM normalises uint8 RGB -> float with these (docs/lewm.md, Model).
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)

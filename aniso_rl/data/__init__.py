@@ -3,7 +3,7 @@
 import os
 
 # `import torchrl.envs` imports mujoco, which picks its GL backend at import time; headless only EGL
-# works (STACK.md). Set it before any torchrl import of this package (the user's choice wins).
+# works (docs/environments.md). Set it before any torchrl import of this package (the user's choice wins).
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from aniso_rl.data.collection import (

@@ -54,7 +54,7 @@ __all__ = [
 ]
 
 DEFAULT_POLICY = "aniso_envs.policies:make_policy"
-# Episode rules of the reference datasets that are env options (ENVIRONMENTS.md, "Data (reference)"):
+# Episode rules of the reference datasets that are env options (docs/environments.md):
 # TwoRoom episodes are <= 100 steps and end early on success; the other envs run to their time limit.
 REFERENCE_ENV_KWARGS: dict[str, dict[str, Any]] = {"tworoom": {"terminate_on_success": True}}
 OBS_KEYS = ("pixels", "state", "proprio", "goal_state")

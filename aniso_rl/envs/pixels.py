@@ -1,6 +1,6 @@
 """Pixel conversion between storage (uint8 HWC) and the model path (float CHW, ImageNet-normalised).
 
-LeWM feeds its encoder uint8 RGB -> float in [0, 1] -> ImageNet mean/std (LEWM_REFERENCE.md, Encoder).
+LeWM feeds its encoder uint8 RGB -> float in [0, 1] -> ImageNet mean/std (docs/lewm.md, Model).
 Datasets store uint8 ``[.., H, W, 3]`` (4x smaller than float, and what the envs render); the conversion
 happens once per sampled batch, on the batch's device.
 """

@@ -41,7 +41,7 @@ __all__ = [
     "denormalize_blocks", "normalize_blocks", "make_planning_env",
 ]
 
-GOAL_TARGET_STATE = ("goal", "state")  # success target of the goal, [G] (DESIGN.md key table)
+GOAL_TARGET_STATE = ("goal", "state")  # success target of the goal, [G] (aniso_rl/keys.py)
 BLOCK_STEPS = "block_steps"  # int64 [1]: raw env steps the last block actually ran (< F after a done)
 SUBSTEPS = "substeps"  # ("substeps", key): [F, ...] values after each raw step of the block
 

@@ -223,7 +223,7 @@ def evaluate_planning(
         seen[pair] = True
         ep = data[e]
         outcome = ep["next", *SUBSTEP_OUTCOME].reshape(budget).float()
-        succ = outcome < 1.0  # outcome < 1 is the success test (ENVIRONMENTS.md, 1 = boundary)
+        succ = outcome < 1.0  # outcome < 1 is the success test (docs/environments.md, 1 = boundary)
         flag = ep["next", "is_success"].reshape(-1)
         out["success"][pair] = bool(flag.any()) or bool(succ.any())
         hits = succ.nonzero()

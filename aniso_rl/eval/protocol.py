@@ -1,6 +1,6 @@
 """LeWM's evaluation protocol: start/goal pairs from dataset rows, and success-rate statistics.
 
-ENVIRONMENTS.md "Shared evaluation protocol": 50 start/goal pairs drawn with a fixed seed from dataset
+docs/lewm.md "Training and planning": 50 start/goal pairs drawn with a fixed seed from dataset
 rows whose episode has at least 25 more steps; the goal is the row 25 env steps later in the same
 episode; the goal *image* is that recorded frame and the goal *state* comes from that row; the start
 state is restored with ``set_state``; 50 env steps of budget; success if the success test held at any

@@ -2,7 +2,7 @@
 
 Shape letters: B batch, T time (<= history), D latent dim (192), n new tokens, p cached tokens.
 
-Reference configuration (LEWM_REFERENCE.md "Predictor", 10.79 M parameters): 6 blocks, 16 heads x 64
+Reference configuration (docs/lewm.md "Model", 10.79 M parameters): 6 blocks, 16 heads x 64
 (inner 1024), MLP 2048, dropout 0.1, causal attention, one token per frame, a learned positional
 embedding for 3 slots (history 3, randn init), final LayerNorm. Each block's AdaLN-zero conditioning
 is SiLU -> Linear(D, 6 D), zero-initialised (so every block starts as the identity), giving

@@ -2,7 +2,7 @@
 
 Shape letters: T time slices, N samples per slice, D latent dim, M projection directions, K knots.
 
-The statistic (paper Eq. ``stat``, LeWM's reference computation, LEWM_REFERENCE.md "Loss")::
+The statistic (paper Eq. ``stat``, LeWM's reference computation, docs/lewm.md "Loss")::
 
     R_N(Z; w) = 1/M sum_l sum_k w_k N | 1/N sum_b exp(i t_k w_l^T z_b) - exp(-t_k^2 / 2) |^2
 

@@ -2,7 +2,7 @@
 
 Shape letters: B clips, T frames per clip (LeWM: 4), D latent dim, A action-block dim.
 
-Per LEWM_REFERENCE.md "Loss":
+Per docs/lewm.md "Loss":
 
     z   = encode(pixels)                       [B, T, D]   (frames encoded independently)
     u   = action_encoder(actions)              [B, T, D]   (the last block is unused)

@@ -3,7 +3,7 @@
 Shape letters: B environments, N candidates, H planning horizon (action blocks), D latent dim,
 A action-block dim (frameskip x raw action dim) in normalised (z-scored) action space, K elites.
 
-Per plan (LeWM / ENVIRONMENTS.md "Shared evaluation protocol"): encode the current frame and the goal
+Per plan (LeWM / docs/lewm.md "Training and planning"): encode the current frame and the goal
 image, start from mean 0 / std 1 over the ``[H, A]`` plan, and for ``optim_steps`` iterations sample N
 plans, keep the current mean as candidate 0, roll all ``B x N`` candidates out with ONE
 ``world_model.rollout`` call (KV cache, shared context computed once per env), score them with the cost
@@ -43,7 +43,7 @@ PLANNER_REMAINING = ("planner", "remaining")  # int64 [.., 1]: blocks of the pla
 PLANNER_COST = ("planner", "cost")  # [.., 1]: best candidate cost of the last CEM iteration
 
 # CEM budgets per world-model preset (TorchRL names), the same as recipes/configs/preset/*.yaml. "paper" is
-# LeWM's (ENVIRONMENTS.md). "cpu": the paper's 300 candidates / 30 elites with 10 iterations (LeWM's text
+# LeWM's (docs/environments.md). "cpu": the paper's 300 candidates / 30 elites with 10 iterations (LeWM's text
 # uses 10 iterations outside PushT): 3,000 candidate rollouts (1/3 of the paper's 9,000) with the cpu
 # predictor (~1.0 M vs ~11.6 M MACs per token). Seconds per plan: benchmarks/bench_planner.py.
 CEM_BUDGETS: dict[str, dict[str, int]] = {

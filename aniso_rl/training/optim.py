@@ -1,6 +1,6 @@
 """LeWM's optimiser recipe: AdamW groups (model / target logits), warmup + cosine stepped per batch.
 
-LEWM_REFERENCE.md "Training": AdamW, lr 5e-5, weight decay 1e-3 for the model and 0 for the target
+docs/lewm.md "Training and planning": AdamW, lr 5e-5, weight decay 1e-3 for the model and 0 for the target
 logits (paper Table "Implementation settings": same learning-rate schedule for both), linear warmup over
 the first 1 % of the budget, then cosine to 0, stepped every batch; gradient clipping at norm 1.0 (done
 by the trainer). The Lambda-Reg logits are clipped into the kappa box after every optimiser step

@@ -169,7 +169,7 @@ def test_real_env_collection_end_to_end(tmp_path, name):
     assert rows["action"][offsets + lengths - 1].isnan().all()
     # alignment: restoring row t's state and applying its action gives row t+1's state
     env.reset(seed=0)
-    tol = 1.0 if name == "pusht" else 1e-9  # PushT's set_state runs one physics step (ENVIRONMENTS.md)
+    tol = 1.0 if name == "pusht" else 1e-9  # PushT's set_state runs one physics step (docs/environments.md)
     for t in range(int(lengths[0]) - 1):
         env.set_goal_state(rows["goal_state"][t].numpy())
         env.set_state(rows["state"][t].numpy())

@@ -43,8 +43,8 @@ train:
   checkpoint_every: 250
 eval:
   num_pairs: 50
-  num_envs: 2
-  parallel: true          # ParallelEnv workers (false: SerialEnv in this process)
+  num_envs: 10            # 10 envs planned per call in one SerialEnv: 1.09 pairs/s vs 0.63 with 2 in a
+  parallel: false         # ParallelEnv (TwoRoom, trained cpu model; 25 envs 0.84, 50 envs 0.54: docs/performance.md)
   split: val
   seed: 0
 cem:
