@@ -21,6 +21,7 @@ class ActionEncoder(nn.Module):
         embed_dim: D (192). hidden_dim: MLP hidden size (768). conv_dim: Conv1d output channels (10).
 
     Example:
+        >>> import torch
         >>> ActionEncoder(10)(torch.randn(8, 4, 10)).shape
         torch.Size([8, 4, 192])
     """
