@@ -22,15 +22,14 @@ import numpy as np
 import torch
 from scipy.stats import binomtest
 
-from aniso_rl.data import load_dataset
 from aniso_rl.envs.pixels import to_model_pixels
-from aniso_rl.eval import sample_eval_pairs, wilson_interval
+from aniso_rl.eval import wilson_interval
 from aniso_rl.eval.geometry import spearman_rho
 from aniso_rl.eval.planning import evaluate_planning
 from aniso_rl.planners import LatentCEMPlanner, cem_budget
-from aniso_rl.training import load_world_model
 
 from machine import machine_record, print_machine
+from trained import trained_model_and_pairs
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -72,11 +71,7 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     machine = machine_record(args.threads)
-    model, ckpt = load_world_model(args.checkpoint)
-    data = ckpt["data"]
-    dataset = load_dataset(args.data)
-    pairs = sample_eval_pairs(dataset, args.pairs, 25, seed=0, split="val", val_fraction=data["val_fraction"],
-                              split_seed=data["split_seed"])
+    model, ckpt, data, pairs = trained_model_and_pairs(args.checkpoint, args.data, args.pairs)
     budget = cem_budget("cpu")
     rank = ranking(model, pairs, min(args.rank_pairs, args.pairs), budget["num_candidates"], budget["top_k"],
                    budget["planning_horizon"])
