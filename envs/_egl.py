@@ -56,6 +56,20 @@ class MujocoEnvMixin:
             self._renderer = None
         forget(self)
 
+    def _render_with_qpos(self, set_qpos) -> np.ndarray:
+        """Render after ``set_qpos(qpos)`` edits a copy of the positions (kinematics only), then restore
+        the simulator exactly (positions, then ``mj_forward``): ``render_goal`` of every mujoco env."""
+        import mujoco
+
+        saved = self.data.qpos.copy()
+        set_qpos(self.data.qpos)
+        mujoco.mj_kinematics(self.model, self.data)
+        try:
+            return self._render()
+        finally:
+            self.data.qpos[:] = saved
+            mujoco.mj_forward(self.model, self.data)
+
     def get_state(self) -> np.ndarray:
         """Full state: qpos then qvel (float64)."""
         return np.concatenate([self.data.qpos, self.data.qvel]).astype(np.float64)

@@ -267,16 +267,13 @@ class CubeEnv(MujocoEnvMixin, GoalEnv):
 
     def render_goal(self) -> np.ndarray:
         """The scene with the cube drawn at the target pose (hand where it is), uint8 [H, W, 3]."""
-        qpos = self.data.qpos.copy()
         adr = self._cube_qposadr
-        self.data.qpos[adr : adr + 3] = self.get_goal_state()
-        self.data.qpos[adr + 3 : adr + 7] = yaw_quat(self._target_yaw)
-        mujoco.mj_kinematics(self.model, self.data)
-        try:
-            return self._render()
-        finally:
-            self.data.qpos[:] = qpos
-            mujoco.mj_forward(self.model, self.data)
+
+        def cube_at_target(qpos):
+            qpos[adr : adr + 3] = self.get_goal_state()
+            qpos[adr + 3 : adr + 7] = yaw_quat(self._target_yaw)
+
+        return self._render_with_qpos(cube_at_target)
 
     def compute_outcome(self, achieved_goal, desired_goal) -> np.ndarray:
         """Cube-target distance / 0.04 m [...] (1 = success boundary)."""

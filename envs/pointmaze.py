@@ -59,7 +59,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
-from ._egl import check_offscreen_size, forget, open_renderer  # noqa: E402
+from ._egl import MujocoEnvMixin, check_offscreen_size, open_renderer  # noqa: E402
 from .base import GoalEnv, check_render_mode, check_resolution  # noqa: E402
 
 # gymnasium_robotics prints a notification about its Adroit envs to stderr at import: silence it.
@@ -81,7 +81,7 @@ def maze_outcome(achieved_goal, desired_goal) -> np.ndarray:
     return np.linalg.norm(d, axis=-1) / SUCCESS_RADIUS
 
 
-class PointMazeEnv(GoalEnv):
+class PointMazeEnv(MujocoEnvMixin, GoalEnv):
     """gymnasium-robotics' PointMaze with pixels and the aniso_envs goal/state API.
 
     Args:
@@ -187,16 +187,10 @@ class PointMazeEnv(GoalEnv):
         return obs, reward, terminated, False, info
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        forget(self)
+        super().close()  # the renderer (MujocoEnvMixin)
         self._maze.close()
 
     # ---- GoalEnv API ---------------------------------------------------------------------------
-    def get_state(self) -> np.ndarray:
-        return np.concatenate([self.data.qpos, self.data.qvel]).astype(np.float64)
-
     def set_state(self, state) -> dict[str, np.ndarray]:
         s = self._validate_state(state)
         self.data.qacc_warmstart[:] = 0.0
@@ -232,14 +226,10 @@ class PointMazeEnv(GoalEnv):
 
     def render_goal(self) -> np.ndarray:
         """The maze with the ball drawn at the goal (the state is restored afterwards), uint8 [R, R, 3]."""
-        qpos = self.data.qpos.copy()
-        self.data.qpos[:] = self.get_goal_state()
-        mujoco.mj_kinematics(self.model, self.data)
-        try:
-            return self._render()
-        finally:
-            self.data.qpos[:] = qpos
-            mujoco.mj_forward(self.model, self.data)
+        def at_goal(qpos):
+            qpos[:] = self.get_goal_state()
+
+        return self._render_with_qpos(at_goal)
 
     # ---- internals -----------------------------------------------------------------------------
     def _render(self) -> np.ndarray:

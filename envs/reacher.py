@@ -238,14 +238,10 @@ class ReacherEnv(MujocoEnvMixin, GoalEnv):
 
     def render_goal(self) -> np.ndarray:
         """The arm drawn at the goal angles (the state is restored afterwards), uint8 [R, R, 3]."""
-        qpos = self.data.qpos.copy()
-        self.data.qpos[:] = self._goal
-        mujoco.mj_kinematics(self.model, self.data)
-        try:
-            return self._render()
-        finally:
-            self.data.qpos[:] = qpos
-            mujoco.mj_forward(self.model, self.data)
+        def at_goal(qpos):
+            qpos[:] = self._goal
+
+        return self._render_with_qpos(at_goal)
 
     def compute_outcome(self, achieved_goal, desired_goal) -> np.ndarray:
         """Largest joint-angle error / 0.05 rad [...] (raw angles; 1 = success boundary)."""
