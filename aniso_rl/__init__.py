@@ -5,9 +5,8 @@ world model), ``planners`` (latent CEM), ``data`` (datasets, clip replay), ``env
 ``eval`` (planning evaluation and diagnostics), ``theory`` (closed forms), ``training`` (the loop).
 """
 
-import os
-
-# torchrl.envs imports mujoco, which picks its GL backend at import time; headless only EGL works.
-os.environ.setdefault("MUJOCO_GL", "egl")
+# First, before any subpackage imports torchrl.envs (which imports mujoco, and mujoco picks its GL backend
+# once, at import): aniso_envs defaults MUJOCO_GL=egl, the one backend that renders without a display.
+import aniso_envs  # noqa: F401
 
 __version__ = "0.1.0"

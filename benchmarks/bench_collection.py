@@ -23,7 +23,7 @@ import os
 
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ[_var] = "1"
-os.environ.setdefault("MUJOCO_GL", "egl")
+import aniso_envs  # noqa: E402,F401  (defaults MUJOCO_GL=egl before torch / torchrl import mujoco)
 
 import argparse  # noqa: E402
 import json  # noqa: E402

@@ -12,7 +12,10 @@ import, name the module in the id (gymnasium imports it): ``gym.make("aniso_envs
 
 import os
 
-# MuJoCo picks its GL backend at import time; without a display only EGL works here.
+# The one place MUJOCO_GL is defaulted (a value the user exported wins). MuJoCo reads it once, when it is
+# first imported, and on a machine without a display only EGL can render. Python runs this file before any
+# module of the package, so before each of their `import mujoco`; aniso_rl, the tests and the benchmarks
+# import this package before anything (torchrl among others) imports mujoco, instead of setting it again.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from gymnasium.envs.registration import register, registry  # noqa: E402

@@ -2,19 +2,16 @@
 
 Envs holding an EGL renderer are tracked; closing them at exit, before mujoco.egl's own exit hook
 terminates the display, avoids the EGLError traceback of renderers left open at shutdown. The hook is
-registered after the first renderer exists (atexit runs last-registered first).
+registered after the first renderer exists (atexit runs last-registered first). The GL backend itself
+(``MUJOCO_GL``) is chosen by the package's ``__init__``, which Python runs before this module.
 """
 
 from __future__ import annotations
 
 import atexit
-import os
 import weakref
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the mujoco import
-
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+import mujoco
 
 _OPEN: weakref.WeakSet = weakref.WeakSet()
 _HOOK: list = []
@@ -44,32 +41,3 @@ def check_offscreen_size(model: "mujoco.MjModel", resolution: int, owner: str) -
     limit = min(int(model.vis.global_.offwidth), int(model.vis.global_.offheight))
     if resolution > limit:
         raise ValueError(f"{owner}: resolution {resolution} exceeds the offscreen buffer ({limit} px)")
-
-
-class MujocoEnvMixin:
-    """``close`` / ``get_state`` shared by the mujoco envs (``self.model``, ``self.data``,
-    ``self._renderer`` and a ``_render()`` that draws the env's camera; ``render()`` is GoalEnv's)."""
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        forget(self)
-
-    def _render_with_qpos(self, set_qpos) -> np.ndarray:
-        """Render after ``set_qpos(qpos)`` edits a copy of the positions (kinematics only), then restore
-        the simulator exactly (positions, then ``mj_forward``): ``render_goal`` of every mujoco env."""
-        import mujoco
-
-        saved = self.data.qpos.copy()
-        set_qpos(self.data.qpos)
-        mujoco.mj_kinematics(self.model, self.data)
-        try:
-            return self._render()
-        finally:
-            self.data.qpos[:] = saved
-            mujoco.mj_forward(self.model, self.data)
-
-    def get_state(self) -> np.ndarray:
-        """Full state: qpos then qvel (float64)."""
-        return np.concatenate([self.data.qpos, self.data.qvel]).astype(np.float64)

@@ -62,14 +62,35 @@ def check_render_mode(render_mode: Any, owner: str) -> str | None:
     return render_mode
 
 
-class GoalEnv(gym.Env):
-    """Base class: input validation, the goal/state API and the goal convention shared by the envs.
+def float_box(size: int, low: Any = -np.inf, high: Any = np.inf) -> spaces.Box:
+    """A float64 vector space [size] (the ``state`` / ``proprio`` / ``goal_state`` entries); unbounded by default."""
+    if np.ndim(low) or np.ndim(high):
+        return spaces.Box(np.asarray(low, np.float64), np.asarray(high, np.float64), dtype=np.float64)
+    return spaces.Box(low, high, shape=(size,), dtype=np.float64)
 
-    Subclasses set ``state_dim``, ``goal_state_dim``, ``action_space``, optionally ``state_low`` /
-    ``state_high`` (float64 [S], the "wildly out of bounds" limits ``set_state`` enforces) and
-    ``reward_type`` (``"dense"``: ``-outcome``; ``"sparse"``: ``1.0`` on success), and implement
+
+class GoalEnv(gym.Env):
+    """Base class: the constructor's shared part, input validation, the goal/state API and the goal convention.
+
+    Subclasses set ``state_dim``, ``goal_state_dim``, optionally ``state_low`` / ``state_high`` (float64
+    [S], the "wildly out of bounds" limits ``set_state`` enforces) and ``reward_type`` (``"dense"``:
+    ``-outcome``; ``"sparse"``: ``1.0`` on success), call :meth:`__init__` first in theirs, and implement
     ``get_state``, ``set_state``, ``get_goal_state``, ``set_goal_state``, ``goal_state_from_state``,
     ``compute_outcome`` (vectorised), ``_render`` and ``render_goal``.
+
+    Envs with one movable object (PushT's block, Cube's cube) also set ``object_xy`` (the state slice of
+    its xy) and ``object_half_width`` (a default neighbourhood half-width, state units) and implement
+    :meth:`resting_state`; :meth:`with_object_xy` then moves the object in a state (the local cost
+    geometry probes use these).
+
+    Example:
+        >>> from aniso_envs.pusht import PushTEnv
+        >>> env = PushTEnv(resolution=16)
+        >>> env.object_xy, env.object_half_width
+        (slice(2, 4, None), 60.0)
+        >>> s = env.resting_state([100.0, 100.0, 300.0, 300.0, 0.0, 5.0, 5.0])
+        >>> env.set_state(env.with_object_xy(s, [320.0, 310.0]))["state"][:4].round(6).tolist()
+        [100.0, 100.0, 320.0, 310.0]
     """
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -80,6 +101,47 @@ class GoalEnv(gym.Env):
     reward_type: str = "dense"
     terminate_on_success: bool = False
     render_mode: str | None = "rgb_array"
+    object_xy: slice | None = None
+    object_half_width: float | None = None
+
+    def __init__(
+        self,
+        resolution: int,
+        render_mode: str | None,
+        *,
+        action_dim: int,
+        proprio_space: spaces.Box,
+        state_space: spaces.Box | None = None,
+        goal_space: spaces.Box | None = None,
+        pixels: bool = True,
+        terminate_on_success: bool = False,
+    ) -> None:
+        """Validate the shared arguments and build the action and observation spaces.
+
+        Args:
+            resolution: side R of the square ``"pixels"`` observation (an integer >= 16).
+            render_mode: ``"rgb_array"`` or ``None``.
+            action_dim: A, for the action space ``Box(-1, 1, (A,), float32)``.
+            proprio_space: the ``"proprio"`` space [P] (:func:`float_box`).
+            state_space: the ``"state"`` space [S]; default unbounded float64 [``state_dim``].
+            goal_space: the ``"goal_state"`` space [G], also ``"achieved_goal"`` / ``"desired_goal"``;
+                default unbounded float64 [``goal_state_dim``].
+            pixels: include ``"pixels"`` (uint8 [R, R, 3]) in the observation space (and observations).
+            terminate_on_success: end the episode (``terminated=True``) when the success test holds.
+        """
+        owner = type(self).__name__
+        self.render_mode = check_render_mode(render_mode, owner)
+        self.resolution = check_resolution(resolution, owner)
+        self.pixels = bool(pixels)
+        self.terminate_on_success = bool(terminate_on_success)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(int(action_dim),), dtype=np.float32)
+        state_space = float_box(self.state_dim) if state_space is None else state_space
+        goal_space = float_box(self.goal_state_dim) if goal_space is None else goal_space
+        obs_spaces: dict[str, spaces.Space] = {}
+        if self.pixels:
+            obs_spaces["pixels"] = spaces.Box(0, 255, (self.resolution, self.resolution, 3), np.uint8)
+        obs_spaces.update(state=state_space, proprio=proprio_space, goal_state=goal_space, **self._goal_spaces(goal_space))
+        self.observation_space = spaces.Dict(obs_spaces)
 
     # ---- API every env implements -------------------------------------------------------------
     def get_state(self) -> np.ndarray:
@@ -106,6 +168,20 @@ class GoalEnv(gym.Env):
     def render_goal(self) -> np.ndarray:
         """The image of the goal configuration (uint8 [H, W, 3]) where meaningful."""
         raise NotImplementedError
+
+    def resting_state(self, state: Any) -> np.ndarray:
+        """A copy of ``state`` at rest (the same configuration, no motion), safe to ``set_state``: nothing
+        moves while it is restored, so the object stays where the state puts it. Envs with ``object_xy``
+        implement it."""
+        raise NotImplementedError(f"{type(self).__name__} defines no resting state (no movable object_xy)")
+
+    def with_object_xy(self, state: Any, xy: Any) -> np.ndarray:
+        """A copy of ``state`` [S] (float64) with the movable object's xy (``state[object_xy]``) set to ``xy`` [2]."""
+        if self.object_xy is None:
+            raise NotImplementedError(f"{type(self).__name__} has no movable object (object_xy is None)")
+        s = np.array(state, dtype=np.float64, copy=True)
+        s[self.object_xy] = np.asarray(xy, dtype=np.float64).reshape(2)
+        return s
 
     def compute_outcome(self, achieved_goal: Any, desired_goal: Any) -> np.ndarray:
         """Normalised outcome [...] of goals [..., G] (1 = success boundary, lower is better)."""

@@ -50,18 +50,14 @@ Example:
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the mujoco import
+import mujoco
+import numpy as np
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from gymnasium import spaces  # noqa: E402
-
-from ._egl import MujocoEnvMixin, check_offscreen_size, open_renderer  # noqa: E402
-from .base import GoalEnv, check_render_mode, check_resolution  # noqa: E402
+from .base import GoalEnv, float_box
+from .mujoco_base import MujocoEnvMixin
 
 ASSET = Path(__file__).resolve().parent / "assets" / "cube.xml"
 
@@ -146,31 +142,20 @@ class CubeEnv(MujocoEnvMixin, GoalEnv):
     reward_type = "sparse"
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
+    # the movable object: the cube's centre x, y (m); default probe neighbourhood +-0.08 m (2 cube widths)
+    object_xy = slice(CUBE_POS.start, CUBE_POS.start + 2)
+    object_half_width = 0.08
+
     def __init__(self, resolution: int = 224, render_mode: str | None = "rgb_array", pixels: bool = True):
-        self.render_mode = check_render_mode(render_mode, "CubeEnv")
-        self.resolution = check_resolution(resolution, "CubeEnv")
-        self.pixels = bool(pixels)
-        self.model = mujoco.MjModel.from_xml_path(str(ASSET))
-        check_offscreen_size(self.model, self.resolution, "CubeEnv")
-        self.data = mujoco.MjData(self.model)
+        super().__init__(resolution, render_mode, action_dim=5, proprio_space=float_box(PROPRIO_DIM), pixels=pixels)
+        self._init_mujoco(mujoco.MjModel.from_xml_path(str(ASSET)))
         if self.model.nq != NQ or self.model.nv != NV:
             raise RuntimeError(f"cube.xml changed: nq={self.model.nq}, nv={self.model.nv}; update the layout")
         self._cube_qposadr = int(self.model.jnt_qposadr[self.model.joint("cube").id])
         self._target_mocap = int(self.model.body_mocapid[self.model.body("target").id])
         self._camera = self.model.camera("front_pixels").id
-        self._renderer: mujoco.Renderer | None = None
         self._target_yaw = 0.0
         self._success = False
-
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
-        obs_spaces: dict[str, spaces.Space] = {}
-        if self.pixels:
-            obs_spaces["pixels"] = spaces.Box(0, 255, (self.resolution, self.resolution, 3), np.uint8)
-        obs_spaces["state"] = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float64)
-        obs_spaces["proprio"] = spaces.Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float64)
-        obs_spaces["goal_state"] = spaces.Box(-np.inf, np.inf, (GOAL_DIM,), np.float64)
-        obs_spaces.update(self._goal_spaces(obs_spaces["goal_state"]))
-        self.observation_space = spaces.Dict(obs_spaces)
         self._place_hand_default()
 
     # ---- gymnasium API -------------------------------------------------------------------------
@@ -226,7 +211,7 @@ class CubeEnv(MujocoEnvMixin, GoalEnv):
         reward, terminated = self._reward_terminated(obs, info)
         return obs, reward, terminated, False, info
 
-    # ---- GoalEnv API (render / close / get_state come from MujocoEnvMixin) -----------------------
+    # ---- GoalEnv API (render / close / get_state / _render come from MujocoEnvMixin) -------------
 
     def set_state(self, state) -> dict[str, np.ndarray]:
         s = self._validate_state(state)
@@ -247,6 +232,16 @@ class CubeEnv(MujocoEnvMixin, GoalEnv):
         mujoco.mj_forward(self.model, self.data)
         self._success = self.is_success_now()
         return self._obs()
+
+    def resting_state(self, state) -> np.ndarray:
+        """A copy of ``state`` [25] with every velocity (``qvel``, ``state[13:]``) zeroed.
+
+        The configuration a still frame shows (velocities are not drawn); ``set_state`` runs no physics
+        (it only recomputes the kinematics), so the cube stays exactly where the state puts it.
+        """
+        s = self._validate_state(state).copy()
+        s[NQ:] = 0.0
+        return s
 
     def get_goal_state(self) -> np.ndarray:
         return self.data.mocap_pos[self._target_mocap].copy()
@@ -300,12 +295,6 @@ class CubeEnv(MujocoEnvMixin, GoalEnv):
         self.set_goal_state(np.array([0.425, 0.0, CUBE_HALF_SIZE]))
         self.data.qpos[:] = s[:NQ]
         mujoco.mj_forward(self.model, self.data)
-
-    def _render(self) -> np.ndarray:
-        if self._renderer is None:
-            self._renderer = open_renderer(self, self.model, self.resolution)
-        self._renderer.update_scene(self.data, camera=self._camera)
-        return self._renderer.render()
 
     def _proprio(self) -> np.ndarray:
         q = self.data.qpos

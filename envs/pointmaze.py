@@ -53,19 +53,16 @@ import io
 import os
 from typing import Any
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the mujoco import
+import mujoco
+import numpy as np
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from gymnasium import spaces  # noqa: E402
-
-from ._egl import MujocoEnvMixin, check_offscreen_size, open_renderer  # noqa: E402
-from .base import GoalEnv, check_render_mode, check_resolution  # noqa: E402
+from .base import GoalEnv, float_box
+from .mujoco_base import MujocoEnvMixin
 
 # gymnasium_robotics prints a notification about its Adroit envs to stderr at import: silence it.
 with contextlib.redirect_stderr(io.StringIO()):
-    from gymnasium_robotics.envs.maze import maps  # noqa: E402
-    from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv as _RoboticsPointMaze  # noqa: E402
+    from gymnasium_robotics.envs.maze import maps
+    from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv as _RoboticsPointMaze
 
 MAZES = {"umaze": maps.U_MAZE, "medium": maps.MEDIUM_MAZE}
 SUCCESS_RADIUS = 0.45  # m, gymnasium-robotics' goal radius
@@ -112,21 +109,21 @@ class PointMazeEnv(MujocoEnvMixin, GoalEnv):
             raise ValueError(f"PointMazeEnv: maze must be one of {sorted(MAZES)}, got {maze!r}")
         if reward_type not in ("sparse", "dense"):
             raise ValueError(f"PointMazeEnv: reward_type must be 'sparse' or 'dense', got {reward_type!r}")
-        self.render_mode = check_render_mode(render_mode, "PointMazeEnv")
-        self.resolution = check_resolution(resolution, "PointMazeEnv")
+        # action [-1, 1]^2, gymnasium-robotics' own action space (its actuators' ctrlrange)
+        super().__init__(
+            resolution, render_mode, action_dim=2, proprio_space=float_box(4), pixels=pixels,
+            terminate_on_success=terminate_on_success,
+        )
         self.maze_name = maze
         self.maze_map = MAZES[maze]
-        self.pixels = bool(pixels)
         self.reward_type = reward_type
-        self.terminate_on_success = bool(terminate_on_success)
         self._maze = _RoboticsPointMaze(
             maze_map=self.maze_map, render_mode=None, reward_type=reward_type,
             continuing_task=True, reset_target=False,
         )
         with contextlib.suppress(OSError):  # the model is loaded: drop gymnasium-robotics' temp MJCF
             os.remove(self._maze.tmp_xml_file_path)
-        self.model, self.data = self._maze.point_env.model, self._maze.point_env.data
-        check_offscreen_size(self.model, self.resolution, "PointMazeEnv")
+        self._init_mujoco(self._maze.point_env.model, self._maze.point_env.data)
         # The goal is not drawn (as in the other envs): hide gymnasium-robotics' red target sphere.
         self.model.site_rgba[self.model.site("target").id, 3] = 0.0
         half_w = len(self.maze_map[0]) / 2.0 * self._maze.maze.maze_size_scaling
@@ -134,16 +131,6 @@ class PointMazeEnv(MujocoEnvMixin, GoalEnv):
         self.state_low = np.array([-half_w - STATE_MARGIN, -half_h - STATE_MARGIN, -SPEED_LIMIT, -SPEED_LIMIT])
         self.state_high = -self.state_low
         self._camera = self._top_down_camera(half_w, half_h)
-        self._renderer: mujoco.Renderer | None = None
-
-        self.action_space = self._maze.action_space
-        obs_spaces: dict[str, spaces.Space] = {}
-        if self.pixels:
-            obs_spaces["pixels"] = spaces.Box(0, 255, (self.resolution, self.resolution, 3), np.uint8)
-        vec = spaces.Box(-np.inf, np.inf, (4,), np.float64)
-        goal = spaces.Box(-np.inf, np.inf, (2,), np.float64)
-        obs_spaces.update(state=vec, proprio=vec, goal_state=goal, **self._goal_spaces(goal))
-        self.observation_space = spaces.Dict(obs_spaces)
         self._maze.reset(seed=0)  # a valid start; every episode begins with reset() anyway
 
     def _top_down_camera(self, half_w: float, half_h: float) -> mujoco.MjvCamera:
@@ -232,14 +219,9 @@ class PointMazeEnv(MujocoEnvMixin, GoalEnv):
         return self._render_with_qpos(at_goal)
 
     # ---- internals -----------------------------------------------------------------------------
-    def _render(self) -> np.ndarray:
-        if self._renderer is None:
-            self._renderer = open_renderer(self, self.model, self.resolution)
-            flags = self._renderer.scene.flags
-            for flag in ("mjRND_SHADOW", "mjRND_SKYBOX", "mjRND_REFLECTION"):  # none shows top-down
-                flags[int(getattr(mujoco.mjtRndFlag, flag))] = 0
-        self._renderer.update_scene(self.data, camera=self._camera)
-        return self._renderer.render()
+    def _configure_scene(self, scene: mujoco.MjvScene) -> None:
+        for flag in ("mjRND_SHADOW", "mjRND_SKYBOX", "mjRND_REFLECTION"):  # none shows top-down
+            scene.flags[int(getattr(mujoco.mjtRndFlag, flag))] = 0
 
     def _obs(self) -> dict[str, np.ndarray]:
         obs: dict[str, np.ndarray] = {}

@@ -78,9 +78,8 @@ from typing import Any
 import cv2
 import numpy as np
 import pymunk
-from gymnasium import spaces
 
-from .base import GoalEnv, check_render_mode, check_resolution
+from .base import GoalEnv, float_box
 
 # ---- physics (the reference) ---------------------------------------------------------------------
 WORLD = 512.0
@@ -199,32 +198,26 @@ class PushTEnv(GoalEnv):
     state_low = np.array([POS_LIMIT[0]] * 4 + [-np.inf] + [-SPEED_LIMIT] * 2)  # any finite angle
     state_high = np.array([POS_LIMIT[1]] * 4 + [np.inf] + [SPEED_LIMIT] * 2)
 
+    # the movable object: the T block's body origin (x, y), px; default probe neighbourhood +-60 px
+    object_xy = slice(2, 4)
+    object_half_width = 60.0
+
     def __init__(
         self,
         resolution: int = 224,
         render_mode: str | None = "rgb_array",
         terminate_on_success: bool = False,
     ) -> None:
-        self.render_mode = check_render_mode(render_mode, "PushTEnv")
-        self.resolution = resolution = check_resolution(resolution, "PushTEnv")
-        self.terminate_on_success = bool(terminate_on_success)
-        self._scale = resolution / WORLD
-
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         inf = np.inf
         # The kinematic agent can leave the arena (it passes through walls): positions are unbounded.
         obs_low = np.array([-inf, -inf, -inf, -inf, 0.0, -inf, -inf])
         obs_high = np.array([inf, inf, inf, inf, TWO_PI, inf, inf])
-        goal_space = spaces.Box(obs_low, obs_high, dtype=np.float64)
-        self.observation_space = spaces.Dict(
-            {
-                "pixels": spaces.Box(0, 255, shape=(resolution, resolution, 3), dtype=np.uint8),
-                "state": spaces.Box(obs_low, obs_high, dtype=np.float64),
-                "proprio": spaces.Box(-inf, inf, shape=(4,), dtype=np.float64),
-                "goal_state": goal_space,
-                **self._goal_spaces(goal_space),
-            }
+        super().__init__(
+            resolution, render_mode, action_dim=2, proprio_space=float_box(4),
+            state_space=float_box(7, obs_low, obs_high), goal_space=float_box(7, obs_low, obs_high),
+            terminate_on_success=terminate_on_success,
         )
+        self._scale = self.resolution / WORLD
         self._background = self._draw_background()
         disks = ((AGENT_RADIUS, AGENT_COLOR), (AGENT_INNER_RADIUS, AGENT_INNER))
         self._agent_disks = [(round(r * self._scale * _ONE), color) for r, color in disks]
@@ -275,6 +268,17 @@ class PushTEnv(GoalEnv):
         self._space.step(DT)  # let pymunk update its contacts (reference behaviour)
         agent.velocity = (s[5], s[6])
         return self._obs()
+
+    def resting_state(self, state: Any) -> np.ndarray:
+        """A copy of ``state`` [7] with the agent's velocity zeroed: the same configuration, at rest.
+
+        What a frame shows (velocities are not drawn), and a start from which the next step moves only what
+        the action pushes. ``set_state`` restores the positions exactly either way (its settling step holds
+        the agent still), so a block moved with ``with_object_xy`` stays where it was put.
+        """
+        s = self._validate_state(state).copy()
+        s[5:7] = 0.0
+        return s
 
     def get_goal_state(self) -> np.ndarray:
         return self._goal.copy()

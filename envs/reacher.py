@@ -39,18 +39,14 @@ Example:
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the mujoco import
+import mujoco
+import numpy as np
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from gymnasium import spaces  # noqa: E402
-
-from ._egl import MujocoEnvMixin, check_offscreen_size, open_renderer  # noqa: E402
-from .base import GoalEnv, check_render_mode, check_resolution  # noqa: E402
+from .base import GoalEnv, float_box
+from .mujoco_base import MujocoEnvMixin
 
 ASSET = Path(__file__).resolve().parent / "assets" / "reacher.xml"
 
@@ -129,33 +125,17 @@ class ReacherEnv(MujocoEnvMixin, GoalEnv):
         action_repeat: int = ACTION_REPEAT,
         reflections: bool = False,
     ):
-        render_mode = check_render_mode(render_mode, "ReacherEnv")
+        super().__init__(resolution, render_mode, action_dim=2, proprio_space=float_box(STATE_DIM), pixels=pixels)
         if goal_sampling not in ("qpos", "target"):
             raise ValueError(f"ReacherEnv: goal_sampling must be 'qpos' or 'target', got {goal_sampling!r}")
-        self.resolution = check_resolution(resolution, "ReacherEnv")
-        self.render_mode = render_mode
-        self.pixels = bool(pixels)
         self.goal_sampling = goal_sampling
         self.action_repeat = int(action_repeat)
         self.reflections = bool(reflections)
-        self.model = mujoco.MjModel.from_xml_path(str(ASSET))
-        check_offscreen_size(self.model, self.resolution, "ReacherEnv")
-        self.data = mujoco.MjData(self.model)
+        self._init_mujoco(mujoco.MjModel.from_xml_path(str(ASSET)))
         self._camera = self.model.camera("fixed").id
         self._target_geom = self.model.geom("target").id
-        self._renderer: mujoco.Renderer | None = None
         self._goal = np.zeros(GOAL_DIM)
         self._success = False
-
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        obs_spaces: dict[str, spaces.Space] = {}
-        if self.pixels:
-            obs_spaces["pixels"] = spaces.Box(0, 255, (self.resolution, self.resolution, 3), np.uint8)
-        obs_spaces["state"] = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float64)
-        obs_spaces["proprio"] = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float64)
-        obs_spaces["goal_state"] = spaces.Box(-np.inf, np.inf, (GOAL_DIM,), np.float64)
-        obs_spaces.update(self._goal_spaces(obs_spaces["goal_state"]))
-        self.observation_space = spaces.Dict(obs_spaces)
         mujoco.mj_forward(self.model, self.data)
 
     # ---- gymnasium API -------------------------------------------------------------------------
@@ -209,7 +189,7 @@ class ReacherEnv(MujocoEnvMixin, GoalEnv):
         reward, terminated = self._reward_terminated(obs, info)
         return obs, reward, terminated, False, info
 
-    # ---- GoalEnv API (render / close / get_state come from MujocoEnvMixin) -----------------------
+    # ---- GoalEnv API (render / close / get_state / _render come from MujocoEnvMixin) -------------
 
     def set_state(self, state) -> dict[str, np.ndarray]:
         s = self._validate_state(state)
@@ -260,15 +240,10 @@ class ReacherEnv(MujocoEnvMixin, GoalEnv):
     def _qpos_match(self, qpos: np.ndarray) -> bool:
         return bool(np.all(np.abs(qpos - self._goal) < SUCCESS_TOLERANCE))
 
-    def _render(self) -> np.ndarray:
-        if self._renderer is None:
-            self._renderer = open_renderer(self, self.model, self.resolution)
-            flags = self._renderer.scene.flags
-            # The ground fills the top-down view, so the skybox never shows: skip drawing it.
-            flags[int(mujoco.mjtRndFlag.mjRND_SKYBOX)] = 0
-            flags[int(mujoco.mjtRndFlag.mjRND_REFLECTION)] = int(self.reflections)
-        self._renderer.update_scene(self.data, camera=self._camera)
-        return self._renderer.render()
+    def _configure_scene(self, scene: mujoco.MjvScene) -> None:
+        # The ground fills the top-down view, so the skybox never shows: skip drawing it.
+        scene.flags[int(mujoco.mjtRndFlag.mjRND_SKYBOX)] = 0
+        scene.flags[int(mujoco.mjtRndFlag.mjRND_REFLECTION)] = int(self.reflections)
 
     def _obs(self) -> dict[str, np.ndarray]:
         obs: dict[str, np.ndarray] = {}

@@ -58,9 +58,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 
-from .base import GoalEnv, check_render_mode, check_resolution
+from .base import GoalEnv, float_box
 
 # ---- reference geometry (224-px units, pixel-centre coordinates) -------------------------------
 REF_SIZE = 224
@@ -151,22 +150,13 @@ class TwoRoomEnv(GoalEnv):
         render_mode: str | None = "rgb_array",
         terminate_on_success: bool = False,
     ) -> None:
-        self.render_mode = check_render_mode(render_mode, "TwoRoomEnv")
-        self.resolution = resolution = check_resolution(resolution, "TwoRoomEnv")
-        self.terminate_on_success = bool(terminate_on_success)
-        self._scale = resolution / REF_SIZE
-
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        pos = dict(low=0.0, high=float(REF_SIZE), dtype=np.float64)
-        self.observation_space = spaces.Dict(
-            {
-                "pixels": spaces.Box(0, 255, shape=(resolution, resolution, 3), dtype=np.uint8),
-                "state": spaces.Box(shape=(4,), **pos),
-                "proprio": spaces.Box(shape=(2,), **pos),
-                "goal_state": spaces.Box(shape=(2,), **pos),
-                **self._goal_spaces(spaces.Box(shape=(2,), **pos)),
-            }
+        size = float(REF_SIZE)  # state, proprio and goal are positions on the 224-px reference image
+        super().__init__(
+            resolution, render_mode, action_dim=2, proprio_space=float_box(2, 0.0, size),
+            state_space=float_box(4, 0.0, size), goal_space=float_box(2, 0.0, size),
+            terminate_on_success=terminate_on_success,
         )
+        self._scale = self.resolution / REF_SIZE
 
         self._build_scene()
         self._sigma = AGENT_SIGMA * self._scale

@@ -1,11 +1,8 @@
 """Test-suite setup: MuJoCo's EGL backend before anything imports mujoco; deterministic, 1-2 threads."""
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-import pytest  # noqa: E402
-import torch  # noqa: E402
+import aniso_envs  # noqa: F401  (first: it defaults MUJOCO_GL=egl before a test module imports mujoco)
+import pytest
+import torch
 
 
 @pytest.fixture(autouse=True)

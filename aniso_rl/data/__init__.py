@@ -1,11 +1,7 @@
 """Offline datasets: TensorDict memmap storage, scripted collection, clip replay, LeWM HDF5 import."""
 
-import os
-
-# `import torchrl.envs` imports mujoco, which picks its GL backend at import time; headless only EGL
-# works (docs/environments.md). Set it before any torchrl import of this package (the user's choice wins).
-os.environ.setdefault("MUJOCO_GL", "egl")
-
+# MUJOCO_GL (read by mujoco, which `import torchrl.envs` imports) is defaulted by aniso_envs, which
+# aniso_rl/__init__.py imports before this package runs.
 from aniso_rl.data.collection import (
     DEFAULT_POLICY,
     ScriptedPolicyModule,

@@ -110,6 +110,24 @@ def test_states_of_the_env_itself_pass_the_bounds(made):
     env.unwrapped.set_state(obs["state"])  # no error
 
 
+def test_movable_object_api_or_a_clear_refusal(made):
+    """PushT and Cube name their movable object (``object_xy``); the other envs refuse the object API."""
+    env_id, env = made
+    base = env.unwrapped
+    obs, _ = env.reset(seed=2)
+    assert (base.object_xy is not None) == (env_id in ("aniso_envs/PushT-v0", "aniso_envs/Cube-v0"))
+    if base.object_xy is None:
+        assert base.object_half_width is None
+        with pytest.raises(NotImplementedError, match="object"):
+            base.with_object_xy(obs["state"], [0.0, 0.0])
+        with pytest.raises(NotImplementedError, match="object"):
+            base.resting_state(obs["state"])
+        return
+    rest = base.resting_state(obs["state"])
+    moved = base.with_object_xy(rest, rest[base.object_xy] + 0.5 * base.object_half_width)
+    np.testing.assert_allclose(base.set_state(moved)["state"], moved, rtol=0, atol=1e-9)
+
+
 def test_goal_observation_wrapper_adds_the_observation_key():
     env = GoalObservation(gym.make("aniso_envs/TwoRoom-v0", resolution=16))
     obs, _ = env.reset(seed=0)

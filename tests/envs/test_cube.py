@@ -281,3 +281,29 @@ def test_bad_input(env):
 def test_docstring_examples():
     assert doctest.testmod(cube_module).failed == 0
     assert doctest.testmod(policies_module).failed == 0
+
+
+def test_object_api_is_the_cube_xy():
+    assert CubeEnv.object_xy == slice(6, 8) and CubeEnv.object_half_width == 0.08
+    assert CubeEnv.object_xy.start == cube_module.CUBE_POS.start
+
+
+def test_resting_state_zeroes_every_velocity(env):
+    moving = _state()
+    moving[cube_module.NQ:] = np.linspace(-1.0, 1.0, cube_module.NV)
+    rest = env.resting_state(moving)
+    np.testing.assert_array_equal(rest[: cube_module.NQ], moving[: cube_module.NQ])
+    assert not rest[cube_module.NQ:].any() and moving[cube_module.NQ:].any()  # a copy
+
+
+def test_moving_the_cube_via_the_api_moves_exactly_the_cube(env):
+    """Every cell of a local-cost grid: the cube's xy where it was put (z, orientation, hand, fingers
+    unchanged); set_state runs no physics, so nothing else moves either."""
+    goal = env.resting_state(_state(cube=(0.45, 0.1, 0.02), cube_yaw=0.7))
+    half = env.object_half_width
+    for dx in np.linspace(-half, half, 3):
+        for dy in np.linspace(-half, half, 3):
+            moved = env.with_object_xy(goal, goal[env.object_xy] + [dx, dy])
+            assert set(np.flatnonzero(moved != goal)) <= {6, 7}
+            np.testing.assert_array_equal(env.set_state(moved)["state"], moved)
+            np.testing.assert_array_equal(env.data.qpos[cube_module.CUBE_POS][:2], goal[6:8] + [dx, dy])

@@ -324,3 +324,32 @@ def test_render_mode_none_and_wild_states():
         env.set_state([100.0, 100.0, 250.0, 250.0, 0.0, 1e5, 0.0])
     with pytest.raises(ValueError, match="resolution"):
         PushTEnv(resolution=8)
+
+
+def test_object_api_is_the_block_xy():
+    assert PushTEnv.object_xy == slice(2, 4) and PushTEnv.object_half_width == 60.0
+
+
+def test_resting_state_zeroes_only_the_agent_velocity(env):
+    moving = np.array([200.0, 315.0, 300.0, 300.0, 1.0, 250.0, -40.0])
+    rest = env.resting_state(moving)
+    np.testing.assert_array_equal(rest, [200.0, 315.0, 300.0, 300.0, 1.0, 0.0, 0.0])
+    assert moving[5] == 250.0  # a copy: the input is untouched
+    with pytest.raises(ValueError, match="far outside"):
+        env.resting_state([1e6, 0.0, 300.0, 300.0, 0.0, 0.0, 0.0])
+
+
+def test_moving_the_block_via_the_api_moves_exactly_the_block(env):
+    """A local-cost grid around a goal: every cell's block sits where it was put, nothing else moves
+    (also in the cells where the block overlaps the agent's disk: the settling step holds the agent)."""
+    goal = env.resting_state([300.0, 280.0, 300.0, 300.0, 0.4, 120.0, 30.0])
+    half = env.object_half_width
+    for dx in np.linspace(-half, half, 5):
+        for dy in np.linspace(-half, half, 5):
+            xy = goal[env.object_xy] + [dx, dy]
+            moved = env.with_object_xy(goal, xy)
+            assert set(np.flatnonzero(moved != goal)) <= {2, 3}
+            obs = env.set_state(moved)
+            # pymunk's centre-of-gravity transform rounds the block position by ~1e-13 px
+            np.testing.assert_allclose(obs["state"], moved, rtol=0, atol=1e-9)
+            np.testing.assert_array_equal(obs["pixels"], env._draw(moved))

@@ -14,7 +14,7 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[2]
 RECIPE = ROOT / "recipes" / "train_lewm.py"
-SUBPROCESS_ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": "egl"}
+SUBPROCESS_ENV = {**os.environ, "OMP_NUM_THREADS": "1"}  # MUJOCO_GL: the recipes import aniso_envs
 
 
 @pytest.fixture(scope="session")
