@@ -3,8 +3,10 @@
     python recipes/local_cost_geometry.py env=pusht data_dir=data/pusht_64px_2000ep \
         '+checkpoints={LeWM: .../kappa1/model.pt, AnisoWM: .../kappa2/model.pt}'
 
-The goal is an evaluation pair's goal row; every grid state moves only the object (PushT: block xy,
-state[2:4]; Cube: cube xyz[:2]) and keeps everything else; frames are rendered through set_state.
+The goal is an evaluation pair's goal row, at rest (``env.resting_state``); every grid state moves only
+the env's movable object (``env.object_xy``, the state slice of its xy: PushT's block, Cube's cube;
+``env.with_object_xy``) and keeps everything else; frames are rendered through set_state. The grid's
+default half-width is ``env.object_half_width``.
 Writes local_cost.png (heatmaps with the lowest-10 % latent-cost region against the physical
 neighbourhood circle, Spearman rho in the titles) and local_cost.json.
 """
@@ -26,33 +28,26 @@ from aniso_rl.envs.pixels import to_model_pixels
 from aniso_rl.eval import load_world_model, local_cost_grid, render_via_set_state, sample_eval_pairs
 from aniso_rl.eval import plots, tables
 
-# (slice of the object's xy in the state, default grid half-width in state units)
-OBJECT_XY = {"pusht": (slice(2, 4), 60.0), "cube": (slice(6, 8), 0.08)}
 
-
-def set_object_xy(where: slice):
-    def set_position(state, xy):
-        s = np.array(state, dtype=np.float64, copy=True)
-        s[where] = xy
-        return s
-    return set_position
+def check_movable_object(env, name: str) -> None:
+    """Refuse an env without the movable-object API (``object_xy`` / ``with_object_xy`` / ``resting_state``)."""
+    if getattr(env, "object_xy", None) is None:
+        raise ValueError(f"local cost geometry moves the env's object (its object_xy state slice); "
+                         f"{name!r} ({type(env).__name__}) has none: use pusht or cube")
 
 
 @hydra.main(config_path="configs", config_name="local_cost_geometry", version_base=None)
 def main(cfg: DictConfig) -> None:
-    if cfg.env.name not in OBJECT_XY:
-        raise ValueError(f"local cost geometry is defined for {sorted(OBJECT_XY)}, not {cfg.env.name!r}")
-    where, default_half = OBJECT_XY[cfg.env.name]
     dataset = load_dataset(cfg.data_dir)
     res = int(dataset.meta.get("resolution", cfg.preset.resolution))
+    env = gym.make(resolve_env_id(cfg.env.name), resolution=res).unwrapped
+    check_movable_object(env, cfg.env.name)
     pairs = sample_eval_pairs(dataset, max(cfg.pair + 1, 1), cfg.env.eval_offset, seed=cfg.preset.eval.seed,
                               split=cfg.preset.eval.split, val_fraction=cfg.preset.train.val_fraction,
                               split_seed=cfg.split_seed)
-    goal = pairs.goal_state[cfg.pair].numpy().astype(np.float64)
-    if cfg.env.name == "pusht":
-        goal[5:7] = 0.0  # no agent velocity: set_state's settling step must not move the block
-    env = gym.make(resolve_env_id(cfg.env.name), resolution=res).unwrapped
-    half = float(cfg.half_width or default_half)
+    # at rest: the frames show a still configuration, and only the object moves across the grid
+    goal = env.resting_state(pairs.goal_state[cfg.pair].numpy().astype(np.float64))
+    half = float(cfg.half_width or env.object_half_width)
     offsets = np.linspace(-half, half, int(cfg.points))
     grids = {}
     for name, path in cfg.checkpoints.items():
@@ -60,8 +55,8 @@ def main(cfg: DictConfig) -> None:
         size = model.config.image_size
         with torch.inference_mode():
             grids[name] = local_cost_grid(
-                model.encode, render_via_set_state(env), goal, goal, set_object_xy(where), offsets,
-                center=goal[where], preprocess=lambda px, size=size: to_model_pixels(torch.as_tensor(np.asarray(px)), size=size),
+                model.encode, render_via_set_state(env), goal, goal, env.with_object_xy, offsets,
+                center=goal[env.object_xy], preprocess=lambda px, size=size: to_model_pixels(torch.as_tensor(np.asarray(px)), size=size),
                 device=cfg.device,
             )
     env.close()
