@@ -32,11 +32,12 @@ Atomicity (why: collections take hours and get interrupted): workers write each 
 exists is finished. :func:`finalize_dataset` concatenates the shards into ``rows.tmp``, renames it to
 ``rows``, writes ``meta.json`` and only then ``COMPLETE``. A crash at any point leaves no ``COMPLETE``;
 a rerun with the same plan skips the finished shards (resume), a different plan is refused unless
-``overwrite=True`` (clean restart). Files are not fsync'ed: this guards against killed processes, not
-power loss. Shards are deleted only after ``COMPLETE`` (so a crash while concatenating loses nothing),
-which needs about twice the dataset's size on disk for a moment; the free space is checked before each
-memmap is created and its blocks are reserved (memmap_io.py), so a full disk is an ``OSError`` naming
-the sizes, never a ``Bus error``.
+``overwrite=True`` (clean restart). The single files (the plan, ``meta.json``, ``COMPLETE``) are written
+atomically and fsync'ed (:mod:`aniso_rl.files`); the column data is not fsync'ed, so this guards against
+killed processes, not power loss. Shards are deleted only after ``COMPLETE`` (so a crash while
+concatenating loses nothing), which needs about twice the dataset's size on disk for a moment; the free
+space is checked before each memmap is created and its blocks are reserved (memmap_io.py), so a full
+disk is an ``OSError`` naming the sizes, never a ``Bus error``.
 
 Integrity (why: a deleted column file loaded and failed later as ``AttributeError``; overwritten pixel
 bytes went unnoticed): :func:`load_dataset` checks that every column listed in ``meta.json`` exists
@@ -63,6 +64,7 @@ from tensordict import TensorDict
 
 from aniso_rl.data.checksums import ALGORITHM, column_file, column_name, file_digest
 from aniso_rl.data.memmap_io import empty_memmap
+from aniso_rl.files import atomic_write_text
 
 logger = logging.getLogger(__name__)
 
@@ -360,7 +362,7 @@ def prepare_dataset_dir(
             shutil.rmtree(shards, ignore_errors=True)  # leftovers of a crash after COMPLETE
             return None
     shards.mkdir(parents=True, exist_ok=True)
-    _atomic_write_text(shards / PLAN, json.dumps(plan, indent=1, sort_keys=True))
+    atomic_write_text(shards / PLAN, json.dumps(plan, indent=1, sort_keys=True))
     for tmp in shards.glob("*.tmp"):  # half-written shards of an interrupted run
         shutil.rmtree(tmp, ignore_errors=True)
     done = finished_shards(path)
@@ -398,12 +400,6 @@ def _clear_dir(path: Path) -> None:
             shutil.rmtree(child)
         else:
             child.unlink()
-
-
-def _atomic_write_text(target: Path, text: str) -> None:
-    tmp = target.with_name(target.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, target)
 
 
 def _shard_dir(path: Path, index: int) -> Path:
@@ -540,9 +536,9 @@ def finalize_dataset(
             full_meta[f"{name}_dim"] = int(columns[name]["shape"][0])
     if plan is not None:
         full_meta["plan"] = json.loads(json.dumps(plan))
-    _atomic_write_text(path / META, json.dumps(full_meta, indent=1))
+    atomic_write_text(path / META, json.dumps(full_meta, indent=1))
     # last, and atomically (a disk full while writing it must not leave an empty marker that loads)
-    _atomic_write_text(path / COMPLETE, "ok\n")
+    atomic_write_text(path / COMPLETE, "ok\n")
     shutil.rmtree(path / SHARDS, ignore_errors=True)
     logger.info("dataset %s complete: %d episodes, %d frames", path, num_episodes, total)
     return load_dataset(path, verify=False)  # just hashed

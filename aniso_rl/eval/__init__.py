@@ -1,49 +1,71 @@
-"""Evaluation diagnostics: latent-cost ordering, geometry (target / feature spectra, local cost), plots, tables."""
+"""Evaluation: planning success, the latent-cost ordering diagnostic, geometry diagnostics, plots, tables.
 
-from .geometry import (
-    ConditionTrace,
+One concept per module:
+
+* planning: :mod:`.evaluate` (a checkpoint end to end), :mod:`.planning`, :mod:`.protocol` (pairs, CI);
+* latent-cost ordering: :mod:`.ranking_cases` (candidates executed in the env), :mod:`.ranking_costs`
+  (their J_enc / J_pred under a model), :mod:`.ranking_accuracy` (ordering accuracy, two checkpoints
+  compared, paired bootstrap);
+* geometry: :mod:`.target_spectra` (the learned target), :mod:`.feature_spectra` (measured features),
+  :mod:`.local_cost` (latent cost around a goal), :mod:`.loss_vs_success` (across runs), with
+  :mod:`.scalar_logs` reading training logs back.
+"""
+
+from ..training.model_file import load_world_model
+from .evaluate import evaluate_checkpoint
+from .feature_spectra import (
     FeatureSpectrum,
-    LocalCostGrid,
-    RunSummary,
-    SpectrumEvolution,
-    TargetSpectrum,
-    condition_number_trace,
     effective_rank,
     encode_probe,
     feature_spectrum,
-    final_scalar,
+)
+from .local_cost import (
+    LocalCostGrid,
     local_cost_grid,
-    prediction_vs_success,
-    read_scalar_log,
     render_via_set_state,
     spearman_rho,
-    spectrum_evolution_from_log,
-    target_spectrum,
-    target_spectrum_evolution,
 )
-from ..training.model_file import load_world_model
-from .evaluate import evaluate_checkpoint
-from .planning import RandomBlockPolicy, evaluate_planning, goal_states_for_pairs, write_episode_media
+from .loss_vs_success import RunSummary, prediction_vs_success
+from .planning import (
+    RandomBlockPolicy,
+    evaluate_planning,
+    goal_states_for_pairs,
+    write_episode_media,
+)
 from .protocol import EvalPairs, sample_eval_pairs, wilson_interval
-from .ranking import (
-    DIAGNOSTIC_HORIZONS,
-    MIN_CANDIDATES,
-    Candidate,
+from .ranking_accuracy import (
     OrderingComparison,
-    RankingCase,
-    action_blocks,
-    build_case,
-    build_cases,
-    candidate_from_rollout,
     compare_checkpoints,
-    encoded_costs,
-    execute_candidate,
     ordering_accuracies,
     paired_bootstrap_gap,
     pairwise_ordering_accuracy,
+)
+from .ranking_cases import (
+    DIAGNOSTIC_HORIZONS,
+    MIN_CANDIDATES,
+    Candidate,
+    RankingCase,
+    build_case,
+    build_cases,
+    candidate_from_rollout,
+    execute_candidate,
+)
+from .ranking_costs import (
+    action_blocks,
+    encoded_costs,
     predicted_costs,
     squared_distance,
     terminal_cost,
+)
+from .scalar_logs import final_scalar, read_scalar_log
+from .target_spectra import (
+    ConditionTrace,
+    SpectrumEvolution,
+    TargetSpectrum,
+    condition_number_trace,
+    spectrum_evolution_from_log,
+    target_spectrum,
+    target_spectrum_evolution,
 )
 
 __all__ = [
@@ -58,7 +80,7 @@ __all__ = [
     # geometry
     "ConditionTrace", "FeatureSpectrum", "LocalCostGrid", "RunSummary", "SpectrumEvolution", "TargetSpectrum",
     "condition_number_trace", "effective_rank", "encode_probe", "feature_spectrum", "final_scalar",
-    "local_cost_grid", "prediction_vs_success", "read_scalar_log", "render_via_set_state", "spearman_rho", "spectrum_evolution_from_log",
-    "target_spectrum", "target_spectrum_evolution",
+    "local_cost_grid", "prediction_vs_success", "read_scalar_log", "render_via_set_state", "spearman_rho",
+    "spectrum_evolution_from_log", "target_spectrum", "target_spectrum_evolution",
 ]
 # plots and tables import matplotlib / write files: import them as aniso_rl.eval.plots / .tables.

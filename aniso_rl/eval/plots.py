@@ -33,16 +33,11 @@ from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-from .geometry import (
-    ConditionTrace,
-    FeatureSpectrum,
-    LocalCostGrid,
-    RunSummary,
-    SpectrumEvolution,
-    TargetSpectrum,
-    prediction_vs_success,
-)
-from .ranking import OrderingComparison
+from .feature_spectra import FeatureSpectrum
+from .local_cost import LocalCostGrid
+from .loss_vs_success import RunSummary, prediction_vs_success
+from .ranking_accuracy import OrderingComparison
+from .target_spectra import ConditionTrace, SpectrumEvolution, TargetSpectrum
 
 __all__ = [
     "plot_ranking_scatter",
@@ -82,7 +77,7 @@ def plot_ranking_scatter(comparisons: Sequence[OrderingComparison], path, *, kin
 
     Example:
         >>> import tempfile
-        >>> from aniso_rl.eval.ranking import OrderingComparison
+        >>> from aniso_rl.eval import OrderingComparison
         >>> acc = {k: {"LeWM": np.array([.5, .6]), "AnisoWM": np.array([.7, .6])} for k in ("enc", "pred")}
         >>> with tempfile.TemporaryDirectory() as tmp:
         ...     p = plot_ranking_scatter([OrderingComparison("toy", ("LeWM", "AnisoWM"), ["0", "1"], acc)],

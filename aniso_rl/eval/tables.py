@@ -19,8 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from .geometry import TargetSpectrum
-from .ranking import OrderingComparison
+from ..files import atomic_write_json, atomic_write_text
+from .ranking_accuracy import OrderingComparison
+from .target_spectra import TargetSpectrum
 
 __all__ = ["to_jsonable", "write_json", "write_markdown", "markdown_table", "ranking_table",
            "kappa_sweep_table", "spectrum_table", "retire_evaluation"]
@@ -58,15 +59,10 @@ def to_jsonable(obj: Any) -> Any:
 def write_json(obj: Any, path) -> Path:
     """Write ``to_jsonable(obj)`` (indented, keys in insertion order) atomically; returns the path.
 
-    The text goes to a temporary file next to ``path`` that is then renamed: an interruption never
-    leaves a half-written JSON under the final name.
+    Through :func:`aniso_rl.files.atomic_write_json`: an interruption never leaves a half-written JSON
+    under the final name.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(to_jsonable(obj), indent=2) + "\n")
-    tmp.replace(path)
-    return path
+    return atomic_write_json(path, to_jsonable(obj), indent=2)
 
 
 def retire_evaluation(eval_dir, *, reason: str) -> dict[str, Any] | None:
@@ -111,10 +107,8 @@ def retire_evaluation(eval_dir, *, reason: str) -> dict[str, Any] | None:
 
 
 def write_markdown(text: str, path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text if text.endswith("\n") else text + "\n")
-    return path
+    """Write ``text`` (with a final newline) atomically; returns the path."""
+    return atomic_write_text(path, text if text.endswith("\n") else text + "\n")
 
 
 def _fmt(value: Any, floatfmt: str) -> str:

@@ -1,10 +1,11 @@
 """Checkpoints as plain state_dicts plus a JSON-able config, written atomically and verified on load.
 
 A checkpoint is a dict of tensors, numbers, strings, lists and dicts only, so it loads with
-``torch.load(path, weights_only=True)`` (no pickled objects). It is written to a temporary file in the
-same folder and moved into place with ``os.replace``: an interruption never leaves a half-written
-checkpoint under the final name (a kill during the write leaves ``<name>.<random>.tmp``, removed by
-:func:`remove_stale_temporaries` on the next start).
+``torch.load(path, weights_only=True)`` (no pickled objects). It is written atomically
+(:func:`aniso_rl.files.atomic_torch_save`: a temporary file in the same folder, fsync'ed and moved into
+place with ``os.replace``): an interruption never leaves a half-written checkpoint under the final name
+(a kill during the write leaves ``<name>.<random>.tmp``, removed by :func:`remove_stale_temporaries` on
+the next start).
 
 Integrity: :func:`save_checkpoint` stores a BLAKE2b digest of every leaf (tensor bytes with dtype and
 shape, and every number / string) under ``"integrity"``; :func:`load_checkpoint` recomputes it and
@@ -19,11 +20,12 @@ import hashlib
 import json
 import logging
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
+
+from ..files import atomic_torch_save, remove_stale_temporaries
 
 __all__ = ["save_checkpoint", "load_checkpoint", "CorruptCheckpointError", "payload_digest",
            "remove_stale_temporaries", "config_diff", "check_finite_state"]
@@ -65,34 +67,10 @@ def payload_digest(payload: dict[str, Any]) -> str:
     return h.hexdigest()
 
 
-def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
-    """Delete ``<path>.<random>.tmp`` files left by a process killed while saving ``path``."""
-    path = Path(path)
-    if not path.parent.is_dir():
-        return []
-    removed = []
-    for tmp in path.parent.glob(path.name + ".*.tmp"):
-        tmp.unlink(missing_ok=True)
-        removed.append(tmp)
-    if removed:
-        log.info("removed %d stale temporary file(s) of %s", len(removed), path)
-    return removed
-
-
 def save_checkpoint(payload: dict[str, Any], path: str | os.PathLike) -> Path:
     """Atomically write ``payload`` (state_dicts + config) with its digest to ``path``; returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {**payload, INTEGRITY: {"blake2b": payload_digest(payload)}}
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return atomic_torch_save(payload, path)
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:

@@ -9,7 +9,7 @@
 
 One header row (``step`` then every scalar in the order first logged), one row per logging step; a
 cell is empty where that step did not log the metric. :func:`read_metrics` reads it back (NaN for
-the empty cells); ``aniso_rl.eval.geometry.read_scalar_log(path, name)`` reads one column of it.
+the empty cells); ``aniso_rl.eval.read_scalar_log(path, name)`` reads one column of it.
 """
 
 from __future__ import annotations
@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 from torchrl.record.loggers import Logger
+
+from ..files import atomic_write_bytes
 
 __all__ = ["make_logger", "MetricsCSV", "MetricsLogger", "read_metrics", "SpectrumRecorder", "METRICS_FILE"]
 
@@ -118,9 +120,7 @@ class MetricsCSV:
         return out.getvalue()
 
     def _rewrite(self, rows: list[dict]) -> None:
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_bytes((self._line({c: c for c in self.columns}) + "".join(self._line(r) for r in rows)).encode())
-        tmp.replace(self.path)
+        atomic_write_bytes(self.path, (self._line({c: c for c in self.columns}) + "".join(self._line(r) for r in rows)).encode())
 
     def _committed_rows(self) -> list[dict]:
         """The rows on disk before the one being filled (as text cells)."""

@@ -10,7 +10,7 @@ import pytest
 import scipy.stats
 import torch
 
-from aniso_rl.eval.geometry import (
+from aniso_rl.eval import (
     RunSummary,
     condition_number_trace,
     effective_rank,

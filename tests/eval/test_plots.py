@@ -11,16 +11,17 @@ import pytest
 import torch
 from matplotlib.image import imread
 
-from aniso_rl.eval import plots, tables
-from aniso_rl.eval.geometry import (
+from aniso_rl.eval import (
+    OrderingComparison,
     RunSummary,
     condition_number_trace,
     feature_spectrum,
     local_cost_grid,
+    plots,
+    tables,
     target_spectrum,
     target_spectrum_evolution,
 )
-from aniso_rl.eval.ranking import OrderingComparison
 
 from ._synthetic import position_pixels
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from aniso_rl.eval.ranking import (
+from aniso_rl.eval import (
     MIN_CANDIDATES,
     Candidate,
     action_blocks,
