@@ -22,7 +22,7 @@ def _close_all() -> None:
         env.close()
 
 
-def open_renderer(env, model: "mujoco.MjModel", resolution: int) -> "mujoco.Renderer":
+def open_renderer(env, model: mujoco.MjModel, resolution: int) -> mujoco.Renderer:
     """A ``resolution`` x ``resolution`` renderer for ``env`` (whose ``close()`` must call :func:`forget`)."""
     renderer = mujoco.Renderer(model, resolution, resolution)
     _OPEN.add(env)
@@ -36,7 +36,7 @@ def forget(env) -> None:
     _OPEN.discard(env)
 
 
-def check_offscreen_size(model: "mujoco.MjModel", resolution: int, owner: str) -> None:
+def check_offscreen_size(model: mujoco.MjModel, resolution: int, owner: str) -> None:
     """Refuse a resolution larger than the model's offscreen buffer (mujoco would fail at first render)."""
     limit = min(int(model.vis.global_.offwidth), int(model.vis.global_.offheight))
     if resolution > limit:

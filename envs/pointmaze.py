@@ -62,7 +62,9 @@ from .mujoco_base import MujocoEnvMixin
 # gymnasium_robotics prints a notification about its Adroit envs to stderr at import: silence it.
 with contextlib.redirect_stderr(io.StringIO()):
     from gymnasium_robotics.envs.maze import maps
-    from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv as _RoboticsPointMaze
+    from gymnasium_robotics.envs.maze.point_maze import (
+        PointMazeEnv as _RoboticsPointMaze,
+    )
 
 MAZES = {"umaze": maps.U_MAZE, "medium": maps.MEDIUM_MAZE}
 SUCCESS_RADIUS = 0.45  # m, gymnasium-robotics' goal radius
