@@ -8,7 +8,9 @@ PIXELS = "pixels"  # uint8 [.., H, W, 3] in storage; float [.., 3, H, W] normali
 ACTION = "action"  # raw action [.., A]; after blocking [.., frameskip * A]
 STATE = "state"  # simulator state, for success tests and restoring; never fed to the model
 PROPRIO = "proprio"
-GOAL_STATE = "goal_state"  # success target as the env reports it
+# [.., G] success target: what the env reports (set by reset options={"goal_state": ...}), what GoalInjector
+# writes for the injected goal, and the dataset column; the one goal-state key
+GOAL_STATE = "goal_state"
 EPISODE = "episode"  # trajectory id (SliceSampler traj_key)
 STEP = "step"
 EMBEDDING = "embedding"  # encoder latent z [.., D]
@@ -20,6 +22,19 @@ GOAL_EMBEDDING = ("goal", "embedding")
 GOAL = "goal"
 PLANNER_MEAN = ("planner", "mean")
 PLANNER_STD = ("planner", "std")
+PLANNER_REMAINING = ("planner", "remaining")  # int64 [.., 1]: blocks of the plan left before replanning
+PLANNER_COST = ("planner", "cost")  # [.., 1]: best candidate cost of the last CEM iteration
+
+# LatentWorldModelEnv's state (aniso_rl.envs.model_based): the predictor window of h latents, A block dim.
+LATENT_EMBEDDINGS = ("latent", "embeddings")  # [.., h, D] window, right-aligned (zeros before)
+LATENT_ACTIONS = ("latent", "actions")  # [.., h - 1, A] executed blocks between window latents
+LATENT_LENGTH = ("latent", "length")  # int64 [.., 1] valid latents in the window (1 .. h)
+LATENT_STEP = ("latent", "step")  # int64 [.., 1] steps since reset (indexes the cost's step weights)
+
+# ActionBlockExpander (aniso_rl.envs.transforms): one env step runs one block of F raw steps.
+BLOCK_STEPS = "block_steps"  # int64 [.., 1]: raw env steps the last block actually ran (< F after a done)
+SUBSTEPS = "substeps"  # ("substeps", key): [.., F, ...] values after each raw step of the block
+
 LOSS_PREDICTION = "loss_prediction"
 LOSS_LAMBDAREG = "loss_lambdareg"
 

@@ -20,9 +20,10 @@ from pathlib import Path
 import torch
 
 from aniso_rl.eval.planning import evaluate_planning
-from aniso_rl.planners import LatentCEMPlanner, cem_budget
+from aniso_rl.planners import LatentCEMPlanner
 
 from machine import machine_record, print_machine
+from presets import cem_budget
 from trained import trained_model_and_pairs
 
 RESULTS = Path(__file__).parent / "results"

@@ -10,7 +10,7 @@ and goal frames, so the encoder is skipped (random latents). FLOPs of one plan a
 measured in the same run; the CPU model and flags are recorded (benchmarks/machine.py).
 
 Presets: ``paper`` (LeWM: 300 candidates / 30 elites / 30 iterations, horizon 5, history 3, the paper
-predictor) and ``cpu`` (the cpu predictor with ``cem_budget("cpu")``). Writes
+predictor) and ``cpu`` (the cpu predictor with the ``cem:`` budget of recipes/configs/preset/cpu.yaml). Writes
 benchmarks/results/planner.json and prints a table.
 
     python benchmarks/bench_planner.py [--threads 2] [--presets paper cpu] [--repeats 1] [--quick]
@@ -33,9 +33,11 @@ from torchrl.modules import CEMPlanner
 
 from aniso_rl.modules import LeWorldModel, world_model_config
 from aniso_rl.modules.predictors import reference_kernels
-from aniso_rl.planners import LatentCEMPlanner, LatentWorldModelEnv, cem_budget
+from aniso_rl.envs import LatentWorldModelEnv
+from aniso_rl.planners import LatentCEMPlanner
 
 from machine import machine_record, print_machine
+from presets import cem_budget
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -59,7 +61,8 @@ def _flops(fn) -> int:
 
 
 def bench_preset(preset: str, repeats: int, envs: int, quick: bool) -> dict:
-    budget = cem_budget(preset)
+    # plan() only: no block is executed, so replan_every plays no part (and TorchRL's CEMPlanner has none)
+    budget = {k: v for k, v in cem_budget(preset).items() if k != "replan_every"}
     if quick:
         budget["optim_steps"] = 2
     model = _model(preset)
@@ -122,7 +125,7 @@ def bench_preset(preset: str, repeats: int, envs: int, quick: bool) -> dict:
 def ranking_agreement(model, z0, goal, budget, top_k: int) -> dict:
     """Spearman rho and top-k overlap of bf16 vs fp32 terminal costs of the same candidates (random weights:
     the hardest case, costs nearly equal; trained checkpoints: docs/performance.md)."""
-    from aniso_rl.eval import spearman_rho
+    from aniso_rl.eval.geometry import spearman_rho
 
     gen = torch.Generator().manual_seed(2)
     cand = torch.randn(1, budget["num_candidates"], budget["planning_horizon"], model.config.action_dim, generator=gen)

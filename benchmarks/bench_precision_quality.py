@@ -24,11 +24,12 @@ from scipy.stats import binomtest
 
 from aniso_rl.envs.pixels import to_model_pixels
 from aniso_rl.eval import wilson_interval
-from aniso_rl.eval import spearman_rho
+from aniso_rl.eval.geometry import spearman_rho
 from aniso_rl.eval.planning import evaluate_planning
-from aniso_rl.planners import LatentCEMPlanner, cem_budget
+from aniso_rl.planners import LatentCEMPlanner
 
 from machine import machine_record, print_machine
+from presets import cem_budget
 from trained import trained_model_and_pairs
 
 RESULTS = Path(__file__).parent / "results"

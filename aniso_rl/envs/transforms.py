@@ -6,10 +6,11 @@ H W image size, S model image size, G goal-state dim.
 * :class:`ModelPixels`: uint8 ``[.., H, W, 3]`` -> float ``[.., 3, S, S]`` ImageNet-normalised (resize with
   ``interpolate``: torchvision does not import beside CPU torch 2.13, see the class), for ``"pixels"`` and
   ``("goal", "pixels")``.
-* :class:`GoalInjector`: writes the goal image ``("goal", "pixels")`` and the goal state
-  ``("goal", "state")`` at every reset (from a list of goals, cycled, or the env's own goal), chooses the
-  env's success target and optionally its start state through gymnasium's reset options
-  (``options={"goal_state": ..., "state": ...}``), and carries both keys through the steps.
+* :class:`GoalInjector`: writes the goal image ``("goal", "pixels")`` and the goal's success target
+  ``"goal_state"`` at every reset (from a list of goals, cycled, or the env's own goal), chooses the env's
+  success target and optionally its start state through gymnasium's reset options
+  (``options={"goal_state": ..., "state": ...}``, so the env reports the same ``"goal_state"``), and
+  carries both keys through the steps.
 * :class:`ActionBlockExpander`: the env takes one normalised block ``[F*A]`` per step; it is de-normalised
   with the dataset statistics and executed as F raw env steps (rewards summed, ``is_success`` true if it
   held after any raw step, the block cut short at ``done``).
@@ -33,17 +34,13 @@ from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 from torchrl.envs import Compose, EnvBase, InitTracker, Transform, TransformedEnv
 
 from .. import keys
+from ..keys import BLOCK_STEPS, SUBSTEPS
 from .pixels import to_model_pixels
 
 __all__ = [
-    "GOAL_TARGET_STATE", "BLOCK_STEPS", "SUBSTEPS",
     "ModelPixels", "GoalInjector", "ActionBlockExpander",
     "denormalize_blocks", "normalize_blocks", "make_planning_env",
 ]
-
-GOAL_TARGET_STATE = ("goal", "state")  # success target of the goal, [G] (aniso_rl/keys.py)
-BLOCK_STEPS = "block_steps"  # int64 [1]: raw env steps the last block actually ran (< F after a done)
-SUBSTEPS = "substeps"  # ("substeps", key): [F, ...] values after each raw step of the block
 
 
 # ---- action normalisation ---------------------------------------------------------------------------
@@ -153,7 +150,9 @@ class GoalInjector(Transform):
             resets the env with ``options={"goal_state": ..., "state": ...}`` (gymnasium's reset options,
             which every aniso_envs env takes), so all its observations and ``"is_success"`` /
             ``"outcome"`` are the env's own for that start and target; the env is never mutated.
-        goal_pixels_key, goal_state_key: where the goal goes (``("goal", "pixels")``, ``("goal", "state")``).
+        goal_pixels_key, goal_state_key: where the goal goes (``("goal", "pixels")``, ``"goal_state"``:
+            by default the goal's success target overwrites the env's own entry, which holds the same
+            value for an env that honours the reset options).
         pixels_key, env_goal_state_key: the env's image and success-target observations (their specs
             are copied for the goal keys).
 
@@ -173,7 +172,7 @@ class GoalInjector(Transform):
         goals: TensorDictBase | Mapping[str, Tensor] | None = None,
         *,
         goal_pixels_key: NestedKey = keys.GOAL_PIXELS,
-        goal_state_key: NestedKey = GOAL_TARGET_STATE,
+        goal_state_key: NestedKey = keys.GOAL_STATE,
         pixels_key: NestedKey = keys.PIXELS,
         env_goal_state_key: NestedKey = keys.GOAL_STATE,
     ):

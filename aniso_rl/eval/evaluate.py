@@ -75,7 +75,7 @@ def evaluate_checkpoint(
                               split_seed=split_seed)
     planner = LatentCEMPlanner.from_world_model(
         model, planning_horizon=planning_horizon, optim_steps=optim_steps, num_candidates=num_candidates,
-        top_k=top_k, receding_horizon=replan_every, seed=seed, precision=precision,
+        top_k=top_k, replan_every=replan_every, seed=seed, precision=precision,
     )
     common = dict(env_name=env_name, resolution=resolution, image_size=model.config.image_size, action_mean=mean,
                   action_std=std, frameskip=frameskip, budget=budget, num_envs=num_envs, parallel=parallel,

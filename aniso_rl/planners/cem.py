@@ -11,13 +11,16 @@ module (default ``||z_hat_H - z_g||^2``), and refit mean / std to the K best. Th
 
 As an actor (:meth:`LatentCEMPlanner.forward`) it is receding-horizon MPC over env steps that each take
 one block (see :class:`~aniso_rl.envs.transforms.ActionBlockExpander`): it writes block ``k`` of the
-current plan into ``"action"`` and replans only after ``receding_horizon`` blocks (default all H, as
+current plan into ``"action"`` and replans only after ``replan_every`` blocks (default all H, as
 LeWM: 2 plans per 50-step episode) or where ``"is_init"`` is True. The plan and its state live in the
 TensorDict (``("planner", "mean")`` = the plan ``[H, A]``, ``("planner", "std")``,
 ``("planner", "remaining")`` blocks left before replanning, ``("planner", "cost")``), carried between
 steps by :meth:`LatentCEMPlanner.make_primer`, so several envs of a Collector plan and replan
 independently. A replan warm-starts from the unexecuted tail of the previous plan (shifted, padded with
-0; nothing is left of it with the default ``receding_horizon = H``).
+0; nothing is left of it with the default ``replan_every = H``).
+
+The budgets of the presets (``planning_horizon``, ``optim_steps``, ``num_candidates``, ``top_k``,
+``replan_every``) live in the ``cem:`` section of ``recipes/configs/preset/<preset>.yaml`` only.
 """
 
 from __future__ import annotations
@@ -32,32 +35,12 @@ from torchrl.envs import TensorDictPrimer
 from torchrl.modules.planners import MPCPlannerBase
 
 from .. import keys
+from ..envs.model_based import LatentWorldModelEnv
 from ..precision import resolve_precision
 from ..validation import as_real
 from .costs import GoalCost
-from .latent_env import LatentWorldModelEnv
 
-__all__ = ["LatentCEMPlanner", "CEM_BUDGETS", "cem_budget", "PLANNER_REMAINING", "PLANNER_COST"]
-
-PLANNER_REMAINING = ("planner", "remaining")  # int64 [.., 1]: blocks of the plan left before replanning
-PLANNER_COST = ("planner", "cost")  # [.., 1]: best candidate cost of the last CEM iteration
-
-# CEM budgets per world-model preset (TorchRL names), the same as recipes/configs/preset/*.yaml. "paper" is
-# LeWM's (docs/environments.md). "cpu": the paper's 300 candidates / 30 elites with 10 iterations (LeWM's text
-# uses 10 iterations outside PushT): 3,000 candidate rollouts (1/3 of the paper's 9,000) with the cpu
-# predictor (~1.0 M vs ~11.6 M MACs per token). Seconds per plan: benchmarks/bench_planner.py.
-CEM_BUDGETS: dict[str, dict[str, int]] = {
-    "paper": dict(planning_horizon=5, optim_steps=30, num_candidates=300, top_k=30),
-    "cpu": dict(planning_horizon=5, optim_steps=10, num_candidates=300, top_k=30),
-    "smoke": dict(planning_horizon=5, optim_steps=3, num_candidates=16, top_k=4),
-}
-
-
-def cem_budget(preset: str) -> dict[str, int]:
-    """The CEM hyper-parameters of a preset (``planning_horizon``, ``optim_steps``, ``num_candidates``, ``top_k``)."""
-    if preset not in CEM_BUDGETS:
-        raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(CEM_BUDGETS)}")
-    return dict(CEM_BUDGETS[preset])
+__all__ = ["LatentCEMPlanner"]
 
 
 class LatentCEMPlanner(MPCPlannerBase):
@@ -69,7 +52,7 @@ class LatentCEMPlanner(MPCPlannerBase):
             :meth:`from_world_model` builds it for you.
         planning_horizon: H blocks (5). optim_steps: CEM iterations (30). num_candidates: N (300).
         top_k: K elites (30).
-        receding_horizon: blocks executed before replanning, in ``[1, H]`` (default H).
+        replan_every: blocks executed before replanning, in ``[1, H]`` (default H: the whole plan, as LeWM).
         init_std: initial std of every plan entry (1, normalised action space).
         keep_mean: evaluate the current mean as candidate 0 of every iteration (LeWM: True).
         clamp_candidates: clip sampled plans into a ``Bounded`` action spec (as TorchRL's planners do).
@@ -92,7 +75,8 @@ class LatentCEMPlanner(MPCPlannerBase):
         >>> from tensordict import TensorDict
         >>> from aniso_rl.modules import LeWorldModel, world_model_config
         >>> model = LeWorldModel(world_model_config("smoke")).eval()
-        >>> planner = LatentCEMPlanner.from_world_model(model, **cem_budget("smoke"), seed=0)
+        >>> planner = LatentCEMPlanner.from_world_model(
+        ...     model, planning_horizon=5, optim_steps=2, num_candidates=16, top_k=4, seed=0)
         >>> td = TensorDict({"pixels": torch.randn(2, 3, 32, 32), ("goal", "pixels"): torch.randn(2, 3, 32, 32)}, [2])
         >>> out = planner(td)
         >>> out["action"].shape, out["planner", "mean"].shape, out["planner", "remaining"].tolist()
@@ -107,7 +91,7 @@ class LatentCEMPlanner(MPCPlannerBase):
         num_candidates: int = 300,
         top_k: int = 30,
         *,
-        receding_horizon: int | None = None,
+        replan_every: int | None = None,
         init_std: float = 1.0,
         keep_mean: bool = True,
         clamp_candidates: bool = True,
@@ -121,26 +105,26 @@ class LatentCEMPlanner(MPCPlannerBase):
         action_key: NestedKey = keys.ACTION,
         mean_key: NestedKey = keys.PLANNER_MEAN,
         std_key: NestedKey = keys.PLANNER_STD,
-        remaining_key: NestedKey = PLANNER_REMAINING,
-        cost_key: NestedKey = PLANNER_COST,
+        remaining_key: NestedKey = keys.PLANNER_REMAINING,
+        cost_key: NestedKey = keys.PLANNER_COST,
     ):
         if not isinstance(env, LatentWorldModelEnv):
             raise TypeError(f"env must be a LatentWorldModelEnv (see from_world_model), got {type(env).__name__}")
-        receding_horizon = planning_horizon if receding_horizon is None else receding_horizon
+        replan_every = planning_horizon if replan_every is None else replan_every
         if planning_horizon < 1 or optim_steps < 1:
             raise ValueError("planning_horizon and optim_steps must be >= 1")
         if not 2 <= top_k <= num_candidates:
             raise ValueError(f"need 2 <= top_k <= num_candidates (the std of 1 elite is undefined), got "
                              f"top_k={top_k}, num_candidates={num_candidates}")
-        if not 1 <= receding_horizon <= planning_horizon:
-            raise ValueError(f"receding_horizon must be in [1, {planning_horizon}], got {receding_horizon}")
+        if not 1 <= replan_every <= planning_horizon:
+            raise ValueError(f"replan_every must be in [1, {planning_horizon}], got {replan_every}")
         init_std = as_real("init_std", init_std, low=0.0, low_inclusive=False)  # nan passed `<= 0` before
         resolve_precision(precision)  # validates the name
         self.precision = precision
         super().__init__(env=env, action_key=action_key)
         self.planning_horizon, self.optim_steps = int(planning_horizon), int(optim_steps)
         self.num_candidates, self.top_k = int(num_candidates), int(top_k)
-        self.receding_horizon, self.init_std = int(receding_horizon), float(init_std)
+        self.replan_every, self.init_std = int(replan_every), float(init_std)
         self.keep_mean, self.clamp_candidates, self.seed = bool(keep_mean), bool(clamp_candidates), int(seed)
         self.pixels_key, self.goal_pixels_key = pixels_key, goal_pixels_key
         self.embedding_key = env.embedding_key if embedding_key is None else embedding_key
@@ -322,7 +306,7 @@ class LatentCEMPlanner(MPCPlannerBase):
             raise ValueError("LatentCEMPlanner does not support functional calls")
         batch = tensordict.batch_size
         flat = tensordict.reshape(-1)
-        m, h, a, r = flat.shape[0], self.planning_horizon, self.action_dim, self.receding_horizon
+        m, h, a, r = flat.shape[0], self.planning_horizon, self.action_dim, self.replan_every
         device = self.env.device
         mean = flat.get(self.mean_key, None)
         has_state = mean is not None

@@ -4,7 +4,7 @@ Shape letters: B environments, N candidates, H horizon (action blocks), D latent
 
 A cost is a per-step weighted goal distance ``J = sum_t w_t(H) * d(z_hat_t, z_g)`` with
 ``t = 0 .. H-1`` indexing the predicted latents ``z_hat_1 .. z_hat_H``. Writing it per step is what lets
-:class:`~aniso_rl.planners.LatentWorldModelEnv` hand TorchRL's planners the *same* objective as a reward
+:class:`~aniso_rl.envs.LatentWorldModelEnv` hand TorchRL's planners the *same* objective as a reward
 (``r_t = -w_t(H) * d(z_hat_{t+1}, z_g)``, so the return of an H-step rollout is exactly ``-J``).
 
 * :class:`TerminalGoalCost` (LeWM): ``J = ||z_hat_H - z_g||^2`` summed over the D dims.

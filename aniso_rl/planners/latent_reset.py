@@ -1,4 +1,4 @@
-"""Reset :class:`~aniso_rl.planners.LatentWorldModelEnv` from real pixels, so TorchRL's stock planners act.
+"""Reset :class:`~aniso_rl.envs.LatentWorldModelEnv` from real pixels, so TorchRL's stock planners act.
 
 Shape letters: B batch (any leading dims, e.g. [envs]), S model image size, D latent dim, h predictor
 history, A action-block dim.
@@ -30,13 +30,8 @@ from tensordict.nn import TensorDictModule
 from torch import Tensor, nn
 
 from .. import keys
-from .latent_env import (
-    LATENT_ACTIONS,
-    LATENT_EMBEDDINGS,
-    LATENT_LENGTH,
-    LATENT_STEP,
-    LatentWorldModelEnv,
-)
+from ..envs.model_based import LatentWorldModelEnv
+from ..keys import LATENT_ACTIONS, LATENT_EMBEDDINGS, LATENT_LENGTH, LATENT_STEP
 
 __all__ = ["LatentStateFromPixels"]
 

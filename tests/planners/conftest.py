@@ -1,4 +1,5 @@
-"""Shared fixtures of the planner tests: a linear latent model with a known optimum, a randomised LeWM."""
+"""Shared fixtures of the planner tests: a linear latent model with a known optimum, a randomised LeWM, and
+a small CEM budget (the presets' budgets live in recipes/configs/preset/*.yaml, not in the library)."""
 
 from __future__ import annotations
 
@@ -85,3 +86,13 @@ def linear_model() -> LinearLatentModel:
 @pytest.fixture
 def smoke_model() -> LeWorldModel:
     return randomise(LeWorldModel(world_model_config("smoke")))
+
+
+# Small enough for the tests' smoke model; the planner's outputs in these tests were checked with it.
+SMOKE_CEM = {"planning_horizon": 5, "optim_steps": 3, "num_candidates": 16, "top_k": 4}
+
+
+@pytest.fixture
+def smoke_cem() -> dict[str, int]:
+    """A fresh copy of a small CEM budget (``planning_horizon``, ``optim_steps``, ``num_candidates``, ``top_k``)."""
+    return dict(SMOKE_CEM)

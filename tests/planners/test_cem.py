@@ -1,11 +1,11 @@
-"""LatentCEMPlanner: MPC planner contract, determinism, convergence, batching, receding horizon, is_init."""
+"""LatentCEMPlanner: MPC planner contract, determinism, convergence, batching, replan_every, is_init."""
 
 import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded
 
-from aniso_rl.planners import LatentCEMPlanner, LatentWorldModelEnv, cem_budget
+from aniso_rl.planners import LatentCEMPlanner, LatentWorldModelEnv
 from aniso_rl.planners.costs import CumulativeGoalCost, TerminalGoalCost
 
 
@@ -20,9 +20,9 @@ def _latent_td(z0, goal, extra=None):
     return TensorDict({"embedding": z0, ("goal", "embedding"): goal, **(extra or {})}, batch_size=z0.shape[:1])
 
 
-def test_action_inside_the_spec_and_other_keys_untouched(smoke_model):
+def test_action_inside_the_spec_and_other_keys_untouched(smoke_model, smoke_cem):
     spec = Bounded(-0.3, 0.3, shape=(10,))
-    planner = LatentCEMPlanner.from_world_model(smoke_model, action_spec=spec, **cem_budget("smoke"), seed=0)
+    planner = LatentCEMPlanner.from_world_model(smoke_model, action_spec=spec, **smoke_cem, seed=0)
     td = TensorDict({"pixels": torch.randn(3, 3, 32, 32), ("goal", "pixels"): torch.randn(3, 3, 32, 32),
                      "observation": torch.randn(3, 4), ("other", "x"): torch.arange(3)}, [3])
     before = td.clone()
@@ -38,12 +38,12 @@ def test_action_inside_the_spec_and_other_keys_untouched(smoke_model):
     assert not out["action"].is_inference() and not out["action"].requires_grad
 
 
-def test_deterministic_with_a_seed_and_global_rng_untouched(smoke_model):
+def test_deterministic_with_a_seed_and_global_rng_untouched(smoke_model, smoke_cem):
     td = TensorDict({"pixels": torch.randn(2, 3, 32, 32), ("goal", "pixels"): torch.randn(2, 3, 32, 32)}, [2])
     rng = torch.get_rng_state()
-    a = LatentCEMPlanner.from_world_model(smoke_model, **cem_budget("smoke"), seed=3)(td.clone())
-    b = LatentCEMPlanner.from_world_model(smoke_model, **cem_budget("smoke"), seed=3)(td.clone())
-    c = LatentCEMPlanner.from_world_model(smoke_model, **cem_budget("smoke"), seed=4)(td.clone())
+    a = LatentCEMPlanner.from_world_model(smoke_model, **smoke_cem, seed=3)(td.clone())
+    b = LatentCEMPlanner.from_world_model(smoke_model, **smoke_cem, seed=3)(td.clone())
+    c = LatentCEMPlanner.from_world_model(smoke_model, **smoke_cem, seed=4)(td.clone())
     assert torch.equal(torch.get_rng_state(), rng)
     assert torch.equal(a["planner", "mean"], b["planner", "mean"])
     assert not torch.allclose(a["planner", "mean"], c["planner", "mean"])
@@ -84,9 +84,9 @@ def test_current_mean_is_kept_as_a_candidate(linear_model):
     assert torch.all(dropped > 1e-3)
 
 
-def test_receding_horizon_executes_blocks_in_order_then_replans(linear_model, monkeypatch):
+def test_replan_every_executes_blocks_in_order_then_replans(linear_model, monkeypatch):
     z0, goal, _ = linear_model.problem(batch=2)
-    planner = _planner(linear_model, horizon=3, receding_horizon=2)
+    planner = _planner(linear_model, horizon=3, replan_every=2)
     inits = []
     plan = planner.plan
     monkeypatch.setattr(planner, "plan", lambda *a, **k: (inits.append(k.get("init_mean")), plan(*a, **k))[1])
@@ -149,8 +149,8 @@ def test_bad_arguments(linear_model):
     env = LatentWorldModelEnv(linear_model, planning_horizon=3)
     with pytest.raises(ValueError, match="top_k"):
         LatentCEMPlanner(env, 3, 5, num_candidates=10, top_k=11)
-    with pytest.raises(ValueError, match="receding_horizon"):
-        LatentCEMPlanner(env, 3, 5, 10, 3, receding_horizon=4)
+    with pytest.raises(ValueError, match="replan_every"):
+        LatentCEMPlanner(env, 3, 5, 10, 3, replan_every=4)
     with pytest.raises(TypeError, match="LatentWorldModelEnv"):
         LatentCEMPlanner(linear_model, 3, 5, 10, 3)
     planner = LatentCEMPlanner(env, 3, 1, 10, 3)

@@ -53,7 +53,8 @@ def test_goal_injector_resets_with_options_and_never_mutates_the_env(monkeypatch
     assert np.array_equal(options["goal_state"], goals["goal_state"][0].numpy())
     # TwoRoom's state is [agent xy, target xy]: the start's agent, the injected target
     assert td["state"].tolist() == goals["state"][0, :2].tolist() + goals["goal_state"][0].tolist()
-    assert td["goal", "state"].tolist() == td["goal_state"].tolist() == goals["goal_state"][0].tolist()
+    assert td["goal_state"].tolist() == goals["goal_state"][0].tolist()
+    assert ("goal", "state") not in td.keys(True)  # one goal-state key: "goal_state"
 
 
 @pytest.mark.parametrize("name", ["tworoom", "pusht", "reacher", "cube"])

@@ -8,7 +8,9 @@ from torchrl.envs.utils import check_env_specs, step_mdp
 from torchrl.modules import CEMPlanner, MPPIPlanner
 from torchrl.objectives.value import TDLambdaEstimator
 
-from aniso_rl.planners import LATENT_LENGTH, LatentCEMPlanner, LatentWorldModelEnv
+from aniso_rl.envs import LatentWorldModelEnv
+from aniso_rl.keys import LATENT_LENGTH
+from aniso_rl.planners import LatentCEMPlanner
 from aniso_rl.planners.costs import CumulativeGoalCost, TerminalGoalCost
 
 

@@ -13,13 +13,8 @@ from torchrl.objectives.value import TDLambdaEstimator
 
 from aniso_rl.envs.factory import make_env
 from aniso_rl.envs.transforms import make_planning_env
-from aniso_rl.planners import (
-    LATENT_EMBEDDINGS,
-    LATENT_LENGTH,
-    LATENT_STEP,
-    LatentStateFromPixels,
-    LatentWorldModelEnv,
-)
+from aniso_rl.keys import LATENT_EMBEDDINGS, LATENT_LENGTH, LATENT_STEP
+from aniso_rl.planners import LatentStateFromPixels, LatentWorldModelEnv
 
 MEAN, STD = torch.tensor([0.1, -0.1]), torch.tensor([0.5, 0.5])
 BUDGET = {"planning_horizon": 3, "optim_steps": 2, "num_candidates": 8, "top_k": 3}

@@ -13,7 +13,7 @@ from aniso_rl.envs.pixels import to_model_pixels
 from aniso_rl.envs.transforms import (
     ActionBlockExpander, GoalInjector, ModelPixels, denormalize_blocks, make_planning_env, normalize_blocks,
 )
-from aniso_rl.planners import LatentCEMPlanner, cem_budget
+from aniso_rl.planners import LatentCEMPlanner
 
 MEAN, STD = torch.tensor([0.1, -0.1]), torch.tensor([0.5, 0.5])
 STEP_PX, SUCCESS_PX = 5.0, 16.0  # TwoRoom: agent += 5 px * action; success within 16 px
@@ -87,7 +87,8 @@ def test_goal_injector_cycles_goals_and_sets_the_success_target():
     for i in (0, 1, 0):
         td = env.reset()
         assert torch.equal(td["goal", "pixels"], pixels[i])
-        assert td["goal", "state"].tolist() == goals["goal_state"][i].tolist() == td["goal_state"].tolist()
+        assert td["goal_state"].tolist() == goals["goal_state"][i].tolist()
+        assert ("goal", "state") not in td.keys(True)  # one goal-state key: "goal_state"
         assert td["proprio"].tolist() == goals["state"][i, :2].tolist()
         # the state observation is re-read after the target changed: agent xy, then the injected target
         assert td["state"].tolist() == goals["state"][i, :2].tolist() + goals["goal_state"][i].tolist()
@@ -95,6 +96,7 @@ def test_goal_injector_cycles_goals_and_sets_the_success_target():
         assert td["is_success"].item() == (i == 0)
     nxt = env.step(td.set("action", torch.zeros(2)))["next"]
     assert torch.equal(nxt["goal", "pixels"], pixels[0]) and nxt["is_success"].item()
+    assert nxt["goal_state"].tolist() == goals["goal_state"][0].tolist()
 
 
 def test_goal_injector_defaults_to_the_envs_own_goal_and_model_pixels_convert():
@@ -104,14 +106,14 @@ def test_goal_injector_defaults_to_the_envs_own_goal_and_model_pixels_convert():
     gym_env = env.base_env._env.unwrapped
     goal_image = torch.as_tensor(gym_env.render_goal())
     assert torch.allclose(td["goal", "pixels"], to_model_pixels(goal_image, size=16))
-    assert td["goal", "state"].tolist() == td["goal_state"].tolist()
+    assert td["goal_state"].tolist() == gym_env.get_goal_state().tolist()
     assert td["pixels"].shape == (3, 16, 16) and td["pixels"].dtype == torch.float32
     assert env.observation_spec["goal", "pixels"].shape == (3, 16, 16)
     check_env_specs(env)
 
 
-def _planner(model, action_spec, **kwargs):
-    return LatentCEMPlanner.from_world_model(model, action_spec=action_spec, **{**cem_budget("smoke"), **kwargs})
+def _planner(model, action_spec, budget, **kwargs):
+    return LatentCEMPlanner.from_world_model(model, action_spec=action_spec, **{**budget, **kwargs})
 
 
 def _planning_env(seed, primer=None, max_steps=100):
@@ -119,9 +121,9 @@ def _planning_env(seed, primer=None, max_steps=100):
                              action_mean=MEAN, action_std=STD, image_size=32, primer=primer)
 
 
-def test_planner_as_the_policy_of_env_rollout(smoke_model):
+def test_planner_as_the_policy_of_env_rollout(smoke_model, smoke_cem):
     spec = _planning_env(0).action_spec_unbatched
-    planner = _planner(smoke_model, spec, receding_horizon=2)
+    planner = _planner(smoke_model, spec, smoke_cem, replan_every=2)
     env = _planning_env(0, planner.make_primer())
     check_env_specs(env)
     td = env.rollout(4, planner)
@@ -132,9 +134,9 @@ def test_planner_as_the_policy_of_env_rollout(smoke_model):
     assert spec.is_in(td["action"])
 
 
-def test_planner_drives_a_collector_over_two_envs(smoke_model):
+def test_planner_drives_a_collector_over_two_envs(smoke_model, smoke_cem):
     spec = _planning_env(0).action_spec_unbatched
-    planner = _planner(smoke_model, spec, receding_horizon=3)
+    planner = _planner(smoke_model, spec, smoke_cem, replan_every=3)
     primer = planner.make_primer()
     # 10 raw steps = 2 blocks per episode: the reset (is_init) forces a replan before 3 blocks ran.
     envs = SerialEnv(2, [partial(_planning_env, 0, primer, 10), partial(_planning_env, 1, primer, 10)])
@@ -154,11 +156,11 @@ def test_planner_drives_a_collector_over_two_envs(smoke_model):
 
 
 @pytest.mark.slow
-def test_planner_drives_a_collector_over_a_parallel_env(smoke_model):
+def test_planner_drives_a_collector_over_a_parallel_env(smoke_model, smoke_cem):
     from torchrl.envs import ParallelEnv
 
     spec = _planning_env(0).action_spec_unbatched
-    planner = _planner(smoke_model, spec)
+    planner = _planner(smoke_model, spec, smoke_cem)
     primer = planner.make_primer()
     # Lambdas (pickled by value) over library functions only: the workers need not import the tests.
     fns = [lambda s=s: make_planning_env(make_env("tworoom", resolution=32, seed=s), image_size=32, primer=primer)
@@ -169,6 +171,6 @@ def test_planner_drives_a_collector_over_a_parallel_env(smoke_model):
     finally:
         collector.shutdown()
     assert batch.shape == (2, 6)
-    # Default receding horizon: all 5 blocks of a plan, then a replan at the 6th block.
+    # Default replan_every: all 5 blocks of a plan, then a replan at the 6th block.
     assert batch["planner", "remaining"].squeeze(-1).tolist() == [[4, 3, 2, 1, 0, 4]] * 2
     assert spec.is_in(batch["action"])

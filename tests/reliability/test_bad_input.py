@@ -9,8 +9,10 @@ from tensordict import TensorDict
 
 from aniso_rl.modules import LeWorldModel, world_model_config
 from aniso_rl.objectives import LambdaReg, LambdaRegLoss, LeWMLoss, SIGReg
-from aniso_rl.planners import LatentCEMPlanner, cem_budget
+from aniso_rl.planners import LatentCEMPlanner
 from aniso_rl.training import make_regularizer
+
+CEM = {"planning_horizon": 5, "optim_steps": 3, "num_candidates": 16, "top_k": 4}  # a small planner budget
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +26,7 @@ def _frames(n=2):
 
 
 def test_planner_refuses_nan_pixels(model):
-    planner = LatentCEMPlanner.from_world_model(model, **cem_budget("smoke"), seed=0)
+    planner = LatentCEMPlanner.from_world_model(model, **CEM, seed=0)
     assert torch.isfinite(planner(_frames())["action"]).all()
     for key in ["pixels", ("goal", "pixels")]:
         td = _frames()
@@ -36,7 +38,7 @@ def test_planner_refuses_nan_pixels(model):
 @pytest.mark.parametrize("bad", [float("nan"), 0.0, -1.0, float("inf")])
 def test_planner_refuses_bad_init_std(model, bad):
     with pytest.raises(ValueError, match="init_std"):
-        LatentCEMPlanner.from_world_model(model, **cem_budget("smoke"), init_std=bad)
+        LatentCEMPlanner.from_world_model(model, **CEM, init_std=bad)
 
 
 @pytest.mark.parametrize("kappa", [np.float32(2.0), np.float64(2.0), torch.tensor(2.0), 2, 2.0])

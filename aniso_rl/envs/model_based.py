@@ -1,5 +1,7 @@
 """The latent rollout of a world model as a TorchRL env, so TorchRL's stock planners can run on it.
 
+The counterpart of ``torchrl.envs.model_based`` (where TorchRL keeps ``ModelBasedEnvBase``).
+
 Shape letters: B batch (any leading dims, e.g. [envs, candidates]), h predictor history, D latent dim,
 A action-block dim (frameskip x raw action dim, normalised action space), H planning horizon.
 
@@ -10,10 +12,11 @@ context frames) and appends the predicted latent. Stepping it H times from one r
 exactly ``world_model.rollout(z0, actions)`` (the same windows of at most ``h`` tokens).
 
 Reward: ``r_t = -w_t(H) * ||z_hat_{t+1} - z_g||^2`` with the cost's step weights
-(:class:`~aniso_rl.planners.costs.GoalCost`); with :class:`TerminalGoalCost` that is ``-J`` at the H-th step
-and 0 before, so the H-step return of TorchRL's ``CEMPlanner`` / ``MPPIPlanner`` is exactly ``-J``, the
-objective :class:`~aniso_rl.planners.LatentCEMPlanner` minimises. (A per-step negative goal distance would
-optimise a different, cumulative objective.) The env never reports ``done``.
+(:class:`~aniso_rl.planners.costs.GoalCost`); with :class:`~aniso_rl.planners.costs.TerminalGoalCost`
+that is ``-J`` at the H-th step and 0 before, so the H-step return of TorchRL's ``CEMPlanner`` /
+``MPPIPlanner`` is exactly ``-J``, the objective :class:`~aniso_rl.planners.LatentCEMPlanner` minimises.
+(A per-step negative goal distance would optimise a different, cumulative objective.) The env never
+reports ``done``.
 
 The stock planners roll out with ``auto_reset=False`` from the TensorDict they are called on: on a real
 env's observations, put :class:`~aniso_rl.planners.LatentStateFromPixels` before them (it encodes the
@@ -24,6 +27,8 @@ frame and the goal and writes this env's reset state), e.g. as the policy of a `
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
@@ -32,14 +37,12 @@ from torchrl.data import Composite, TensorSpec, Unbounded
 from torchrl.envs.model_based import ModelBasedEnvBase
 
 from .. import keys
-from .costs import GoalCost, TerminalGoalCost
+from ..keys import LATENT_ACTIONS, LATENT_EMBEDDINGS, LATENT_LENGTH, LATENT_STEP
 
-__all__ = ["LatentWorldModelEnv", "LATENT_EMBEDDINGS", "LATENT_ACTIONS", "LATENT_LENGTH", "LATENT_STEP"]
+if TYPE_CHECKING:
+    from ..planners.costs import GoalCost
 
-LATENT_EMBEDDINGS = ("latent", "embeddings")  # [.., h, D] window, right-aligned (zeros before)
-LATENT_ACTIONS = ("latent", "actions")  # [.., h - 1, A] executed blocks between window latents
-LATENT_LENGTH = ("latent", "length")  # int64 [.., 1] valid latents in the window (1 .. h)
-LATENT_STEP = ("latent", "step")  # int64 [.., 1] steps since reset (indexes the cost's step weights)
+__all__ = ["LatentWorldModelEnv"]
 
 
 def module_device(module: nn.Module) -> torch.device:
@@ -94,7 +97,8 @@ class LatentWorldModelEnv(ModelBasedEnvBase):
         world_model: a :class:`~aniso_rl.modules.LeWorldModel` (or any module with ``rollout(embeddings
             [B, c, D], actions [B, H, A], context_actions=None) -> [B, H, D]``, ``latent_dim``,
             ``history`` and ``config.action_dim``). Put it in ``eval()`` mode before planning.
-        cost: a :class:`~aniso_rl.planners.costs.GoalCost` (default :class:`TerminalGoalCost`).
+        cost: a :class:`~aniso_rl.planners.costs.GoalCost` (default
+            :class:`~aniso_rl.planners.costs.TerminalGoalCost`).
         planning_horizon: H, the step whose prediction the terminal cost scores (reward at step H).
         action_spec: unbatched spec of one normalised action block ``[A]`` (e.g. the real env's
             ``action_spec_unbatched`` after :class:`~aniso_rl.envs.transforms.ActionBlockExpander`);
@@ -134,7 +138,12 @@ class LatentWorldModelEnv(ModelBasedEnvBase):
     ):
         if planning_horizon < 1:
             raise ValueError(f"planning_horizon must be >= 1, got {planning_horizon}")
-        cost = TerminalGoalCost() if cost is None else cost
+        if cost is None:
+            # Imported here: aniso_rl.planners imports this module, so a module-level import of it would
+            # make `import aniso_rl.envs` circular.
+            from ..planners.costs import TerminalGoalCost
+
+            cost = TerminalGoalCost()
         device = module_device(world_model) if device is None else torch.device(device)
         d, h, a = int(world_model.latent_dim), int(world_model.history), action_dim_of(world_model)
         step_module = _LatentStep(world_model, cost, planning_horizon)
