@@ -41,3 +41,13 @@ LOSS_LAMBDAREG = "loss_lambdareg"
 # ImageNet statistics: LeWM normalises uint8 RGB -> float with these (docs/lewm.md, Model).
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
+
+# Loss diagnostics (detached scalars next to the loss_* terms; metrics.csv columns). One vocabulary for
+# LambdaRegLoss and LeWMLoss: at kappa = 1 Lambda-Reg is SIGReg, so a LeWM run's loss_lambdareg and
+# lambdareg_statistic are SIGReg's term and statistic.
+LAMBDAREG_STATISTIC = "lambdareg_statistic"  # the statistic before the coeff (mean over time slices)
+LEGACY_REGULARIZER_STATISTIC = "regularizer_statistic"  # LeWMLoss's name for it before: old metrics.csv
+TARGET_CONDITION_NUMBER = "target_condition_number"  # max v / min v of the learned target (<= kappa)
+TARGET_VARIANCE_MIN = "target_variance_min"
+TARGET_VARIANCE_MAX = "target_variance_max"
+EMBEDDING_STD = "embedding_std"  # mean per-dim std of z over the batch: a collapse monitor

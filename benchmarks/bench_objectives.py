@@ -111,7 +111,8 @@ def bench_train_step(name: str, preset: str, batch: int, repeats: int, **overrid
     torch.manual_seed(0)
     model = LeWorldModel(cfg)
     loss = LeWMLoss(model, LambdaReg(cfg.latent_dim, kappa=2.0))
-    opt = make_optimizer(loss.model_parameters(), loss.target_parameters(), clip_modules=(loss,))
+    opt = make_optimizer(loss.model_parameters(), loss.target_parameters())
+    loss.attach(opt)
     td = TensorDict(
         {"pixels": torch.randn(batch, 4, 3, cfg.image_size, cfg.image_size), "action": torch.randn(batch, 4, cfg.action_dim)},
         [batch, 4],

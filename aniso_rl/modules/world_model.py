@@ -10,7 +10,9 @@ D latent dim, A action-block dim (frameskip x raw action dim), C H W image.
   (the causal AdaLN-zero transformer, then ``pred_proj``).
 
 Each is a ``TensorDictModule`` with explicit keys (``model.encoder(td)`` works on TensorDicts, and
-``model.encode(x)`` on tensors). ``rollout`` is the batched autoregressive rollout used for planning: it
+``model.encode(x)`` on tensors). The keys are set at construction and renamed with ``set_keys``;
+:class:`~aniso_rl.objectives.LeWMLoss` trains through these modules and renames them with its own
+``set_keys``, so the loss and the model always read and write the same keys. ``rollout`` is the batched autoregressive rollout used for planning: it
 feeds at most the last ``history`` latents to the predictor, computes tokens shared by all candidates
 (context frames with executed actions) once per environment, and reuses keys/values (KV cache) while
 the window grows; it equals recomputing every window from scratch (``use_cache=False``).
@@ -22,6 +24,7 @@ from dataclasses import asdict, dataclass, fields, replace
 
 import torch
 from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey, unravel_key
 from torch import Tensor, nn
 
 from .. import keys
@@ -123,7 +126,9 @@ class LeWorldModel(nn.Module):
     Args:
         config: a :class:`WorldModelConfig` (``world_model_config("paper" | "cpu" | "smoke")``).
         pixel_key, action_key, embedding_key, action_embedding_key, predicted_key: TensorDict keys of
-            the three TensorDictModules.
+            the three TensorDictModules (``encoder``: pixels -> embedding, ``action_encoder``: action ->
+            action_embedding, ``predictor``: (embedding, action_embedding) -> predicted); renamed later
+            with :meth:`set_keys` (``LeWMLoss.set_keys`` does it for its model).
 
     Checkpoints are ``{"config": asdict(config), "state_dict": model.state_dict()}``
     (:meth:`checkpoint` / :meth:`from_checkpoint`, loadable with ``torch.load(weights_only=True)``).
@@ -135,6 +140,9 @@ class LeWorldModel(nn.Module):
         torch.Size([2, 4, 32])
         >>> model.rollout(z[:, :1], torch.randn(2, 7, 5, 10)).shape  # 7 candidates, horizon 5
         torch.Size([2, 7, 5, 32])
+        >>> model.set_keys(embedding="z")  # the encoder writes it, the predictor reads it
+        >>> model.encoder.out_keys, model.predictor.in_keys
+        (['z'], ['z', 'action_embedding'])
     """
 
     def __init__(
@@ -298,6 +306,36 @@ class LeWorldModel(nn.Module):
     def forward(self, tensordict):
         """Encode pixels and actions of a [B, T] TensorDict (writes embedding and action_embedding)."""
         return self.action_encoder(self.encoder(tensordict))
+
+    def tensordict_keys(self) -> dict[str, NestedKey]:
+        """The keys the modules read and write: ``pixels``, ``action``, ``embedding``,
+        ``action_embedding``, ``predicted_embedding`` (the names of :meth:`set_keys`)."""
+        return {"pixels": self.encoder.in_keys[0], "action": self.action_encoder.in_keys[0],
+                "embedding": self.encoder.out_keys[0], "action_embedding": self.action_encoder.out_keys[0],
+                "predicted_embedding": self.predictor.out_keys[0]}
+
+    def set_keys(
+        self,
+        *,
+        pixels: NestedKey | None = None,
+        action: NestedKey | None = None,
+        embedding: NestedKey | None = None,
+        action_embedding: NestedKey | None = None,
+        predicted_embedding: NestedKey | None = None,
+    ) -> None:
+        """Rename the TensorDict keys of the three modules (``None``: keep the current key).
+
+        One name per key: the embedding key is the encoder's output and the predictor's first input,
+        the action-embedding key the action encoder's output and the predictor's second input.
+        """
+        given = {"pixels": pixels, "action": action, "embedding": embedding, "action_embedding": action_embedding,
+                 "predicted_embedding": predicted_embedding}
+        new = {name: unravel_key(key) for name, key in self.tensordict_keys().items()}
+        new.update({name: unravel_key(key) for name, key in given.items() if key is not None})
+        self.encoder.in_keys, self.encoder.out_keys = [new["pixels"]], [new["embedding"]]
+        self.action_encoder.in_keys, self.action_encoder.out_keys = [new["action"]], [new["action_embedding"]]
+        self.predictor.in_keys = [new["embedding"], new["action_embedding"]]
+        self.predictor.out_keys = [new["predicted_embedding"]]
 
     # ---- parameters and checkpoints ----------------------------------------------------------------
     def parameter_counts(self) -> dict[str, int]:

@@ -2,7 +2,9 @@
 
 It reads embeddings from a TensorDict (it never runs an encoder), so it can be added to any pipeline
 whose encoder writes its latent into the TensorDict (Dreamer-style world models, TD-MPC-style agents,
-PPO/SAC pixel encoders): sum its ``loss_lambdareg`` with the pipeline's own ``loss_*`` terms.
+PPO/SAC pixel encoders): sum its ``loss_lambdareg`` with the pipeline's own ``loss_*`` terms. The
+project's own loss is its first user: :class:`~aniso_rl.objectives.LeWMLoss` runs the world model's
+modules and hands the embedding key the encoder writes to a composed ``LambdaRegLoss``.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from torchrl.objectives import LossModule
 
 from .. import keys
 from ..validation import as_int, as_real
-from .regularizers import LambdaReg
+from .regularizers import LambdaReg, SIGReg
 
 __all__ = ["LambdaRegLoss", "slice_embeddings", "unflatten_slices"]
 
@@ -100,7 +102,10 @@ class LambdaRegLoss(LossModule):
 
     Output TensorDict: ``loss_lambdareg`` = coeff * statistic (the only term with gradient), and
     detached diagnostics ``lambdareg_statistic``, ``target_condition_number``,
-    ``target_variance_min``, ``target_variance_max``.
+    ``target_variance_min``, ``target_variance_max`` (the names are in :mod:`aniso_rl.keys`). At
+    kappa = 1 Lambda-Reg is SIGReg, so these are SIGReg's term and statistic; a loss built with
+    :meth:`from_regularizer` around a bare ``SIGReg`` writes no ``target_*`` keys (``out_keys`` lists
+    exactly the keys written).
 
     The statistic, and so coeff's effective weight, scales with N, the samples per slice:
     ``N * sum_k w_k |ecf - cf|^2`` is about 1 for Gaussian embeddings at any N (measured 1.03-1.09
@@ -110,7 +115,8 @@ class LambdaRegLoss(LossModule):
     against collapse is 4x weaker; to keep LeWM's balance scale coeff by 128 / N.
 
     Its only parameters are the target logits: give them their own optimizer group with weight decay 0
-    and call ``loss.clip_()`` after every step (or ``loss.attach(optimizer)``).
+    and call ``loss.attach(optimizer)`` once: it projects them into the kappa box after every step
+    (:meth:`clip_`, a step post-hook). The loss is the one owner of that hook.
 
     Example:
         >>> from tensordict import TensorDict
@@ -122,6 +128,14 @@ class LambdaRegLoss(LossModule):
         >>> out["loss_lambdareg"].backward()
         >>> loss.target.alpha.grad.shape
         torch.Size([32])
+
+        Clipping after every optimizer step (a large learning rate would leave the box otherwise):
+
+        >>> opt = torch.optim.SGD(loss.parameters(), lr=1e4)
+        >>> handle = loss.attach(opt)
+        >>> opt.step()
+        >>> bool(loss.target.condition_number() <= 2.0 + 1e-5)
+        True
 
         A flat replay batch ([B * T] from ``SliceSampler(slice_len=4)``, B = 128 slices):
 
@@ -157,10 +171,41 @@ class LambdaRegLoss(LossModule):
         process_group=None,
     ):
         super().__init__()
-        self.regularizer = LambdaReg(
+        regularizer = LambdaReg(
             dim, kappa, num_directions=num_directions, num_knots=num_knots, seed=seed, process_group=process_group,
             check_finite=check_finite,
         )
+        self._setup(regularizer, coeff, time_dim, slice_len)
+
+    @classmethod
+    def from_regularizer(
+        cls, regularizer: SIGReg, *, coeff: float = 0.09, time_dim: int | None = -2, slice_len: int | None = None
+    ) -> "LambdaRegLoss":
+        """The loss around a regulariser built elsewhere (``coeff``, ``time_dim``, ``slice_len`` as above).
+
+        ``regularizer``: a :class:`~aniso_rl.objectives.LambdaReg` (its target is learned, clipped by
+        :meth:`attach`, and reported in the ``target_*`` diagnostics) or a bare
+        :class:`~aniso_rl.objectives.SIGReg` (LeWM: no parameters, no ``target_*`` keys; the same
+        statistic as ``LambdaReg(kappa=1)``, bit for bit). ``LeWMLoss`` builds its term this way.
+
+        Example:
+            >>> from aniso_rl.objectives import SIGReg
+            >>> from tensordict import TensorDict
+            >>> loss = LambdaRegLoss.from_regularizer(SIGReg(num_directions=64), coeff=0.09)
+            >>> td = TensorDict({"embedding": torch.randn(16, 4, 8)}, [16, 4])
+            >>> sorted(loss(td).keys())
+            ['lambdareg_statistic', 'loss_lambdareg']
+        """
+        if not isinstance(regularizer, SIGReg):
+            raise TypeError(f"regularizer must be SIGReg or LambdaReg, got {type(regularizer).__name__}")
+        # An alternative constructor: __init__ builds its own LambdaReg, this one adopts the given module.
+        loss = cls.__new__(cls)
+        LossModule.__init__(loss)
+        loss._setup(regularizer, coeff, time_dim, slice_len)
+        return loss
+
+    def _setup(self, regularizer: SIGReg, coeff: float, time_dim: int | None, slice_len: int | None) -> None:
+        self.regularizer = regularizer
         self.time_dim = time_dim
         self.slice_len = None if slice_len is None else as_int("slice_len", slice_len, low=1)
         self.register_buffer("coeff", torch.tensor(as_real("coeff", coeff, low=0.0)))  # < 0 rewards collapse
@@ -171,13 +216,10 @@ class LambdaRegLoss(LossModule):
 
     @property
     def out_keys(self):
-        return [
-            keys.LOSS_LAMBDAREG,
-            "lambdareg_statistic",
-            "target_condition_number",
-            "target_variance_min",
-            "target_variance_max",
-        ]
+        out = [keys.LOSS_LAMBDAREG, keys.LAMBDAREG_STATISTIC]
+        if self.target is not None:
+            out += [keys.TARGET_CONDITION_NUMBER, keys.TARGET_VARIANCE_MIN, keys.TARGET_VARIANCE_MAX]
+        return out
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         # No value estimator: the loss reads only the embedding key.
@@ -185,15 +227,21 @@ class LambdaRegLoss(LossModule):
 
     @property
     def target(self):
-        return self.regularizer.target
+        """The learned :class:`~aniso_rl.objectives.GaussianTarget` (``None`` around a bare SIGReg)."""
+        return getattr(self.regularizer, "target", None)
 
     def clip_(self) -> None:
-        """Project the target logits into the kappa box (after every optimizer step)."""
-        self.regularizer.target.clip_()
+        """Project the target logits into the kappa box (a no-op around a bare SIGReg)."""
+        if self.target is not None:
+            self.target.clip_()
 
     def attach(self, optimizer: torch.optim.Optimizer):
-        """Register :meth:`clip_` as a step post-hook of ``optimizer``."""
-        return self.regularizer.target.attach(optimizer)
+        """Call :meth:`clip_` after every step of ``optimizer`` (a step post-hook); returns its handle.
+
+        The one way the logits are kept in the box during training (``handle.remove()`` detaches it);
+        ``LeWMLoss.attach`` delegates here.
+        """
+        return optimizer.register_step_post_hook(lambda *_: self.clip_())
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -204,9 +252,7 @@ class LambdaRegLoss(LossModule):
         if self.slice_len is not None:
             z = unflatten_slices(z, self.slice_len)
         statistic = self.regularizer(slice_embeddings(z, self.time_dim))
-        out = {
-            keys.LOSS_LAMBDAREG: self.coeff * statistic,
-            "lambdareg_statistic": statistic.detach(),
-            **self.regularizer.target.diagnostics(),
-        }
+        out = {keys.LOSS_LAMBDAREG: self.coeff * statistic, keys.LAMBDAREG_STATISTIC: statistic.detach()}
+        if self.target is not None:
+            out.update(self.target.diagnostics())
         return TensorDict(out, batch_size=[])

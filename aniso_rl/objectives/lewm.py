@@ -1,18 +1,21 @@
-"""``LeWMLoss``: LeWM's JEPA objective (teacher-forced prediction MSE + lambda * regulariser).
+"""``LeWMLoss``: LeWM's JEPA objective (teacher-forced prediction MSE + lambda * Lambda-Reg).
 
 Shape letters: B clips, T frames per clip (LeWM: 4), D latent dim, A action-block dim.
 
-Per docs/lewm.md "Loss":
+Per docs/lewm.md "Loss", on a [B, T] TensorDict, through the world model's TensorDictModules:
 
-    z   = encode(pixels)                       [B, T, D]   (frames encoded independently)
-    u   = action_encoder(actions)              [B, T, D]   (the last block is unused)
-    z^  = pred_proj(predictor(z[:, :T-1], u[:, :T-1]))     (3 context frames predict frames 2-4)
-    loss_prediction = mean((z^ - z[:, 1:])^2)              (over batch, time and features)
-    loss_lambdareg  = coeff * Reg(z)                       (per time step over the batch, mean over T)
+    encoder:        pixels [B, T, 3, H, W]  -> embedding [B, T, D]          (frames encoded independently)
+    action_encoder: action [B, T, A]        -> action_embedding [B, T, D]   (the last block is unused)
+    predictor:      (embedding, action_embedding)[:, :T-1] -> predicted_embedding [B, T-1, D]
+                    (3 context frames predict frames 2-4)
+    loss_prediction = mean((predicted_embedding - embedding[:, 1:])^2)   (over batch, time and features)
+    loss_lambdareg  = LambdaRegLoss(embedding) = coeff * Reg(z)          (per time step over the batch,
+                                                                          mean over T)
 
-No stop-gradient, no EMA: the targets are the same encoder outputs. The regulariser is injectable:
-``SIGReg`` (LeWM), ``LambdaReg`` (AnisoWM) or ``None`` (ablation). The target logits of Lambda-Reg get
-gradient only from the regulariser term.
+No stop-gradient, no EMA: the targets are the same encoder outputs. The regulariser term is a composed
+:class:`~aniso_rl.objectives.LambdaRegLoss` reading the embedding key the encoder writes: ``SIGReg``
+(LeWM; Lambda-Reg at kappa = 1), ``LambdaReg`` (AnisoWM) or ``None`` (ablation). The target logits of
+Lambda-Reg get gradient only from the regulariser term.
 """
 
 from __future__ import annotations
@@ -24,28 +27,33 @@ import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import dispatch
 from tensordict.utils import NestedKey
+from torch import Tensor
 from torchrl.objectives import LossModule
 
 from .. import keys
 from ..validation import as_real
-from .regularizers import LambdaReg, SIGReg
+from .lambdareg import LambdaRegLoss
+from .regularizers import SIGReg
 
 __all__ = ["LeWMLoss"]
 
 _REDUCTIONS = ("mean", "sum", "none")
-# What GaussianTarget.diagnostics() writes (a LambdaReg only).
-_TARGET_DIAGNOSTICS = ("target_condition_number", "target_variance_min", "target_variance_max")
+# The checkpoint layout before the regulariser moved into a LambdaRegLoss: old name -> new name.
+_LEGACY_PREFIXES = {"regularizer.": "lambdareg.regularizer."}
+_LEGACY_COEFF, _COEFF = "coeff", "lambdareg.coeff"
 
 
 class LeWMLoss(LossModule):
     """LeWM / AnisoWM training loss on a batch of clips.
 
     Args:
-        world_model: a :class:`~aniso_rl.modules.LeWorldModel` (anything with ``encode``,
-            ``encode_actions``, ``predict`` and ``history``).
-        regularizer: ``SIGReg()``, ``LambdaReg(D, kappa)`` or ``None``.
-        coeff: lambda (LeWM: 0.09). A schedulable buffer: assign ``loss.coeff = value`` (e.g. from a
-            schedule each step) to change it in place.
+        world_model: a :class:`~aniso_rl.modules.LeWorldModel` (its ``encoder``, ``action_encoder``
+            and ``predictor`` TensorDictModules, ``set_keys`` / ``tensordict_keys`` and ``history``).
+        regularizer: ``SIGReg()`` (LeWM), ``LambdaReg(D, kappa)`` (AnisoWM) or ``None`` (ablation); it
+            becomes ``loss.lambdareg``, a :class:`~aniso_rl.objectives.LambdaRegLoss` over
+            [B, T, D] embeddings with ``time_dim=-2``.
+        coeff: lambda (LeWM: 0.09), stored as ``loss.lambdareg.coeff`` (a schedulable buffer):
+            ``loss.coeff = value`` (e.g. from a schedule each step) changes it in place.
         reduction: the reduction of the prediction term over its B x (T - 1) x D squared errors, as
             TorchRL losses name it: ``"mean"`` (default, LeWM's; a scalar), ``"sum"`` (a scalar, B (T - 1) D
             times the mean: 73,728 at LeWM's 128 x 3 x 192, so lambda would need the same factor to
@@ -55,32 +63,62 @@ class LeWMLoss(LossModule):
             whole batch, not a sum over samples. The :class:`~aniso_rl.training.Trainer` needs scalar
             terms (``"mean"`` or ``"sum"``).
 
-    Keys (``set_keys``): ``pixels`` (float [B, T, 3, H, W]), ``action`` (z-scored blocks [B, T, A]).
+    Keys (``set_keys``; the defaults are the world model's keys when the loss is built):
+    ``pixels`` (float [B, T, 3, H, W]) and ``action`` (z-scored blocks [B, T, A]) are read from the
+    input; ``embedding`` [B, T, D], ``action_embedding`` [B, T, D] and ``predicted_embedding``
+    [B, T - 1, D] are what the modules write and read in between. ``set_keys`` renames them in the
+    world model's modules and in the regulariser term (which reads ``embedding``), so the keys always
+    meet. The caller's TensorDict is not modified.
 
     Output: ``loss_prediction`` (see ``reduction``), ``loss_lambdareg`` (0 without regulariser) and
-    detached scalars ``regularizer_statistic``, ``embedding_std`` (mean per-dim std of z, a collapse
-    monitor) and, with a ``LambdaReg``, ``target_condition_number``, ``target_variance_min/max``
-    (``out_keys`` lists exactly the keys written).
+    detached scalars ``embedding_std`` (mean per-dim std of z, a collapse monitor),
+    ``lambdareg_statistic`` (at kappa = 1, SIGReg's statistic) and, with a ``LambdaReg``,
+    ``target_condition_number``, ``target_variance_min/max`` (``out_keys`` lists exactly the keys
+    written; the names are in :mod:`aniso_rl.keys`).
+
+    Training: the target logits (``target_parameters()``) go in their own optimizer group with weight
+    decay 0, and ``loss.attach(optimizer)`` clips them into the kappa box after every step.
+
+    Checkpoints written before the regulariser moved into ``loss.lambdareg`` (keys ``coeff`` and
+    ``regularizer.*``) load into this layout (``lambdareg.coeff``, ``lambdareg.regularizer.*``).
 
     Example:
         >>> from aniso_rl.modules import LeWorldModel, world_model_config
+        >>> from aniso_rl.objectives import LambdaReg
         >>> model = LeWorldModel(world_model_config("smoke"))
         >>> loss = LeWMLoss(model, LambdaReg(32, kappa=2.0, num_directions=64))
         >>> td = TensorDict({"pixels": torch.randn(8, 4, 3, 32, 32), "action": torch.randn(8, 4, 10)}, [8, 4])
         >>> out = loss(td)
+        >>> out["loss_prediction"].shape, float(out["target_condition_number"])
+        (torch.Size([]), 1.0)
         >>> (out["loss_prediction"] + out["loss_lambdareg"]).backward()
+        >>> opt = torch.optim.AdamW([{"params": loss.model_parameters()},
+        ...                          {"params": loss.target_parameters(), "weight_decay": 0.0}], lr=1.0)
+        >>> handle = loss.attach(opt)
+        >>> opt.step()
+        >>> bool(loss.regularizer.target.condition_number() <= 2.0 + 1e-5)
+        True
+
+        Renaming a key renames it in the modules and in the regulariser term:
+
+        >>> loss.set_keys(pixels=("obs", "pixels"), embedding="z")
+        >>> model.encoder.in_keys, model.encoder.out_keys, loss.lambdareg.tensor_keys.embedding
+        ([('obs', 'pixels')], ['z'], 'z')
     """
 
     @dataclass
     class _AcceptedKeys:
-        """Configurable keys: ``pixels`` (normalised float frames) and ``action`` (action blocks)."""
+        """Configurable keys: ``pixels``, ``action`` (inputs), ``embedding``, ``action_embedding``,
+        ``predicted_embedding`` (what the world model's modules write and read in between)."""
 
         pixels: NestedKey = keys.PIXELS
         action: NestedKey = keys.ACTION
+        embedding: NestedKey = keys.EMBEDDING
+        action_embedding: NestedKey = keys.ACTION_EMBEDDING
+        predicted_embedding: NestedKey = keys.PREDICTED_EMBEDDING
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
-    _schedulable_buffers = frozenset({"coeff"})
 
     def __init__(
         self, world_model, regularizer: SIGReg | None = None, *, coeff: float = 0.09, reduction: str = "mean"
@@ -90,13 +128,26 @@ class LeWMLoss(LossModule):
             raise TypeError(f"regularizer must be SIGReg, LambdaReg or None, got {type(regularizer).__name__}")
         if reduction not in _REDUCTIONS:
             raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}")
+        coeff = as_real("coeff", coeff, low=0.0)  # < 0 rewards collapse
         self.reduction = reduction
         self.world_model = world_model
-        self.regularizer = regularizer
-        self.register_buffer("coeff", torch.tensor(as_real("coeff", coeff, low=0.0)))  # < 0 rewards collapse
+        # time_dim=-2: one statistic per time step over the B clips of [B, T, D] embeddings, mean over T.
+        self.lambdareg = None if regularizer is None else LambdaRegLoss.from_regularizer(
+            regularizer, coeff=coeff, time_dim=-2)
+        # Without a regulariser lambda weighs nothing; it is kept (not in the state_dict) so that a schedule
+        # assigning loss.coeff works on the ablation too.
+        self._coeff_without_regularizer = torch.tensor(coeff)
+        # The model's keys are the loss's: the modules already write there (set_keys renames both).
+        self.set_keys(**world_model.tensordict_keys())
 
+    # ---- keys --------------------------------------------------------------------------------------
     def _forward_value_estimator_keys(self, **kwargs) -> None:
-        pass
+        # No value estimator: set_keys forwards every key to the modules that read or write it.
+        k = self.tensor_keys
+        self.world_model.set_keys(pixels=k.pixels, action=k.action, embedding=k.embedding,
+                                  action_embedding=k.action_embedding, predicted_embedding=k.predicted_embedding)
+        if self.lambdareg is not None:
+            self.lambdareg.set_keys(embedding=k.embedding)
 
     @property
     def in_keys(self):
@@ -104,29 +155,71 @@ class LeWMLoss(LossModule):
 
     @property
     def out_keys(self):
-        out = [keys.LOSS_PREDICTION, keys.LOSS_LAMBDAREG, "regularizer_statistic", "embedding_std"]
-        if isinstance(self.regularizer, LambdaReg):
-            out += list(_TARGET_DIAGNOSTICS)
-        return out
+        out = [keys.LOSS_PREDICTION, keys.EMBEDDING_STD]
+        return out + (self.lambdareg.out_keys if self.lambdareg is not None
+                      else [keys.LOSS_LAMBDAREG, keys.LAMBDAREG_STATISTIC])
+
+    # ---- the regulariser term ----------------------------------------------------------------------
+    @property
+    def regularizer(self) -> SIGReg | None:
+        """The regulariser module (``SIGReg`` / ``LambdaReg``) inside ``lambdareg``, or ``None``."""
+        return None if self.lambdareg is None else self.lambdareg.regularizer
+
+    @property
+    def coeff(self) -> Tensor:
+        """lambda: ``lambdareg.coeff`` (a schedulable buffer; assigning a number changes it in place)."""
+        return self._coeff_without_regularizer if self.lambdareg is None else self.lambdareg.coeff
+
+    @coeff.setter
+    def coeff(self, value) -> None:
+        if self.lambdareg is None:
+            self._coeff_without_regularizer = torch.as_tensor(value, dtype=torch.float32)
+        else:
+            self.lambdareg.coeff = value
 
     def clip_(self) -> None:
-        """Clip the Lambda-Reg logits (no-op for SIGReg / None); call after every optimizer step."""
-        if isinstance(self.regularizer, LambdaReg):
-            self.regularizer.target.clip_()
+        """Clip the Lambda-Reg logits into the kappa box (a no-op for SIGReg / None)."""
+        if self.lambdareg is not None:
+            self.lambdareg.clip_()
+
+    def attach(self, optimizer: torch.optim.Optimizer):
+        """Clip the logits after every step of ``optimizer``: :meth:`LambdaRegLoss.attach
+        <aniso_rl.objectives.LambdaRegLoss.attach>` of ``lambdareg``. Returns the hook handle (``None``
+        without a regulariser: nothing to clip)."""
+        return None if self.lambdareg is None else self.lambdareg.attach(optimizer)
 
     def target_parameters(self) -> list[torch.nn.Parameter]:
         """The regulariser's parameters (the target logits): their own group, weight decay 0."""
-        return [] if self.regularizer is None else list(self.regularizer.parameters())
+        return [] if self.lambdareg is None else list(self.lambdareg.parameters())
 
     def model_parameters(self) -> list[torch.nn.Parameter]:
         return list(self.world_model.parameters())
 
+    # ---- checkpoints -------------------------------------------------------------------------------
+    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys,
+                              error_msgs):
+        # Checkpoints of the former layout (coeff and regularizer.* on the loss itself) load into
+        # lambdareg.*; this runs before the children load, which then see the new names.
+        for old, new in _LEGACY_PREFIXES.items():
+            for key in [k for k in state_dict if k.startswith(prefix + old)]:
+                state_dict[prefix + new + key[len(prefix + old):]] = state_dict.pop(key)
+        if prefix + _LEGACY_COEFF in state_dict:
+            value = state_dict.pop(prefix + _LEGACY_COEFF)
+            if self.lambdareg is not None:
+                state_dict.setdefault(prefix + _COEFF, value)
+            else:
+                self._coeff_without_regularizer = value.detach().clone()
+        super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys,
+                                      error_msgs)
+
+    # ---- the loss ----------------------------------------------------------------------------------
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        pixels = tensordict.get(self.tensor_keys.pixels, None)
-        actions = tensordict.get(self.tensor_keys.action, None)
+        k = self.tensor_keys
+        pixels = tensordict.get(k.pixels, None)
+        actions = tensordict.get(k.action, None)
         if pixels is None or actions is None:
-            raise KeyError(f"LeWMLoss needs keys {self.tensor_keys.pixels!r} and {self.tensor_keys.action!r}")
+            raise KeyError(f"LeWMLoss needs keys {k.pixels!r} and {k.action!r}")
         if pixels.ndim != 5 or actions.ndim != 3 or pixels.shape[:2] != actions.shape[:2]:
             raise ValueError(f"expected pixels [B, T, 3, H, W] and actions [B, T, A] with the same B, T; got "
                              f"{tuple(pixels.shape)} and {tuple(actions.shape)}")
@@ -134,20 +227,22 @@ class LeWMLoss(LossModule):
         ctx = t - 1
         if not 1 <= ctx <= self.world_model.history:
             raise ValueError(f"clips of T = {t} frames need 2 <= T <= history + 1 = {self.world_model.history + 1}")
-        # NaN actions (the last row of every episode in the reference data) are replaced by 0.
-        actions = torch.nan_to_num(actions, nan=0.0)
-        z = self.world_model.encode(pixels)  # [B, T, D]
-        u = self.world_model.encode_actions(actions)  # [B, T, D]
-        pred = self.world_model.predict(z[:, :ctx], u[:, :ctx])
+        # A [B, T] TensorDict of its own: the modules write into it, not into the caller's batch, and
+        # NaN actions (the last row of every episode in the reference data) are replaced by 0 there.
+        td = TensorDict(batch_size=pixels.shape[:2])
+        td.set(k.pixels, pixels)
+        td.set(k.action, torch.nan_to_num(actions, nan=0.0))
+        self.world_model.encoder(td)  # embedding [B, T, D]
+        self.world_model.action_encoder(td)  # action_embedding [B, T, D]
+        context = td[:, :ctx]  # frames 1 .. T-1 and their action blocks predict frames 2 .. T
+        self.world_model.predictor(context)  # predicted_embedding [B, T-1, D]
+        z, pred = td.get(k.embedding), context.get(k.predicted_embedding)
         loss_pred = F.mse_loss(pred.float(), z[:, 1:].float(), reduction=self.reduction)
-        out = {keys.LOSS_PREDICTION: loss_pred, "embedding_std": z.detach().float().std(0).mean(0).mean()}
-        if self.regularizer is None:
-            out[keys.LOSS_LAMBDAREG] = torch.zeros((), device=loss_pred.device)
-            out["regularizer_statistic"] = torch.zeros((), device=loss_pred.device)
+        out = TensorDict({keys.LOSS_PREDICTION: loss_pred,
+                          keys.EMBEDDING_STD: z.detach().float().std(0).mean(0).mean()}, batch_size=[])
+        if self.lambdareg is None:
+            out.set(keys.LOSS_LAMBDAREG, torch.zeros((), device=loss_pred.device))
+            out.set(keys.LAMBDAREG_STATISTIC, torch.zeros((), device=loss_pred.device))
         else:
-            stat = self.regularizer(z.transpose(0, 1))  # T slices of N = B
-            out[keys.LOSS_LAMBDAREG] = self.coeff * stat
-            out["regularizer_statistic"] = stat.detach()
-            if isinstance(self.regularizer, LambdaReg):
-                out.update(self.regularizer.target.diagnostics())
-        return TensorDict(out, batch_size=[])
+            out.update(self.lambdareg(td))  # reads the embedding key the encoder wrote
+        return out

@@ -20,6 +20,7 @@ import math
 import torch
 from torch import Tensor, nn
 
+from .. import keys
 from ..validation import as_int, as_real
 from .functional import Quadrature, epps_pulley_statistic, lewm_quadrature, sample_directions
 
@@ -36,13 +37,15 @@ class GaussianTarget(nn.Module):
     The logits alpha [D] start at 0 (Lambda = I). After each optimizer update call :meth:`clip_`, which
     projects alpha into [-(1/2) log kappa, (1/2) log kappa]^D: then max v / min v = exp(max alpha -
     min alpha) <= kappa, and the parameterisation covers the whole admissible family (paper App.
-    "target parameterization"). :meth:`attach` registers that call as an optimizer step post-hook.
+    "target parameterization"). In training the loss owns that call:
+    :meth:`LambdaRegLoss.attach(optimizer) <aniso_rl.objectives.LambdaRegLoss.attach>` (and
+    ``LeWMLoss.attach``) registers it as an optimizer step post-hook.
 
     Example:
         >>> target = GaussianTarget(8, kappa=2.0)
         >>> opt = torch.optim.SGD(target.parameters(), lr=10.0)
-        >>> handle = target.attach(opt)
         >>> (target.variances() ** 2).sum().backward(); opt.step()
+        >>> target.clip_()
         >>> round(float(target.variances().sum()), 4), float(target.condition_number()) <= 2.0 + 1e-6
         (8.0, True)
     """
@@ -76,17 +79,13 @@ class GaussianTarget(nn.Module):
     def diagnostics(self) -> dict[str, Tensor]:
         """Detached ``target_condition_number``, ``target_variance_min``, ``target_variance_max``."""
         v = self.variances()
-        return {"target_condition_number": v.max() / v.min(), "target_variance_min": v.min(),
-                "target_variance_max": v.max()}
+        return {keys.TARGET_CONDITION_NUMBER: v.max() / v.min(), keys.TARGET_VARIANCE_MIN: v.min(),
+                keys.TARGET_VARIANCE_MAX: v.max()}
 
     @torch.no_grad()
     def clip_(self) -> None:
         """Project the logits into the admissible box (call after every optimizer update)."""
         self.alpha.clamp_(-self.bound, self.bound)
-
-    def attach(self, optimizer: torch.optim.Optimizer):
-        """Register :meth:`clip_` as a step post-hook of ``optimizer``; returns the hook handle."""
-        return optimizer.register_step_post_hook(lambda *_: self.clip_())
 
     def extra_repr(self) -> str:
         return f"dim={self.dim}, kappa={self.kappa}"
@@ -208,7 +207,9 @@ class LambdaReg(SIGReg):
         **sigreg_kwargs: see :class:`SIGReg`.
 
     The only parameters are the target logits ``target.alpha`` [D]; they get gradient only from this
-    regulariser. Call ``target.clip_()`` after every optimizer step (or ``target.attach(optimizer)``).
+    regulariser. Wrapped in a :class:`~aniso_rl.objectives.LambdaRegLoss` (or a ``LeWMLoss``),
+    ``loss.attach(optimizer)`` calls ``target.clip_()`` after every optimizer step; used bare, call it
+    yourself after each step.
 
     Example:
         >>> reg = LambdaReg(32, kappa=2.0, num_directions=256)

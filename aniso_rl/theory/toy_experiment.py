@@ -131,8 +131,6 @@ def train_toy_world_model(
     if method == "lambdareg" and not reg.target.is_isotropic:
         groups.append({"params": reg.target.parameters(), "lr": cfg.target_lr, "weight_decay": 0.0})
     opt = torch.optim.Adam(groups)
-    if method == "lambdareg":
-        reg.target.attach(opt)  # clip_ after every step: cond(Lambda) <= kappa
     base_lrs = [g["lr"] for g in opt.param_groups]
     t0 = time.perf_counter()
     for step in range(cfg.steps):
@@ -150,6 +148,8 @@ def train_toy_world_model(
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
+        if method == "lambdareg":
+            reg.target.clip_()  # after every step: cond(Lambda) <= kappa
     info = {
         "train_seconds": time.perf_counter() - t0,
         "final_prediction_loss": float(loss_pred.detach()),

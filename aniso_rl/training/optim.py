@@ -3,8 +3,9 @@
 docs/lewm.md "Training and planning": AdamW, lr 5e-5, weight decay 1e-3 for the model and 0 for the target
 logits (paper Table "Implementation settings": same learning-rate schedule for both), linear warmup over
 the first 1 % of the budget, then cosine to 0, stepped every batch; gradient clipping at norm 1.0 (done
-by the trainer). The Lambda-Reg logits are clipped into the kappa box after every optimiser step
-through a step post-hook registered here.
+by the trainer). The Lambda-Reg logits are clipped into the kappa box after every optimiser step by a
+step post-hook that the loss owns and registers: ``loss.attach(optimizer)``
+(:meth:`~aniso_rl.objectives.LeWMLoss.attach`, :meth:`~aniso_rl.objectives.LambdaRegLoss.attach`).
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ def make_optimizer(
     weight_decay: float = 1e-3,
     betas: tuple[float, float] = (0.9, 0.999),
     eps: float = 1e-8,
-    clip_modules: tuple[nn.Module, ...] = (),
 ) -> torch.optim.AdamW:
     """AdamW with two groups: ``model`` (weight decay) and ``target`` (the Lambda-Reg logits, decay 0).
 
@@ -33,12 +33,15 @@ def make_optimizer(
         model_parameters: encoder / predictor / projector / action-encoder parameters.
         target_parameters: the target logits (``LeWMLoss.target_parameters()``), possibly empty.
         lr, weight_decay, betas, eps: AdamW settings (LeWM: 5e-5, 1e-3, torch's defaults).
-        clip_modules: modules with a ``clip_()`` method (e.g. the ``LeWMLoss``) called after every step.
+
+    The target logits must stay in the kappa box: attach the loss, ``loss.attach(opt)``, which clips
+    them after every step.
 
     Example:
-        >>> from aniso_rl.objectives import GaussianTarget
-        >>> target = GaussianTarget(4, kappa=2.0)
-        >>> opt = make_optimizer(nn.Linear(2, 2).parameters(), target.parameters(), clip_modules=(target,))
+        >>> from aniso_rl.objectives import LambdaRegLoss
+        >>> loss = LambdaRegLoss(4, kappa=2.0)
+        >>> opt = make_optimizer(nn.Linear(2, 2).parameters(), loss.parameters())
+        >>> handle = loss.attach(opt)
         >>> [g["weight_decay"] for g in opt.param_groups]
         [0.001, 0.0]
     """
@@ -46,10 +49,7 @@ def make_optimizer(
     target_parameters = list(target_parameters)
     if target_parameters:
         groups.append({"params": target_parameters, "weight_decay": 0.0, "name": "target"})
-    opt = torch.optim.AdamW(groups, lr=lr, betas=betas, eps=eps)
-    for module in clip_modules:
-        opt.register_step_post_hook(lambda *_, m=module: m.clip_())
-    return opt
+    return torch.optim.AdamW(groups, lr=lr, betas=betas, eps=eps)
 
 
 def warmup_cosine_factor(step: int, total_steps: int, warmup_steps: int, min_factor: float = 0.0) -> float:

@@ -105,7 +105,8 @@ def make_optimization(
 ) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LRScheduler]:
     """AdamW (model: weight decay; target logits: 0, clipped after every step) + warmup/cosine."""
     opt = make_optimizer(loss.model_parameters(), loss.target_parameters(), lr=lr, weight_decay=weight_decay,
-                         eps=adam_eps, clip_modules=(loss,))
+                         eps=adam_eps)
+    loss.attach(opt)  # the loss owns the clipping hook
     return opt, warmup_cosine_schedule(opt, total_steps, warmup_fraction)
 
 

@@ -2,7 +2,8 @@
 
 One step: sample a batch, (bf16 autocast where ``precision`` resolves to bf16), sum the ``loss_*`` keys, backward (under a process
 group through ``DistributedDataParallel``, which averages the gradients), clip the gradient norm at 1.0,
-AdamW step (its post-hook clips the Lambda-Reg logits), scheduler step. Logs every term with a TorchRL
+AdamW step (the post-hook registered by ``loss.attach(optimizer)`` clips the Lambda-Reg logits),
+scheduler step. Logs every term with a TorchRL
 logger, shows a progress bar, writes atomic, digest-verified checkpoints (state_dicts + optimiser +
 scheduler + every RNG + config) and resumes from the latest one: an interrupted run resumes to the
 same parameters as an uninterrupted one, bit for bit (``tests/reliability/test_resume.py``).
@@ -64,7 +65,9 @@ class Trainer:
 
     Args:
         loss_module: e.g. :class:`~aniso_rl.objectives.LeWMLoss`; its output ``loss_*`` keys are summed.
-        optimizer: e.g. from :func:`~aniso_rl.training.make_optimizer` (clips the logits in a hook).
+        optimizer: e.g. from :func:`~aniso_rl.training.make_optimizer`, with the loss attached
+            (``loss_module.attach(optimizer)``: the Lambda-Reg logits are clipped after every step;
+            :func:`~aniso_rl.training.make_optimization` does both).
         sample: a callable returning the next batch TensorDict (``replay_buffer.sample``).
         total_steps: the step budget (the scheduler's horizon).
         scheduler: stepped after every optimizer step (optional).
@@ -93,15 +96,17 @@ class Trainer:
     Example:
         >>> from tensordict import TensorDict
         >>> from aniso_rl.modules import LeWorldModel, world_model_config
-        >>> from aniso_rl.objectives import LeWMLoss, SIGReg
+        >>> from aniso_rl.objectives import LambdaReg, LeWMLoss
         >>> from aniso_rl.training import make_optimizer
         >>> model = LeWorldModel(world_model_config("smoke"))
-        >>> loss = LeWMLoss(model, SIGReg(num_directions=16))
+        >>> loss = LeWMLoss(model, LambdaReg(32, kappa=2.0, num_directions=16))
+        >>> opt = make_optimizer(loss.model_parameters(), loss.target_parameters())
+        >>> handle = loss.attach(opt)  # the logits stay in the kappa box after every step
         >>> batch = lambda: TensorDict({"pixels": torch.randn(4, 4, 3, 32, 32), "action": torch.randn(4, 4, 10)}, [4, 4])
-        >>> trainer = Trainer(loss, make_optimizer(model.parameters()), batch, total_steps=2, progress=False)
+        >>> trainer = Trainer(loss, opt, batch, total_steps=2, progress=False)
         >>> metrics = trainer.train()
-        >>> trainer.step
-        2
+        >>> trainer.step, sorted(k for k in metrics if k.startswith("loss_"))
+        (2, ['loss_lambdareg', 'loss_prediction', 'loss_total'])
     """
 
     def __init__(

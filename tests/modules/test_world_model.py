@@ -135,6 +135,22 @@ def test_tensordict_modules_write_their_keys():
     assert td["next", "predicted_embedding"].shape == (4, 3, 32)
 
 
+def test_set_keys_renames_what_the_modules_read_and_write():
+    model = LeWorldModel(world_model_config("smoke"), pixel_key="rgb")
+    assert model.tensordict_keys() == {"pixels": "rgb", "action": "action", "embedding": "embedding",
+                                       "action_embedding": "action_embedding",
+                                       "predicted_embedding": ("next", "predicted_embedding")}
+    model.set_keys(embedding=("latent", "z"), predicted_embedding=("latent", "z_next"))  # the others are kept
+    assert model.tensordict_keys()["pixels"] == "rgb"
+    assert model.predictor.in_keys == [("latent", "z"), "action_embedding"]  # the key the encoder writes
+    td = TensorDict({"rgb": torch.randn(4, 3, 3, 32, 32), "action": torch.randn(4, 3, 10)}, [4, 3])
+    model.predictor(model(td))
+    assert td["latent", "z"].shape == (4, 3, 32) and td["latent", "z_next"].shape == (4, 3, 32)
+    assert "embedding" not in td.keys()
+    model.set_keys(embedding=("z",))  # a one-element tuple is the plain key
+    assert model.encoder.out_keys == ["z"]
+
+
 def test_checkpoint_round_trip_with_weights_only(tmp_path):
     model = _randomised(LeWorldModel(world_model_config("smoke", latent_dim=24)))
     torch.save(model.checkpoint(), tmp_path / "wm.pt")

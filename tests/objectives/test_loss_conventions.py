@@ -211,7 +211,8 @@ def _nan_trainer(check_finite):
             td["pixels"][0, 0] = float("nan")
         return td
 
-    opt = make_optimizer(loss.model_parameters(), loss.target_parameters(), lr=1e-3, clip_modules=(loss,))
+    opt = make_optimizer(loss.model_parameters(), loss.target_parameters(), lr=1e-3)
+    loss.attach(opt)
     return Trainer(loss, opt, sample, 6, log_every=2, progress=False)
 
 

@@ -58,13 +58,13 @@ def test_clip_keeps_trace_and_condition_bound_after_random_steps():
     kappa, d = 3.0, 24
     target = GaussianTarget(d, kappa)
     opt = torch.optim.Adam(target.parameters(), lr=0.5)
-    target.attach(opt)
     gen = torch.Generator().manual_seed(0)
     for _ in range(300):
         opt.zero_grad()
         w = torch.randn(d, generator=gen)
         (target.variances() * w).sum().backward()
         opt.step()
+        target.clip_()  # the projection (LambdaRegLoss.attach calls it after every step)
         v = target.variances().detach()
         # float32 softmax: the sum of 24 terms is exact to 24 eps32 = 3e-6 relative, the max/min ratio
         # exp(2 b) to a few eps32

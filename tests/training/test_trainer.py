@@ -21,7 +21,8 @@ def _setup(tmp_path, total=6, kappa=2.0, name="ckpt.pt"):
     torch.manual_seed(0)
     model = LeWorldModel(world_model_config("smoke", dropout=0.1))
     loss = LeWMLoss(model, LambdaReg(32, kappa=kappa, num_directions=32))
-    opt = make_optimizer(loss.model_parameters(), loss.target_parameters(), lr=3e-3, clip_modules=(loss,))
+    opt = make_optimizer(loss.model_parameters(), loss.target_parameters(), lr=3e-3)
+    loss.attach(opt)
     sched = warmup_cosine_schedule(opt, total, warmup_fraction=0.3)
     return Trainer(loss, opt, _sampler(), total, scheduler=sched, checkpoint_path=tmp_path / name,
                    checkpoint_every=2, progress=False, config={"preset": "smoke"})
