@@ -125,7 +125,7 @@ def bench_preset(preset: str, repeats: int, envs: int, quick: bool) -> dict:
 def ranking_agreement(model, z0, goal, budget, top_k: int) -> dict:
     """Spearman rho and top-k overlap of bf16 vs fp32 terminal costs of the same candidates (random weights:
     the hardest case, costs nearly equal; trained checkpoints: docs/performance.md)."""
-    from aniso_rl.eval.geometry import spearman_rho
+    from aniso_rl.eval import spearman_rho
 
     gen = torch.Generator().manual_seed(2)
     cand = torch.randn(1, budget["num_candidates"], budget["planning_horizon"], model.config.action_dim, generator=gen)

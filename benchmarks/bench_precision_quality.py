@@ -24,7 +24,7 @@ from scipy.stats import binomtest
 
 from aniso_rl.envs.pixels import to_model_pixels
 from aniso_rl.eval import wilson_interval
-from aniso_rl.eval.geometry import spearman_rho
+from aniso_rl.eval import spearman_rho
 from aniso_rl.eval.planning import evaluate_planning
 from aniso_rl.planners import LatentCEMPlanner
 
