@@ -14,8 +14,12 @@ from a random start, at several small noise scales eta. Compare with the closed 
 Every "limit" row must have |computed - closed form| <= tol_factor * eta, every first-order row
 <= tol_factor * eta^2, and the "order" rows fit the convergence order (slope of log error vs log eta).
 
+Configuration: recipes/configs/theory_check.yaml (every key is a hydra override, e.g. ``n=256``,
+``'kappas_2d=[2.0,3.0]'``, ``optimizer=adam``); ``checks=quick`` (recipes/configs/checks/quick.yaml) is the
+subset of the tests.
+
 Run:   python recipes/theory_check.py                 (about a minute on one core)
-       python recipes/theory_check.py quick=true out_dir=/tmp/tc
+       python recipes/theory_check.py checks=quick out_dir=/tmp/tc
 Writes out_dir/theory_check.md and out_dir/theory_check.json and prints the table.
 """
 
@@ -24,42 +28,20 @@ from __future__ import annotations
 import json
 import math
 import os
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import hydra
 import torch
+from omegaconf import DictConfig, OmegaConf
 
+from aniso_rl.files import atomic_write_json, atomic_write_text
 from aniso_rl.theory import expected as ex
 from aniso_rl.theory import linear_gaussian_2d as lg2
 from aniso_rl.theory.linear_gaussian import isotropic_gram_first_order
 from aniso_rl.theory.optimisation import fit_linear_model
 from aniso_rl.theory.spectrum import select_rank, two_spectrum_models
-
-DEFAULTS = {
-    "out_dir": "outputs/theory_check",
-    "quick": False,
-    "n": 128,
-    "lam": 1.0,
-    "delta": 0.5,
-    "rho": [1.0, 2.0],
-    "tau2": 0.1,
-    "etas_2d": [0.1, 0.03, 0.01, 0.003, 0.001],
-    "kappas_2d": [2.0, 3.0, 9.0, 12.0],
-    "reverse_kappa": 2.0,
-    "path_eta": 0.01,
-    "path_h": [0.25, 0.75],
-    "etas_3d": [0.03, 0.01, 0.003, 0.001],
-    "kappa_3d": 2.0,
-    "optimizer": "lbfgsb",
-    "max_iter": 20000,
-    "adam_check": True,
-    "adam_eta": 0.01,
-    "adam_steps": 3000,
-    "seed": 0,
-    "tol_factor": 10.0,
-}
 
 
 @dataclass
@@ -278,10 +260,9 @@ def check_path(t: Table, cfg, ctx) -> None:
 def check_3d(t: Table, cfg) -> None:
     q = ex.expected_statistic_minimizer(cfg["n"])
     kappa = cfg["kappa_3d"]
-    models = two_spectrum_models(0.1)
-    if cfg["quick"]:
-        models = models[1:]
-    for j, model in zip((1, 2) if not cfg["quick"] else (2,), models):
+    for j, model in enumerate(two_spectrum_models(0.1), start=1):
+        if j not in cfg["models_3d"]:
+            continue
         r = torch.diagonal(model.noise_shape).tolist()
         sel = select_rank(r, kappa)
         spectrum = list(sel.spectrum)
@@ -328,19 +309,16 @@ def write_outputs(t: Table, cfg, runtime: float) -> tuple[Path, Path, str]:
     summary = f"{n_pass}/{len(t.rows)} checks passed in {runtime:.1f} s (optimizer {cfg['optimizer']}, N={cfg['n']}, lambda={cfg['lam']})"
     md = "# theory_check: computed vs closed form\n\n" + summary + "\n\n" + "\n".join(lines) + "\n"
     md_path, json_path = out / "theory_check.md", out / "theory_check.json"
-    md_path.write_text(md)
+    atomic_write_text(md_path, md)
     payload = {"config": cfg, "runtime_s": runtime, "all_passed": n_pass == len(t.rows), "rows": [asdict(r) for r in t.rows]}
-    tmp = json_path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(payload, indent=1))
-    os.replace(tmp, json_path)
+    atomic_write_json(json_path, payload, indent=1)
     return md_path, json_path, md
 
 
-def run(overrides: dict | None = None) -> dict:
-    """Run all checks with DEFAULTS updated by ``overrides``; returns the JSON payload."""
-    cfg = {**DEFAULTS, **(overrides or {})}
-    if cfg["quick"]:
-        cfg.update(etas_2d=[0.01, 0.003, 0.001], kappas_2d=[3.0], etas_3d=[0.01], adam_check=False, path_h=[0.25])
+@hydra.main(config_path="configs", config_name="theory_check", version_base="1.3")
+def main(cfg: DictConfig) -> dict:
+    """Run every check of recipes/configs/theory_check.yaml; returns the JSON payload."""
+    cfg = OmegaConf.to_container(cfg, resolve=True)
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
     t0 = time.perf_counter()
     t = Table(cfg["tol_factor"])
@@ -357,23 +335,6 @@ def run(overrides: dict | None = None) -> dict:
     print(md)
     print(f"wrote {md_path} and {json_path}")
     return json.loads(json_path.read_text())
-
-
-def main() -> None:
-    try:
-        import hydra
-        from omegaconf import OmegaConf
-    except ImportError:  # plain key=value overrides without hydra
-        run({k: json.loads(v) if v[:1] in "[{0123456789-tf" else v for k, v in (a.split("=", 1) for a in sys.argv[1:])})
-        return
-
-    @hydra.main(config_path="configs", config_name="theory_check", version_base="1.3")
-    def _main(cfg) -> None:
-        data = OmegaConf.to_container(cfg, resolve=True)
-        data.pop("hydra", None)
-        run(data)
-
-    _main()
 
 
 if __name__ == "__main__":

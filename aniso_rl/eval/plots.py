@@ -2,8 +2,8 @@
 
 Figures are built on :class:`matplotlib.figure.Figure` with the Agg canvas directly, never through
 ``pyplot``: no global backend switch (a user's interactive session keeps its backend), no global figure
-registry to leak memory in sweeps, and it works without a display. Every function writes one PNG and
-returns its path.
+registry to leak memory in sweeps, and it works without a display. Every function writes one PNG
+(atomically, :func:`aniso_rl.files.atomic_open`) and returns its path.
 
 Figures (paper):
     :func:`plot_ranking_scatter`      Fig. ``action_ranking`` (per-case accuracies, pair by pair)
@@ -13,6 +13,7 @@ Figures (paper):
     :func:`plot_local_cost_geometry`  Figs. ``cost-main`` / ``cost-additional``
     :func:`plot_success_vs_kappa`     Fig. ``kappa_sweep`` (+ realised condition number vs bound)
     :func:`plot_prediction_vs_success` Fig. ``prediction_planning``
+    :func:`plot_toy_separation`       Fig. ``toy`` (the 2-D prediction-planning separation)
 
 Run outputs:
     :func:`plot_training_curves`      ``curves.png`` of a training run (from its ``metrics.csv``)
@@ -25,19 +26,25 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+import torch
 from matplotlib import cm, colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
+from ..files import atomic_open
 from .feature_spectra import FeatureSpectrum
 from .local_cost import LocalCostGrid
 from .loss_vs_success import RunSummary, prediction_vs_success
 from .ranking_accuracy import OrderingComparison
 from .target_spectra import ConditionTrace, SpectrumEvolution, TargetSpectrum
+
+if TYPE_CHECKING:
+    from ..theory.toy_system import ToySystem
 
 __all__ = [
     "plot_ranking_scatter",
@@ -47,6 +54,7 @@ __all__ = [
     "plot_local_cost_geometry",
     "plot_success_vs_kappa",
     "plot_prediction_vs_success",
+    "plot_toy_separation",
     "plot_training_curves",
     "episode_strips_figure",
     "plot_episode_strips",
@@ -62,10 +70,10 @@ def _figure(width: float, height: float) -> Figure:
 
 
 def _save(fig: Figure, path: str | os.PathLike, dpi: int) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi, format="png")
-    return path
+    # atomically: a sweep interrupted while drawing never leaves a truncated PNG under the final name
+    with atomic_open(path) as f:
+        fig.savefig(f, dpi=dpi, format="png")
+    return Path(path)
 
 
 # ---- ranking -------------------------------------------------------------------------------------------
@@ -343,6 +351,124 @@ def plot_prediction_vs_success(runs: Sequence[RunSummary], path, *, dpi: int = 1
     ax.legend(fontsize=7)
     if not math.isnan(d["spearman"]):
         ax.set_title(f"Spearman rho = {d['spearman']:.2f}", fontsize=9)
+    return _save(fig, path, dpi)
+
+
+# ---- theory: the toy separation ------------------------------------------------------------------------------
+def _level_set(metric, through, center, circle):
+    """{x : (x - c)^T M (x - c) = (p - c)^T M (p - c)}: the metric's level set around ``center`` through
+    the point ``through``, as [2, K] coordinates (``circle``: [2, K] unit circle)."""
+    d = through - center
+    level = float(d @ metric @ d)
+    evals, evecs = torch.linalg.eigh(metric)
+    pts = evecs @ (circle / evals.sqrt()[:, None]) * math.sqrt(level)
+    return (pts + center[:, None]).numpy()
+
+
+def plot_toy_separation(system: ToySystem, rows: Sequence[Mapping], runs: Mapping[str, Mapping], path, *,
+                        noise_scales: Sequence[float], seeds: int, dpi: int = 130) -> Path:
+    """The toy prediction-planning separation (paper Fig. ``toy``) in two panels.
+
+    (a) At the lowest noise: the reachable action disk, the first goal, the Euclidean task cost and the
+    Sigma^-1 reference cost through their optima, the learned SIGReg latent cost (mean pullback metric
+    over seeds) with the SIGReg choices, and the Lambda-Reg (kappa = cond Sigma) choices at the highest
+    noise. (b) Against the process-noise std: SIGReg's held-out conditional-mean prediction error (left
+    axis) and every method's normalised regret with its analytic reference dashed (right axis), means
+    and 95 % t intervals.
+
+    Args:
+        system: the toy system (:class:`~aniso_rl.theory.toy_system.ToySystem`; panel (a) uses only
+            its noise-free geometry: the disk, the goals, Sigma).
+        rows: one summary row per (method label, noise): ``"label"``, ``"kappa"``, ``"noise_std"``,
+            ``"reference_regret"`` and ``"conditional_mean_error"`` / ``"normalized_regret"`` as
+            ``{"mean", "half_width"}``.
+        runs: ``{"<label>/noise=<sigma>/seed=<s>": run}``, each run with ``"noise_std"``, ``"kappa"``,
+            ``"metric"`` [2, 2] and ``"chosen_actions"`` [G, 2] (labels ``"sigreg"``, ``"lambdareg_k<kappa>"``).
+        noise_scales: the swept noise stds (ticks of panel (b); its lowest is panel (a)'s).
+        seeds: the seeds per point (panel (b)'s title).
+
+    Example:
+        >>> import tempfile
+        >>> from aniso_rl.theory.toy_system import ToySystem
+        >>> err, reg = {"mean": 1e-3, "half_width": 1e-4}, {"mean": 0.2, "half_width": 0.01}
+        >>> rows = [{"label": "sigreg", "kappa": 1.0, "noise_std": n, "reference_regret": 0.23,
+        ...          "conditional_mean_error": err, "normalized_regret": reg} for n in (0.3, 0.03)]
+        >>> runs = {"sigreg/noise=0.03/seed=0": {"noise_std": 0.03, "kappa": 1.0, "metric": [[0.6, 0.0], [0.0, 2.5]],
+        ...                                       "chosen_actions": [[0.45, 0.2]]}}
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     p = plot_toy_separation(ToySystem(), rows, runs, Path(tmp) / "toy.png", noise_scales=[0.3, 0.03], seeds=1)
+        ...     p.stat().st_size > 10_000
+        True
+    """
+    noise0, noise_hi = min(noise_scales), max(noise_scales)
+    fig = _figure(11, 4.6)
+    ax, bx = fig.subplots(1, 2)
+    # (a) the reachable disk, one goal, the task and the latent choices, and the metric level sets
+    ax.add_patch(Circle((0, 0), system.action_bound, fill=True, alpha=0.12, color="tab:gray", label="reachable set"))
+    goal = system.goals()[0]
+    task = system.task_choice()[0]
+    sigma_inv = torch.linalg.inv(system.stationary_covariance())
+    ref = system.metric_choice(sigma_inv)[0]
+    ax.plot(*goal.tolist(), "k*", ms=12, label="goal")
+    theta = torch.linspace(0, 2 * math.pi, 400, dtype=torch.float64)
+    circle = torch.stack([theta.cos(), theta.sin()])
+    eye = torch.eye(2, dtype=torch.float64)
+    ax.plot(*_level_set(eye, task, goal, circle), color="tab:green", lw=1.2, label="Euclidean task cost")
+    ax.plot(*_level_set(sigma_inv, ref, goal, circle), "--", color="tab:red", lw=1.2, label=r"$\Sigma^{-1}$ reference cost")
+    ax.plot(*task.tolist(), "o", color="tab:green", ms=8, label="task optimum")
+    ax.plot(*ref.tolist(), "s", color="tab:red", ms=8, mfc="none", label=r"$\Sigma^{-1}$ optimum")
+    sig = [r for k, r in runs.items() if k.startswith("sigreg/") and r["noise_std"] == noise0]
+    if sig:
+        metric = torch.tensor([r["metric"] for r in sig], dtype=torch.float64).mean(0)
+        chosen = torch.tensor([r["chosen_actions"][0] for r in sig], dtype=torch.float64)
+        ax.plot(*_level_set(metric, chosen.mean(0), goal, circle), ":", color="tab:blue", lw=1.5,
+                label="learned SIGReg latent cost")
+        ax.plot(chosen[:, 0], chosen[:, 1], "x", color="tab:blue", ms=7, label=f"SIGReg choices ({len(sig)} seeds)")
+    cond = system.condition_number()
+    lam = [r for k, r in runs.items()
+           if k.startswith("lambdareg_") and r["noise_std"] == noise_hi and abs(r["kappa"] - cond) < 1e-9]
+    if lam:
+        chosen = torch.tensor([r["chosen_actions"][0] for r in lam], dtype=torch.float64)
+        ax.plot(chosen[:, 0], chosen[:, 1], "+", color="tab:purple", ms=8,
+                label=rf"$\Lambda$Reg $\kappa$=c choices ($\sigma$={noise_hi:g})")
+    ax.set_aspect("equal")
+    ax.set_xlim(-0.65, 1.35)
+    ax.set_ylim(-0.65, 1.35)
+    ax.set_xlabel("$x_1$ (high variance)")
+    ax.set_ylabel("$x_2$ (low variance)")
+    ax.set_title(rf"(a) selected outcomes, $\sigma$={noise0:g}")
+    ax.legend(fontsize=6.5, loc="lower right")
+    # (b) prediction error and regret vs noise
+    colors = {"sigreg": "tab:blue"}
+    palette = iter(["tab:purple", "tab:orange", "tab:brown"])
+    cx = bx.twinx()
+    for label in dict.fromkeys(r["label"] for r in rows):
+        own = [r for r in rows if r["label"] == label]
+        color = colors.get(label) or colors.setdefault(label, next(palette))
+        xs = [r["noise_std"] for r in own]
+        err = [r["conditional_mean_error"] for r in own]
+        reg = [r["normalized_regret"] for r in own]
+        name = "SIGReg" if label == "sigreg" else rf"$\Lambda$Reg $\kappa$={own[0]['kappa']:g}"
+        if label == "sigreg":
+            bx.errorbar(xs, [e["mean"] for e in err], yerr=[e["half_width"] for e in err], fmt="o-", color="tab:gray",
+                        capsize=3, label="SIGReg pred. error")
+        cx.errorbar(xs, [g["mean"] for g in reg], yerr=[g["half_width"] for g in reg], fmt="s-", color=color, capsize=3,
+                    label=f"{name} regret")
+        cx.axhline(own[0]["reference_regret"], color=color, ls=(0, (4, 2 + 2 * len(colors))), lw=0.9)
+    bx.set_xscale("log")
+    bx.set_yscale("log")
+    bx.set_xticks(list(noise_scales))
+    bx.set_xticklabels([f"{x:g}" for x in noise_scales])
+    bx.minorticks_off()
+    bx.set_xlabel(r"process-noise std $\sigma$")
+    bx.set_ylabel("held-out cond.-mean prediction error (normalised)")
+    cx.set_ylabel("normalised physical regret (dashed: analytic reference)")
+    top = max(r["normalized_regret"]["mean"] for r in rows)
+    cx.set_ylim(-0.02, max(0.45, 1.3 * top))  # with few seeds the t intervals can be far wider: clipped
+    h1, l1 = bx.get_legend_handles_labels()
+    h2, l2 = cx.get_legend_handles_labels()
+    bx.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
+    bx.set_title(f"(b) noise sweep: mean and 95% t CI over {seeds} seeds")
     return _save(fig, path, dpi)
 
 

@@ -1,7 +1,8 @@
 # recipes/theory_check.py: the paper's closed forms checked by optimisation (issue 5, section 2).
-# Run: python recipes/theory_check.py [quick=true] [out_dir=...]
+# Run: python recipes/theory_check.py [checks=quick] [out_dir=...] [any key below=...]
+# checks=quick (configs/checks/quick.yaml): the subset of the tests, three noise scales, one kappa, one
+# 3-D model, no Adam cross-check. The configuration lives here only: the recipe reads nothing else.
 out_dir: outputs/theory_check
-quick: false            # a tiny subset (tests): two noise scales, one kappa, one 3-D model
 n: 128                  # the statistic's batch size N (LeWM: 128 per time slice)
 lam: 1.0                # lambda_B = lambda_T
 # 2-D specialisation (App. "Two-dimensional closed-form specialization"): c = (1 + delta) / (1 - delta) = 3
@@ -16,6 +17,7 @@ path_h: [0.25, 0.75]    # plus h = u_B (zero regret)
 # 3-D models (App. "Two training distributions"); max eta ~0.08
 etas_3d: [0.03, 0.01, 0.003, 0.001]
 kappa_3d: 2.0
+models_3d: [1, 2]       # which of the two 3-D models to check
 # optimisation
 optimizer: lbfgsb       # or adam (projected Adam with GaussianTarget.clip_)
 max_iter: 20000
@@ -27,6 +29,7 @@ tol_factor: 10.0        # pass if |computed - limit| <= tol_factor * eta (first-
 
 defaults:
   - _self_
+  - checks: full          # every check as above; checks=quick for the subset of the tests
   - override hydra/job_logging: stdout
   - override hydra/hydra_logging: disabled
 

@@ -1,7 +1,8 @@
 # recipes/toy_separation.py: the toy prediction-planning separation (paper Fig. "toy"; issue 5, section 3).
-# Run: python recipes/toy_separation.py [quick=true] [out_dir=...] [overwrite=true]
+# Run: python recipes/toy_separation.py [sweep=quick] [out_dir=...] [overwrite=true] [any key below=...]
+# sweep=quick (configs/sweep/quick.yaml): the smoke configuration of the tests, 2 noise scales, 2 seeds,
+# 200 steps, about 20 s on one core. The configuration lives here only: the recipe reads nothing else.
 out_dir: outputs/toy_separation
-quick: false            # tiny smoke configuration (tests): 2 noise scales, 2 seeds, 300 steps
 overwrite: false        # discard results from a different configuration instead of refusing to resume
 workers: 1              # processes (one thread each); 2 halves the wall time on a 2-core machine
 noise_scales: [0.3, 0.1, 0.03, 0.01]   # process-noise std sigma: spans 30x
@@ -31,6 +32,7 @@ train:                  # aniso_rl.theory.toy_experiment.ToyTrainConfig
 
 defaults:
   - _self_
+  - sweep: full           # the paper's sweep as above; sweep=quick for the smoke configuration
   - override hydra/job_logging: stdout
   - override hydra/hydra_logging: disabled
 

@@ -114,6 +114,37 @@ def test_success_vs_kappa_and_prediction_vs_success(tmp_path):
     assert_png(plots.plot_prediction_vs_success(runs, tmp_path / "pred.png"))
 
 
+def _toy_rows_and_runs(noises=(0.3, 0.03), seeds=2):
+    """Summary rows and runs shaped like recipes/toy_separation.py's: SIGReg and Lambda-Reg at kappa = 4."""
+    rng = np.random.default_rng(0)
+    rows, runs = [], {}
+    for label, kappa in (("sigreg", 1.0), ("lambdareg_k4", 4.0)):
+        for noise in noises:
+            rows.append({"label": label, "kappa": kappa, "noise_std": noise, "seeds": seeds,
+                         "reference_regret": 0.2271 if label == "sigreg" else 0.0,
+                         "conditional_mean_error": {"mean": noise**2, "half_width": 0.1 * noise**2},
+                         "normalized_regret": {"mean": 0.2 if label == "sigreg" else 0.02, "half_width": 0.01}})
+            for seed in range(seeds):
+                metric = np.diag([0.6, 2.5]) + 0.01 * rng.normal(size=(2, 2))
+                runs[f"{label}/noise={noise:g}/seed={seed}"] = {
+                    "noise_std": noise, "kappa": kappa, "metric": ((metric + metric.T) / 2).tolist(),
+                    "chosen_actions": (0.5 * rng.uniform(0.3, 0.9, size=(4, 2))).tolist()}
+    return rows, runs
+
+
+def test_toy_separation(tmp_path):
+    from aniso_rl.theory.toy_system import ToySystem
+
+    rows, runs = _toy_rows_and_runs()
+    path = plots.plot_toy_separation(ToySystem(noise_std=0.03), rows, runs, tmp_path / "toy" / "toy.png",
+                                     noise_scales=[0.3, 0.03], seeds=2)
+    assert path == tmp_path / "toy" / "toy.png"
+    assert_png(path)
+    assert sorted(p.name for p in path.parent.iterdir()) == ["toy.png"]  # no temporary left
+    # without any run at the panel's noise (an interrupted sweep) panel (a) still draws the geometry
+    assert_png(plots.plot_toy_separation(ToySystem(), rows, {}, tmp_path / "empty.png", noise_scales=[0.3, 0.03], seeds=2))
+
+
 def test_plots_leave_the_global_backend_alone(tmp_path):
     plots.plot_feature_spectra({"a": feature_spectrum(torch.randn(50, 8))}, tmp_path / "f.png")
     assert matplotlib.get_backend() == BACKEND

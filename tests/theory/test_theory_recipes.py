@@ -20,9 +20,17 @@ def _load(name):
     return mod
 
 
+def _config(name, *overrides):
+    """The recipe's config as hydra composes it from recipes/configs (the command line's overrides)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "recipes" / "configs"), version_base="1.3"):
+        return compose(config_name=name, overrides=list(overrides))
+
+
 def test_theory_check_quick_converges(tmp_path):
     tc = _load("theory_check")
-    payload = tc.run({"quick": True, "out_dir": str(tmp_path)})
+    payload = tc.main(_config("theory_check", "checks=quick", f"out_dir={tmp_path}"))  # hydra passes a config through
     assert (tmp_path / "theory_check.md").exists()
     assert json.loads((tmp_path / "theory_check.json").read_text())["all_passed"] is True
     rows = payload["rows"]
@@ -40,20 +48,33 @@ def test_theory_check_quick_converges(tmp_path):
     assert spec and all(r["error"] < 1e-8 for r in spec)
 
 
-def test_theory_check_config_matches_defaults():
-    tc = _load("theory_check")
+@pytest.mark.parametrize(("name", "preset"), [("theory_check", "checks=quick"), ("toy_separation", "sweep=quick")])
+def test_the_quick_presets_only_override_keys_of_the_yaml(name, preset):
     from omegaconf import OmegaConf
 
-    cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "recipes" / "configs" / "theory_check.yaml"))
-    cfg.pop("hydra"), cfg.pop("defaults")
-    assert cfg == tc.DEFAULTS
-    toy = _load("toy_separation")
-    cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "recipes" / "configs" / "toy_separation.yaml"))
-    for key in ("noise_scales", "seeds", "lambdareg_kappas"):
-        assert cfg[key] == toy.DEFAULTS[key]
+    full = OmegaConf.to_container(_config(name))
+    quick = OmegaConf.to_container(_config(name, preset))
+
+    def keys(d, prefix=""):
+        return {prefix + k for k, v in d.items()} | {x for k, v in d.items() if isinstance(v, dict) for x in keys(v, f"{prefix}{k}.")}
+
+    assert keys(quick) == keys(full)  # a misspelt key in the preset would add one
+    assert quick != full
+    # later overrides win over the preset (the recipes read nothing but this config)
+    assert _config(name, preset, "out_dir=/elsewhere").out_dir == "/elsewhere"
+
+
+def test_toy_yaml_spells_out_the_training_defaults():
     from aniso_rl.theory.toy_experiment import ToyTrainConfig
 
-    assert ToyTrainConfig(**cfg["train"]) == ToyTrainConfig()  # the yaml spells out the defaults
+    assert ToyTrainConfig(**_config("toy_separation").train) == ToyTrainConfig()
+
+
+def test_theory_recipes_have_no_configuration_of_their_own():
+    for name in ("theory_check", "toy_separation"):
+        mod = _load(name)
+        assert not hasattr(mod, "DEFAULTS") and not hasattr(mod, "QUICK"), name
+        assert "sys.argv" not in (ROOT / "recipes" / f"{name}.py").read_text()
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +82,7 @@ def toy_quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("toy")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "recipes" / "toy_separation.py"), "quick=true", f"out_dir={out}"],
+        [sys.executable, str(ROOT / "recipes" / "toy_separation.py"), "sweep=quick", f"out_dir={out}"],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=240,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -111,7 +132,7 @@ def test_toy_separation_resumes(toy_quick, tmp_path):
     dropped = "lambdareg_k4/noise=0.03/seed=1"
     kept = {k: v for k, v in data["runs"].items() if k != dropped}
     (work / "results.json").write_text(json.dumps({**data, "runs": kept}))  # as if interrupted before the last run
-    summary = toy.run({"quick": True, "out_dir": str(work)})
+    summary = toy.main(_config("toy_separation", "sweep=quick", f"out_dir={work}"))
     assert summary["runs_resumed"] == 7 and summary["runs_total"] == 8
     after = json.loads((work / "results.json").read_text())["runs"]
     assert set(after) == set(data["runs"])
@@ -123,4 +144,4 @@ def test_toy_separation_resumes(toy_quick, tmp_path):
     assert not list(work.glob("*.tmp"))
     # a different configuration refuses to resume unless overwrite=true
     with pytest.raises(SystemExit):
-        toy.run({"quick": True, "out_dir": str(work), "system": {"action_bound": 0.45}})
+        toy.main(_config("toy_separation", "sweep=quick", f"out_dir={work}", "system.action_bound=0.45"))
