@@ -35,6 +35,11 @@ LATENT_STEP = ("latent", "step")  # int64 [.., 1] steps since reset (indexes the
 BLOCK_STEPS = "block_steps"  # int64 [.., 1]: raw env steps the last block actually ran (< F after a done)
 SUBSTEPS = "substeps"  # ("substeps", key): [.., F, ...] values after each raw step of the block
 
+# Planning evaluation (aniso_rl.eval.planning): what it reads from each block, and which pair an episode runs.
+SUBSTEP_OUTCOME = ("substeps", "outcome")  # [.., F] the env's outcome scalar after each raw step (< 1: success)
+SUBSTEP_PIXELS = ("substeps", "pixels")  # uint8 [.., F, H, W, 3] the frame after each raw step
+EVAL_PAIR = "eval_pair"  # int64 [.., 1]: index of the evaluation pair the episode runs (written at reset)
+
 LOSS_PREDICTION = "loss_prediction"
 LOSS_LAMBDAREG = "loss_lambdareg"
 

@@ -43,7 +43,7 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     machine = machine_record(args.threads)
-    model, ckpt, data, pairs = trained_model_and_pairs(args.checkpoint, args.data, args.pairs)
+    model, record, pairs = trained_model_and_pairs(args.checkpoint, args.data, args.pairs)
     budget = cem_budget("cpu")
     rows = {}
     for layout in args.layouts:
@@ -51,9 +51,9 @@ def main() -> None:
         planner = LatentCEMPlanner.from_world_model(model, **budget, seed=0, precision=args.precision)
         t0 = time.perf_counter()
         result = evaluate_planning(planner, pairs, primer=planner.make_primer(), env_name=args.env,
-                                   resolution=data["resolution"], image_size=model.config.image_size,
-                                   action_mean=ckpt["action_mean"], action_std=ckpt["action_std"],
-                                   frameskip=data["frameskip"], num_envs=envs, parallel=parallel, progress=False)
+                                   resolution=record.resolution, image_size=model.config.image_size,
+                                   action_mean=record.action_mean, action_std=record.action_std,
+                                   frameskip=record.frameskip, num_envs=envs, parallel=parallel, progress=False)
         seconds = time.perf_counter() - t0
         rows[layout] = {"envs": envs, "parallel": parallel, "seconds": seconds, "pairs_per_second": args.pairs / seconds,
                         "success_rate": float(torch.as_tensor(result["success"], dtype=torch.float64).mean())}

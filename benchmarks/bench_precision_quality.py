@@ -72,7 +72,7 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     machine = machine_record(args.threads)
-    model, ckpt, data, pairs = trained_model_and_pairs(args.checkpoint, args.data, args.pairs)
+    model, record, pairs = trained_model_and_pairs(args.checkpoint, args.data, args.pairs)
     budget = cem_budget("cpu")
     rank = ranking(model, pairs, min(args.rank_pairs, args.pairs), budget["num_candidates"], budget["top_k"],
                    budget["planning_horizon"])
@@ -84,9 +84,9 @@ def main() -> None:
         planner = LatentCEMPlanner.from_world_model(model, **budget, seed=0, precision=precision)
         t0 = time.perf_counter()
         res = evaluate_planning(planner, pairs, primer=planner.make_primer(), env_name=args.env,
-                                resolution=data["resolution"], image_size=model.config.image_size,
-                                action_mean=ckpt["action_mean"], action_std=ckpt["action_std"],
-                                frameskip=data["frameskip"], num_envs=args.envs, parallel=False, progress=False)
+                                resolution=record.resolution, image_size=model.config.image_size,
+                                action_mean=record.action_mean, action_std=record.action_std,
+                                frameskip=record.frameskip, num_envs=args.envs, parallel=False, progress=False)
         seconds[precision] = time.perf_counter() - t0
         success[precision] = [bool(s) for s in res["success"]]
         k = sum(success[precision])

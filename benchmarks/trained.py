@@ -10,10 +10,9 @@ from aniso_rl.training import load_world_model
 
 
 def trained_model_and_pairs(checkpoint: Path, data_dir: Path, num_pairs: int, goal_offset: int = 25):
-    """``(model, model.pt dict, its "data" record, EvalPairs)``: LeWM-protocol pairs from the held-out
-    episodes of the training split recorded in ``model.pt`` (pair seed 0)."""
-    model, ckpt = load_world_model(checkpoint)
-    data = ckpt["data"]
+    """``(model, its ModelRecord, EvalPairs)``: LeWM-protocol pairs from the held-out episodes of the
+    training split recorded in ``model.pt`` (pair seed 0)."""
+    model, record = load_world_model(checkpoint)
     pairs = sample_eval_pairs(load_dataset(data_dir), num_pairs, goal_offset, seed=0, split="val",
-                              val_fraction=data["val_fraction"], split_seed=data["split_seed"])
-    return model, ckpt, data, pairs
+                              val_fraction=record.val_fraction, split_seed=record.split_seed)
+    return model, record, pairs

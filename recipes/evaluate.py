@@ -13,20 +13,19 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from aniso_rl.eval import evaluate_checkpoint
+from aniso_rl.eval import EvaluationConfig, evaluate_checkpoint
+
+
+def evaluation_config(cfg: DictConfig) -> EvaluationConfig:
+    """The preset's protocol and CEM budget; the split is model.pt's unless ``split_seed`` is given."""
+    return EvaluationConfig.from_preset(cfg.preset, cfg.env, split_seed=cfg.split_seed,
+                                        random_baseline=bool(cfg.random_baseline))
 
 
 @hydra.main(config_path="configs", config_name="evaluate", version_base=None)
 def main(cfg: DictConfig) -> None:
-    e, cem = cfg.preset.eval, cfg.preset.cem
-    ev = evaluate_checkpoint(
-        cfg.checkpoint, cfg.data_dir, env_name=cfg.env.name, out_dir=cfg.out_dir, num_pairs=e.num_pairs,
-        goal_offset=cfg.env.eval_offset, budget=cfg.env.eval_budget, seed=e.seed, split=e.split,
-        val_fraction=None, split_seed=cfg.split_seed, num_envs=e.num_envs,  # None: model.pt's split
-        num_candidates=cem.num_candidates, top_k=cem.top_k, optim_steps=cem.optim_steps,
-        planning_horizon=cem.planning_horizon, replan_every=cem.replan_every, device=cfg.device,
-        with_random_baseline=cfg.random_baseline, parallel=e.parallel, precision=cfg.preset.precision,
-    )
+    ev = evaluate_checkpoint(cfg.checkpoint, cfg.data_dir, evaluation_config(cfg), env_name=cfg.env.name,
+                             out_dir=cfg.out_dir, device=cfg.device)
     lo, hi = ev["success_ci"]
     print(f"{cfg.env.name}: success {100 * ev['success_rate']:.1f} % [95 % CI {100 * lo:.1f}, {100 * hi:.1f}] "
           f"over {ev['num_pairs']} pairs, {ev['seconds_per_plan']:.2f} s per plan")

@@ -46,7 +46,7 @@ def main(cfg: DictConfig) -> None:
                               split=cfg.preset.eval.split, val_fraction=cfg.preset.train.val_fraction,
                               split_seed=cfg.split_seed)
     # at rest: the frames show a still configuration, and only the object moves across the grid
-    goal = env.resting_state(pairs.goal_state[cfg.pair].numpy().astype(np.float64))
+    goal = env.resting_state(pairs.goal_full_state[cfg.pair].numpy().astype(np.float64))
     half = float(cfg.half_width or env.object_half_width)
     offsets = np.linspace(-half, half, int(cfg.points))
     grids = {}

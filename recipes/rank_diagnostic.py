@@ -78,9 +78,9 @@ def main(cfg: DictConfig) -> None:
     cases, counts = build_cases(case_inputs, exclude_sources=tags)
     models, transforms = {}, {}
     for name, path in compared.items():
-        model, ckpt = load_world_model(path, cfg.device)
+        model, record = load_world_model(path, cfg.device)
         models[name] = model
-        mean, std, k = ckpt["action_mean"], ckpt["action_std"], int(ckpt.get("frameskip", 5))
+        mean, std, k = record.action_mean, record.action_std, record.frameskip
         transforms[name] = lambda u, mean=mean, std=std, k=k: action_blocks(u, k, mean, std)
     size = models["LeWM"].config.image_size
     comparison = compare_checkpoints(

@@ -130,18 +130,13 @@ def train(cfg: DictConfig) -> dict:
 
 
 def evaluate(cfg: DictConfig, model_path: str, dataset_path: str) -> dict:
-    from aniso_rl.eval import evaluate_checkpoint
+    from aniso_rl.eval import EvaluationConfig, evaluate_checkpoint
 
-    e = cfg.preset.eval
-    return evaluate_checkpoint(
-        model_path, dataset_path, env_name=cfg.env.name, out_dir=Path(cfg.out_dir) / "eval",
-        num_pairs=e.num_pairs, goal_offset=cfg.env.eval_offset, budget=cfg.env.eval_budget, seed=e.seed,
-        split=e.split, val_fraction=cfg.preset.train.val_fraction, split_seed=cfg.seed, num_envs=e.num_envs,
-        num_candidates=cfg.preset.cem.num_candidates, top_k=cfg.preset.cem.top_k,
-        optim_steps=cfg.preset.cem.optim_steps, planning_horizon=cfg.preset.cem.planning_horizon,
-        replan_every=cfg.preset.cem.replan_every, resolution=cfg.preset.resolution, device=cfg.device,
-        with_random_baseline=True, parallel=e.parallel, precision=cfg.preset.precision,
-    )
+    # The preset's protocol and CEM budget, on this run's split (its seed and validation fraction).
+    config = EvaluationConfig.from_preset(cfg.preset, cfg.env, split_seed=cfg.seed,
+                                          val_fraction=cfg.preset.train.val_fraction, resolution=cfg.preset.resolution)
+    return evaluate_checkpoint(model_path, dataset_path, config, env_name=cfg.env.name,
+                               out_dir=Path(cfg.out_dir) / "eval", device=cfg.device)
 
 
 @hydra.main(config_path="configs", config_name="train_lewm", version_base=None)

@@ -12,7 +12,7 @@ One concept per module:
 """
 
 from ..training.model_file import load_world_model
-from .evaluate import evaluate_checkpoint
+from .evaluate import CEMConfig, EvaluationConfig, evaluate_checkpoint, make_planner
 from .feature_spectra import (
     FeatureSpectrum,
     effective_rank,
@@ -27,6 +27,7 @@ from .local_cost import (
 )
 from .loss_vs_success import RunSummary, prediction_vs_success
 from .planning import (
+    PairLabel,
     RandomBlockPolicy,
     evaluate_planning,
     goal_states_for_pairs,
@@ -70,7 +71,8 @@ from .target_spectra import (
 
 __all__ = [
     # planning evaluation
-    "evaluate_checkpoint", "load_world_model", "RandomBlockPolicy", "evaluate_planning", "goal_states_for_pairs",
+    "evaluate_checkpoint", "EvaluationConfig", "CEMConfig", "make_planner", "load_world_model", "RandomBlockPolicy",
+    "PairLabel", "evaluate_planning", "goal_states_for_pairs",
     "write_episode_media", "EvalPairs", "sample_eval_pairs", "wilson_interval",
     # ranking
     "DIAGNOSTIC_HORIZONS", "MIN_CANDIDATES", "Candidate", "OrderingComparison", "RankingCase",

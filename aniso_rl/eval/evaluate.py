@@ -1,11 +1,14 @@
 """Evaluate a trained checkpoint: LeWM's planning protocol, a random baseline, JSON + PNG + MP4.
 
-Used by ``recipes/train_lewm.py`` (after training) and ``recipes/evaluate.py`` (any checkpoint).
+Used by ``recipes/train_lewm.py`` (after training) and ``recipes/evaluate.py`` (any checkpoint); both
+build the settings with :meth:`EvaluationConfig.from_preset` from their hydra config.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -15,86 +18,172 @@ from ..data import check_dataset_compatible
 from ..data.storage import load_dataset
 from ..envs.factory import resolve_env_id, short_env_name
 from ..planners import LatentCEMPlanner
+from ..precision import PRECISIONS
 from ..training.model_file import load_world_model
-from .planning import RandomBlockPolicy, evaluate_planning, rollouts_tensordict, summarize, write_episode_media
-from .tables import write_json
+from .planning import (
+    RandomBlockPolicy,
+    evaluate_planning,
+    rollouts_tensordict,
+    summarize,
+    write_episode_media,
+)
 from .protocol import sample_eval_pairs
+from .tables import write_json
 
-__all__ = ["evaluate_checkpoint", "load_world_model"]
+__all__ = ["CEMConfig", "EvaluationConfig", "evaluate_checkpoint", "make_planner", "load_world_model"]
 
 log = logging.getLogger(__name__)
+
+SPLITS = ("val", "train", "all")
+
+
+@dataclass(frozen=True)
+class CEMConfig:
+    """The latent CEM planner's budget (a preset's ``cem:`` node; LeWM's paper budget by default).
+
+    Attributes:
+        num_candidates: N sampled plans per iteration. top_k: K elites. optim_steps: CEM iterations.
+        planning_horizon: H blocks per plan. replan_every: blocks executed before replanning, in [1, H].
+    """
+
+    num_candidates: int = 300
+    top_k: int = 30
+    optim_steps: int = 30
+    planning_horizon: int = 5
+    replan_every: int = 5
+
+    def __post_init__(self):
+        for name in ("num_candidates", "top_k", "optim_steps", "planning_horizon", "replan_every"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"cem.{name} must be an integer >= 1, got {value!r}")
+        if self.top_k > self.num_candidates:
+            raise ValueError(f"cem.top_k ({self.top_k}) must be <= cem.num_candidates ({self.num_candidates})")
+        if self.replan_every > self.planning_horizon:
+            raise ValueError(f"cem.replan_every ({self.replan_every}) must be <= cem.planning_horizon "
+                             f"({self.planning_horizon})")
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """How :func:`evaluate_checkpoint` evaluates (LeWM's protocol by default).
+
+    Attributes:
+        num_pairs: P start / goal pairs (LeWM: 50). goal_offset: env steps from start to goal (25).
+        budget: raw env steps per pair (50). seed: the pair-sampling, planner and random-policy seed.
+        split: ``"val"`` (held-out episodes), ``"train"`` (LeWM's behaviour) or ``"all"``.
+        split_seed, val_fraction: the episode split the pairs are drawn from; ``None``: the training
+            split recorded in ``model.pt`` (another value is refused on the training dataset).
+        num_envs: E envs per planner call; parallel: ``ParallelEnv`` workers (else one ``SerialEnv``).
+        precision: the planner's ``"fp32"`` / ``"bf16"`` / ``"auto"``. random_baseline: also run a
+            random policy on the same pairs. media_episodes: episodes drawn into episodes.png / .mp4.
+        resolution: the env's render size; ``None``: the dataset's.
+        cem: the planner's budget.
+
+    Example:
+        >>> preset = {"precision": "fp32", "eval": {"num_pairs": 4, "num_envs": 2, "parallel": False,
+        ...           "split": "val", "seed": 0}, "cem": {"num_candidates": 16, "top_k": 4, "optim_steps": 2,
+        ...           "planning_horizon": 5, "replan_every": 5}}
+        >>> config = EvaluationConfig.from_preset(preset, {"eval_offset": 25, "eval_budget": 50}, split_seed=3072)
+        >>> config.num_pairs, config.split_seed, config.cem.num_candidates
+        (4, 3072, 16)
+    """
+
+    num_pairs: int = 50
+    goal_offset: int = 25
+    budget: int = 50
+    seed: int = 0
+    split: str = "val"
+    split_seed: int | None = None
+    val_fraction: float | None = None
+    num_envs: int = 2
+    parallel: bool = True
+    precision: str = "fp32"
+    random_baseline: bool = True
+    media_episodes: int = 3
+    resolution: int | None = None
+    cem: CEMConfig = field(default_factory=CEMConfig)
+
+    def __post_init__(self):
+        for name in ("num_pairs", "goal_offset", "budget", "num_envs"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
+        if self.val_fraction is not None and not 0.0 < self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction!r}")
+        if not isinstance(self.cem, CEMConfig):
+            object.__setattr__(self, "cem", CEMConfig(**self.cem))
+
+    @classmethod
+    def from_preset(cls, preset: Mapping[str, Any], env: Mapping[str, Any], **overrides) -> EvaluationConfig:
+        """The recipes' evaluation settings: ``preset.eval`` (pairs, envs, split, seed), ``preset.cem``,
+        ``preset.precision`` and the env's ``eval_offset`` / ``eval_budget`` (hydra nodes or dicts);
+        ``overrides``: any other field (``split_seed=...``, ``random_baseline=...``)."""
+        e = preset["eval"]
+        config = cls(num_pairs=e["num_pairs"], goal_offset=env["eval_offset"], budget=env["eval_budget"],
+                     seed=e["seed"], split=e["split"], num_envs=e["num_envs"], parallel=e["parallel"],
+                     precision=preset["precision"], cem=CEMConfig(**preset["cem"]))
+        return replace(config, **overrides)
+
+
+def make_planner(model: torch.nn.Module, config: EvaluationConfig) -> LatentCEMPlanner:
+    """The latent CEM planner of an evaluation: ``config.cem``'s budget, ``config.seed``, ``config.precision``."""
+    return LatentCEMPlanner.from_world_model(model, **asdict(config.cem), seed=config.seed, precision=config.precision)
 
 
 def evaluate_checkpoint(
     model_path: str | Path,
     dataset_path: str | Path,
+    config: EvaluationConfig | None = None,
     *,
     env_name: str,
     out_dir: str | Path,
-    num_pairs: int = 50,
-    goal_offset: int = 25,
-    budget: int = 50,
-    seed: int = 0,
-    split: str = "val",
-    val_fraction: float | None = None,
-    split_seed: int | None = None,
-    num_envs: int = 2,
-    num_candidates: int = 300,
-    top_k: int = 30,
-    optim_steps: int = 30,
-    planning_horizon: int = 5,
-    replan_every: int = 5,
-    resolution: int | None = None,
     device: str | torch.device = "cpu",
-    with_random_baseline: bool = True,
-    media_episodes: int = 3,
-    parallel: bool = True,
-    precision: str = "fp32",
 ) -> dict[str, Any]:
-    """Plan from ``num_pairs`` start/goal pairs of the dataset and report success (and a random policy's).
+    """Plan from ``config.num_pairs`` start/goal pairs of the dataset and report success (and a random policy's).
 
-    Writes ``out_dir/evaluation.json`` (success rate with a Wilson 95 % interval, per-pair outcomes,
-    seconds per plan, config), ``episodes.png`` / ``episodes.mp4`` and ``rollouts.pt`` (executed raw
-    actions and outcomes, for the latent-cost ordering diagnostic). Returns the JSON dict.
+    Writes ``out_dir/evaluation.json`` (success rate with a Wilson 95 % interval, ``per_pair`` outcomes,
+    seconds per plan, config; with the random baseline ``random`` and its ``per_pair_success``),
+    ``episodes.png`` / ``episodes.mp4`` and ``rollouts.pt`` (executed raw actions and outcomes, for the
+    latent-cost ordering diagnostic). Returns the JSON dict. ``config=None``: LeWM's protocol
+    (:class:`EvaluationConfig` defaults).
     """
+    config = EvaluationConfig() if config is None else config
     out_dir = Path(out_dir)
     dataset = load_dataset(dataset_path)
-    resolution = int(resolution or dataset.meta.get("resolution", 0))
+    resolution = int(config.resolution or dataset.meta.get("resolution", 0))
     check_dataset_compatible(dataset, env_name=resolve_env_id(env_name), resolution=resolution)
     # Refuses a model of another env / resolution, and a split other than the training one on its own
     # dataset (the "held-out" pairs would come from training episodes).
-    model, ckpt = load_world_model(model_path, device, env=short_env_name(resolve_env_id(env_name)),
-                                   resolution=resolution, dataset_meta=dataset.meta, split_seed=split_seed,
-                                   val_fraction=val_fraction)
-    data = ckpt["data"]
-    split_seed = data["split_seed"] if split_seed is None else split_seed
-    val_fraction = data["val_fraction"] if val_fraction is None else val_fraction
-    frameskip = int(data["frameskip"])
-    mean, std = ckpt["action_mean"], ckpt["action_std"]
-    pairs = sample_eval_pairs(dataset, num_pairs, goal_offset, seed=seed, split=split, val_fraction=val_fraction,
-                              split_seed=split_seed)
-    planner = LatentCEMPlanner.from_world_model(
-        model, planning_horizon=planning_horizon, optim_steps=optim_steps, num_candidates=num_candidates,
-        top_k=top_k, replan_every=replan_every, seed=seed, precision=precision,
-    )
-    common = dict(env_name=env_name, resolution=resolution, image_size=model.config.image_size, action_mean=mean,
-                  action_std=std, frameskip=frameskip, budget=budget, num_envs=num_envs, parallel=parallel,
-                  device=device)
-    plans = max(1, budget // (frameskip * replan_every))
+    model, record = load_world_model(model_path, device, env=short_env_name(resolve_env_id(env_name)),
+                                     resolution=resolution, dataset_meta=dataset.meta, split_seed=config.split_seed,
+                                     val_fraction=config.val_fraction)
+    split_seed = record.split_seed if config.split_seed is None else config.split_seed
+    val_fraction = record.val_fraction if config.val_fraction is None else config.val_fraction
+    pairs = sample_eval_pairs(dataset, config.num_pairs, config.goal_offset, seed=config.seed, split=config.split,
+                              val_fraction=val_fraction, split_seed=split_seed)
+    planner = make_planner(model, config)
+    common = dict(env_name=env_name, resolution=resolution, image_size=model.config.image_size,
+                  action_mean=record.action_mean, action_std=record.action_std, frameskip=record.frameskip,
+                  budget=config.budget, num_envs=config.num_envs, parallel=config.parallel, device=device)
+    plans = max(1, config.budget // (record.frameskip * config.cem.replan_every))
     result = evaluate_planning(planner, pairs, primer=planner.make_primer(), plans_per_episode=plans, **common)
     summary = summarize(result, pairs)
-    summary["media"] = [str(p) for p in write_episode_media(result, pairs, out_dir, media_episodes)]
+    summary["media"] = [str(p) for p in write_episode_media(result, pairs, out_dir, config.media_episodes)]
     torch.save(rollouts_tensordict(result).to_dict(), out_dir / "rollouts.pt")
     summary["config"] = {
-        "model_path": str(model_path), "dataset_path": str(dataset_path), "env": env_name, "num_pairs": num_pairs,
-        "goal_offset": goal_offset, "budget": budget, "seed": seed, "split": split, "num_envs": num_envs,
-        "cem": {"num_candidates": num_candidates, "top_k": top_k, "optim_steps": optim_steps,
-                "planning_horizon": planning_horizon, "replan_every": replan_every, "precision": precision},
-        "resolution": resolution, "frameskip": frameskip, "kappa": ckpt.get("kappa"), "split_seed": split_seed,
+        "model_path": str(model_path), "dataset_path": str(dataset_path), "env": env_name,
+        "num_pairs": config.num_pairs, "goal_offset": config.goal_offset, "budget": config.budget, "seed": config.seed,
+        "split": config.split, "num_envs": config.num_envs, "cem": {**asdict(config.cem), "precision": config.precision},
+        "resolution": resolution, "frameskip": record.frameskip, "kappa": record.kappa, "split_seed": split_seed,
         "val_fraction": val_fraction,
     }
-    if with_random_baseline:
-        random_policy = RandomBlockPolicy(seed=seed)  # the block spec: set by the collector from the env
+    if config.random_baseline:
+        random_policy = RandomBlockPolicy(seed=config.seed)  # the block spec: set by the collector from the env
         rnd = evaluate_planning(random_policy, pairs, **common)
         summary["random"] = summarize(rnd, pairs)
         summary["random"].pop("per_pair")

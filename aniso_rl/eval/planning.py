@@ -3,12 +3,14 @@
 Shape letters: P pairs, E envs, F frameskip, A raw action dim.
 
 Each env of a ``ParallelEnv`` (or ``SerialEnv``) is a :func:`~aniso_rl.envs.transforms.make_planning_env`
-whose :class:`~aniso_rl.envs.transforms.GoalInjector` cycles through its share of the pairs: at every
-reset it restores the start state with ``set_state``, sets the goal state (from the goal row) with
-``set_goal_state`` and injects the recorded goal frame. One env step runs one action block (F raw
-steps); a ``StepCounter`` truncates an episode after ``budget / F`` blocks (LeWM: 50 raw steps = 10
-blocks = 2 plans of 5 blocks). A TorchRL ``Collector`` runs the policy (the latent CEM planner, or a
-random policy on the same pairs) over all envs; success is "the success test held at any raw step".
+whose :class:`~aniso_rl.envs.transforms.GoalInjector` cycles through its share of the pairs (env e runs
+pairs e, e + E, e + 2E, ... in that order, then starts again): every reset resets the env with
+``options={"state": start, "goal_state": goal}`` and injects the recorded goal frame, and a
+:class:`PairLabel` on the same env writes the index of that pair (``keys.EVAL_PAIR``), so each episode
+says which pair it ran. One env step runs one action block (F raw steps); a ``StepCounter`` truncates
+an episode after ``budget / F`` blocks (LeWM: 50 raw steps = 10 blocks = 2 plans of 5 blocks). A TorchRL
+``Collector`` runs the policy (the latent CEM planner, or a random policy on the same pairs) over all
+envs; success is "the success test held at any raw step".
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.collectors import Collector
-from torchrl.envs import ParallelEnv, SerialEnv, StepCounter
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import ParallelEnv, SerialEnv, StepCounter, Transform
 from torchrl.envs.utils import RandomPolicy
 from tqdm.auto import tqdm
 
@@ -34,11 +37,9 @@ from ..envs.factory import make_env, resolve_env_id
 from ..envs.transforms import make_planning_env
 from .protocol import EvalPairs, wilson_interval
 
-__all__ = ["RandomBlockPolicy", "evaluate_planning", "goal_states_for_pairs", "write_episode_media"]
+__all__ = ["RandomBlockPolicy", "PairLabel", "evaluate_planning", "goal_states_for_pairs", "write_episode_media"]
 
 log = logging.getLogger(__name__)
-SUBSTEP_OUTCOME = ("substeps", "outcome")
-SUBSTEP_PIXELS = ("substeps", "pixels")
 
 
 class RandomBlockPolicy(RandomPolicy):
@@ -78,52 +79,73 @@ class RandomBlockPolicy(RandomPolicy):
         return tensordict
 
 
-def goal_states_for_pairs(env_name: str, pairs: EvalPairs, *, with_start_states: bool = False):
-    """The success target of each pair's goal row (``env.goal_state_from_state``), float64 [P, G].
-
-    With ``with_start_states``, also the env state [P, S] right after the evaluation reset
-    (``set_state(start)`` then ``set_goal_state(goal)``): where the goal is part of the state (TwoRoom's
-    target) it differs from the dataset row's.
-    """
+def goal_states_for_pairs(env_name: str, pairs: EvalPairs) -> torch.Tensor:
+    """The success target of each pair's goal row (``env.goal_state_from_state``), float64 [P, G]."""
     import gymnasium as gym
 
     import aniso_envs  # noqa: F401  (registers the ids)
 
     env = gym.make(resolve_env_id(env_name), resolution=16).unwrapped
-    goals, starts = [], []
     try:
-        for start, goal_row in zip(pairs.start_state, pairs.goal_state):
-            goal = env.goal_state_from_state(goal_row.numpy().astype(np.float64))
-            goals.append(goal)
-            if with_start_states:
-                env.set_state(start.numpy().astype(np.float64))
-                env.set_goal_state(goal)
-                starts.append(env.get_state())
+        goals = [env.goal_state_from_state(row.numpy().astype(np.float64)) for row in pairs.goal_full_state]
     finally:
         env.close()
-    goals = torch.as_tensor(np.stack(goals), dtype=torch.float64)
-    if with_start_states:
-        return goals, torch.as_tensor(np.stack(starts), dtype=torch.float64)
-    return goals
+    return torch.as_tensor(np.stack(goals), dtype=torch.float64)
 
 
-def _eval_env(env_name, resolution, frameskip, action_mean, action_std, image_size, goals, primer, max_blocks):
+class PairLabel(Transform):
+    """Write the index of the evaluation pair each episode runs (int64 ``[1]`` under ``key``), at reset and on steps.
+
+    ``pair_ids`` [P_e] are the pairs of this env in the order of its :class:`~aniso_rl.envs.transforms.GoalInjector`'s
+    goals. Both cycle one entry per reset of the env (every transform of a ``TransformedEnv`` takes part in
+    each of its resets), so the label is the pair whose start and goal the injector reset the env to, also
+    when a batched env resets once more than its collector asks for. Put it on the same single env.
+
+    Example:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from aniso_rl.envs.factory import make_env
+        >>> env = TransformedEnv(make_env("tworoom", resolution=16), PairLabel(torch.tensor([4, 7])))
+        >>> [int(env.reset()[keys.EVAL_PAIR]) for _ in range(3)]
+        [4, 7, 4]
+    """
+
+    def __init__(self, pair_ids: torch.Tensor, key=keys.EVAL_PAIR):
+        super().__init__(in_keys=[], out_keys=[key])
+        self.pair_ids = torch.as_tensor(pair_ids, dtype=torch.int64).flatten()
+        if not self.pair_ids.numel():
+            raise ValueError("PairLabel needs at least one pair id")
+        self.key, self._cursor, self._current = key, 0, None
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        self._current = self.pair_ids[self._cursor % self.pair_ids.numel()].reshape(1)
+        self._cursor += 1
+        return self._write(tensordict_reset)
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._write(next_tensordict)
+
+    def _write(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self._current is None:
+            raise RuntimeError("PairLabel: step before reset")
+        tensordict.set(self.key, self._current.to(tensordict.device))
+        return tensordict
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        observation_spec[self.key] = Unbounded((*observation_spec.shape, 1), dtype=torch.int64,
+                                               device=observation_spec.device)
+        return observation_spec
+
+
+def _eval_env(env_name, resolution, frameskip, action_mean, action_std, image_size, goals, pair_ids, primer,
+              max_blocks):
     # Module-level (picklable) so ParallelEnv workers can build it.
     base = make_env(env_name, resolution=resolution)
     env = make_planning_env(base, frameskip=frameskip, action_mean=action_mean, action_std=action_std,
                             image_size=image_size, goals=goals, primer=primer,
                             substep_keys=(keys.PIXELS, "outcome"))
+    env.append_transform(PairLabel(pair_ids))
     env.append_transform(StepCounter(max_steps=max_blocks))
     return env
-
-
-def _match_pairs(observed: torch.Tensor, expected: torch.Tensor, tol: float = 1e-5) -> torch.Tensor:
-    """Pair index of each episode from its first state and goal [E, S + G] (robust to extra resets:
-    the envs cycle through their pairs, but a batched env may reset once more than the collector)."""
-    d = torch.cdist(observed.double(), expected.double())
-    dist, idx = d.min(dim=1)
-    scale = expected.abs().max().clamp_min(1.0)
-    return torch.where(dist <= tol * scale, idx, torch.full_like(idx, -1))
 
 
 def evaluate_planning(
@@ -156,7 +178,7 @@ def evaluate_planning(
         frameskip, budget: F and the raw-step budget (LeWM: 5, 50).
         num_envs: E envs stepping in parallel (``ParallelEnv`` if ``parallel`` else ``SerialEnv``).
         primer: the planner's ``make_primer()`` (carries its plan state between steps).
-        plans_per_episode: for the seconds-per-plan figure (default ``budget / (F * H)``).
+        plans_per_episode: for the seconds-per-plan figure (default 1).
 
     Returns:
         dict with ``success`` bool [P], ``first_success_step`` [P] (raw steps, -1 if never),
@@ -168,61 +190,54 @@ def evaluate_planning(
     p = len(pairs)
     num_envs = max(1, min(num_envs, p))
     blocks = budget // frameskip
-    goal_states, reset_states = goal_states_for_pairs(env_name, pairs, with_start_states=True)
-    per_env = math.ceil(p / num_envs)
+    goal_states = goal_states_for_pairs(env_name, pairs)
     fns = []
     for i in range(num_envs):
-        idx = torch.arange(i, p, num_envs)
+        idx = torch.arange(i, p, num_envs)  # env i's pairs, in the order its GoalInjector cycles through them
         goals = {"pixels": pairs.goal_pixels[idx], "goal_state": goal_states[idx], "state": pairs.start_state[idx]}
         fns.append(functools.partial(_eval_env, env_name, resolution, frameskip, action_mean, action_std, image_size,
-                                     goals, primer, blocks))
+                                     goals, idx, primer, blocks))
     batched = (ParallelEnv if parallel and num_envs > 1 else SerialEnv)(num_envs, fns)
-    # One batch = one episode of every env (E x blocks frames): a progress bar over episode rounds.
-    # Each episode is identified by its first state and goal (a batched env may reset once more than
-    # the collector, shifting its cycle), and rounds continue until every pair has been run.
-    expected = torch.cat([reset_states, goal_states], dim=-1)
+    # One batch = one episode of every env (E x blocks frames): a progress bar over episode rounds. Rounds
+    # continue until every pair has been run (a batched env may reset once more than the collector, which
+    # moves its cycle on by one pair: two spare rounds); a pair run twice keeps its first episode.
     t0 = time.perf_counter()
-    max_rounds = per_env + 2
+    max_rounds = math.ceil(p / num_envs) + 2
     collector = Collector(batched, policy, frames_per_batch=num_envs * blocks,
                           total_frames=num_envs * blocks * max_rounds, device=device)
-    episodes, owners = [], []
-    covered = torch.zeros(p, dtype=torch.bool)
+    episodes: list[TensorDictBase | None] = [None] * p
     bar = tqdm(total=p, desc=f"evaluate {env_name}", disable=not progress, dynamic_ncols=True)
     try:
         for batch in collector:
             batch = batch.cpu()  # [E, blocks]: one episode per env
-            first = torch.cat([batch["state"][:, 0], batch[keys.GOAL_STATE][:, 0]], dim=-1)
-            owner = _match_pairs(first, expected)
-            episodes.append(batch)
-            owners.append(owner)
-            fresh = owner[owner >= 0].unique()
-            fresh = fresh[~covered[fresh]]
-            covered[fresh] = True
-            bar.update(int(fresh.numel()))
-            if bool(covered.all()):
+            for ep, pair in zip(batch.unbind(0), batch[keys.EVAL_PAIR][:, 0, 0].tolist()):
+                if episodes[pair] is None:
+                    episodes[pair] = ep
+                    bar.update(1)
+            if all(ep is not None for ep in episodes):
                 break
     finally:
         bar.close()
         collector.shutdown()
     seconds = time.perf_counter() - t0
-    data = torch.cat(episodes, dim=0)  # [rounds * E, blocks]
-    owner = torch.cat(owners, dim=0)
-    a_dim = data["action"].shape[-1] // frameskip
+    missing = [i for i, ep in enumerate(episodes) if ep is None]
+    if missing:
+        raise RuntimeError(f"pairs {missing} were never evaluated")
+    a_dim = episodes[0]["action"].shape[-1] // frameskip
     out = {
         "success": torch.zeros(p, dtype=torch.bool), "first_success_step": torch.full((p,), -1, dtype=torch.int64),
         "final_outcome": torch.zeros(p), "min_outcome": torch.zeros(p),
         "raw_actions": torch.zeros(p, budget, a_dim), "outcomes": torch.zeros(p, budget),
         "frames": torch.zeros(p, budget + 1, *pairs.goal_pixels.shape[1:], dtype=torch.uint8),
     }
-    seen = torch.zeros(p, dtype=torch.bool)
     mean = torch.as_tensor(action_mean, dtype=torch.float32)
     std = torch.as_tensor(action_std, dtype=torch.float32)
-    for e, pair in enumerate(owner.tolist()):
-        if pair < 0 or seen[pair]:
-            continue
-        seen[pair] = True
-        ep = data[e]
-        outcome = ep["next", *SUBSTEP_OUTCOME].reshape(budget).float()
+    for pair, ep in enumerate(episodes):
+        injected = ep[keys.GOAL_STATE][0]  # a cheap check of the label: the injector set exactly this target
+        if not torch.equal(injected, goal_states[pair].to(injected.dtype)):
+            raise RuntimeError(f"the episode labelled pair {pair} ran another goal: PairLabel and GoalInjector "
+                               "are out of step")
+        outcome = ep[("next", *keys.SUBSTEP_OUTCOME)].reshape(budget).float()
         succ = outcome < 1.0  # outcome < 1 is the success test (docs/environments.md, 1 = boundary)
         flag = ep["next", "is_success"].reshape(-1)
         out["success"][pair] = bool(flag.any()) or bool(succ.any())
@@ -231,10 +246,8 @@ def evaluate_planning(
         out["final_outcome"][pair], out["min_outcome"][pair] = outcome[-1], outcome.min()
         out["outcomes"][pair] = outcome
         out["raw_actions"][pair] = (ep["action"].reshape(blocks, frameskip, a_dim) * std + mean).reshape(budget, a_dim)
-        out["frames"][pair, 0] = pairs.start_pixels[pair]  # restored with set_state: the same frame
-        out["frames"][pair, 1:] = ep["next", *SUBSTEP_PIXELS].reshape(budget, *pairs.goal_pixels.shape[1:])
-    if not bool(seen.all()):
-        raise RuntimeError(f"pairs {(~seen).nonzero().flatten().tolist()} were never evaluated")
+        out["frames"][pair, 0] = pairs.start_pixels[pair]  # reset to the start state: the same frame
+        out["frames"][pair, 1:] = ep[("next", *keys.SUBSTEP_PIXELS)].reshape(budget, *pairs.goal_pixels.shape[1:])
     n_plans = p * (plans_per_episode if plans_per_episode is not None else 1)
     out["seconds"] = seconds
     out["seconds_per_plan"] = seconds / max(1, n_plans)

@@ -2,10 +2,10 @@
 
 docs/lewm.md "Training and planning": 50 start/goal pairs drawn with a fixed seed from dataset
 rows whose episode has at least 25 more steps; the goal is the row 25 env steps later in the same
-episode; the goal *image* is that recorded frame and the goal *state* comes from that row; the start
-state is restored with ``set_state``; 50 env steps of budget; success if the success test held at any
-step. The reference drew pairs from training episodes; we default to held-out validation episodes
-(``split="val"``) and keep ``split="train"`` for LeWM's behaviour.
+episode; the goal *image* is that recorded frame and the goal *state* (the success target) is derived
+from that row's full state; the env is reset to the start row's full state; 50 env steps of budget;
+success if the success test held at any step. The reference drew pairs from training episodes; we
+default to held-out validation episodes (``split="val"``) and keep ``split="train"`` for LeWM's behaviour.
 """
 
 from __future__ import annotations
@@ -26,9 +26,10 @@ class EvalPairs:
 
     Attributes:
         start_rows, goal_rows: int64 [P] row indices (goal = start + offset, same episode).
-        start_state: float [P, S] full states for ``set_state``.
-        goal_state: float [P, G] success targets for ``set_goal_state``, read from the goal row's
-            "state" via the env (we store the goal row's full state; the env derives its target).
+        start_state: float [P, S] full simulator states of the start rows (the env is reset to them).
+        goal_full_state: float [P, S] full simulator states of the goal rows (the dataset's "state"),
+            not the success target: the env derives that with ``goal_state_from_state``
+            (:func:`~aniso_rl.eval.planning.goal_states_for_pairs`).
         goal_pixels: uint8 [P, H, W, 3] recorded goal frames (not re-rendered).
         start_pixels: uint8 [P, H, W, 3] recorded start frames.
         episodes: int64 [P].
@@ -37,7 +38,7 @@ class EvalPairs:
     start_rows: torch.Tensor
     goal_rows: torch.Tensor
     start_state: torch.Tensor
-    goal_state: torch.Tensor
+    goal_full_state: torch.Tensor
     goal_pixels: torch.Tensor
     start_pixels: torch.Tensor
     episodes: torch.Tensor
@@ -95,7 +96,7 @@ def sample_eval_pairs(
         start_rows=start_rows,
         goal_rows=goal_rows,
         start_state=rows["state"][start_rows].clone(),
-        goal_state=rows["state"][goal_rows].clone(),
+        goal_full_state=rows["state"][goal_rows].clone(),
         goal_pixels=rows["pixels"][goal_rows].clone(),
         start_pixels=rows["pixels"][start_rows].clone(),
         episodes=episodes,

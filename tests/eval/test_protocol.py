@@ -29,7 +29,7 @@ def test_pairs_are_25_steps_apart_in_the_same_held_out_episode(tworoom_dataset):
     assert torch.equal(ds.rows["step"][pairs.goal_rows] - ds.rows["step"][pairs.start_rows], torch.full((10,), 25))
     # The goal image is the recorded frame, the goal state its row's state.
     assert torch.equal(pairs.goal_pixels, ds.rows["pixels"][pairs.goal_rows])
-    assert torch.equal(pairs.goal_state, ds.rows["state"][pairs.goal_rows])
+    assert torch.equal(pairs.goal_full_state, ds.rows["state"][pairs.goal_rows])
     _, val = split_episodes(ds.episode_bounds()[0], 0.25, 0)
     assert bool(torch.isin(pairs.episodes, val).all())
     # Seeded: same seed, same pairs; LeWM's behaviour (training episodes) on request.
@@ -42,7 +42,7 @@ def test_pairs_are_25_steps_apart_in_the_same_held_out_episode(tworoom_dataset):
 def test_goal_state_comes_from_the_goal_row(tworoom_dataset):
     pairs = sample_eval_pairs(tworoom_dataset, num_pairs=4, seed=0, split="all")
     goals = goal_states_for_pairs("tworoom", pairs)
-    assert torch.allclose(goals, pairs.goal_state[:, :2].double())  # TwoRoom: the agent position
+    assert torch.allclose(goals, pairs.goal_full_state[:, :2].double())  # TwoRoom: the agent position
 
 
 def test_wilson_interval_known_values():
@@ -67,10 +67,10 @@ def test_budget_is_respected_and_success_is_ever():
     start = torch.tensor([[40.0, 150.0, 80.0, 150.0], [40.0, 60.0, 80.0, 60.0]], dtype=torch.float64)
     pixels = torch.zeros(2, 32, 32, 3, dtype=torch.uint8)
     pairs = EvalPairs(start_rows=torch.tensor([0, 100]), goal_rows=torch.tensor([25, 125]), start_state=start,
-                      goal_state=start.clone(), goal_pixels=pixels, start_pixels=pixels,
+                      goal_full_state=start.clone(), goal_pixels=pixels, start_pixels=pixels,
                       episodes=torch.tensor([0, 1]))
     # Goal = the agent at (80, y), 40 px to the right of the start: the goal row's agent position.
-    pairs.goal_state[:, 0] = 80.0
+    pairs.goal_full_state[:, 0] = 80.0
     res = evaluate_planning(_PushRight(), pairs, env_name="tworoom", resolution=32, image_size=32,
                             action_mean=torch.zeros(2), action_std=torch.ones(2), budget=50, num_envs=2,
                             parallel=False)

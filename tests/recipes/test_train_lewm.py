@@ -1,6 +1,9 @@
-"""Smoke: recipes/train_lewm.py collects a tiny dataset, trains, checkpoints, evaluates (< 2 minutes);
-a rerun with ``evaluate=false`` keeps the first run's records apart from its own."""
+"""Smoke: recipes/train_lewm.py trains, checkpoints and evaluates from the command line (on the session's
+smoke dataset); a rerun with ``evaluate=false`` (in this process) keeps the first run's records apart from
+its own."""
 
+import contextlib
+import io
 import json
 import os
 import subprocess
@@ -17,22 +20,21 @@ ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
 
-def _train(out, data, *extra, timeout=300):
-    cmd = [sys.executable, str(ROOT / "recipes" / "train_lewm.py"), "preset=smoke", "workers=1", "kappa=2.0",
-           f"data_dir={data}", f"out_dir={out}", "logger=csv", *extra]
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=ENV)
-    assert run.returncode == 0, run.stderr[-3000:]
-    return run
+def _overrides(out, data, *extra):
+    return ["preset=smoke", "workers=1", "kappa=2.0", f"data_dir={data}", f"out_dir={out}", "logger=csv", *extra]
 
 
 @pytest.fixture(scope="module")
-def smoke_run(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("train_lewm")
-    out, data = tmp / "out", tmp / "data"
-    return out, data, _train(out, data)
+def smoke_run(tmp_path_factory, smoke_data):
+    """One command-line run (the CLI end to end, hydra's run-dir record included)."""
+    out = tmp_path_factory.mktemp("train_lewm") / "out"
+    cmd = [sys.executable, str(ROOT / "recipes" / "train_lewm.py"), *_overrides(out, smoke_data)]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=ENV, check=False)
+    assert run.returncode == 0, run.stderr[-3000:]
+    return out, smoke_data, run
 
 
-def test_smoke_train_checkpoint_evaluate(smoke_run):
+def test_smoke_train_checkpoint_evaluate(smoke_run, recipes):
     out, _, run = smoke_run
     assert "planning success (tworoom, kappa=2.0)" in run.stdout
     result = json.loads((out / "result.json").read_text())
@@ -41,9 +43,13 @@ def test_smoke_train_checkpoint_evaluate(smoke_run):
     assert ev["num_pairs"] == 4 and len(ev["per_pair"]) == 4 and "random" in ev
     assert 0.0 <= ev["success_ci"][0] <= ev["success_rate"] <= ev["success_ci"][1] <= 1.0
     assert (out / "eval" / "episodes.png").stat().st_size > 0 and (out / "eval" / "episodes.mp4").stat().st_size > 0
+    # The evaluation ran on this run's split with the smoke preset's CEM budget.
+    assert ev["config"]["split_seed"] == 3072 and ev["config"]["val_fraction"] == 0.2
+    preset = recipes.compose("train_lewm", ["preset=smoke"]).preset
+    assert ev["config"]["cem"] == {**preset.cem, "precision": preset.precision}
     # The model checkpoint is state_dict + config, loadable with weights_only=True.
-    model, ckpt = load_world_model(out / "model.pt")
-    assert ckpt["kappa"] == 2.0 and ckpt["data"]["frameskip"] == 5 and ckpt["data"]["env"] == "tworoom" and model.config.image_size == 32
+    model, record = load_world_model(out / "model.pt")
+    assert record.kappa == 2.0 and record.frameskip == 5 and record.env == "tworoom" and model.config.image_size == 32
     train_ckpt = torch.load(out / "checkpoint.pt", weights_only=True)
     assert train_ckpt["step"] == 6
     assert (out / "target_spectrum.jsonl").read_text().count("\n") >= 3
@@ -61,7 +67,7 @@ def test_smoke_train_checkpoint_evaluate(smoke_run):
     assert len(runs) == 1 and (runs[0] / ".hydra" / "overrides.yaml").is_file()
 
 
-def test_rerun_without_evaluation_keeps_the_first_runs_records(smoke_run):
+def test_rerun_without_evaluation_keeps_the_first_runs_records(smoke_run, recipes):
     out, data, _ = smoke_run
     first_steps = read_metrics(out / "metrics.csv")["step"].tolist()
     first_overrides = next((out / "hydra").iterdir()) / ".hydra" / "overrides.yaml"
@@ -70,7 +76,9 @@ def test_rerun_without_evaluation_keeps_the_first_runs_records(smoke_run):
     with (out / "metrics.csv").open("a") as f:  # rows a killed run wrote after its last checkpoint (step 6)
         f.write("7,0.5,,,,,,,,,,\n8,0.4,,,,,,,,,,\n")
 
-    _train(out, data, "evaluate=false")
+    with contextlib.redirect_stdout(io.StringIO()) as stdout:
+        recipes.main("train_lewm", _overrides(out, data, "evaluate=false"))
+    assert "trained 6 steps" in stdout.getvalue() and "planning success" not in stdout.getvalue()
     # metrics.csv: the rows after the resumed checkpoint are gone, nothing is duplicated
     assert read_metrics(out / "metrics.csv")["step"].tolist() == first_steps
     # result.json does not pass the earlier evaluation off as this model's; eval/ was moved aside whole
@@ -81,7 +89,6 @@ def test_rerun_without_evaluation_keeps_the_first_runs_records(smoke_run):
     assert not (out / "eval").exists()
     assert Path(prev["path"]).is_file() and Path(prev["path"]).parent.name.startswith("eval.stale-")
     assert (Path(prev["path"]).parent / "rollouts.pt").is_file()
-    # a second hydra run dir; the first run's overrides are untouched
-    runs = sorted((out / "hydra").iterdir())
-    assert len(runs) == 2 and first_overrides.read_text() == first_text and "evaluate=false" not in first_text
-    assert "evaluate=false" in (runs[1] / ".hydra" / "overrides.yaml").read_text()
+    # the first run's hydra record is untouched (a command-line rerun gets its own timestamped run dir:
+    # tests/recipes/test_run_dirs.py checks every recipe's hydra.run.dir)
+    assert first_overrides.read_text() == first_text and "evaluate=false" not in first_text

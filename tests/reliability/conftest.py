@@ -1,5 +1,6 @@
-"""Fixtures of the fault tests: one smoke TwoRoom dataset per session, the train recipe run in-process
-(hydra compose) or as a subprocess (for kills), and the parameters of a finished run."""
+"""Helpers of the fault tests: the train recipe run in-process (hydra compose) or as a subprocess (for
+kills), and the parameters of a finished run. The smoke dataset ``smoke_data`` (and ``smoke_checkpoint``)
+are the session fixtures of tests/conftest.py, shared with the other test folders."""
 
 from __future__ import annotations
 
@@ -9,24 +10,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 import torch
 
 ROOT = Path(__file__).resolve().parents[2]
 RECIPE = ROOT / "recipes" / "train_lewm.py"
 SUBPROCESS_ENV = {**os.environ, "OMP_NUM_THREADS": "1"}  # MUJOCO_GL: the recipes import aniso_envs
-
-
-@pytest.fixture(scope="session")
-def smoke_data(tmp_path_factory) -> Path:
-    """A complete 12-episode TwoRoom dataset at 32 px (the smoke preset's), collected once."""
-    from aniso_rl.data import collect_dataset
-    from aniso_rl.data.collection import reference_env_kwargs
-
-    out = tmp_path_factory.mktemp("reliability") / "tworoom_32px_12ep"
-    collect_dataset("tworoom", out, episodes=12, resolution=32, workers=1, seed=3072, progress=False,
-                    backend="gymnasium", env_kwargs=reference_env_kwargs("tworoom"))
-    return out
 
 
 def train_recipe():

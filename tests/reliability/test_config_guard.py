@@ -63,36 +63,33 @@ def test_env_and_dataset_must_match(smoke_data, tmp_path):
         train_recipe().train(compose(_short(smoke_data, tmp_path / "out", "env=pusht")))
 
 
-def test_model_file_refuses_another_env_resolution_or_split(smoke_data, tmp_path):
+def test_model_file_refuses_another_env_resolution_or_split(smoke_data, smoke_checkpoint):
     from aniso_rl.data import load_dataset
 
-    out = tmp_path / "run"
-    train_recipe().train(compose(_short(smoke_data, out)))
     meta = load_dataset(smoke_data).meta
-    model, ckpt = load_world_model(out / "model.pt", env="tworoom", resolution=32, dataset_meta=meta,
-                                   split_seed=3072, val_fraction=0.2)
-    assert ckpt["data"]["split_seed"] == 3072 and model.config.image_size == 32
+    model, record = load_world_model(smoke_checkpoint, env="tworoom", resolution=32, dataset_meta=meta,
+                                     split_seed=3072, val_fraction=0.2)
+    assert record.split_seed == 3072 and model.config.image_size == 32
     with pytest.raises(ModelMismatchError, match="env: the model was trained with 'tworoom', used with 'pusht'"):
-        load_world_model(out / "model.pt", env="pusht")
+        load_world_model(smoke_checkpoint, env="pusht")
     with pytest.raises(ModelMismatchError, match="resolution"):
-        load_world_model(out / "model.pt", resolution=64)
+        load_world_model(smoke_checkpoint, resolution=64)
     with pytest.raises(ModelMismatchError, match="split_seed.*training episodes"):
-        load_world_model(out / "model.pt", dataset_meta=meta, split_seed=0)
+        load_world_model(smoke_checkpoint, dataset_meta=meta, split_seed=0)
     with pytest.raises(ModelMismatchError, match="val_fraction"):
-        load_world_model(out / "model.pt", dataset_meta=meta, val_fraction=0.5)
+        load_world_model(smoke_checkpoint, dataset_meta=meta, val_fraction=0.5)
 
 
-def test_evaluating_a_tworoom_model_on_pusht_is_refused(smoke_data, tmp_path):
+def test_evaluating_a_tworoom_model_on_pusht_is_refused(smoke_data, smoke_checkpoint, tmp_path):
     from aniso_rl.data import DatasetMismatchError
-    from aniso_rl.eval import evaluate_checkpoint
+    from aniso_rl.eval import EvaluationConfig, evaluate_checkpoint
 
-    out = tmp_path / "run"
-    train_recipe().train(compose(_short(smoke_data, out)))
     with pytest.raises((DatasetMismatchError, ModelMismatchError), match="(?i)pusht"):
-        evaluate_checkpoint(out / "model.pt", smoke_data, env_name="pusht", out_dir=tmp_path / "eval", num_pairs=2)
+        evaluate_checkpoint(smoke_checkpoint, smoke_data, EvaluationConfig(num_pairs=2), env_name="pusht",
+                            out_dir=tmp_path / "eval")
     with pytest.raises(ModelMismatchError, match="split_seed"):
-        evaluate_checkpoint(out / "model.pt", smoke_data, env_name="tworoom", out_dir=tmp_path / "eval",
-                            num_pairs=2, split_seed=1)
+        evaluate_checkpoint(smoke_checkpoint, smoke_data, EvaluationConfig(num_pairs=2, split_seed=1),
+                            env_name="tworoom", out_dir=tmp_path / "eval")
 
 
 def test_recipe_exits_nonzero_with_the_message(tmp_path):
