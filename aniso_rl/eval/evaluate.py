@@ -178,7 +178,8 @@ def evaluate_checkpoint(
     summary["config"] = {
         "model_path": str(model_path), "dataset_path": str(dataset_path), "env": env_name,
         "num_pairs": config.num_pairs, "goal_offset": config.goal_offset, "budget": config.budget, "seed": config.seed,
-        "split": config.split, "num_envs": config.num_envs, "cem": {**asdict(config.cem), "precision": config.precision},
+        "split": config.split, "num_envs": config.num_envs,
+        "cem": {**asdict(config.cem), "precision": config.precision},
         "resolution": resolution, "frameskip": record.frameskip, "kappa": record.kappa, "split_seed": split_seed,
         "val_fraction": val_fraction,
     }

@@ -140,7 +140,8 @@ def save_world_model(
         kappa=None if kappa is None else float(kappa), run_config=run_config or {},
     )
     payload = {
-        "format": MODEL_FORMAT, **model.checkpoint(), "action_mean": record.action_mean, "action_std": record.action_std, "data": record.data(),
+        "format": MODEL_FORMAT, **model.checkpoint(), "action_mean": record.action_mean,
+        "action_std": record.action_std, "data": record.data(),
         "kappa": record.kappa, "run_config": record.run_config,
     }
     return save_checkpoint(payload, path)

@@ -9,7 +9,8 @@ import pytest
 from aniso_rl.eval import CEMConfig, EvaluationConfig, make_planner
 from aniso_rl.training import make_world_model
 
-PRESETS = sorted(p.stem for p in (Path(__file__).resolve().parents[2] / "recipes" / "configs" / "preset").glob("*.yaml"))
+CONFIGS = Path(__file__).resolve().parents[2] / "recipes" / "configs"
+PRESETS = sorted(p.stem for p in (CONFIGS / "preset").glob("*.yaml"))
 
 
 @pytest.mark.parametrize("preset", PRESETS)

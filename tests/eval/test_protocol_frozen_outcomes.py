@@ -14,7 +14,8 @@ import pytest
 import torch
 
 from aniso_rl.data import load_dataset
-from aniso_rl.eval import CEMConfig, EvaluationConfig, RandomBlockPolicy, evaluate_planning, make_planner, sample_eval_pairs
+from aniso_rl.eval import (CEMConfig, EvaluationConfig, RandomBlockPolicy, evaluate_planning, make_planner,
+                           sample_eval_pairs)
 from aniso_rl.training import make_world_model
 
 START_ROWS = [62, 705, 733, 847, 851]

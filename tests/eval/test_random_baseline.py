@@ -20,7 +20,8 @@ def _pairs():
     start = torch.tensor([[40.0, 150.0, 80.0, 150.0], [40.0, 60.0, 80.0, 60.0]], dtype=torch.float64)
     pixels = torch.zeros(2, 32, 32, 3, dtype=torch.uint8)
     return EvalPairs(start_rows=torch.tensor([0, 100]), goal_rows=torch.tensor([25, 125]), start_state=start,
-                     goal_full_state=start.clone(), goal_pixels=pixels, start_pixels=pixels, episodes=torch.tensor([0, 1]))
+                     goal_full_state=start.clone(), goal_pixels=pixels, start_pixels=pixels,
+                     episodes=torch.tensor([0, 1]))
 
 
 def _evaluate(policy):

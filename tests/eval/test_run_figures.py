@@ -73,7 +73,8 @@ def test_write_episode_media_labels_each_row(tmp_path, monkeypatch):
     rng = np.random.default_rng(0)
     frames = torch.from_numpy(rng.integers(0, 255, (p, budget + 1, h, h, 3), dtype=np.uint8))
     pairs = EvalPairs(start_rows=torch.arange(p), goal_rows=torch.arange(p) + 5, start_state=torch.zeros(p, 2),
-                      goal_full_state=torch.zeros(p, 2), goal_pixels=frames[:, -1].clone(), start_pixels=frames[:, 0].clone(),
+                      goal_full_state=torch.zeros(p, 2), goal_pixels=frames[:, -1].clone(),
+                      start_pixels=frames[:, 0].clone(),
                       episodes=torch.tensor([9, 3, 5, 1]))
     result = {"frames": frames, "success": torch.tensor([True, False, True, False]),
               "first_success_step": torch.tensor([4, -1, 10, -1])}

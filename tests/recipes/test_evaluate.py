@@ -21,9 +21,11 @@ def test_evaluate_recipe_writes_the_protocols_records(recipes, smoke_checkpoint,
     ev = json.loads((out / "evaluation.json").read_text())
     # what kappa_sweep, retire_evaluation and the ranking diagnostic read
     assert ev["num_pairs"] == 4 and ev["successes"] == sum(p["success"] for p in ev["per_pair"])
-    assert ev["success_rate"] == ev["successes"] / 4 and ev["success_ci"][0] <= ev["success_rate"] <= ev["success_ci"][1]
+    assert ev["success_rate"] == ev["successes"] / 4
+    assert ev["success_ci"][0] <= ev["success_rate"] <= ev["success_ci"][1]
     assert ev["seconds_per_plan"] > 0 and ev["config"]["model_path"] == str(smoke_checkpoint)
-    assert set(ev["random"]) >= {"success_rate", "success_ci", "per_pair_success"} and len(ev["random"]["per_pair_success"]) == 4
+    assert set(ev["random"]) >= {"success_rate", "success_ci", "per_pair_success"}
+    assert len(ev["random"]["per_pair_success"]) == 4
     assert [set(p) for p in ev["per_pair"]] == [{"pair", "episode", "start_row", "goal_row", "success",
                                                  "first_success_step", "final_outcome", "min_outcome"}] * 4
     # split_seed=null: the training split recorded in model.pt, so the pairs are its held-out episodes'
@@ -31,5 +33,6 @@ def test_evaluate_recipe_writes_the_protocols_records(recipes, smoke_checkpoint,
     pairs = sample_eval_pairs(load_dataset(smoke_data), 4, 25, seed=0, split="val", val_fraction=0.2, split_seed=3072)
     assert [p["start_row"] for p in ev["per_pair"]] == pairs.start_rows.tolist()
     rollouts = torch.load(out / "rollouts.pt", weights_only=True)
-    assert rollouts["raw_actions"].shape == (4, 50, 2) and rollouts["success"].tolist() == [p["success"] for p in ev["per_pair"]]
+    assert rollouts["raw_actions"].shape == (4, 50, 2)
+    assert rollouts["success"].tolist() == [p["success"] for p in ev["per_pair"]]
     assert (out / "episodes.png").stat().st_size > 0 and (out / "episodes.mp4").stat().st_size > 0
