@@ -38,7 +38,7 @@ from aniso_rl.validation import check_device
 log = logging.getLogger("train_lewm")
 
 # Config keys that do not change what is trained: a resume may differ in these.
-RESUMABLE_CHANGES = ("evaluate", "preset.eval", "workers", "logger", "allow_config_change", "verify_data")
+RESUMABLE_CHANGES = ("evaluate", "preset.eval", "preset.cem", "workers", "logger", "allow_config_change", "verify_data")
 
 
 def collect_if_missing(cfg: DictConfig, ctx) -> Path:
@@ -85,7 +85,7 @@ def train(cfg: DictConfig) -> dict:
     # a W-process run sees exactly the clips of a one-process run (tests/reliability/test_ddp_recipe.py).
     replay = make_clip_replay_buffer(dataset, num_frames=t.num_frames, frameskip=frameskip,
                                      batch_size=t.batch_size, split="train", val_fraction=t.val_fraction,
-                                     split_seed=cfg.seed, device=device, seed=cfg.seed + 1)
+                                     split_seed=cfg.split_seed, device=device, seed=cfg.seed + 1)
     shard = t.batch_size // world
     sample = replay.sample if world == 1 else (lambda: replay.sample()[rank * shard:(rank + 1) * shard])
     steps, horizon = training_steps(num_clips=replay.num_clips, batch_size=t.batch_size, epochs=t.epochs,
@@ -117,7 +117,7 @@ def train(cfg: DictConfig) -> dict:
     if ctx.is_main:
         save_world_model(model_path, model, action_mean=dataset.action_mean, action_std=dataset.action_std,
                          env=cfg.env.name, env_id=env_id, resolution=cfg.preset.resolution,
-                         action_dim=cfg.env.action_dim, frameskip=frameskip, split_seed=cfg.seed,
+                         action_dim=cfg.env.action_dim, frameskip=frameskip, split_seed=cfg.split_seed,
                          val_fraction=t.val_fraction, dataset=dataset.path, dataset_meta=dataset.meta,
                          kappa=cfg.kappa, run_config=config)
     if logger is not None:  # rank 0: curves.png from metrics.csv (the whole run, resumes included)
@@ -136,7 +136,7 @@ def evaluate(cfg: DictConfig, model_path: str, dataset_path: str) -> dict:
     return evaluate_checkpoint(
         model_path, dataset_path, env_name=cfg.env.name, out_dir=Path(cfg.out_dir) / "eval",
         num_pairs=e.num_pairs, goal_offset=cfg.env.eval_offset, budget=cfg.env.eval_budget, seed=e.seed,
-        split=e.split, val_fraction=cfg.preset.train.val_fraction, split_seed=cfg.seed, num_envs=e.num_envs,
+        split=e.split, val_fraction=cfg.preset.train.val_fraction, split_seed=cfg.split_seed, num_envs=e.num_envs,
         num_candidates=cfg.preset.cem.num_candidates, top_k=cfg.preset.cem.top_k,
         optim_steps=cfg.preset.cem.optim_steps, planning_horizon=cfg.preset.cem.planning_horizon,
         replan_every=cfg.preset.cem.replan_every, resolution=cfg.preset.resolution, device=cfg.device,

@@ -53,6 +53,7 @@ __all__ = [
     "plot_success_vs_kappa",
     "plot_prediction_vs_success",
     "plot_training_curves",
+    "plot_comparison_summary",
     "episode_strips_figure",
     "plot_episode_strips",
 ]
@@ -498,4 +499,66 @@ def plot_episode_strips(frames, goals, path, *, success, first_success_step, pai
     """
     fig = episode_strips_figure(frames, goals, success=success, first_success_step=first_success_step,
                                 pair_ids=pair_ids, episode_ids=episode_ids, every=every)
+    return _save(fig, path, dpi)
+
+
+def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray], path, *, dpi: int = 120) -> Path:
+    """One page for a LeWM vs AnisoWM comparison (``recipes/compare.py``'s ``summary.json``).
+
+    Left: success per env for both kappas (pooled over seeds) with Wilson 95 % intervals, the random
+    policy on the same pairs as a grey tick. Middle: the paired difference AnisoWM - LeWM in success
+    points (bootstrap 95 % interval over seeds and pairs) and the J_pred ordering-accuracy gap x 100
+    (paired-bootstrap interval over cases), per env. Right: the learned target spectra (sorted
+    variances; mean 1 by construction) of the AnisoWM runs.
+
+    Args:
+        summary: ``{"rows": [{"env", "comparison": PairedComparison.to_dict(), "random_success_rate",
+            "ranking": {"pred": {"gap", "gap_ci"}}}, ...], "kappas": [1, k]}``.
+        spectra: label -> [D] target variances.
+    """
+    rows = list(summary["rows"])
+    if not rows:
+        raise ValueError("the summary has no finished (env, seed) pairs to plot")
+    fig = _figure(14.0, 3.8)
+    ax_s, ax_d, ax_v = fig.subplots(1, 3)
+    x = np.arange(len(rows))
+    k1 = summary.get("kappas", [1.0, 2.0])[1]
+    for off, (name, key, color) in zip((-0.12, 0.12), (("LeWM (kappa 1)", "a", "tab:blue"),
+                                                       (f"AnisoWM (kappa {k1:g})", "b", "tab:red"))):
+        rate = np.array([100 * r["comparison"][f"success_{key}"] for r in rows])
+        ci = np.array([[100 * v for v in r["comparison"][f"success_{key}_ci"]] for r in rows])
+        ax_s.errorbar(x + off, rate, yerr=[rate - ci[:, 0], ci[:, 1] - rate], fmt="o", color=color, capsize=3,
+                      label=name)
+    ax_s.scatter(x, [100 * r["random_success_rate"] for r in rows], marker="_", s=200, color="0.5",
+                 label="random actions")
+    ax_s.set_xticks(x, [f"{r['env']}\n({len(r['seeds'])} seeds)" for r in rows], fontsize=7)
+    ax_s.set_ylabel("planning success (%)")
+    ax_s.set_ylim(0, 100)
+    ax_s.legend(fontsize=7)
+    ax_s.set_title("success, pooled over seeds (Wilson 95 %)", fontsize=9)
+    diff = np.array([100 * r["comparison"]["difference"] for r in rows])
+    dci = np.array([[100 * v for v in r["comparison"]["difference_ci"]] for r in rows])
+    ax_d.axhline(0.0, color="0.3", lw=0.8)
+    ax_d.errorbar(x - 0.1, diff, yerr=[diff - dci[:, 0], dci[:, 1] - diff], fmt="s", color="tab:purple", capsize=3,
+                  label="success difference (points)")
+    gaps = [(i, r["ranking"]["pred"]) for i, r in enumerate(rows) if r.get("ranking", {}).get("pred")]
+    if gaps:
+        gi = np.array([i for i, _ in gaps]) + 0.1
+        g = np.array([100 * p["gap"] for _, p in gaps])
+        gci = np.array([[100 * v for v in p["gap_ci"]] for _, p in gaps])
+        ax_d.errorbar(gi, g, yerr=[g - gci[:, 0], gci[:, 1] - g], fmt="D", color="tab:green", capsize=3,
+                      label="J_pred ordering gap x 100")
+    ax_d.set_xticks(x, [r["env"] for r in rows], fontsize=7)
+    ax_d.set_ylabel("AnisoWM - LeWM")
+    ax_d.legend(fontsize=7)
+    ax_d.set_title("paired differences (95 % intervals)", fontsize=9)
+    for label, v in spectra.items():
+        v = np.sort(np.asarray(v, dtype=np.float64))[::-1]
+        ax_v.plot(np.arange(1, v.size + 1), v, lw=1.0, label=f"{label} ({int((v > v.mean()).sum())} > mean)")
+    ax_v.axhline(1.0, color="0.3", lw=0.8, ls=":")
+    ax_v.set_xlabel("coordinate (sorted)")
+    ax_v.set_ylabel("target variance")
+    ax_v.set_title("learned target spectra (AnisoWM)", fontsize=9)
+    if spectra:
+        ax_v.legend(fontsize=6)
     return _save(fig, path, dpi)

@@ -4,10 +4,12 @@
 defaults:
   - env: tworoom
   - preset: cpu
+  - optional tuned: ${env}_${preset}   # per-env settings of a preset (configs/tuned/<env>_<preset>.yaml)
   - _self_
 
 kappa: 2.0            # 1 = LeWM / SIGReg, > 1 = AnisoWM / Lambda-Reg (paper: 2)
 seed: 3072            # paper seeds: 3072, 1234, 42
+split_seed: ${seed}   # train/val episode split (held-out evaluation pairs); fix it to compare seeds on the same pairs
 device: cpu           # cpu | cuda | cuda:N (bf16 autocast on CUDA)
 coeff: 0.09           # lambda
 num_directions: 1024  # SIGReg projections

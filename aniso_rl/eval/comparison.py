@@ -1,0 +1,133 @@
+"""Paired comparison of two training settings (LeWM vs AnisoWM) on the same evaluation pairs.
+
+Shape letters: S training seeds, P evaluation pairs (the same P pairs for every seed and both settings:
+a fixed data split and pair seed).
+
+Success is binary per pair, and the two settings plan the *same* start/goal pairs, so the comparison is
+paired: most pairs are solved by both or by neither, and only the discordant ones carry information
+(an unpaired test of two 200-pair rates throws that away). Two statistics:
+
+- :func:`paired_bootstrap_difference`: the success difference ``mean(b) - mean(a)`` with a percentile
+  bootstrap interval that resamples seeds and pairs (two-stage: a seed drawn twice counts twice; the pair
+  draw is shared by the drawn seeds, because pair ``p`` is the same start/goal in every seed).
+- :func:`mcnemar_exact`: the exact (binomial) McNemar test on the pooled discordant pairs,
+  ``p = P(|X - n/2| >= |n_b - n/2|)`` for ``X ~ Binomial(n, 1/2)``, ``n = n_a + n_b``.
+
+Example:
+    >>> import numpy as np
+    >>> a = np.array([[1, 0, 0, 1, 0, 1, 0, 0]] * 3, dtype=bool)
+    >>> b = np.array([[1, 1, 0, 1, 1, 1, 0, 1]] * 3, dtype=bool)
+    >>> c = compare_paired(a, b, num_samples=2000)
+    >>> round(c.difference, 3), c.only_a, c.only_b
+    (0.375, 0, 9)
+    >>> round(c.mcnemar_p, 4)
+    0.0039
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy.stats import binomtest
+
+from .protocol import wilson_interval
+
+__all__ = ["PairedComparison", "compare_paired", "mcnemar_exact", "paired_bootstrap_difference"]
+
+
+def _as_outcomes(x, name: str) -> np.ndarray:
+    a = np.asarray(x)
+    if a.ndim == 1:
+        a = a[None]
+    if a.ndim != 2 or a.size == 0:
+        raise ValueError(f"{name}: need per-pair outcomes [S, P] (or [P]), got shape {a.shape}")
+    if a.dtype != bool:
+        if not np.isin(a, (0, 1)).all():
+            raise ValueError(f"{name}: outcomes must be 0/1 or bool")
+        a = a.astype(bool)
+    return a
+
+
+def _check_pair(a, b) -> tuple[np.ndarray, np.ndarray]:
+    a, b = _as_outcomes(a, "a"), _as_outcomes(b, "b")
+    if a.shape != b.shape:
+        raise ValueError(f"paired outcomes need the same [S, P] shape, got {a.shape} and {b.shape}")
+    return a, b
+
+
+def paired_bootstrap_difference(a, b, *, num_samples: int = 10_000, confidence: float = 0.95,
+                                seed: int = 0) -> tuple[float, float]:
+    """Percentile interval of ``mean(b) - mean(a)`` under a seeds-then-pairs bootstrap.
+
+    Args:
+        a, b: bool ``[S, P]`` successes of the baseline and the treatment (``[P]`` = one seed).
+        num_samples: bootstrap draws. confidence: interval level. seed: the draw's generator seed.
+
+    With one seed this is the ordinary paired bootstrap over pairs.
+    """
+    a, b = _check_pair(a, b)
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    d = b.astype(np.float64) - a.astype(np.float64)  # [S, P]
+    s, p = d.shape
+    rng = np.random.default_rng(seed)
+    seeds = rng.integers(0, s, size=(num_samples, s))  # [N, S]
+    pairs = rng.integers(0, p, size=(num_samples, p))  # [N, P]
+    # Mean over the drawn (seed, pair) grid, d[seeds[n]][:, pairs[n]].mean() for every draw n at once.
+    per_seed = d[:, pairs].mean(axis=2).T  # [S, N, P] -> [N, S]
+    means = np.take_along_axis(per_seed, seeds, axis=1).mean(axis=1)
+    alpha = (1.0 - confidence) / 2
+    lo, hi = np.quantile(means, [alpha, 1.0 - alpha])
+    return float(lo), float(hi)
+
+
+def mcnemar_exact(a, b) -> tuple[int, int, float]:
+    """Exact two-sided McNemar test on pooled pairs: ``(only_a, only_b, p)``; p = 1 without discordance."""
+    a, b = _check_pair(a, b)
+    only_a, only_b = int((a & ~b).sum()), int((b & ~a).sum())
+    n = only_a + only_b
+    p = binomtest(only_b, n, 0.5).pvalue if n else 1.0
+    return only_a, only_b, float(p)
+
+
+@dataclass
+class PairedComparison:
+    """The outcome of :func:`compare_paired` (rates in [0, 1]; ``*_ci`` are 95 % intervals)."""
+
+    seeds: int
+    pairs: int
+    success_a: float
+    success_b: float
+    success_a_ci: tuple[float, float]  # Wilson, pooled over seeds
+    success_b_ci: tuple[float, float]
+    per_seed_a: list[float]
+    per_seed_b: list[float]
+    difference: float  # mean(b) - mean(a)
+    difference_ci: tuple[float, float]  # paired bootstrap over seeds and pairs
+    only_a: int  # pooled discordant pairs
+    only_b: int
+    mcnemar_p: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def compare_paired(a, b, *, num_samples: int = 10_000, confidence: float = 0.95, seed: int = 0) -> PairedComparison:
+    """Success rates, their paired difference with its bootstrap interval, and the exact McNemar test.
+
+    Args:
+        a, b: bool ``[S, P]`` per-pair successes of the baseline (e.g. LeWM, kappa = 1) and the treatment
+            (AnisoWM), row ``s`` of both from the same training seed, column ``p`` the same pair.
+    """
+    a, b = _check_pair(a, b)
+    n = a.size
+    lo, hi = paired_bootstrap_difference(a, b, num_samples=num_samples, confidence=confidence, seed=seed)
+    only_a, only_b, p = mcnemar_exact(a, b)
+    return PairedComparison(
+        seeds=a.shape[0], pairs=a.shape[1],
+        success_a=float(a.mean()), success_b=float(b.mean()),
+        success_a_ci=wilson_interval(int(a.sum()), n, confidence), success_b_ci=wilson_interval(int(b.sum()), n, confidence),
+        per_seed_a=[float(r.mean()) for r in a], per_seed_b=[float(r.mean()) for r in b],
+        difference=float(b.mean() - a.mean()), difference_ci=(lo, hi), only_a=only_a, only_b=only_b, mcnemar_p=p,
+    )

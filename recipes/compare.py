@@ -1,0 +1,289 @@
+"""LeWM (kappa = 1) vs AnisoWM (kappa = 2), paired, over environments and training seeds.
+
+    python recipes/compare.py                                   # cpu preset, the four envs, 3 seeds
+    python recipes/compare.py 'envs=[pusht]' 'seeds=[3072]'     # a subset
+    python recipes/compare.py aggregate_only=true               # tables / figures / README from results/
+
+Every run is one ``recipes/train_lewm.py`` process (data collected once per env and shared; training;
+evaluation on ``num_pairs`` held-out pairs). All runs of an env use the same dataset, the same episode
+split (``split_seed``) and the same pair seed, so both kappas and every seed plan the *same* start/goal
+pairs and the comparison is paired. Order: one seed of every env (both kappas) before the next seed, so a
+partial sweep already covers every env.
+
+After each run its small result (per-pair successes, rates, spectrum, losses, timings) is written
+atomically to ``results_dir/runs/<env>_kappa<k>_seed<s>.json``; a finished run is skipped on rerun
+(and a killed training resumes from its checkpoint). When both kappas of an (env, seed) are done, the
+latent-cost ordering diagnostic (J_enc, J_pred) runs on the two checkpoints; for the first seed of PushT
+and Cube the local cost geometry too, and for TwoRoom the harder variant (goal offset and budget from
+``harder``) is evaluated on the same checkpoints. After every step the summary (``summary.json``,
+``summary.md``, ``summary.png``) and the README's results block are regenerated from the JSON files.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import hydra
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from aniso_rl.eval import final_scalar, paired_bootstrap_gap, spectrum_evolution_from_log, target_spectrum
+from aniso_rl.eval import plots, tables
+from aniso_rl.eval.comparison import compare_paired
+
+log = logging.getLogger("compare")
+RECIPES = Path(__file__).parent
+README_BEGIN, README_END = "<!-- compare:begin -->", "<!-- compare:end -->"
+
+
+def run_name(env: str, kappa: float, seed: int) -> str:
+    return f"{env}_kappa{kappa:g}_seed{seed}"
+
+
+def _python(recipe: str, args: list[str]) -> None:
+    cmd = [sys.executable, str(RECIPES / recipe), *args]
+    log.info("%s", " ".join(cmd[1:]))
+    subprocess.run(cmd, check=True)
+
+
+def _common(cfg: DictConfig, env: str) -> list[str]:
+    return [f"env={env}", f"preset={cfg.preset.name}", f"split_seed={cfg.split_seed}",
+            f"preset.eval.num_pairs={cfg.num_pairs}", f"preset.eval.seed={cfg.pair_seed}"]
+
+
+def train_and_evaluate(cfg: DictConfig, env: str, kappa: float, seed: int) -> Path:
+    """One train_lewm.py run (resumes if interrupted); returns its output directory."""
+    out = Path(cfg.out_dir) / run_name(env, kappa, seed)
+    if not (out / "result.json").is_file() or not (out / "eval" / "evaluation.json").is_file():
+        _python("train_lewm.py", [*_common(cfg, env), f"kappa={kappa}", f"seed={seed}", f"out_dir={out}",
+                                  "evaluate=true", *list(cfg.train_overrides)])
+    return out
+
+
+def record_run(cfg: DictConfig, env: str, kappa: float, seed: int, run_dir: Path) -> dict:
+    """The small JSON result of one run (what is committed; the checkpoints are not)."""
+    result = json.loads((run_dir / "result.json").read_text())
+    ev = json.loads((run_dir / "eval" / "evaluation.json").read_text())
+    per_pair = sorted(ev["per_pair"], key=lambda r: r["pair"])
+    metrics = run_dir / "metrics.csv"
+    record = {
+        "env": env, "kappa": kappa, "seed": seed, "split_seed": int(cfg.split_seed), "pair_seed": int(cfg.pair_seed),
+        "success_rate": ev["success_rate"], "success_ci": ev["success_ci"], "num_pairs": ev["num_pairs"],
+        "random_success_rate": ev.get("random", {}).get("success_rate"),
+        "success": [int(r["success"]) for r in per_pair],
+        "first_success_step": [int(r["first_success_step"]) for r in per_pair],
+        "pairs": [[int(r["start_row"]), int(r["goal_row"])] for r in per_pair],
+        "steps": result["steps"], "train_seconds": result["train_seconds"],
+        "eval_seconds": ev.get("seconds"), "seconds_per_plan": ev.get("seconds_per_plan"),
+        "prediction_loss": final_scalar(metrics, "loss_prediction", last=10),
+        "cem": ev.get("config", {}).get("cem"),
+        "preset": run_preset(run_dir),
+    }
+    if kappa > 1:
+        spec = target_spectrum(run_dir / "checkpoint.pt")
+        evo = spectrum_evolution_from_log(run_dir / "target_spectrum.jsonl")
+        keep = np.unique(np.linspace(0, len(evo.steps) - 1, min(len(evo.steps), 41)).round().astype(int))
+        record["spectrum"] = {"variances": spec.variances.tolist(), "count_above_mean": spec.count_above_mean,
+                              "condition_number": spec.condition_number,
+                              "evolution": {"steps": evo.steps[keep].tolist(),
+                                            "counts_above_mean": evo.counts_above_mean[keep].tolist(),
+                                            "condition_numbers": evo.condition_numbers[keep].tolist()}}
+    return record
+
+
+def run_preset(run_dir: Path) -> dict | None:
+    """The preset the run was trained with (its first hydra folder's resolved config): provenance."""
+    configs = sorted((run_dir / "hydra").glob("*/.hydra/config.yaml"))
+    if not configs:
+        return None
+    return OmegaConf.to_container(OmegaConf.load(configs[0]).preset, resolve=False)
+
+
+def rank_diagnostic(cfg: DictConfig, env: str, seed: int, runs: dict) -> dict | None:
+    """J_enc / J_pred ordering of the kappa-1 and kappa-2 checkpoints of one seed; candidates from the
+    dataset and from the evaluation rollouts of *other* seeds' runs (same pairs)."""
+    out = Path(cfg.out_dir) / f"ranking_{env}_seed{seed}"
+    if not (out / "ranking.json").is_file():
+        base, treat = (Path(cfg.out_dir) / run_name(env, k, seed) for k in cfg.kappas)
+        others = [str(p) for p in sorted(Path(cfg.out_dir).glob(f"{env}_kappa*_seed*/eval/rollouts.pt"))
+                  if not p.parent.parent.name.endswith(f"_seed{seed}")]
+        _python("rank_diagnostic.py", [
+            f"env={env}", f"preset={cfg.preset.name}", f"baseline={base / 'model.pt'}",
+            f"treatment={treat / 'model.pt'}", f"data_dir={runs['data_dir']}", f"split_seed={cfg.split_seed}",
+            f"num_pairs={cfg.num_pairs}", f"preset.eval.seed={cfg.pair_seed}", f"out_dir={out}",
+            "rollouts=[" + ",".join(others) + "]"])
+    return json.loads((out / "ranking.json").read_text())
+
+
+def local_cost(cfg: DictConfig, env: str, seed: int, runs: dict) -> dict:
+    out = Path(cfg.out_dir) / f"local_cost_{env}_seed{seed}"
+    if not (out / "local_cost.json").is_file():
+        base, treat = (Path(cfg.out_dir) / run_name(env, k, seed) / "model.pt" for k in cfg.kappas)
+        _python("local_cost_geometry.py", [
+            f"env={env}", f"preset={cfg.preset.name}", f"data_dir={runs['data_dir']}", f"split_seed={cfg.split_seed}",
+            f"preset.eval.seed={cfg.pair_seed}", f"out_dir={out}", f"+checkpoints={{LeWM: {base}, AnisoWM: {treat}}}"])
+    shutil.copy(out / "local_cost.png", Path(cfg.results_dir) / f"local_cost_{env}.png")
+    return json.loads((out / "local_cost.json").read_text())
+
+
+def harder_variant(cfg: DictConfig, env: str, kappa: float, seed: int, runs: dict) -> dict:
+    """Re-evaluate a trained model with a farther goal and a larger budget (same pairs' start rows)."""
+    h = cfg.harder[env]
+    out = Path(cfg.out_dir) / run_name(env, kappa, seed) / f"eval_offset{h.offset}"
+    if not (out / "evaluation.json").is_file():
+        _python("evaluate.py", [
+            *_common(cfg, env), f"checkpoint={Path(cfg.out_dir) / run_name(env, kappa, seed) / 'model.pt'}",
+            f"data_dir={runs['data_dir']}", f"env.eval_offset={h.offset}", f"env.eval_budget={h.budget}",
+            f"out_dir={out}", "split_seed=null"])
+    ev = json.loads((out / "evaluation.json").read_text())
+    per_pair = sorted(ev["per_pair"], key=lambda r: r["pair"])
+    return {"env": env, "variant": f"offset {h.offset}, budget {h.budget}", "kappa": kappa, "seed": seed,
+            "success_rate": ev["success_rate"], "success_ci": ev["success_ci"], "num_pairs": ev["num_pairs"],
+            "random_success_rate": ev.get("random", {}).get("success_rate"),
+            "success": [int(r["success"]) for r in per_pair]}
+
+
+def _load(results: Path, pattern: str) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted(results.glob(pattern))]
+
+
+def summarize(cfg: DictConfig) -> dict:
+    """Paired statistics per env (and variant) from the committed JSON results only."""
+    results = Path(cfg.results_dir)
+    runs, harder = _load(results, "runs/*.json"), _load(results, "harder/*.json")
+    ranking = {p.stem: json.loads(p.read_text()) for p in sorted(results.glob("ranking/*.json"))}
+    k0, k1 = (float(k) for k in cfg.kappas)
+    rows = []
+    for label, pool in [(e, [r for r in runs if r["env"] == e]) for e in cfg.envs] + \
+                       [(f"{e} ({cfg.harder[e].offset}-step goal)", [r for r in harder if r["env"] == e]) for e in cfg.harder]:
+        by = {(r["kappa"], r["seed"]): r for r in pool}
+        seeds = [s for s in cfg.seeds if (k0, s) in by and (k1, s) in by]
+        if not seeds:
+            continue
+        a = np.array([by[(k0, s)]["success"] for s in seeds], dtype=bool)
+        b = np.array([by[(k1, s)]["success"] for s in seeds], dtype=bool)
+        c = compare_paired(a, b, num_samples=int(cfg.bootstrap_samples), seed=0)
+        ranked = [ranking[f"{label}_seed{s}"]["comparison"] for s in seeds if f"{label}_seed{s}" in ranking]
+        rows.append({"env": label, "seeds": seeds, "comparison": c.to_dict(),
+                     "random_success_rate": float(np.mean([by[(k1, s)]["random_success_rate"] or 0 for s in seeds])),
+                     "count_above_mean": [by[(k1, s)].get("spectrum", {}).get("count_above_mean") for s in seeds],
+                     "prediction_loss": {str(k): [by[(k, s)]["prediction_loss"] for s in seeds] for k in (k0, k1)},
+                     "train_minutes": float(np.mean([by[(k, s)]["train_seconds"] for k in (k0, k1) for s in seeds]) / 60),
+                     "ranking": ordering_gaps(ranked)})
+    return {"preset": cfg.preset.name, "kappas": [k0, k1], "num_pairs": int(cfg.num_pairs), "rows": rows,
+            "runs_done": len(runs), "runs_planned": len(cfg.envs) * len(cfg.seeds) * len(cfg.kappas)}
+
+
+def ordering_gaps(comparisons: list[dict]) -> dict:
+    """J_enc / J_pred pairwise-ordering accuracy of both checkpoints, pooled over the seeds' cases, with the
+    paired-bootstrap interval of the gap (AnisoWM - LeWM)."""
+    if not comparisons:
+        return {}
+    out = {"cases": sum(len(c["case_ids"]) for c in comparisons), "seeds": len(comparisons)}
+    for kind in comparisons[0]["accuracy"]:
+        base, treat = comparisons[0]["names"]
+        a = np.concatenate([c["accuracy"][kind][base] for c in comparisons])
+        b = np.concatenate([c["accuracy"][kind][treat] for c in comparisons])
+        lo, hi = paired_bootstrap_gap(a, b, num_samples=10_000, seed=0)
+        out[kind] = {"LeWM": float(a.mean()), "AnisoWM": float(b.mean()), "gap": float(b.mean() - a.mean()),
+                     "gap_ci": [lo, hi]}
+    return out
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.1f}"
+
+
+def summary_markdown(summary: dict) -> str:
+    head = ["env", "seeds", "LeWM (k=1) [95 % CI]", "AnisoWM (k=2) [95 % CI]", "AnisoWM - LeWM [95 % CI]",
+            "discordant (LeWM only / AnisoWM only)", "McNemar p", "random", "J_pred gap", "train min/run"]
+    rows = []
+    for r in summary["rows"]:
+        c = r["comparison"]
+        g = r["ranking"].get("pred")
+        rows.append([
+            r["env"], len(r["seeds"]),
+            f"{_pct(c['success_a'])} [{_pct(c['success_a_ci'][0])}, {_pct(c['success_a_ci'][1])}]",
+            f"{_pct(c['success_b'])} [{_pct(c['success_b_ci'][0])}, {_pct(c['success_b_ci'][1])}]",
+            f"{100 * c['difference']:+.1f} [{100 * c['difference_ci'][0]:+.1f}, {100 * c['difference_ci'][1]:+.1f}]",
+            f"{c['only_a']} / {c['only_b']}", f"{c['mcnemar_p']:.3f}", _pct(r["random_success_rate"]),
+            f"{g['gap']:+.3f} [{g['gap_ci'][0]:+.3f}, {g['gap_ci'][1]:+.3f}]" if g else "-",
+            f"{r['train_minutes']:.0f}"])
+    table = tables.markdown_table(head, rows)
+    return (f"Preset `{summary['preset']}`, {summary['num_pairs']} held-out pairs per run (the same pairs for both "
+            f"kappas and all seeds), success in %; {summary['runs_done']} of {summary['runs_planned']} runs done.\n\n"
+            + table)
+
+
+def update_readme(readme: Path, block: str) -> bool:
+    """Replace the text between the compare markers of the README; False if the markers are missing."""
+    text = readme.read_text()
+    if README_BEGIN not in text or README_END not in text:
+        return False
+    head, rest = text.split(README_BEGIN, 1)
+    _, tail = rest.split(README_END, 1)
+    new = f"{head}{README_BEGIN}\n{block}\n{README_END}{tail}"
+    if new != text:
+        tables.write_markdown(new, readme)
+    return True
+
+
+def aggregate(cfg: DictConfig) -> dict:
+    results = Path(cfg.results_dir)
+    summary = summarize(cfg)
+    tables.write_json(summary, results / "summary.json")
+    md = summary_markdown(summary)
+    tables.write_markdown(md, results / "summary.md")
+    if summary["rows"]:
+        runs = _load(results, "runs/*.json")
+        spectra = {f"{r['env']} seed {r['seed']}": np.asarray(r["spectrum"]["variances"]) for r in runs if "spectrum" in r}
+        plots.plot_comparison_summary(summary, spectra, results / "summary.png")
+    if cfg.readme:
+        figure = Path(cfg.results_dir) / "summary.png"
+        block = md + (f"\n\n![LeWM vs AnisoWM]({figure})" if figure.is_file() else "")
+        if not update_readme(Path(cfg.readme), block):
+            log.warning("%s has no %s ... %s block; not updated", cfg.readme, README_BEGIN, README_END)
+    return summary
+
+
+@hydra.main(config_path="configs", config_name="compare", version_base=None)
+def main(cfg: DictConfig) -> None:
+    if len(cfg.kappas) != 2 or float(cfg.kappas[0]) != 1.0:
+        raise ValueError(f"kappas must be [1, k] (LeWM first), got {list(cfg.kappas)}")
+    results = Path(cfg.results_dir)
+    for sub in ("runs", "ranking", "harder"):
+        (results / sub).mkdir(parents=True, exist_ok=True)
+    if not cfg.aggregate_only:
+        for seed in cfg.seeds:
+            for env in cfg.envs:
+                info = {}
+                for kappa in (float(k) for k in cfg.kappas):
+                    path = results / "runs" / f"{run_name(env, kappa, seed)}.json"
+                    run_dir = train_and_evaluate(cfg, env, kappa, seed)
+                    info["data_dir"] = json.loads((run_dir / "result.json").read_text())["dataset"]
+                    if not path.is_file():
+                        tables.write_json(record_run(cfg, env, kappa, seed, run_dir), path)
+                    aggregate(cfg)
+                if cfg.diagnostics.ranking and not (results / "ranking" / f"{env}_seed{seed}.json").is_file():
+                    tables.write_json(rank_diagnostic(cfg, env, seed, info), results / "ranking" / f"{env}_seed{seed}.json")
+                if env in cfg.diagnostics.local_cost_envs and seed == cfg.seeds[0] \
+                        and not (results / f"local_cost_{env}.json").is_file():
+                    tables.write_json(local_cost(cfg, env, seed, info), results / f"local_cost_{env}.json")
+                if env in cfg.harder:
+                    for kappa in (float(k) for k in cfg.kappas):
+                        path = results / "harder" / f"{run_name(env, kappa, seed)}.json"
+                        if not path.is_file():
+                            tables.write_json(harder_variant(cfg, env, kappa, seed, info), path)
+                aggregate(cfg)
+    summary = aggregate(cfg)
+    print(summary_markdown(summary))
+    print(f"wrote {results}/summary.json, summary.md, summary.png")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,31 @@
+# recipes/compare.py: LeWM (kappa 1) vs AnisoWM (kappa 2), paired, per env over training seeds.
+# Each run is recipes/train_lewm.py with this preset (plus configs/tuned/<env>_<preset>.yaml, if present).
+defaults:
+  - preset: cpu
+  - _self_
+
+envs: [pusht, tworoom, reacher, cube]   # one seed of every env first, then the next seed
+kappas: [1.0, 2.0]                      # LeWM first: the difference is AnisoWM - LeWM
+seeds: [3072, 1234, 42]                 # the paper's training seeds
+split_seed: 0          # one episode split for every run: every run plans the same held-out pairs
+pair_seed: 0           # which held-out pairs
+num_pairs: 200         # held-out pairs per run
+bootstrap_samples: 10000
+train_overrides: []    # extra train_lewm.py overrides for every run (e.g. ["preset.train.steps=500"])
+diagnostics:
+  ranking: true                      # J_enc / J_pred ordering on both checkpoints of each (env, seed)
+  local_cost_envs: [pusht, cube]     # local cost geometry (first seed)
+harder:                # a harder protocol beside the saturated one (same checkpoints, same start rows)
+  tworoom:
+    offset: 50         # goal 50 env steps ahead (LeWM: 25)
+    budget: 100        # env steps (LeWM: 50)
+out_dir: outputs/compare/${preset.name}          # checkpoints, evaluations (not committed)
+results_dir: results/compare_${preset.name}      # the small JSON results and figures (committed)
+readme: README.md      # regenerate its <!-- compare:begin --> ... <!-- compare:end --> block; null: don't
+aggregate_only: false  # true: only rebuild summary.json / .md / .png and the README block from results_dir
+
+hydra:
+  run:
+    dir: ${out_dir}/hydra/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false
