@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import shutil
 import subprocess
 import sys
@@ -172,8 +173,9 @@ def summarize(cfg: DictConfig) -> dict:
         rows.append({"env": label, "seeds": seeds, "comparison": c.to_dict(),
                      "random_success_rate": float(np.mean([by[(k1, s)]["random_success_rate"] or 0 for s in seeds])),
                      "count_above_mean": [by[(k1, s)].get("spectrum", {}).get("count_above_mean") for s in seeds],
-                     "prediction_loss": {str(k): [by[(k, s)]["prediction_loss"] for s in seeds] for k in (k0, k1)},
-                     "train_minutes": float(np.mean([by[(k, s)]["train_seconds"] for k in (k0, k1) for s in seeds]) / 60),
+                     "prediction_loss": {str(k): [by[(k, s)].get("prediction_loss") for s in seeds] for k in (k0, k1)},
+                     "train_minutes": float(np.mean([by[(k, s)].get("train_seconds", np.nan) for k in (k0, k1)
+                                                     for s in seeds]) / 60),
                      "ranking": ordering_gaps(ranked)})
     return {"preset": cfg.preset.name, "kappas": [k0, k1], "num_pairs": int(cfg.num_pairs), "rows": rows,
             "runs_done": len(runs), "runs_planned": len(cfg.envs) * len(cfg.seeds) * len(cfg.kappas)}
@@ -213,7 +215,7 @@ def summary_markdown(summary: dict) -> str:
             f"{100 * c['difference']:+.1f} [{100 * c['difference_ci'][0]:+.1f}, {100 * c['difference_ci'][1]:+.1f}]",
             f"{c['only_a']} / {c['only_b']}", f"{c['mcnemar_p']:.3f}", _pct(r["random_success_rate"]),
             f"{g['gap']:+.3f} [{g['gap_ci'][0]:+.3f}, {g['gap_ci'][1]:+.3f}]" if g else "-",
-            f"{r['train_minutes']:.0f}"])
+            f"{r['train_minutes']:.0f}" if np.isfinite(r["train_minutes"]) else "-"])
     table = tables.markdown_table(head, rows)
     return (f"Preset `{summary['preset']}`, {summary['num_pairs']} held-out pairs per run (the same pairs for both "
             f"kappas and all seeds), success in %; {summary['runs_done']} of {summary['runs_planned']} runs done.\n\n"
@@ -245,7 +247,8 @@ def aggregate(cfg: DictConfig) -> dict:
         plots.plot_comparison_summary(summary, spectra, results / "summary.png")
     if cfg.readme:
         figure = Path(cfg.results_dir) / "summary.png"
-        block = md + (f"\n\n![LeWM vs AnisoWM]({figure})" if figure.is_file() else "")
+        link = os.path.relpath(figure.resolve(), Path(cfg.readme).resolve().parent)
+        block = md + (f"\n\n![LeWM vs AnisoWM]({link})" if figure.is_file() else "")
         if not update_readme(Path(cfg.readme), block):
             log.warning("%s has no %s ... %s block; not updated", cfg.readme, README_BEGIN, README_END)
     return summary
