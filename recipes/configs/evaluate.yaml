@@ -2,6 +2,7 @@
 defaults:
   - env: tworoom
   - preset: cpu
+  - optional tuned: ${env}_${preset}   # per-env settings of the preset (configs/tuned/)
   - _self_
 
 checkpoint: ???       # a model.pt written by recipes/train_lewm.py

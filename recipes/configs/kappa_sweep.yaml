@@ -3,6 +3,7 @@
 defaults:
   - env: tworoom
   - preset: cpu
+  - optional tuned: ${env}_${preset}   # per-env settings of the preset (configs/tuned/)
   - _self_
 
 kappas: [1.0, 1.25, 2.0, 4.0, 8.0, 16.0]

@@ -3,6 +3,7 @@
 defaults:
   - env: pusht
   - preset: cpu
+  - optional tuned: ${env}_${preset}   # per-env settings of the preset (configs/tuned/)
   - _self_
 
 checkpoints: ???          # {LeWM: .../model.pt, AnisoWM: .../model.pt}

@@ -3,6 +3,7 @@
 defaults:
   - env: tworoom
   - preset: cpu
+  - optional tuned: ${env}_${preset}   # per-env settings of the preset (configs/tuned/)
   - _self_
 
 baseline: ???              # model.pt of the LeWM run (kappa = 1)

@@ -1,0 +1,46 @@
+"""recipes/compare.py end to end at the smoke preset: paired runs, diagnostics, summary, README, resume."""
+
+import json
+
+import pytest
+
+
+def _overrides(tmp_path, smoke_data, readme):
+    return ["preset=smoke", "envs=[tworoom]", "seeds=[1]", "num_pairs=6", "diagnostics.local_cost_envs=[]",
+            "harder.tworoom.offset=10", "harder.tworoom.budget=20", f"+data_dirs.tworoom={smoke_data}",
+            "train_overrides=['workers=1','logger=csv']", f"out_dir={tmp_path / 'out'}",
+            f"results_dir={tmp_path / 'results'}", f"readme={readme}"]
+
+
+def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(tmp_path, smoke_data, recipes,
+                                                                               monkeypatch):
+    readme = tmp_path / "README.md"
+    readme.write_text("# title\n\n<!-- compare:begin -->\nold table\n<!-- compare:end -->\n\nafter\n")
+    recipes.main("compare", _overrides(tmp_path, smoke_data, readme))
+    results = tmp_path / "results"
+    runs = {k: json.loads((results / "runs" / f"tworoom_kappa{k}_seed1.json").read_text()) for k in (1, 2)}
+    assert runs[1]["pairs"] == runs[2]["pairs"] and len(runs[1]["pairs"]) == 6  # paired: the same start/goal rows
+    assert all(len(r["success"]) == 6 and set(r["success"]) <= {0, 1} for r in runs.values())
+    assert "spectrum" in runs[2] and runs[2]["spectrum"]["condition_number"] <= 2.0 + 1e-4
+    summary = json.loads((results / "summary.json").read_text())
+    row = next(r for r in summary["rows"] if r["env"] == "tworoom")
+    a, b = (sum(runs[k]["success"]) / 6 for k in (1, 2))
+    assert row["comparison"]["difference"] == pytest.approx(b - a)
+    assert set(row["ranking"]) >= {"enc", "pred", "cases"}
+    assert any(r["env"].startswith("tworoom (10-step goal)") for r in summary["rows"])
+    assert (results / "summary.png").stat().st_size > 10_000
+    text = readme.read_text()
+    assert "old table" not in text and "| tworoom | 1 |" in text and text.endswith("after\n")
+    assert "![LeWM vs AnisoWM](results/summary.png)" in text
+
+    # A rerun finds every result and starts nothing.
+    module = recipes.module("compare")
+    monkeypatch.setattr(module, "_python", lambda *a: pytest.fail(f"rerun started {a}"))
+    before = (results / "summary.json").read_text()
+    recipes.main("compare", _overrides(tmp_path, smoke_data, readme))
+    assert (results / "summary.json").read_text() == before
+
+
+def test_compare_refuses_a_baseline_other_than_lewm(tmp_path, recipes):
+    with pytest.raises(ValueError, match="LeWM first"):
+        recipes.main("compare", [f"out_dir={tmp_path}", f"results_dir={tmp_path}", "kappas=[2.0,1.0]"])
