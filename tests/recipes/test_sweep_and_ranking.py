@@ -10,8 +10,8 @@ ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
 
-def test_kappa_sweep_then_rank_diagnostic(tmp_path):
-    sweep, data = tmp_path / "sweep", tmp_path / "data"
+def test_kappa_sweep_then_rank_diagnostic(tmp_path, smoke_data):
+    sweep, data = tmp_path / "sweep", smoke_data  # the session's smoke dataset (read-only)
     cmd = [sys.executable, str(ROOT / "recipes" / "kappa_sweep.py"), "preset=smoke", "kappas=[1,2]",
            f"out_dir={sweep}", f"data_dir={data}", "train_overrides=['workers=1']"]
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=400, env=ENV)
