@@ -37,8 +37,9 @@ from aniso_rl.validation import check_device
 
 log = logging.getLogger("train_lewm")
 
-# Config keys that do not change what is trained: a resume may differ in these.
-RESUMABLE_CHANGES = ("evaluate", "preset.eval", "preset.cem", "workers", "logger", "allow_config_change", "verify_data")
+# Config keys that do not change what is trained: a resume may differ in these (out_dir: a run directory
+# moved elsewhere resumes there; preset.eval / preset.cem: the evaluation only).
+RESUMABLE_CHANGES = ("evaluate", "preset.eval", "preset.cem", "out_dir", "workers", "logger", "allow_config_change", "verify_data")
 
 
 def collect_if_missing(cfg: DictConfig, ctx) -> Path:
