@@ -1,16 +1,35 @@
-"""The contract every aniso_envs env keeps: goal convention, numpy info, render modes, input checks."""
+"""The contract every aniso_envs env keeps, one parametrized test per property over every registered id:
+spaces and dtypes, gymnasium's env checker, goal convention, numpy info, render modes, input checks,
+seeded resets, the state API (round trip, identical continuation), the invisible goal and the seeded
+data policy. What is specific to one env (its physics, reference constants, sampling ranges) is tested
+in that env's file; every module's docstring examples run in tests/test_doctests.py."""
 
 import subprocess
 import sys
+import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
 
 import aniso_envs
 from aniso_envs.base import GoalObservation
+from aniso_envs.policies import make_policy
 
 IDS = sorted(aniso_envs.ENV_IDS.values())
+# (state S, proprio P, goal_state G, action A, max episode steps), as each module docstring states them.
+SPECS = {
+    "aniso_envs/TwoRoom-v0": (4, 2, 2, 2, 100),
+    "aniso_envs/PushT-v0": (7, 4, 7, 2, 300),
+    "aniso_envs/Reacher-v0": (4, 4, 2, 2, 200),
+    "aniso_envs/Cube-v0": (25, 5, 3, 5, 200),
+    "aniso_envs/PointMaze-UMaze-v0": (4, 4, 2, 2, 300),  # gymnasium-robotics' limits (test_pointmaze)
+    "aniso_envs/PointMaze-Medium-v0": (4, 4, 2, 2, 600),
+}
+# Only TwoRoom bounds its observation spaces (positions in the image); the others' states hold unbounded
+# quantities (PushT's kinematic agent, joint velocities), which gymnasium's env checker warns about.
+BOUNDED_OBSERVATIONS = {"aniso_envs/TwoRoom-v0"}
 # A state far outside each env's world (positions 1e6; see each module docstring for its limits).
 WILD = {
     "aniso_envs/TwoRoom-v0": [1e6, 50.0, 60.0, 60.0],
@@ -29,8 +48,31 @@ def made(request):
     env.close()
 
 
+def _make(env_id, **kwargs):
+    kwargs.setdefault("resolution", 16)
+    return gym.make(env_id, disable_env_checker=True, **kwargs)
+
+
+def _assert_same_obs(a, b, what=""):
+    assert set(a) == set(b), what
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=f"{what} {key}")
+
+
+def _assert_same_steps(first, second):
+    """Two lists of ``step`` results: identical observations, rewards, flags and info."""
+    assert len(first) == len(second)
+    for t, (a, b) in enumerate(zip(first, second)):
+        _assert_same_obs(a[0], b[0], f"step {t}")
+        assert a[1:4] == b[1:4] and a[4] == b[4], f"step {t}"
+
+
+def _actions(env, n, seed=0):
+    return np.random.default_rng(seed).uniform(-1, 1, (n, *env.action_space.shape)).astype(np.float32)
+
+
 def test_ids_cover_every_registered_env():
-    assert set(WILD) == set(IDS)
+    assert set(WILD) == set(SPECS) == set(IDS)
     assert aniso_envs.ENV_IDS["pointmaze"] == "aniso_envs/PointMaze-UMaze-v0"
 
 
@@ -86,7 +128,7 @@ def test_render_mode_none_renders_nothing_but_keeps_pixels():
         env.close()
 
 
-@pytest.mark.parametrize("resolution", [3, 15, 0, -1, 20.5])
+@pytest.mark.parametrize("resolution", [3, 8, 15, 0, -1, 20.5, 64.5])
 def test_too_small_or_fractional_resolution_is_refused(resolution):
     for env_id in IDS:
         with pytest.raises(ValueError, match="resolution"):
@@ -151,9 +193,165 @@ def test_module_prefixed_id_works_in_a_fresh_interpreter():
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
-def test_base_docstring_example():
-    import doctest
 
-    import aniso_envs.base as base_module
+# ---- spaces, dtypes, registration ---------------------------------------------------------------------
+@pytest.mark.parametrize("resolution", [64, 224])
+@pytest.mark.parametrize("env_id", IDS)
+def test_pixels_shape_dtype_and_space(env_id, resolution):
+    n_state, n_proprio, n_goal, n_action, _ = SPECS[env_id]
+    env = _make(env_id, resolution=resolution)
+    env.action_space.seed(0)
+    assert env.action_space.shape == (n_action,) and env.action_space.dtype == np.float32
+    assert np.all(env.action_space.low == -1.0) and np.all(env.action_space.high == 1.0)
+    for step in range(2):  # after reset, after a step
+        obs, info = env.reset(seed=1) if step == 0 else env.step(env.action_space.sample())[::4]
+        assert obs["pixels"].shape == (resolution, resolution, 3) and obs["pixels"].dtype == np.uint8
+        assert env.observation_space.contains(obs)
+        assert obs["state"].shape == (n_state,) and obs["proprio"].shape == (n_proprio,)
+        for key in ("goal_state", "achieved_goal", "desired_goal"):
+            assert obs[key].shape == (n_goal,)
+        assert all(obs[key].dtype == np.float64 for key in obs if key != "pixels")
+        assert np.array_equal(env.render(), obs["pixels"])
+        assert {"is_success", "outcome"} <= set(info)
+    assert obs["pixels"].std() > 5  # not a blank frame
+    goal_img = env.unwrapped.render_goal()
+    assert goal_img.shape == (resolution, resolution, 3) and goal_img.dtype == np.uint8
+    env.close()
 
-    assert doctest.testmod(base_module).failed == 0
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_registered_id_and_env_checker(env_id):
+    env = gym.make(env_id, resolution=64)  # as users make it: with gymnasium's passive checker
+    obs, _ = env.reset(seed=0)
+    assert env.spec.id == env_id and env.spec.max_episode_steps == SPECS[env_id][4]
+    assert obs["pixels"].shape == (64, 64, 3)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped, skip_render_check=True)
+    messages = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
+    # the only complaint allowed: an unbounded float space, and only where the env has one
+    assert [m for m in messages if "infinity" not in m] == []
+    assert bool(messages) == (env_id not in BOUNDED_OBSERVATIONS), messages
+    env.close()
+
+
+# ---- input checks --------------------------------------------------------------------------------------
+def test_bad_actions_are_refused_or_clipped(made):
+    env_id, env = made
+    base, n_action = env.unwrapped, SPECS[env_id][3]
+    env.reset(seed=0)
+    for i, bad in ((0, np.nan), (0, np.inf), (n_action - 1, -np.inf)):
+        action = np.zeros(n_action)
+        action[i] = bad
+        with pytest.raises(ValueError, match="NaN or inf"):
+            env.step(action)
+    with pytest.raises(ValueError, match=rf"action must have shape \({n_action},\)"):
+        env.step(np.zeros(n_action + 1))
+    # out-of-range values are clipped to [-1, 1]: the same step as the saturated action
+    big = np.array([3.0, -7.0, 2.0, 9.0, -4.0])[:n_action]
+    saved = base.get_state()
+    base.set_state(saved)
+    clipped = env.step(big)
+    base.set_state(saved)
+    _assert_same_steps([clipped], [env.step(np.clip(big, -1.0, 1.0))])
+
+
+def test_wrong_shape_state_names_the_expected_shape(made):
+    env_id, env = made
+    base = env.unwrapped
+    n_state, _, n_goal, _, _ = SPECS[env_id]
+    env.reset(seed=0)
+    for size in (n_state - 1, n_state + 1):
+        with pytest.raises(ValueError, match=rf"state must have shape \({n_state},\)"):
+            base.set_state(np.zeros(size))
+        with pytest.raises(ValueError, match=rf"state must have shape \({n_state},\)"):
+            env.reset(options={"state": np.zeros(size)})
+    for size in (n_goal - 1, n_goal + 1):
+        with pytest.raises(ValueError, match=rf"goal_state must have shape \({n_goal},\)"):
+            base.set_goal_state(np.zeros(size))
+        with pytest.raises(ValueError, match=rf"goal_state must have shape \({n_goal},\)"):
+            env.reset(options={"goal_state": np.zeros(size)})
+    with pytest.raises(ValueError, match="NaN"):
+        base.set_goal_state(np.full(n_goal, np.nan))
+
+
+# ---- seeding and the state API -------------------------------------------------------------------------
+def test_seeded_reset_is_deterministic(made):
+    env_id, env = made
+    other = _make(env_id)
+    first, info = env.reset(seed=7)
+    again, info_again = other.reset(seed=7)  # another instance, another history
+    _assert_same_obs(first, again)
+    assert info == info_again
+    actions = _actions(env, 3)
+    _assert_same_steps([env.step(a) for a in actions], [other.step(a) for a in actions])
+    _assert_same_obs(env.reset(seed=7)[0], first)  # the same instance after steps
+    assert not np.array_equal(env.reset(seed=8)[0]["state"], first["state"])
+    other.close()
+
+
+def test_state_round_trip_and_continuation(made):
+    """``set_state(get_state())`` restores the env exactly: the same steps follow, in this env and in
+    another instance with another history (set_state depends on the state alone)."""
+    env_id, env = made
+    base = env.unwrapped
+    env.reset(seed=4)
+    for a in _actions(env, 20, seed=1):  # random forces: contacts in the envs that have them
+        env.step(a)
+    saved, goal = base.get_state(), base.get_goal_state()
+    actions = _actions(env, 10, seed=2)
+    first = [env.step(a) for a in actions]
+    obs = base.set_state(saved)
+    np.testing.assert_array_equal(obs["state"], saved)
+    np.testing.assert_array_equal(base.get_state(), saved)
+    _assert_same_steps(first, [env.step(a) for a in actions])
+
+    other = _make(env_id)
+    other.reset(seed=5)
+    for a in _actions(other, 5, seed=3):
+        other.step(a)
+    other.unwrapped.set_goal_state(goal)
+    _assert_same_obs(other.unwrapped.set_state(saved), base.set_state(saved))
+    _assert_same_steps([other.step(a) for a in actions], [env.step(a) for a in actions])
+    other.close()
+
+
+def test_render_goal_restores_the_env_and_the_goal_is_invisible(made):
+    """The goal is shown only by ``render_goal`` (planning gets it as an image): it is not drawn in the
+    frames, and rendering it leaves the env as it was."""
+    env_id, env = made
+    base = env.unwrapped
+    obs, _ = env.reset(seed=2)
+    saved = base.get_state()
+    goal_img = base.render_goal()
+    np.testing.assert_array_equal(base.get_state(), saved)
+    np.testing.assert_array_equal(env.render(), obs["pixels"])
+    assert np.abs(goal_img.astype(int) - obs["pixels"]).sum() > 0  # the goal configuration is drawn
+    other_goal = env.reset(seed=9)[0]["goal_state"]
+    obs, _ = env.reset(seed=2)
+    assert not np.array_equal(other_goal, obs["goal_state"])
+    base.set_goal_state(other_goal)
+    np.testing.assert_array_equal(env.render(), obs["pixels"])
+
+
+# ---- the scripted data policy of every id ----------------------------------------------------------------
+@pytest.mark.parametrize("env_id", IDS)
+def test_policy_actions_are_float32_in_bounds_and_seeded(env_id):
+    env = _make(env_id)
+
+    def rollout(seed):
+        policy = make_policy(env_id, env.action_space, seed=seed)
+        obs, _ = env.reset(seed=0)
+        policy.reset(obs)
+        actions = []
+        for _ in range(30):
+            actions.append(policy(obs))
+            obs, *_ = env.step(actions[-1])
+        return np.array(actions)
+
+    a1, a2, a3 = rollout(3), rollout(3), rollout(4)
+    assert a1.dtype == np.float32 and a1.shape == (30, SPECS[env_id][3])
+    assert np.all(np.abs(a1) <= 1.0)
+    np.testing.assert_array_equal(a1, a2)  # same seed, same episode: same actions
+    assert not np.array_equal(a1, a3)
+    env.close()

@@ -1,14 +1,13 @@
-"""Cube: measured reference response (reach, yaw, closing curve), the oracle, success rule, state API."""
+"""Cube: measured reference response (reach, yaw, closing curve), the oracle, success rule, object API.
 
-import doctest
+The generic checks (spaces, env checker, bad input, seeded reset and policy, state round trip, the
+invisible target) are in test_contract.
+"""
 
-import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
 
-import aniso_envs  # noqa: F401  (registers the ids)
-import aniso_envs._mujoco_policies as policies_module
 import aniso_envs.cube as cube_module
 from aniso_envs._mujoco_policies import CubeOraclePolicy
 from aniso_envs.cube import CubeEnv
@@ -203,52 +202,8 @@ def test_noiseless_oracle_runs_several_cycles(env):
     assert a.dtype == np.float32 and a.shape == (5,) and np.all(np.abs(a) <= 1)
 
 
-def test_oracle_is_seeded():
-    actions = []
-    for _ in range(2):
-        env = CubeEnv(resolution=64, pixels=False)
-        obs, _ = env.reset(seed=1)
-        oracle = CubeOraclePolicy(env.action_space, seed=11)
-        oracle.reset(obs)
-        run = []
-        for _ in range(30):
-            run.append(oracle(obs))
-            obs, *_ = env.step(run[-1])
-        actions.append(np.array(run))
-    np.testing.assert_array_equal(actions[0], actions[1])
-
-
-@pytest.mark.parametrize("resolution", [64, 224])
-def test_pixels_shape_dtype_and_space(resolution):
-    env = gym.make("aniso_envs/Cube-v0", resolution=resolution)
-    obs, info = env.reset(seed=2)
-    assert obs["pixels"].shape == (resolution, resolution, 3) and obs["pixels"].dtype == np.uint8
-    assert env.observation_space.contains(obs)
-    assert {"is_success", "outcome"} <= set(info)
-    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-    assert env.observation_space.contains(obs)
-    assert {"is_success", "outcome"} <= set(info)
-    assert obs["pixels"].std() > 5
-    env.close()
-
-
-def test_render_goal_invisible_target_and_determinism():
-    env = CubeEnv(resolution=64)
-    obs, _ = env.reset(seed=5)
-    again, _ = env.reset(seed=5)
-    for key in obs:
-        np.testing.assert_array_equal(obs[key], again[key])
-    saved = env.get_state()
-    goal_img = env.render_goal()
-    np.testing.assert_array_equal(env.get_state(), saved)
-    np.testing.assert_array_equal(env.render(), obs["pixels"])
-    assert np.abs(goal_img.astype(int) - obs["pixels"]).sum() > 0  # the cube is drawn elsewhere
-    env.set_goal_state(obs["goal_state"] + [0.05, -0.1, 0.0])  # the target is invisible
-    np.testing.assert_array_equal(env.render(), obs["pixels"])
-    env.close()
-
-
 def test_state_round_trip_and_continuation_with_contacts(env):
+    """test_contract's round trip with random actions, here mid-grasp (the cube between the pads)."""
     obs, _ = env.reset(seed=0)
     oracle = CubeOraclePolicy(env.action_space, seed=0, noise_scale=0.0)
     oracle.reset(obs)
@@ -261,26 +216,6 @@ def test_state_round_trip_and_continuation_with_contacts(env):
     np.testing.assert_array_equal(restored["state"], saved)
     second = np.array([env.step(a)[0]["state"] for a in actions])
     np.testing.assert_array_equal(first, second)
-
-
-def test_bad_input(env):
-    with pytest.raises(ValueError):
-        env.step([np.nan, 0, 0, 0, 0])
-    with pytest.raises(ValueError):
-        env.step([0, 0, -np.inf, 0, 0])
-    with pytest.raises(ValueError, match=r"\(25,\)"):
-        env.set_state(np.zeros(13))
-    with pytest.raises(ValueError, match=r"\(3,\)"):
-        env.set_goal_state(np.zeros(2))
-    saved = env.get_state()
-    clipped = env.step([3, -3, 2, 9, -4])[0]["state"]
-    env.set_state(saved)
-    np.testing.assert_array_equal(env.step([1, -1, 1, 1, -1])[0]["state"], clipped)
-
-
-def test_docstring_examples():
-    assert doctest.testmod(cube_module).failed == 0
-    assert doctest.testmod(policies_module).failed == 0
 
 
 def test_object_api_is_the_cube_xy():

@@ -1,16 +1,16 @@
-"""PointMaze: gymnasium-robotics' dynamics bit for bit, pixels, state API, the waypoint data policy."""
+"""PointMaze: gymnasium-robotics' dynamics bit for bit, pixels, reset options, the waypoint data policy.
+
+The generic checks (spaces, env checker, bad input, seeded reset, state round trip) are in test_contract.
+"""
 
 import contextlib
-import doctest
 import io
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
-import aniso_envs  # noqa: F401  (registers the ids)
-import aniso_envs._maze_policy as maze_policy_module
-import aniso_envs.pointmaze as pointmaze_module
+import aniso_envs
 from aniso_envs._maze_policy import MazeWaypointPolicy
 from aniso_envs.pointmaze import PointMazeEnv
 from aniso_envs.policies import make_policy
@@ -53,7 +53,6 @@ def test_pixels_top_down_view_and_hidden_goal():
     env = PointMazeEnv(resolution=64)
     obs, _ = env.reset(seed=0, options={"state": [-1.0, 1.0, 0.0, 0.0], "goal_state": [1.0, -1.0]})
     img = obs["pixels"].astype(int)
-    assert obs["pixels"].dtype == np.uint8 and env.observation_space.contains(obs)
     ball = np.argwhere((img[..., 1] > 120) & (img[..., 0] < 110))  # the green ball (0.3, 0.6, 0.3)
     # UMaze interior spans [-1.5, 1.5] m (+0.15 m margin) over 64 px: x = -1 -> col ~12, y = +1 -> row ~12
     assert np.abs(ball.mean(0) - [12.6, 12.6]).max() < 2.0
@@ -76,19 +75,6 @@ def test_success_radius_and_outcome(env):
         assert env.compute_reward(obs["achieved_goal"], obs["desired_goal"], {}) == float(expected)
 
 
-def test_state_round_trip_and_continuation(env):
-    rng = np.random.default_rng(1)
-    for _ in range(20):
-        env.step(rng.uniform(-1, 1, 2))
-    saved = env.get_state()
-    actions = rng.uniform(-0.3, 0.3, (10, 2))  # away from walls: no contact warm start involved
-    env.set_state(saved)
-    first = np.array([env.step(a)[0]["state"] for a in actions])
-    np.testing.assert_array_equal(env.set_state(saved)["state"], saved)
-    second = np.array([env.step(a)[0]["state"] for a in actions])
-    np.testing.assert_array_equal(first, second)
-
-
 def test_reset_options(env):
     obs, info = env.reset(seed=3, options={"state": [0.1, 0.2, 0.0, 0.0], "goal_state": [0.3, 0.2]})
     assert obs["state"].tolist() == [0.1, 0.2, 0.0, 0.0] and obs["goal_state"].tolist() == [0.3, 0.2]
@@ -98,13 +84,9 @@ def test_reset_options(env):
     assert np.abs(obs["state"][:2] - [-1.0, -1.0]).max() <= 0.25
 
 
-def test_bad_input(env):
-    with pytest.raises(ValueError, match="NaN"):
-        env.step([np.nan, 0.0])
+def test_umaze_bounds_and_unknown_mazes_are_refused(env):
     with pytest.raises(ValueError, match="far outside"):
         env.set_state([0.0, 3.1, 0.0, 0.0])  # UMaze outer walls end at 2.5 m
-    with pytest.raises(ValueError, match=r"\(2,\)"):
-        env.set_goal_state([0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="maze"):
         PointMazeEnv(maze="large")
 
@@ -140,8 +122,3 @@ def test_policy_shortest_path_waypoints():
     assert policy.waypoint(np.array([1.0, 1.0])).tolist() == [1.0, 0.0]
     assert policy.waypoint(np.array([0.0, -1.0])).tolist() == [-1.0, -1.0]
     assert policy.distances((3, 1))[1, 1] == 6
-
-
-def test_docstring_examples():
-    assert doctest.testmod(pointmaze_module).failed == 0
-    assert doctest.testmod(maze_policy_module).failed == 0

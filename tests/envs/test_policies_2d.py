@@ -1,6 +1,8 @@
-"""Scripted data policies of the 2-D envs: interface, seeding, and that they do their job."""
+"""Scripted data policies of the 2-D envs: dispatch, lazy imports, and that they do their job.
 
-import doctest
+Every id's policy gives seeded float32 actions in bounds: test_contract.
+"""
+
 import math
 import subprocess
 import sys
@@ -8,7 +10,6 @@ import sys
 import numpy as np
 import pytest
 
-import aniso_envs.policies as policies_module
 from aniso_envs.policies import PushTPushingPolicy, TwoRoomExpertPolicy, make_policy
 from aniso_envs.pusht import PushTEnv
 from aniso_envs.tworoom import TwoRoomEnv
@@ -49,18 +50,6 @@ def test_mujoco_policies_come_from_their_module(name):
     space = spaces.Box(-1.0, 1.0, shape=(2 if name == "reacher" else 5,), dtype=np.float32)
     expected = mod.ReacherRandomPolicy if name == "reacher" else mod.CubeOraclePolicy
     assert isinstance(make_policy(name, space, seed=0), expected)
-
-
-@pytest.mark.parametrize("env_cls,name", [(TwoRoomEnv, "tworoom"), (PushTEnv, "pusht")])
-def test_actions_are_float32_in_bounds_and_seeded(env_cls, name):
-    env = env_cls(resolution=64)
-    _, a1, _ = _rollout(env, make_policy(name, env.action_space, seed=3), seed=0, steps=30)
-    _, a2, _ = _rollout(env, make_policy(name, env.action_space, seed=3), seed=0, steps=30)
-    _, a3, _ = _rollout(env, make_policy(name, env.action_space, seed=4), seed=0, steps=30)
-    assert a1.dtype == np.float32 and a1.shape[1] == 2
-    assert np.all(np.abs(a1) <= 1.0)
-    assert np.array_equal(a1, a2)  # same seed, same episode: same actions
-    assert not np.array_equal(a1, a3)
 
 
 def test_tworoom_expert_heads_for_the_door_then_the_target():
@@ -113,7 +102,3 @@ def test_pusht_policy_pushes_the_block_in_all_directions():
     assert moved_episodes >= 6
     assert len(sectors) == 8, sorted(sectors)  # pushes in every 45-degree sector
     assert np.median(turns) > 0.3  # and the T gets turned, not only translated
-
-
-def test_docstring_example_runs():
-    assert doctest.testmod(policies_module).failed == 0

@@ -1,14 +1,14 @@
-"""PushT: physics constants, zero-damping pushing, PD agent, success rule, state API and bad input."""
+"""PushT: physics constants, zero-damping pushing, PD agent, success rule, its state layout and ranges.
 
-import doctest
+The generic checks (spaces, env checker, bad input, seeded reset, state round trip) are in test_contract.
+"""
+
 import math
 
-import gymnasium as gym
 import numpy as np
 import pymunk
 import pytest
 
-import aniso_envs
 import aniso_envs.pusht as pusht_module
 from aniso_envs.pusht import PushTEnv
 
@@ -27,15 +27,9 @@ def _block_pose(obs):
     return obs["state"][2:5].copy()
 
 
-@pytest.mark.parametrize("resolution", [64, 224])
-def test_pixels_shape_dtype_and_space(resolution):
-    env = PushTEnv(resolution=resolution)
-    obs, _ = env.reset(seed=1)
-    assert obs["pixels"].shape == (resolution, resolution, 3) and obs["pixels"].dtype == np.uint8
-    assert env.observation_space.contains(obs)
-    assert obs["state"].shape == (7,) and obs["proprio"].shape == (4,) and obs["goal_state"].shape == (7,)
-    assert np.array_equal(obs["proprio"], obs["state"][[0, 1, 5, 6]])
-    assert np.array_equal(env.render(), obs["pixels"])
+def test_proprio_is_the_agent_part_of_the_state():
+    obs, _ = PushTEnv(resolution=64).reset(seed=1)
+    assert np.array_equal(obs["proprio"], obs["state"][[0, 1, 5, 6]])  # agent x, y, vx, vy
 
 
 def test_rendering_draws_agent_and_block_where_they_are():
@@ -159,7 +153,8 @@ def test_set_state_round_trip_exact(env):
     np.testing.assert_allclose(got[2:4], [200.0, 200.0], atol=1e-9)
 
 
-def test_set_state_does_not_depend_on_history():
+def test_set_state_does_not_depend_on_history_while_pushing_the_t():
+    """test_contract's round trip with random actions, here through a push (contacts, agent velocity)."""
     a, b = PushTEnv(resolution=64), PushTEnv(resolution=64)
     a.reset(seed=0)
     b.reset(seed=5)
@@ -173,12 +168,8 @@ def test_set_state_does_not_depend_on_history():
     assert all(np.array_equal(oa[k], ob[k]) for k in oa)
 
 
-def test_reset_is_deterministic_and_samples_the_reference_ranges():
-    a, b = PushTEnv(resolution=64), PushTEnv(resolution=64)
-    oa, _ = a.reset(seed=3)
-    ob, _ = b.reset(seed=3)
-    assert all(np.array_equal(oa[k], ob[k]) for k in oa)
-    assert not np.array_equal(a.reset(seed=4)[0]["state"], oa["state"])
+def test_reset_samples_the_reference_ranges():
+    a = PushTEnv(resolution=64)
     states = np.array([a.reset(seed=s)[0]["state"] for s in range(100)])
     assert states[:, :2].min() >= 50 and states[:, :2].max() <= 450
     assert states[:, 2:4].min() >= 100 and states[:, 2:4].max() <= 400
@@ -191,40 +182,6 @@ def test_render_goal_draws_the_goal_configuration(env):
     reference = PushTEnv(resolution=64)
     assert np.array_equal(env.render_goal(), reference.set_state(goal)["pixels"])
     assert np.array_equal(env.get_goal_state(), goal)
-
-
-def test_bad_actions(env):
-    with pytest.raises(ValueError, match="NaN"):
-        env.step([0.0, np.nan])
-    s = BESIDE_BAR
-    env.set_state(s)
-    big = env.step([3.0, -7.0])[0]["state"]
-    env.set_state(s)
-    unit = env.step([1.0, -1.0])[0]["state"]
-    assert np.array_equal(big, unit)
-
-
-def test_wrong_shape_state_names_the_expected_shape(env):
-    with pytest.raises(ValueError, match=r"\(7,\)"):
-        env.set_state(np.zeros(5))
-    with pytest.raises(ValueError, match=r"\(7,\)"):
-        env.set_goal_state(np.zeros(5))
-    with pytest.raises(ValueError, match=r"\(7,\)"):
-        env.reset(options={"state": np.zeros(4)})
-
-
-def test_registered_id_and_env_checker():
-    env = gym.make(aniso_envs.ENV_IDS["pusht"], resolution=64)
-    obs, _ = env.reset(seed=0)
-    assert obs["pixels"].shape == (64, 64, 3) and env.spec.max_episode_steps == 300
-    from gymnasium.utils.env_checker import check_env
-
-    with pytest.warns(UserWarning, match="infinity"):  # positions are unbounded (kinematic agent)
-        check_env(env.unwrapped, skip_render_check=True)
-
-
-def test_docstring_example_runs():
-    assert doctest.testmod(pusht_module).failed == 0
 
 
 # ---- walls: the reference's construction, restated (stable-worldmodel PushT ``_setup``) ------------
@@ -316,14 +273,9 @@ def test_reference_angle_rule_agrees_with_ours_on_canonical_angles():
     assert abs(pusht_module.wrap_angle(0.5 - 7.2832)) > math.pi / 9
 
 
-def test_render_mode_none_and_wild_states():
-    env = PushTEnv(resolution=64, render_mode=None)
-    obs, _ = env.reset(seed=0)
-    assert env.render() is None and obs["pixels"].shape == (64, 64, 3)
+def test_wild_velocity_is_refused_naming_its_index(env):
     with pytest.raises(ValueError, match=r"state\[5\]"):
         env.set_state([100.0, 100.0, 250.0, 250.0, 0.0, 1e5, 0.0])
-    with pytest.raises(ValueError, match="resolution"):
-        PushTEnv(resolution=8)
 
 
 def test_object_api_is_the_block_xy():

@@ -1,12 +1,11 @@
-"""Reacher: dynamics against an independent two-link integrator, qpos_match success, state API, input."""
+"""Reacher: dynamics against an independent two-link integrator, qpos_match success, reset distribution.
 
-import doctest
+The generic checks (spaces, env checker, bad input, seeded reset, state round trip) are in test_contract.
+"""
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
-import aniso_envs  # noqa: F401  (registers the ids)
 import aniso_envs.reacher as reacher_module
 from aniso_envs.reacher import ReacherEnv, forward_kinematics, inverse_kinematics
 
@@ -155,7 +154,7 @@ def test_goal_from_target_position_and_kinematics(env):
     np.testing.assert_allclose(forward_kinematics(q), [0.05, 0.0], atol=1e-12)
 
 
-def test_reset_distribution_and_determinism():
+def test_reset_distribution():
     env = ReacherEnv(resolution=64, goal_sampling="target", pixels=False)
     starts = np.array([env.reset(seed=s)[0]["state"] for s in range(200)])
     assert np.all(np.abs(starts[:, 0]) <= np.pi) and np.all(np.abs(starts[:, 1]) <= np.deg2rad(160))
@@ -165,77 +164,15 @@ def test_reset_distribution_and_determinism():
     radii = [np.linalg.norm(forward_kinematics(env.reset(seed=s)[0]["goal_state"])) for s in range(100)]
     assert 0.05 <= min(radii) and max(radii) <= 0.20
     env.close()
-    env = ReacherEnv(resolution=64)
-    rollouts = []
-    for _ in range(2):
-        obs, _ = env.reset(seed=3)
-        frames = [obs] + [env.step([0.3, -0.8])[0] for _ in range(3)]
-        rollouts.append(frames)
-    for a, b in zip(*rollouts):
-        for key in a:
-            np.testing.assert_array_equal(a[key], b[key])
-    assert not np.array_equal(env.reset(seed=4)[0]["state"], rollouts[0][0]["state"])
-    env.close()
 
 
-@pytest.mark.parametrize("resolution", [64, 224])
-def test_pixels_shape_dtype_and_space(resolution):
-    env = gym.make("aniso_envs/Reacher-v0", resolution=resolution)
-    obs, info = env.reset(seed=2)
-    assert obs["pixels"].shape == (resolution, resolution, 3) and obs["pixels"].dtype == np.uint8
-    assert env.observation_space.contains(obs)
-    assert {"is_success", "outcome"} <= set(info)
-    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-    assert env.observation_space.contains(obs)
-    assert {"is_success", "outcome"} <= set(info)
-    assert obs["pixels"].std() > 5  # not a blank frame
-    env.close()
-
-
-def test_render_goal_and_invisible_target():
+def test_render_goal_is_the_arm_placed_at_the_goal():
     env = ReacherEnv(resolution=64)
     obs, _ = env.reset(seed=4)
-    before = obs["state"].copy()
     goal_img = env.render_goal()
-    np.testing.assert_array_equal(env.get_state(), before)  # restored
-    np.testing.assert_array_equal(env.render(), obs["pixels"])
-    assert np.abs(goal_img.astype(int) - obs["pixels"]).sum() > 0
-    # the image of the goal equals the image of the arm placed at the goal
     at_goal = env.set_state(np.concatenate([obs["goal_state"], [0, 0]]))
     np.testing.assert_array_equal(at_goal["pixels"], goal_img)
-    # the target is invisible: moving the goal leaves the image unchanged
-    env.set_goal_state(obs["goal_state"] + 1.0)
-    np.testing.assert_array_equal(env.render(), goal_img)
     env.close()
-
-
-def test_state_round_trip_and_continuation(env):
-    rng = np.random.default_rng(0)
-    for _ in range(5):
-        env.step(rng.uniform(-1, 1, 2))
-    saved = env.get_state()
-    actions = rng.uniform(-1, 1, (10, 2))
-    first = [env.step(a)[0]["state"] for a in actions]
-    obs = env.set_state(saved)
-    np.testing.assert_array_equal(env.get_state(), saved)
-    np.testing.assert_array_equal(obs["state"], saved)
-    second = [env.step(a)[0]["state"] for a in actions]
-    np.testing.assert_array_equal(np.array(first), np.array(second))
-
-
-def test_bad_input(env):
-    with pytest.raises(ValueError):
-        env.step([np.nan, 0.0])
-    with pytest.raises(ValueError):
-        env.step([np.inf, 0.0])
-    with pytest.raises(ValueError, match=r"\(4,\)"):
-        env.set_state(np.zeros(3))
-    with pytest.raises(ValueError, match=r"\(2,\)"):
-        env.set_goal_state(np.zeros(3))
-    saved = env.get_state()
-    clipped = env.step([5.0, -7.0])[0]["state"]
-    env.set_state(saved)
-    np.testing.assert_array_equal(env.step([1.0, -1.0])[0]["state"], clipped)
 
 
 def test_random_policy_is_seeded_and_in_bounds(env):
@@ -249,10 +186,6 @@ def test_random_policy_is_seeded_and_in_bounds(env):
     np.testing.assert_array_equal(a, b)
     assert a.dtype == np.float32 and a.shape == (200, 2)
     assert np.all(np.abs(a) <= 1) and np.abs(a).max() > 0.95 and abs(a.mean()) < 0.1
-
-
-def test_docstring_example():
-    assert doctest.testmod(reacher_module).failed == 0
 
 
 def test_reflections_option_changes_only_the_look():

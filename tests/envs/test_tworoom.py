@@ -1,14 +1,13 @@
-"""TwoRoom: geometry, wall/door collision rule, success radius, state API and bad input."""
+"""TwoRoom: geometry, wall/door collision rule, success radius, its state layout and reset ranges.
 
-import doctest
+The generic checks (spaces, env checker, bad input, seeded reset, state round trip) are in test_contract.
+"""
+
 import math
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
-import aniso_envs
-import aniso_envs.tworoom as tworoom_module
 from aniso_envs.tworoom import TwoRoomEnv
 
 
@@ -21,19 +20,6 @@ def env():
 
 def _place(env, agent, target=(180.0, 180.0)):
     return env.set_state(np.array([*agent, *target], dtype=np.float64))
-
-
-@pytest.mark.parametrize("resolution", [64, 224])
-def test_pixels_shape_dtype_and_space(resolution):
-    env = TwoRoomEnv(resolution=resolution)
-    obs, info = env.reset(seed=1)
-    assert obs["pixels"].shape == (resolution, resolution, 3)
-    assert obs["pixels"].dtype == np.uint8
-    assert env.observation_space.contains(obs)
-    for key in ("state", "proprio", "goal_state"):
-        assert obs[key].dtype == np.float64
-    assert np.array_equal(env.render(), obs["pixels"])
-    assert env.render_goal().shape == (resolution, resolution, 3)
 
 
 def test_scene_geometry_at_224():
@@ -121,29 +107,19 @@ def test_terminate_on_success_option():
     assert terminated and info["is_success"]
 
 
-def test_reset_is_deterministic_and_samples_the_reference_ranges():
-    a, b = TwoRoomEnv(resolution=64), TwoRoomEnv(resolution=64)
-    oa, _ = a.reset(seed=7)
-    ob, _ = b.reset(seed=7)
-    assert all(np.array_equal(oa[k], ob[k]) for k in oa)
-    for _ in range(3):
-        sa, sb = a.step([0.3, -0.2])[0], b.step([0.3, -0.2])[0]
-        assert all(np.array_equal(sa[k], sb[k]) for k in sa)
-    assert not np.array_equal(a.reset(seed=8)[0]["state"], oa["state"])
+def test_reset_samples_the_reference_ranges():
+    a = TwoRoomEnv(resolution=64)
     states = np.array([a.reset(seed=s)[0]["state"] for s in range(300)])
     assert states.min() >= 14.0 and states.max() <= 209.0
     assert not np.any((states[:, 0] >= 100) & (states[:, 0] <= 124))  # agent never in the wall band
     assert np.any(states[:, 2] < 112) and np.any(states[:, 2] > 112)  # targets in both rooms
 
 
-def test_get_set_state_round_trip(env):
-    s = np.array([30.5, 40.25, 150.0, 160.125])
+def test_the_state_holds_the_target_as_its_goal(env):
+    s = np.array([30.5, 40.25, 150.0, 160.125])  # sub-pixel positions are kept exactly
     obs = env.set_state(s)
     assert np.array_equal(env.get_state(), s) and np.array_equal(obs["state"], s)
     assert np.array_equal(env.get_goal_state(), s[2:])
-    fresh = TwoRoomEnv(resolution=64)
-    fresh.reset(seed=123)
-    assert np.array_equal(fresh.set_state(s)["pixels"], obs["pixels"])
 
 
 def test_goal_state_is_independent_of_images(env):
@@ -161,38 +137,9 @@ def test_reset_options_set_start_and_goal(env):
     assert info["outcome"] == pytest.approx(5 / 16)
 
 
-def test_bad_actions(env):
-    with pytest.raises(ValueError, match="NaN"):
-        env.step([np.nan, 0.0])
-    with pytest.raises(ValueError, match="NaN or inf"):
-        env.step([np.inf, 0.0])
+def test_a_clipped_action_moves_5_px_per_axis(env):
     _place(env, (50.0, 150.0))
-    big = env.step([7.0, -3.0])[0]["proprio"]
-    _place(env, (50.0, 150.0))
-    unit = env.step([1.0, -1.0])[0]["proprio"]
-    assert np.array_equal(big, unit) and big.tolist() == [55.0, 145.0]
-
-
-def test_wrong_shape_state_names_the_expected_shape(env):
-    with pytest.raises(ValueError, match=r"\(4,\)"):
-        env.set_state(np.zeros(3))
-    with pytest.raises(ValueError, match=r"\(2,\)"):
-        env.set_goal_state(np.zeros(4))
-    with pytest.raises(ValueError, match="NaN"):
-        env.set_state([np.nan, 0.0, 0.0, 0.0])
-
-
-def test_registered_id_and_env_checker():
-    env = gym.make(aniso_envs.ENV_IDS["tworoom"], resolution=64)
-    obs, _ = env.reset(seed=0)
-    assert obs["pixels"].shape == (64, 64, 3) and env.spec.max_episode_steps == 100
-    from gymnasium.utils.env_checker import check_env
-
-    check_env(env.unwrapped, skip_render_check=True)
-
-
-def test_docstring_example_runs():
-    assert doctest.testmod(tworoom_module).failed == 0
+    assert env.step([7.0, -3.0])[0]["proprio"].tolist() == [55.0, 145.0]  # clipped to (1, -1)
 
 
 # ---- the reference's frames (swm/TwoRoom-v1 _render_frame, restated in torch as it computes them) ----
@@ -255,15 +202,6 @@ def test_blend_truncates_like_the_reference():
     assert tuple(img[150, 60 + 45]) == (255, 255, 255)
     g = int(255 * (1 - math.exp(-0.5)))  # one sigma: truncated, not rounded (100, not 101)
     assert tuple(img[150, 67]) == (255, g, g) and g == 100
-
-
-def test_render_mode_none_and_bad_resolutions():
-    env = TwoRoomEnv(resolution=64, render_mode=None)
-    obs, _ = env.reset(seed=0)
-    assert env.render() is None and obs["pixels"].shape == (64, 64, 3)
-    for bad in (8, 15, 64.5):
-        with pytest.raises(ValueError, match="resolution"):
-            TwoRoomEnv(resolution=bad)
 
 
 def test_set_state_refuses_states_outside_the_image(env):
