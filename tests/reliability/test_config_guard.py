@@ -30,6 +30,24 @@ def test_rerun_with_other_training_arguments_is_refused_listing_the_keys(smoke_d
     assert result["steps"] == 4
 
 
+def test_a_moved_run_directory_resumes_and_another_split_seed_is_refused(smoke_data, tmp_path, caplog):
+    import logging
+    import shutil
+
+    recipe = train_recipe()
+    first = tmp_path / "run"
+    recipe.train(compose(_short(smoke_data, first, "preset.train.steps=2")))
+    moved = tmp_path / "moved"
+    shutil.move(first, moved)
+    # out_dir and the CEM budget do not change what is trained: the moved run resumes at its step 2.
+    with caplog.at_level(logging.INFO, logger="train_lewm"):
+        recipe.train(compose(_short(smoke_data, moved, "preset.train.steps=2", "preset.cem.optim_steps=1")))
+    assert "resumed at step 2 / 2" in caplog.text and (moved / "model.pt").is_file()
+    # The episode split does: the training clips would come from other episodes.
+    with pytest.raises(ConfigMismatchError, match="split_seed: 3072 -> 0"):
+        recipe.train(compose(_short(smoke_data, moved, "preset.train.steps=2", "split_seed=0")))
+
+
 def test_rerun_with_another_dataset_is_refused(smoke_data, tmp_path):
     import shutil
 
