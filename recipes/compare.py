@@ -175,11 +175,16 @@ def summarize(cfg: DictConfig) -> dict:
                      "random_success_rate": float(np.mean([by[(k1, s)]["random_success_rate"] or 0 for s in seeds])),
                      "count_above_mean": [by[(k1, s)].get("spectrum", {}).get("count_above_mean") for s in seeds],
                      "prediction_loss": {str(k): [by[(k, s)].get("prediction_loss") for s in seeds] for k in (k0, k1)},
-                     "train_minutes": float(np.mean([by[(k, s)].get("train_seconds", np.nan) for k in (k0, k1)
-                                                     for s in seeds]) / 60),
+                     "train_minutes": _mean_minutes([by[(k, s)].get("train_seconds") for k in (k0, k1) for s in seeds]),
                      "ranking": ordering_gaps(ranked)})
     return {"preset": cfg.preset.name, "kappas": [k0, k1], "num_pairs": int(cfg.num_pairs), "rows": rows,
             "runs_done": len(runs), "runs_planned": len(cfg.envs) * len(cfg.seeds) * len(cfg.kappas)}
+
+
+def _mean_minutes(seconds: list) -> float:
+    """Mean training minutes over the runs that trained in their own process (a resumed-only run has None)."""
+    known = [float(x) for x in seconds if x is not None]
+    return float(np.mean(known)) / 60 if known else float("nan")
 
 
 def ordering_gaps(comparisons: list[dict]) -> dict:
@@ -204,18 +209,19 @@ def _pct(x: float) -> str:
 
 def summary_markdown(summary: dict) -> str:
     head = ["env", "seeds", "LeWM (k=1) [95 % CI]", "AnisoWM (k=2) [95 % CI]", "AnisoWM - LeWM [95 % CI]",
-            "discordant (LeWM only / AnisoWM only)", "McNemar p", "random", "J_pred gap", "train min/run"]
+            "discordant (LeWM only / AnisoWM only)", "McNemar p", "random", "J_enc gap", "J_pred gap",
+            "train min/run"]
     rows = []
     for r in summary["rows"]:
         c = r["comparison"]
-        g = r["ranking"].get("pred")
+        gaps = [r["ranking"].get(kind) for kind in ("enc", "pred")]
         rows.append([
             r["env"], len(r["seeds"]),
             f"{_pct(c['success_a'])} [{_pct(c['success_a_ci'][0])}, {_pct(c['success_a_ci'][1])}]",
             f"{_pct(c['success_b'])} [{_pct(c['success_b_ci'][0])}, {_pct(c['success_b_ci'][1])}]",
             f"{100 * c['difference']:+.1f} [{100 * c['difference_ci'][0]:+.1f}, {100 * c['difference_ci'][1]:+.1f}]",
             f"{c['only_a']} / {c['only_b']}", f"{c['mcnemar_p']:.3f}", _pct(r["random_success_rate"]),
-            f"{g['gap']:+.3f} [{g['gap_ci'][0]:+.3f}, {g['gap_ci'][1]:+.3f}]" if g else "-",
+            *(f"{g['gap']:+.3f} [{g['gap_ci'][0]:+.3f}, {g['gap_ci'][1]:+.3f}]" if g else "-" for g in gaps),
             f"{r['train_minutes']:.0f}" if np.isfinite(r["train_minutes"]) else "-"])
     table = tables.markdown_table(head, rows)
     return (f"Preset `{summary['preset']}`, {summary['num_pairs']} held-out pairs per run (the same pairs for both "
