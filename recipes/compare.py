@@ -177,7 +177,10 @@ def summarize(cfg: DictConfig) -> dict:
                      "prediction_loss": {str(k): [by[(k, s)].get("prediction_loss") for s in seeds] for k in (k0, k1)},
                      "train_minutes": _mean_minutes([by[(k, s)].get("train_seconds") for k in (k0, k1) for s in seeds]),
                      "ranking": ordering_gaps(ranked)})
+    local = {p.stem.removeprefix("local_cost_"): json.loads(p.read_text())["grids"]
+             for p in sorted(results.glob("local_cost_*.json"))}
     return {"preset": cfg.preset.name, "kappas": [k0, k1], "num_pairs": int(cfg.num_pairs), "rows": rows,
+            "paper": OmegaConf.to_container(cfg.paper), "local_cost": local,
             "runs_done": len(runs), "runs_planned": len(cfg.envs) * len(cfg.seeds) * len(cfg.kappas)}
 
 
@@ -210,7 +213,7 @@ def _pct(x: float) -> str:
 def summary_markdown(summary: dict) -> str:
     head = ["env", "seeds", "LeWM (k=1) [95 % CI]", "AnisoWM (k=2) [95 % CI]", "AnisoWM - LeWM [95 % CI]",
             "discordant (LeWM only / AnisoWM only)", "McNemar p", "random", "J_enc gap", "J_pred gap",
-            "train min/run"]
+            "train min/run", "paper LeWM / AnisoWM"]
     rows = []
     for r in summary["rows"]:
         c = r["comparison"]
@@ -222,11 +225,17 @@ def summary_markdown(summary: dict) -> str:
             f"{100 * c['difference']:+.1f} [{100 * c['difference_ci'][0]:+.1f}, {100 * c['difference_ci'][1]:+.1f}]",
             f"{c['only_a']} / {c['only_b']}", f"{c['mcnemar_p']:.3f}", _pct(r["random_success_rate"]),
             *(f"{g['gap']:+.3f} [{g['gap_ci'][0]:+.3f}, {g['gap_ci'][1]:+.3f}]" if g else "-" for g in gaps),
-            f"{r['train_minutes']:.0f}" if np.isfinite(r["train_minutes"]) else "-"])
+            f"{r['train_minutes']:.0f}" if np.isfinite(r["train_minutes"]) else "-",
+            " / ".join(f"{v:g}" for v in summary["paper"].get(r["env"], [])) or "-"])
     table = tables.markdown_table(head, rows)
+    geometry = "".join(
+        f"\n\nLocal cost geometry ({env}, first seed; lowest-10 % latent-cost region around the goal vs the "
+        f"physical neighbourhood): " + ", ".join(f"{name} Spearman rho {g['spearman']:.2f}, IoU {g['iou']:.2f}"
+                                                 for name, g in grids.items()) + f" ([figure](local_cost_{env}.png))."
+        for env, grids in summary.get("local_cost", {}).items())
     return (f"Preset `{summary['preset']}`, {summary['num_pairs']} held-out pairs per run (the same pairs for both "
             f"kappas and all seeds), success in %; {summary['runs_done']} of {summary['runs_planned']} runs done.\n\n"
-            + table)
+            + table + geometry)
 
 
 def update_readme(readme: Path, block: str) -> bool:
@@ -254,8 +263,9 @@ def aggregate(cfg: DictConfig) -> dict:
         plots.plot_comparison_summary(summary, spectra, results / "summary.png")
     if cfg.readme:
         figure = Path(cfg.results_dir) / "summary.png"
-        link = os.path.relpath(figure.resolve(), Path(cfg.readme).resolve().parent)
-        block = md + (f"\n\n![LeWM vs AnisoWM]({link})" if figure.is_file() else "")
+        folder = os.path.relpath(results.resolve(), Path(cfg.readme).resolve().parent)
+        block = md.replace("](local_cost_", f"]({folder}/local_cost_")  # links relative to the README
+        block += f"\n\n![LeWM vs AnisoWM]({folder}/summary.png)" if figure.is_file() else ""
         if not update_readme(Path(cfg.readme), block):
             log.warning("%s has no %s ... %s block; not updated", cfg.readme, README_BEGIN, README_END)
     return summary

@@ -20,6 +20,11 @@ harder:                # a harder protocol beside the saturated one (same checkp
   tworoom:
     offset: 50         # goal 50 env steps ahead (LeWM: 25)
     budget: 100        # env steps (LeWM: 50)
+paper:                 # the paper's success rates (%, LeWM / AnisoWM), for the table only
+  tworoom: [87, 93]
+  pusht: [96, 97]
+  reacher: [86, 89]
+  cube: [74, 79]
 out_dir: outputs/compare/${preset.name}          # checkpoints, evaluations (not committed)
 results_dir: results/compare_${preset.name}      # the small JSON results and figures (committed)
 readme: README.md      # regenerate its <!-- compare:begin --> ... <!-- compare:end --> block; null: don't
