@@ -260,7 +260,9 @@ def aggregate(cfg: DictConfig) -> dict:
     if summary["rows"]:
         runs = _load(results, "runs/*.json")
         spectra = {f"{r['env']} seed {r['seed']}": np.asarray(r["spectrum"]["variances"]) for r in runs if "spectrum" in r}
-        plots.plot_comparison_summary(summary, spectra, results / "summary.png")
+        evolution = next(((f"{r['env']} seed {r['seed']}", r["spectrum"]["evolution"]) for r in runs
+                          if r["env"] == cfg.spectrum_evolution_env and "evolution" in r.get("spectrum", {})), None)
+        plots.plot_comparison_summary(summary, spectra, results / "summary.png", evolution=evolution)
     if cfg.readme:
         figure = Path(cfg.results_dir) / "summary.png"
         folder = os.path.relpath(results.resolve(), Path(cfg.readme).resolve().parent)

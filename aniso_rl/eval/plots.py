@@ -623,7 +623,8 @@ def plot_episode_strips(frames, goals, path, *, success, first_success_step, pai
     return _save(fig, path, dpi)
 
 
-def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray], path, *, dpi: int = 120) -> Path:
+def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray], path, *,
+                            evolution: tuple[str, Mapping[str, Sequence[float]]] | None = None, dpi: int = 120) -> Path:
     """One page for a LeWM vs AnisoWM comparison (``recipes/compare.py``'s ``summary.json``).
 
     Left: success per env for both kappas (pooled over seeds) with Wilson 95 % intervals, the random
@@ -636,12 +637,16 @@ def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray],
         summary: ``{"rows": [{"env", "comparison": PairedComparison.to_dict(), "random_success_rate",
             "ranking": {"pred": {"gap", "gap_ci"}}}, ...], "kappas": [1, k]}``.
         spectra: label -> [D] target variances.
+        evolution: ``(label, {"steps", "counts_above_mean", "condition_numbers"})`` of one AnisoWM run: a
+            fourth panel with the number of coordinates above the mean variance and the condition number
+            over training.
     """
     rows = list(summary["rows"])
     if not rows:
         raise ValueError("the summary has no finished (env, seed) pairs to plot")
-    fig = _figure(14.0, 3.8)
-    ax_s, ax_d, ax_v = fig.subplots(1, 3)
+    fig = _figure(18.5 if evolution else 14.0, 3.8)
+    axes = fig.subplots(1, 4 if evolution else 3)
+    ax_s, ax_d, ax_v = axes[:3]
     x = np.arange(len(rows))
     k1 = summary.get("kappas", [1.0, 2.0])[1]
     for off, (name, key, color) in zip((-0.12, 0.12), (("LeWM (kappa 1)", "a", "tab:blue"),
@@ -682,4 +687,14 @@ def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray],
     ax_v.set_title("learned target spectra (AnisoWM)", fontsize=9)
     if spectra:
         ax_v.legend(fontsize=6)
+    if evolution:
+        label, evo = evolution
+        ax_e = axes[3]
+        ax_e.plot(evo["steps"], evo["counts_above_mean"], color="tab:red", lw=1.2)
+        ax_e.set_xlabel("training step")
+        ax_e.set_ylabel("coordinates above the mean variance", color="tab:red", fontsize=8)
+        twin = ax_e.twinx()
+        twin.plot(evo["steps"], evo["condition_numbers"], color="0.3", lw=1.0, ls="--")
+        twin.set_ylabel("target condition number (dashed)", fontsize=8)
+        ax_e.set_title(f"spectrum over training: {label}", fontsize=9)
     return _save(fig, path, dpi)
