@@ -41,7 +41,9 @@ WILD = {
 }
 
 
-@pytest.fixture(scope="module", params=IDS)
+# A fresh env per test: with mujoco 3.17's EGL backend an env kept alive while other instances of it are
+# made and closed (the tests below do both) rendered stale frames in later tests (mujoco 3.11 did not).
+@pytest.fixture(params=IDS)
 def made(request):
     env = gym.make(request.param, resolution=16, disable_env_checker=True)
     yield request.param, env
