@@ -33,7 +33,8 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from aniso_rl.eval import final_scalar, paired_bootstrap_gap, spectrum_evolution_from_log, target_spectrum
+from aniso_rl.data.storage import load_dataset
+from aniso_rl.eval import final_scalar, paired_bootstrap_gap, spectrum_evolution_from_log, start_outcomes, target_spectrum
 from aniso_rl.eval import plots, tables
 from aniso_rl.eval.comparison import compare_paired
 
@@ -150,6 +151,62 @@ def harder_variant(cfg: DictConfig, env: str, kappa: float, seed: int, runs: dic
             "success": [int(r["success"]) for r in per_pair]}
 
 
+def pair_record(env: str, evaluation: Path, data_dir: str | os.PathLike) -> dict:
+    """What the evaluation pairs of an env are (shared by every run of it): their rows, each pair's outcome
+    before any action and whether it is already solved there, and the random policy's per-pair success.
+
+    ``evaluation``: one run's ``evaluation.json`` (the pairs and the random baseline are the same in all
+    runs of the env). Solved-at-start pairs succeed for any policy that leaves the scene alone (a quarter
+    of Cube's pairs: the block rests during much of the data policy's cycle), so the summary also reports
+    success on the other pairs.
+    """
+    ev = json.loads(Path(evaluation).read_text())
+    per_pair = sorted(ev["per_pair"], key=lambda r: r["pair"])
+    rows = np.array([[r["start_row"], r["goal_row"]] for r in per_pair], dtype=np.int64)
+    state = load_dataset(data_dir, verify=False).rows["state"]
+    outcome, solved = start_outcomes(env, state[rows[:, 0]].numpy(), state[rows[:, 1]].numpy())
+    rnd = ev.get("random", {}).get("per_pair_success")
+    return {"env": env, "pairs": rows.tolist(), "start_outcome": outcome.tolist(),
+            "solved_at_start": solved.astype(int).tolist(),
+            "random_success": None if rnd is None else [int(x) for x in rnd]}
+
+
+def ensure_pair_records(cfg: DictConfig) -> None:
+    """Write ``results_dir/pairs/<label>.json`` for every env (and harder variant) with results but no record
+    yet, from a run's evaluation in ``out_dir`` and its dataset; skipped (with a warning) where those are gone."""
+    results, out = Path(cfg.results_dir), Path(cfg.out_dir)
+    wanted = {r["env"]: (run_name(r["env"], r["kappa"], r["seed"]), "eval") for r in _load(results, "runs/*.json")}
+    for h in _load(results, "harder/*.json"):
+        label = f"{h['env']}_offset{cfg.harder[h['env']].offset}" if h["env"] in cfg.harder else None
+        if label:
+            wanted.setdefault(label, (run_name(h["env"], h["kappa"], h["seed"]), f"eval_offset{cfg.harder[h['env']].offset}"))
+    for label, (run, sub) in wanted.items():
+        path = results / "pairs" / f"{label}.json"
+        evaluation, result = out / run / sub / "evaluation.json", out / run / "result.json"
+        if path.is_file():
+            continue
+        if not (evaluation.is_file() and result.is_file()):
+            log.warning("no pair record for %s: %s is missing", label, evaluation)
+            continue
+        env = label.split("_offset")[0]
+        tables.write_json(pair_record(env, evaluation, json.loads(result.read_text())["dataset"]), path)
+
+
+def unsolved_at_start(pool_a: list[dict], pool_b: list[dict], record: dict | None) -> dict | None:
+    """Success of both kappas (pooled over the seeds) and of the random policy on the pairs *not* solved
+    at the start; ``None`` without a matching pair record."""
+    # harder-variant results carry no rows of their own: their evaluation is the record's, in its pair order
+    if record is None or any(r.get("pairs", record["pairs"]) != record["pairs"] or len(r["success"]) != len(record["pairs"])
+                             for r in pool_a + pool_b):
+        return None
+    keep = ~np.asarray(record["solved_at_start"], dtype=bool)
+    rate = lambda pool: float(np.mean([np.asarray(r["success"])[keep] for r in pool])) if keep.any() else float("nan")
+    rnd = record.get("random_success")
+    return {"solved_at_start": float(1 - keep.mean()), "num_pairs": int(keep.sum()),
+            "LeWM": rate(pool_a), "AnisoWM": rate(pool_b),
+            "random": None if rnd is None or not keep.any() else float(np.asarray(rnd)[keep].mean())}
+
+
 def _load(results: Path, pattern: str) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(results.glob(pattern))]
 
@@ -159,10 +216,12 @@ def summarize(cfg: DictConfig) -> dict:
     results = Path(cfg.results_dir)
     runs, harder = _load(results, "runs/*.json"), _load(results, "harder/*.json")
     ranking = {p.stem: json.loads(p.read_text()) for p in sorted(results.glob("ranking/*.json"))}
+    records = {p.stem: json.loads(p.read_text()) for p in sorted(results.glob("pairs/*.json"))}
     k0, k1 = (float(k) for k in cfg.kappas)
     rows = []
-    for label, pool in [(e, [r for r in runs if r["env"] == e]) for e in cfg.envs] + \
-                       [(f"{e} ({cfg.harder[e].offset}-step goal)", [r for r in harder if r["env"] == e]) for e in cfg.harder]:
+    for label, pool, record in [(e, [r for r in runs if r["env"] == e], records.get(e)) for e in cfg.envs] + \
+            [(f"{e} ({cfg.harder[e].offset}-step goal)", [r for r in harder if r["env"] == e],
+              records.get(f"{e}_offset{cfg.harder[e].offset}")) for e in cfg.harder]:
         by = {(r["kappa"], r["seed"]): r for r in pool}
         seeds = [s for s in cfg.seeds if (k0, s) in by and (k1, s) in by]
         if not seeds:
@@ -176,7 +235,9 @@ def summarize(cfg: DictConfig) -> dict:
                      "count_above_mean": [by[(k1, s)].get("spectrum", {}).get("count_above_mean") for s in seeds],
                      "prediction_loss": {str(k): [by[(k, s)].get("prediction_loss") for s in seeds] for k in (k0, k1)},
                      "train_minutes": _mean_minutes([by[(k, s)].get("train_seconds") for k in (k0, k1) for s in seeds]),
-                     "ranking": ordering_gaps(ranked)})
+                     "ranking": ordering_gaps(ranked),
+                     "unsolved_at_start": unsolved_at_start([by[(k0, s)] for s in seeds], [by[(k1, s)] for s in seeds],
+                                                            record)})
     local = {p.stem.removeprefix("local_cost_"): json.loads(p.read_text())["grids"]
              for p in sorted(results.glob("local_cost_*.json"))}
     return {"preset": cfg.preset.name, "kappas": [k0, k1], "num_pairs": int(cfg.num_pairs), "rows": rows,
@@ -228,6 +289,13 @@ def summary_markdown(summary: dict) -> str:
             f"{r['train_minutes']:.0f}" if np.isfinite(r["train_minutes"]) else "-",
             " / ".join(f"{v:g}" for v in summary["paper"].get(r["env"], [])) or "-"])
     table = tables.markdown_table(head, rows)
+    unsolved = [[r["env"], _pct(u["solved_at_start"]), u["num_pairs"], _pct(u["LeWM"]), _pct(u["AnisoWM"]),
+                 "-" if u["random"] is None else _pct(u["random"])]
+                for r in summary["rows"] if (u := r.get("unsolved_at_start"))]
+    if unsolved:
+        table += ("\n\nPairs already solved before the first action succeed for any policy that leaves the scene "
+                  "alone; success on the other pairs (pooled over the seeds), in %:\n\n" + tables.markdown_table(
+                      ["env", "solved at start", "other pairs", "LeWM", "AnisoWM", "random"], unsolved))
     geometry = "".join(
         f"\n\nLocal cost geometry ({env}, first seed; lowest-10 % latent-cost region around the goal vs the "
         f"physical neighbourhood): " + ", ".join(f"{name} Spearman rho {g['spearman']:.2f}, IoU {g['iou']:.2f}"
@@ -253,6 +321,7 @@ def update_readme(readme: Path, block: str) -> bool:
 
 def aggregate(cfg: DictConfig) -> dict:
     results = Path(cfg.results_dir)
+    ensure_pair_records(cfg)
     summary = summarize(cfg)
     tables.write_json(summary, results / "summary.json")
     md = summary_markdown(summary)
@@ -278,7 +347,7 @@ def main(cfg: DictConfig) -> None:
     if len(cfg.kappas) != 2 or float(cfg.kappas[0]) != 1.0:
         raise ValueError(f"kappas must be [1, k] (LeWM first), got {list(cfg.kappas)}")
     results = Path(cfg.results_dir)
-    for sub in ("runs", "ranking", "harder"):
+    for sub in ("runs", "ranking", "harder", "pairs"):
         (results / sub).mkdir(parents=True, exist_ok=True)
     if not cfg.aggregate_only:
         for seed in cfg.seeds:

@@ -31,6 +31,7 @@ from .planning import (
     RandomBlockPolicy,
     evaluate_planning,
     goal_states_for_pairs,
+    start_outcomes,
     write_episode_media,
 )
 from .protocol import EvalPairs, sample_eval_pairs, wilson_interval
@@ -72,7 +73,7 @@ from .target_spectra import (
 __all__ = [
     # planning evaluation
     "evaluate_checkpoint", "EvaluationConfig", "CEMConfig", "make_planner", "load_world_model", "RandomBlockPolicy",
-    "PairLabel", "evaluate_planning", "goal_states_for_pairs",
+    "PairLabel", "evaluate_planning", "goal_states_for_pairs", "start_outcomes",
     "write_episode_media", "EvalPairs", "sample_eval_pairs", "wilson_interval",
     # ranking
     "DIAGNOSTIC_HORIZONS", "MIN_CANDIDATES", "Candidate", "OrderingComparison", "RankingCase",

@@ -37,7 +37,8 @@ from ..envs.factory import make_env, resolve_env_id
 from ..envs.transforms import make_planning_env
 from .protocol import EvalPairs, wilson_interval
 
-__all__ = ["RandomBlockPolicy", "PairLabel", "evaluate_planning", "goal_states_for_pairs", "write_episode_media"]
+__all__ = ["RandomBlockPolicy", "PairLabel", "evaluate_planning", "goal_states_for_pairs", "start_outcomes",
+           "write_episode_media"]
 
 log = logging.getLogger(__name__)
 
@@ -91,6 +92,43 @@ def goal_states_for_pairs(env_name: str, pairs: EvalPairs) -> torch.Tensor:
     finally:
         env.close()
     return torch.as_tensor(np.stack(goals), dtype=torch.float64)
+
+
+def start_outcomes(env_name: str, start_states, goal_full_states) -> tuple[np.ndarray, np.ndarray]:
+    """Each pair before any action: its normalised outcome, float64 [P] (1 = success boundary, lower is
+    better), and whether the env's success test already holds, bool [P].
+
+    ``start_states`` / ``goal_full_states``: full simulator states [P, S] of the start and goal rows (the
+    dataset's ``"state"``). A pair solved at the start is one whose success test holds before the first
+    action: and a policy that leaves the scene alone succeeds (in Cube, where the block rests
+    during much of the data policy's cycle, that is a quarter of the rows with 25 more steps; it is what
+    a random policy's success rate is made of). The comparison reports success on the other pairs too.
+
+    Example:
+        >>> import numpy as np
+        >>> s = np.array([[50.0, 50.0, 60.0, 60.0], [50.0, 50.0, 60.0, 60.0]])  # TwoRoom: agent xy, target xy
+        >>> g = np.array([[55.0, 50.0, 0.0, 0.0], [150.0, 50.0, 0.0, 0.0]])      # goal rows: agents 5 / 100 px away
+        >>> outcome, solved = start_outcomes("tworoom", s, g)                   # threshold 16 px
+        >>> outcome.round(3).tolist(), solved.tolist()
+        ([0.312, 6.25], [True, False])
+    """
+    import gymnasium as gym
+
+    import aniso_envs  # noqa: F401  (registers the ids)
+
+    start = np.asarray(start_states, dtype=np.float64)
+    goal = np.asarray(goal_full_states, dtype=np.float64)
+    if start.ndim != 2 or start.shape != goal.shape:
+        raise ValueError(f"start_states and goal_full_states must both be [P, S], got {start.shape} and {goal.shape}")
+    env = gym.make(resolve_env_id(env_name), resolution=16).unwrapped
+    try:
+        achieved = np.stack([env.goal_state_from_state(row) for row in start])
+        desired = np.stack([env.goal_state_from_state(row) for row in goal])
+        outcome = np.asarray(env.compute_outcome(achieved, desired), dtype=np.float64).reshape(len(start))
+        solved = np.asarray(env.compute_success(achieved, desired), dtype=bool).reshape(len(start))
+        return outcome, solved
+    finally:
+        env.close()
 
 
 class PairLabel(Transform):

@@ -10,7 +10,8 @@ from tensordict.nn import TensorDictModuleBase
 
 from aniso_rl.data import collect_dataset
 from aniso_rl.data.replay import split_episodes
-from aniso_rl.eval import EvalPairs, evaluate_planning, goal_states_for_pairs, sample_eval_pairs, wilson_interval
+from aniso_rl.eval import (EvalPairs, evaluate_planning, goal_states_for_pairs, sample_eval_pairs, start_outcomes,
+                           wilson_interval)
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +44,29 @@ def test_goal_state_comes_from_the_goal_row(tworoom_dataset):
     pairs = sample_eval_pairs(tworoom_dataset, num_pairs=4, seed=0, split="all")
     goals = goal_states_for_pairs("tworoom", pairs)
     assert torch.allclose(goals, pairs.goal_full_state[:, :2].double())  # TwoRoom: the agent position
+
+
+def test_start_outcomes_flag_pairs_the_success_test_already_accepts():
+    import gymnasium as gym
+
+    import aniso_envs  # noqa: F401
+
+    # Cube: a goal row whose block rests 3 cm from the start's (inside 0.04 m) and one 5 cm away (outside),
+    # whatever the hand does in between (position-only success).
+    env = gym.make("aniso_envs/Cube-v0", resolution=16).unwrapped
+    env.reset(seed=0)
+    start = env.get_state()
+    adr = env._cube_qposadr
+    near, far, hand_moved = start.copy(), start.copy(), start.copy()
+    near[adr] += 0.03
+    far[adr + 1] += 0.05
+    hand_moved[0] += 0.05
+    env.close()
+    outcome, solved = start_outcomes("cube", np.stack([start] * 3), np.stack([near, far, hand_moved]))
+    np.testing.assert_allclose(outcome, [0.75, 1.25, 0.0], atol=1e-9)
+    assert solved.tolist() == [True, False, True]
+    with pytest.raises(ValueError, match=r"\[P, S\]"):
+        start_outcomes("cube", start[None], np.stack([start, start]))
 
 
 def test_wilson_interval_known_values():

@@ -2,7 +2,10 @@
 
 import json
 
+import numpy as np
 import pytest
+
+from aniso_rl.data.storage import load_dataset
 
 
 def _overrides(tmp_path, smoke_data, readme):
@@ -28,6 +31,23 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
     assert row["comparison"]["difference"] == pytest.approx(b - a)
     assert set(row["ranking"]) >= {"enc", "pred", "cases"}
     assert any(r["env"].startswith("tworoom (10-step goal)") for r in summary["rows"])
+
+    # The pair record: each pair's outcome before any action, recomputed here from the dataset's states
+    # (TwoRoom: agent-to-agent distance between start and goal rows / 16 px).
+    record = json.loads((results / "pairs" / "tworoom.json").read_text())
+    assert record["pairs"] == runs[1]["pairs"]
+    state = load_dataset(smoke_data, verify=False).rows["state"].numpy()
+    rows = np.asarray(record["pairs"])
+    expected = np.linalg.norm(state[rows[:, 0], :2] - state[rows[:, 1], :2], axis=1) / 16.0
+    np.testing.assert_allclose(record["start_outcome"], expected, rtol=1e-12)
+    assert record["solved_at_start"] == (expected < 1).astype(int).tolist()
+    assert len(record["random_success"]) == 6 and (results / "pairs" / "tworoom_offset10.json").is_file()
+    keep = expected >= 1
+    unsolved = row["unsolved_at_start"]
+    assert unsolved["num_pairs"] == keep.sum() and unsolved["solved_at_start"] == pytest.approx(1 - keep.mean())
+    if keep.any():
+        assert unsolved["LeWM"] == pytest.approx(np.asarray(runs[1]["success"])[keep].mean())
+        assert unsolved["AnisoWM"] == pytest.approx(np.asarray(runs[2]["success"])[keep].mean())
     assert (results / "summary.png").stat().st_size > 10_000
     text = readme.read_text()
     assert "old table" not in text and "| tworoom | 1 |" in text and text.endswith("after\n")
