@@ -16,6 +16,7 @@ The token at time t is (z_t, a_t) and its output predicts z_{t+1}.
 from __future__ import annotations
 
 import contextlib
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -23,7 +24,8 @@ from torch import Tensor, nn
 
 from ..precision import fp32_attention_region
 
-__all__ = ["CausalAttention", "AdaLNBlock", "ARPredictor", "KVCache", "linear_gelu", "reference_kernels"]
+__all__ = ["CausalAttention", "AdaLNBlock", "ARPredictor", "KVCache", "PreparedModulation", "fast_paths_enabled",
+           "linear_gelu", "reference_kernels"]
 
 KVCache = list[tuple[Tensor, Tensor]]  # per block: keys, values [B, heads, p, dim_head]
 
@@ -38,6 +40,28 @@ _LOW_PRECISION = (torch.bfloat16, torch.float16)
 
 def _modulate(x: Tensor, shift: Tensor, scale: Tensor) -> Tensor:
     return x * (1 + scale) + shift
+
+
+class PreparedModulation(NamedTuple):
+    """One block's AdaLN-zero modulation laid out for inference: six contiguous ``[.., T, D]`` tensors, the
+    scales stored as ``1 + scale`` (so modulating is one ``addcmul``).
+
+    Why: a rollout slices each action token's modulation into up to ``history`` windows; slices of the
+    chunked ``[.., T, 6 D]`` tensor are strided views, on which an elementwise pass over the planner's
+    3,000 x 3 x 128 tokens took ~1.4 ms instead of ~0.2 ms (bf16, 2 threads). Build it with
+    :meth:`AdaLNBlock.prepared_modulation`; :meth:`window` slices the time dim.
+    """
+
+    shift_attn: Tensor
+    scale1_attn: Tensor
+    gate_attn: Tensor
+    shift_mlp: Tensor
+    scale1_mlp: Tensor
+    gate_mlp: Tensor
+
+    def window(self, start: int, stop: int | None = None) -> "PreparedModulation":
+        """Time steps ``start .. stop - 1`` (dim -2) of every part."""
+        return PreparedModulation(*(t[..., start:stop, :] for t in self))
 
 
 def _short_attention(q: Tensor, k: Tensor, v: Tensor, causal_from: int | None) -> Tensor:
@@ -74,6 +98,11 @@ def linear_gelu(x: Tensor, linear: nn.Linear) -> Tensor:
 
 _HAS_FUSED_LINEAR = torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
 _FAST_PATHS = {"enabled": True}
+
+
+def fast_paths_enabled() -> bool:
+    """False inside :func:`reference_kernels` (rollouts then also keep the raw modulations)."""
+    return _FAST_PATHS["enabled"]
 
 
 @contextlib.contextmanager
@@ -151,17 +180,35 @@ class AdaLNBlock(nn.Module):
         """The AdaLN-zero modulation [.., 6 D] of conditioning ``c`` [.., D] (reusable across windows)."""
         return self.adaLN_modulation(c)
 
+    def prepared_modulation(self, c: Tensor) -> PreparedModulation:
+        """:meth:`modulation` split into contiguous parts with ``1 + scale`` (for inference rollouts)."""
+        shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = self.adaLN_modulation(c).chunk(6, dim=-1)
+        return PreparedModulation(shift_a.contiguous(), scale_a + 1, gate_a.contiguous(),
+                                  shift_m.contiguous(), scale_m + 1, gate_m.contiguous())
+
     def forward(self, x: Tensor, c: Tensor | None, past: tuple[Tensor, Tensor] | None = None,
-                modulation: Tensor | None = None):
-        """x [B, n, D], c [B, n, D] (or its precomputed ``modulation`` [B, n, 6 D]) -> (x', (k, v))."""
-        mod = self.adaLN_modulation(c) if modulation is None else modulation
-        shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = mod.chunk(6, dim=-1)
-        y, kv = self.attn(_modulate(self.norm1(x), shift_a, scale_a), past)
-        x = x + gate_a * y
+                modulation: Tensor | PreparedModulation | None = None):
+        """x [B, n, D], c [B, n, D] (or its precomputed ``modulation``: [B, n, 6 D] or prepared) -> (x', (k, v))."""
         norm, fc1, _, drop1, fc2, drop2 = self.mlp
-        h = linear_gelu(norm(_modulate(self.norm2(x), shift_m, scale_m)), fc1)
-        x = x + gate_m * drop2(fc2(drop1(h)))
-        return x, kv
+        if isinstance(modulation, PreparedModulation):
+            shift_a, scale1_a, gate_a, shift_m, scale1_m, gate_m = modulation
+        else:
+            mod = self.adaLN_modulation(c) if modulation is None else modulation
+            shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = mod.chunk(6, dim=-1)
+            if not (_FAST_PATHS["enabled"] and not self.training and not torch.is_grad_enabled()):
+                # the training computation (and the reference the inference path is tested against)
+                y, kv = self.attn(_modulate(self.norm1(x), shift_a, scale_a), past)
+                x = x + gate_a * y
+                h = linear_gelu(norm(_modulate(self.norm2(x), shift_m, scale_m)), fc1)
+                return x + gate_m * drop2(fc2(drop1(h))), kv
+            scale1_a, scale1_m = scale_a + 1, scale_m + 1
+        # Inference: the same terms in fewer passes over the activations, which are memory-bound at the
+        # planner's 3,000 x 3 x 128 tokens (one elementwise pass ~160 us in bf16 on 2 threads):
+        # modulate x (1 + s) + b and the gated residual x + g y are one addcmul each (3 and 2 passes before).
+        y, kv = self.attn(torch.addcmul(shift_a, self.norm1(x), scale1_a), past)
+        x = torch.addcmul(x, gate_a, y)
+        h = linear_gelu(norm(torch.addcmul(shift_m, self.norm2(x), scale1_m)), fc1)
+        return torch.addcmul(x, gate_m, drop2(fc2(drop1(h)))), kv
 
 
 class ARPredictor(nn.Module):
@@ -207,13 +254,16 @@ class ARPredictor(nn.Module):
         self.blocks = nn.ModuleList(AdaLNBlock(dim, heads, dim_head, mlp_dim, dropout) for _ in range(depth))
         self.norm = nn.LayerNorm(dim)
 
-    def modulations(self, a: Tensor) -> list[Tensor]:
-        """Per block, the AdaLN modulation [.., 6 D] of action embeddings ``a`` [.., D] (see ``forward``)."""
+    def modulations(self, a: Tensor, prepared: bool = False) -> list[Tensor] | list[PreparedModulation]:
+        """Per block, the AdaLN modulation [.., 6 D] of action embeddings ``a`` [.., D] (see ``forward``);
+        ``prepared=True``: as :class:`PreparedModulation` (inference rollouts)."""
+        if prepared:
+            return [block.prepared_modulation(a) for block in self.blocks]
         return [block.modulation(a) for block in self.blocks]
 
     def forward(self, z: Tensor, a: Tensor | None, past: KVCache | None = None, return_cache: bool = False,
                 modulations: list[Tensor] | None = None, final_norm: bool = True):
-        """``a`` [B, T, D] or, instead, ``modulations`` (per block [B, T, 6 D], from :meth:`modulations`:
+        """``a`` [B, T, D] or, instead, ``modulations`` (per block [B, T, 6 D] or prepared, from :meth:`modulations`:
         a rollout computes each action token's modulation once, not once per window it appears in).
         ``final_norm=False`` returns the tokens before the final LayerNorm (the caller applies it)."""
         if modulations is None and (a is None or z.shape != a.shape):

@@ -30,7 +30,7 @@ from torch import Tensor, nn
 from .. import keys
 from .action_encoders import ActionEncoder
 from .encoders import CNNEncoder, MLPProjector, ViTEncoder
-from .predictors import ARPredictor, KVCache
+from .predictors import ARPredictor, KVCache, PreparedModulation, fast_paths_enabled
 
 __all__ = ["WorldModelConfig", "PRESETS", "world_model_config", "LeWorldModel", "PixelEncoder", "LatentPredictor"]
 
@@ -86,6 +86,13 @@ PRESETS: dict[str, WorldModelConfig] = {
         dropout=0.0,
     ),
 }
+
+
+def _time_window(modulation: Tensor | PreparedModulation, start: int, stop: int | None = None):
+    """Time steps ``start .. stop - 1`` of a raw ``[B, T, 6 D]`` or a prepared modulation."""
+    if isinstance(modulation, PreparedModulation):
+        return modulation.window(start, stop)
+    return modulation[:, start:stop]
 
 
 def world_model_config(preset: str = "paper", **overrides) -> WorldModelConfig:
@@ -247,11 +254,13 @@ class LeWorldModel(nn.Module):
         cdtype = compute_dtype or embeddings.dtype
         act_emb = self.encode_actions(actions).reshape(b * n, horizon, d)  # [BN, H, D]
         # Each action token's AdaLN modulation once per rollout (a token is in up to `history` windows).
-        act_mod = blocks.modulations(act_emb.to(cdtype))  # per block [BN, H, 6D]
+        # prepared (contiguous parts, 1 + scale) unless the reference kernels are asked for
+        prepared = fast_paths_enabled()
+        act_mod = blocks.modulations(act_emb.to(cdtype), prepared=prepared)  # per block [BN, H, 6D] or 6 x [BN, H, D]
         # Shared tokens (z_j, executed a_j), j < c-1: only the last h-1 can ever be in a window.
         n_shared = min(c - 1, h - 1)
         shared_z = embeddings[:, c - 1 - n_shared : c - 1].to(cdtype)
-        shared_mod = (blocks.modulations(self.encode_actions(context_actions)[:, c - 1 - n_shared :].to(cdtype))
+        shared_mod = (blocks.modulations(self.encode_actions(context_actions)[:, c - 1 - n_shared :].to(cdtype), prepared=prepared)
                       if n_shared else None)
         # Per-candidate tokens, the first is the latest real frame with candidate block 0.
         cand_z = [embeddings[:, c - 1].repeat_interleave(n, dim=0).to(cdtype)]
@@ -263,7 +272,7 @@ class LeWorldModel(nn.Module):
             start = max(0, total - h)
             if use_cache and cache is not None and cache_start == start and cache_len == total - start - 1:
                 y, cache = blocks(cand_z[-1].unsqueeze(1), None, past=cache, return_cache=True, final_norm=False,
-                                  modulations=[m[:, i : i + 1] for m in act_mod])
+                                  modulations=[_time_window(m, i, i + 1) for m in act_mod])
             else:
                 y, cache = self._window(blocks, shared_z, shared_mod, cand_z, act_mod, start, n_shared, i, n)
             cache_start, cache_len = start, total - start
@@ -294,13 +303,13 @@ class LeWorldModel(nn.Module):
         """Compute the window of tokens [start, n_shared + i] from scratch; shared tokens once per env."""
         past = None
         if start < n_shared:  # leading shared tokens: batch B, then broadcast their cache to B*N
-            _, past = blocks(shared_z[:, start:], None, modulations=[m[:, start:] for m in shared_mod],
+            _, past = blocks(shared_z[:, start:], None, modulations=[_time_window(m, start) for m in shared_mod],
                              return_cache=True, final_norm=False)
             past = [tuple(t.repeat_interleave(n, dim=0) for t in kv) for kv in past]
         first = max(0, start - n_shared)  # first candidate token in the window
         z = torch.stack(cand_z[first : i + 1], dim=1)
         return blocks(z, None, past=past, return_cache=True, final_norm=False,
-                      modulations=[m[:, first : i + 1] for m in act_mod])
+                      modulations=[_time_window(m, first, i + 1) for m in act_mod])
 
     # ---- TensorDict API ----------------------------------------------------------------------------
     def forward(self, tensordict):

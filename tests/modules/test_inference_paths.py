@@ -30,9 +30,13 @@ def test_short_window_attention_and_fused_mlp_equal_the_training_path(n_past, n_
         y = pred(z[:, n_past:n_past + n_new], a[:, n_past:n_past + n_new], past=past)
         mods = pred.modulations(a[:, n_past:n_past + n_new])
         y_mod = pred(z[:, n_past:n_past + n_new], None, past=past, modulations=mods)
+        # the rollout's layout: all three tokens' modulations prepared once, the window sliced from them
+        prepared = [m.window(n_past, n_past + n_new) for m in pred.modulations(a, prepared=True)]
+        y_prep = pred(z[:, n_past:n_past + n_new], None, past=past, modulations=prepared)
     # float32, 2 blocks: differences are summation-order rounding, ~1e-6 of activations of size ~1
     torch.testing.assert_close(y, full[:, n_past:n_past + n_new], rtol=1e-5, atol=1e-5)
     assert torch.equal(y, y_mod)
+    torch.testing.assert_close(y_prep, y, rtol=1e-6, atol=1e-6)  # 1 + scale rounded once: ~1 ulp
 
 
 @pytest.mark.parametrize("n_past, n_new", [(0, 1), (0, 3), (2, 1), (1, 2)])
