@@ -13,7 +13,7 @@ def test_an_env_preset_pair_with_a_tuned_file_gets_its_settings(recipes, recipe)
     cfg = recipes.compose(recipe, ["env=pusht", "preset=cpu"])
     tuned = OmegaConf.load(TUNED / "pusht_cpu.yaml").preset
     assert cfg.preset.cem.optim_steps == tuned.cem.optim_steps == 30
-    assert cfg.preset.train.steps == tuned.train.steps and cfg.preset.precision == tuned.precision
+    assert cfg.preset.train.steps == tuned.train.steps
 
 
 @pytest.mark.parametrize("env, preset", [("tworoom", "cpu"), ("pusht", "smoke")])

@@ -1,6 +1,7 @@
 # What runs end to end on 2 CPU cores in <= 30 minutes (data, training, evaluation).
 # Chosen by measurement (see CHANGELOG / issue notes): 64 px, CNN encoder, 3-layer predictor.
-precision: fp32              # auto | fp32 | bf16 (training and planning): auto / bf16 on AMX CPUs: see docs/performance.md
+precision: auto              # auto | fp32 | bf16 (training and planning): bf16 on CPUs with AMX / AVX512-BF16, fp32
+                             # elsewhere; trains and plans as well as fp32 (TwoRoom, PushT: docs/performance.md)
 name: cpu
 # The world model: a width-16 CNN at 64 px, 3-block predictor. Every WorldModelConfig field (aniso_rl/modules/
 # world_model.py) is listed, so any can be overridden on the command line (preset.model.latent_dim=64);

@@ -1,7 +1,6 @@
 # @package _global_
 # PushT at the cpu preset: merged by every recipe run with env=pusht preset=cpu (docs/reproduction.md).
 preset:
-  precision: auto          # bf16 on CPUs with AMX / AVX512-BF16 (PushT training 9 it/s), fp32 elsewhere
   train:
     steps: 8000            # 2,000 steps: 21 % of 100 held-out pairs, the prediction loss still falling
   cem:

@@ -1,7 +1,6 @@
 # @package _global_
 # Reacher at the cpu preset: merged by every recipe run with env=reacher preset=cpu (docs/reproduction.md).
 preset:
-  precision: auto          # bf16 on CPUs with AMX / AVX512-BF16 (PushT training 9 it/s), fp32 elsewhere
   train:
     steps: 8000            # as PushT (2,000 steps planned 42 % Reacher, 36 % Cube on 50 pairs)
   cem:
