@@ -7,7 +7,10 @@ trained checkpoint and the same planner seed in every layout, measured in one ru
 reported too (the layout must not change them beyond the planner's per-env noise draw).
 
     python benchmarks/bench_evaluation.py --checkpoint outputs/.../model.pt --data data/tworoom_64px_2000ep \
-        [--env tworoom] [--pairs 50] [--layouts 2p 10s 25s 50s] [--threads 2]
+        [--env tworoom] [--pairs 50] [--layouts 2p 10s 25s 50s] [--precision fp32] [--threads 2]
+
+A layout may name its own planner precision: ``--layouts 2p:fp32 10s:bf16`` times the former default
+(2 parallel envs, fp32) against 10 envs per call with the bf16 planner in the same run.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import torch
 
 from aniso_rl.eval.planning import evaluate_planning
 from aniso_rl.planners import LatentCEMPlanner
+from aniso_rl.precision import PRECISIONS
 
 from machine import machine_record, print_machine
 from presets import cem_budget
@@ -36,7 +40,7 @@ def main() -> None:
     p.add_argument("--env", default="tworoom")
     p.add_argument("--pairs", type=int, default=50)
     p.add_argument("--layouts", nargs="+", default=["2p", "10s", "25s", "50s"],
-                   help="E followed by p (ParallelEnv) or s (SerialEnv)")
+                   help="E followed by p (ParallelEnv) or s (SerialEnv), optionally :fp32 / :bf16 / :auto")
     p.add_argument("--precision", default="fp32")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", type=Path, default=RESULTS / "evaluation.json")
@@ -47,17 +51,22 @@ def main() -> None:
     budget = cem_budget("cpu")
     rows = {}
     for layout in args.layouts:
-        envs, parallel = int(layout[:-1]), layout[-1] == "p"
-        planner = LatentCEMPlanner.from_world_model(model, **budget, seed=0, precision=args.precision)
+        shape, _, precision = layout.partition(":")
+        precision = precision or args.precision
+        if not shape[:-1].isdigit() or shape[-1] not in "ps" or precision not in PRECISIONS:
+            p.error(f"layout {layout!r}: expected E followed by p or s, optionally :{' / :'.join(PRECISIONS)}")
+        envs, parallel = int(shape[:-1]), shape[-1] == "p"
+        planner = LatentCEMPlanner.from_world_model(model, **budget, seed=0, precision=precision)
         t0 = time.perf_counter()
         result = evaluate_planning(planner, pairs, primer=planner.make_primer(), env_name=args.env,
                                    resolution=record.resolution, image_size=model.config.image_size,
                                    action_mean=record.action_mean, action_std=record.action_std,
                                    frameskip=record.frameskip, num_envs=envs, parallel=parallel, progress=False)
         seconds = time.perf_counter() - t0
-        rows[layout] = {"envs": envs, "parallel": parallel, "seconds": seconds, "pairs_per_second": args.pairs / seconds,
+        rows[layout] = {"envs": envs, "parallel": parallel, "precision": precision, "seconds": seconds,
+                        "pairs_per_second": args.pairs / seconds,
                         "success_rate": float(torch.as_tensor(result["success"], dtype=torch.float64).mean())}
-        print(f"{layout:>4}: {seconds:6.1f} s, {args.pairs / seconds:5.2f} pairs/s, success {100 * rows[layout]['success_rate']:.0f} %")
+        print(f"{layout:>9}: {seconds:6.1f} s, {args.pairs / seconds:5.2f} pairs/s, success {100 * rows[layout]['success_rate']:.0f} %")
     base = rows[args.layouts[0]]["pairs_per_second"]
     for r in rows.values():
         r["speedup_vs_first"] = r["pairs_per_second"] / base

@@ -37,6 +37,7 @@ from aniso_rl.data.storage import load_dataset
 from aniso_rl.eval import final_scalar, paired_bootstrap_gap, spectrum_evolution_from_log, start_outcomes, target_spectrum
 from aniso_rl.eval import plots, tables
 from aniso_rl.eval.comparison import compare_paired
+from aniso_rl.eval.protocol import wilson_interval
 
 log = logging.getLogger("compare")
 RECIPES = Path(__file__).parent
@@ -200,11 +201,17 @@ def unsolved_at_start(pool_a: list[dict], pool_b: list[dict], record: dict | Non
                              for r in pool_a + pool_b):
         return None
     keep = ~np.asarray(record["solved_at_start"], dtype=bool)
-    rate = lambda pool: float(np.mean([np.asarray(r["success"])[keep] for r in pool])) if keep.any() else float("nan")
+    if not keep.any():
+        return {"solved_at_start": 1.0, "num_pairs": 0, "LeWM": None, "AnisoWM": None, "random": None}
+
+    def rate(outcomes: list) -> dict:  # pooled over the seeds; Wilson 95 % interval of the pooled episodes
+        hits = np.concatenate([np.asarray(o, dtype=bool)[keep] for o in outcomes])
+        return {"rate": float(hits.mean()), "ci": list(wilson_interval(int(hits.sum()), int(hits.size)))}
+
     rnd = record.get("random_success")
     return {"solved_at_start": float(1 - keep.mean()), "num_pairs": int(keep.sum()),
-            "LeWM": rate(pool_a), "AnisoWM": rate(pool_b),
-            "random": None if rnd is None or not keep.any() else float(np.asarray(rnd)[keep].mean())}
+            "LeWM": rate([r["success"] for r in pool_a]), "AnisoWM": rate([r["success"] for r in pool_b]),
+            "random": None if rnd is None else rate([rnd])}
 
 
 def _load(results: Path, pattern: str) -> list[dict]:
@@ -289,12 +296,12 @@ def summary_markdown(summary: dict) -> str:
             f"{r['train_minutes']:.0f}" if np.isfinite(r["train_minutes"]) else "-",
             " / ".join(f"{v:g}" for v in summary["paper"].get(r["env"], [])) or "-"])
     table = tables.markdown_table(head, rows)
-    unsolved = [[r["env"], _pct(u["solved_at_start"]), u["num_pairs"], _pct(u["LeWM"]), _pct(u["AnisoWM"]),
-                 "-" if u["random"] is None else _pct(u["random"])]
+    ci = lambda x: "-" if x is None else f"{_pct(x['rate'])} [{_pct(x['ci'][0])}, {_pct(x['ci'][1])}]"
+    unsolved = [[r["env"], _pct(u["solved_at_start"]), u["num_pairs"], ci(u["LeWM"]), ci(u["AnisoWM"]), ci(u["random"])]
                 for r in summary["rows"] if (u := r.get("unsolved_at_start"))]
     if unsolved:
         table += ("\n\nPairs already solved before the first action succeed for any policy that leaves the scene "
-                  "alone; success on the other pairs (pooled over the seeds), in %:\n\n" + tables.markdown_table(
+                  "alone; success on the other pairs (pooled over the seeds; Wilson 95 % intervals), in %:\n\n" + tables.markdown_table(
                       ["env", "solved at start", "other pairs", "LeWM", "AnisoWM", "random"], unsolved))
     geometry = "".join(
         f"\n\nLocal cost geometry ({env}, first seed; lowest-10 % latent-cost region around the goal vs the "

@@ -46,8 +46,9 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
     unsolved = row["unsolved_at_start"]
     assert unsolved["num_pairs"] == keep.sum() and unsolved["solved_at_start"] == pytest.approx(1 - keep.mean())
     if keep.any():
-        assert unsolved["LeWM"] == pytest.approx(np.asarray(runs[1]["success"])[keep].mean())
-        assert unsolved["AnisoWM"] == pytest.approx(np.asarray(runs[2]["success"])[keep].mean())
+        assert unsolved["LeWM"]["rate"] == pytest.approx(np.asarray(runs[1]["success"])[keep].mean())
+        assert unsolved["AnisoWM"]["rate"] == pytest.approx(np.asarray(runs[2]["success"])[keep].mean())
+        assert unsolved["random"]["rate"] == pytest.approx(np.asarray(record["random_success"])[keep].mean())
     assert (results / "summary.png").stat().st_size > 10_000
     text = readme.read_text()
     assert "old table" not in text and "| tworoom | 1 |" in text and text.endswith("after\n")
