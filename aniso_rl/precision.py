@@ -8,8 +8,10 @@ stays fp32 there (measured on an AVX2-only CPU: bf16 brought nothing).
 
 What runs in bf16 where bf16 is chosen (measured on a Sapphire Rapids CPU, 2 threads,
 benchmarks/bench_planner.py and bench_objectives.py): matmuls and convolutions (AMX: 2.0 TFLOP/s bf16
-vs 0.33 fp32 for 2048^3); attention stays fp32 on CPU (torch 2.13's CPU flash attention is 2x slower in
-bf16 than fp32 at the predictor's 3-token windows, and its backward ~5x slower at 64 px ViT-Tiny);
+vs 0.33 fp32 for 2048^3); torch 2.13's CPU SDPA is 2x slower in bf16 than fp32 at the predictor's 3-token
+windows and its backward ~5x slower at 64 px ViT-Tiny, so attention never runs bf16 SDPA on CPU: the
+planner and ViT sequences of <= 128 tokens use eager attention (bf16 matmuls, fp32 softmax), the rest
+fp32 SDPA;
 SIGReg / Lambda-Reg always compute in fp32 (a sum of 17 x 1024 squared small differences); the planner's
 cost, the predictor's final LayerNorm and projector run in fp32 so candidates are ranked at fp32 precision.
 """

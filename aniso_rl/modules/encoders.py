@@ -25,6 +25,20 @@ def flatten_leading(x: Tensor, keep: int) -> tuple[Tensor, tuple[int, ...]]:
     return x.reshape(-1, *x.shape[x.ndim - keep :]), lead
 
 
+# Inside CPU bf16 autocast, sequences up to this many tokens take the eager formulation (two bf16 matmuls,
+# softmax in fp32: what autocast does to an eager attention) instead of fp32 SDPA. Forward + backward per
+# layer, 2 threads, AMX: ViT-Tiny/8 at 64 px (65 tokens, 128 images) 15.8-18.2 ms vs 23.2-25.9 ms;
+# at 224 px (257 tokens, 32 images) 44-48 ms vs 42 ms, so longer sequences keep fp32 SDPA.
+EAGER_ATTENTION_MAX_TOKENS = 128
+
+
+def _eager_attention(q: Tensor, k: Tensor, v: Tensor, dropout_p: float) -> Tensor:
+    """softmax(q k^T / sqrt(d)) v for q / k / v [B, h, n, d]: matmuls in their (autocast) dtype, softmax in fp32."""
+    scores = torch.matmul(q, k.transpose(-1, -2)).float() * q.shape[-1] ** -0.5
+    weights = F.dropout(scores.softmax(-1), dropout_p) if dropout_p else scores.softmax(-1)
+    return torch.matmul(weights.to(v.dtype), v)
+
+
 class _SelfAttention(nn.Module):
     """Multi-head self-attention with a fused QKV projection (bias, as in HF ViT)."""
 
@@ -41,8 +55,10 @@ class _SelfAttention(nn.Module):
         b, n, d = x.shape
         q, k, v = self.qkv(x).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
         drop = self.dropout if self.training else 0.0
-        if fp32_attention_region(x):
-            # CPU bf16 autocast: attention in fp32 (its bf16 backward is ~5x slower on CPU, precision.py)
+        if fp32_attention_region(x) and n <= EAGER_ATTENTION_MAX_TOKENS:
+            y = _eager_attention(q, k, v, drop).to(q.dtype)
+        elif fp32_attention_region(x):
+            # CPU bf16 autocast: attention in fp32 (its bf16 SDPA backward is ~5x slower on CPU, precision.py)
             with torch.autocast("cpu", enabled=False):
                 y = F.scaled_dot_product_attention(q.float(), k.float(), v.float(), dropout_p=drop).to(q.dtype)
         else:

@@ -92,3 +92,22 @@ def test_bf16_rollout_keeps_fp32_outputs_close_to_fp32():
     with torch.inference_mode():
         changed = model.rollout(z, u, compute_dtype=torch.bfloat16)
     assert not torch.equal(changed, low)
+
+
+@pytest.mark.parametrize("tokens", [16, 200])  # eager bf16 attention up to 128 tokens, fp32 SDPA beyond
+def test_vit_attention_under_cpu_bf16_autocast_matches_fp32(tokens):
+    from aniso_rl.modules.encoders import EAGER_ATTENTION_MAX_TOKENS, _SelfAttention
+
+    torch.manual_seed(0)
+    attn = _SelfAttention(dim=48, heads=3)
+    x = torch.randn(4, tokens, 48, requires_grad=True)
+    ref = attn(x)
+    (g_ref,) = torch.autograd.grad(ref.square().sum(), x)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        low = attn(x)
+    (g_low,) = torch.autograd.grad(low.float().square().sum(), x)
+    assert low.dtype == torch.bfloat16 and (tokens <= EAGER_ATTENTION_MAX_TOKENS) == (tokens == 16)
+    # bf16 roundings (2^-9 relative each, unbiased) of the inputs, weights, qkv, scores, output and proj:
+    # measured 0.0029-0.0038 relative for output and gradient; a wrong scale or mask gives > 0.1
+    rel = lambda a, b: float((a.float() - b).norm() / b.norm())
+    assert rel(low, ref) < 0.01 and rel(g_low, g_ref) < 0.01
