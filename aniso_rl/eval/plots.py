@@ -623,12 +623,16 @@ def plot_episode_strips(frames, goals, path, *, success, first_success_step, pai
     return _save(fig, path, dpi)
 
 
+SOLVED_AT_START_SHOWN = 0.10  # envs with at least this share of pairs solved before any action get hollow markers
+
+
 def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray], path, *,
                             evolution: tuple[str, Mapping[str, Sequence[float]]] | None = None, dpi: int = 120) -> Path:
     """One page for a LeWM vs AnisoWM comparison (``recipes/compare.py``'s ``summary.json``).
 
     Left: success per env for both kappas (pooled over seeds) with Wilson 95 % intervals, the random
-    policy on the same pairs as a grey tick. Middle: the paired difference AnisoWM - LeWM in success
+    policy on the same pairs as a grey tick; where >= 10 % of the pairs pass the success test before any
+    action (the row's ``unsolved_at_start``), hollow markers give the success on the other pairs. Middle: the paired difference AnisoWM - LeWM in success
     points (bootstrap 95 % interval over seeds and pairs) and the J_pred ordering-accuracy gap x 100
     (paired-bootstrap interval over cases), per env. Right: the learned target spectra (sorted
     variances; mean 1 by construction) of the AnisoWM runs.
@@ -657,7 +661,20 @@ def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray],
                       label=name)
     ax_s.scatter(x, [100 * r["random_success_rate"] for r in rows], marker="_", s=200, color="0.5",
                  label="random actions")
-    ax_s.set_xticks(x, [f"{r['env']}\n({len(r['seeds'])} seeds)" for r in rows], fontsize=7)
+    # Where many pairs pass the success test before any action (Cube: 30 %), the demanding measure is the
+    # success on the other pairs: hollow markers beside the headline.
+    hard = [(i, u) for i, r in enumerate(rows) if (u := r.get("unsolved_at_start")) and u.get("LeWM")
+            and u["solved_at_start"] >= SOLVED_AT_START_SHOWN]
+    for off, key, color in ((-0.32, "LeWM", "tab:blue"), (0.32, "AnisoWM", "tab:red")):
+        for i, u in hard:
+            rate, (lo, hi) = 100 * u[key]["rate"], (100 * v for v in u[key]["ci"])
+            ax_s.errorbar(i + off, rate, yerr=[[rate - lo], [hi - rate]], fmt="o", mfc="white", color=color,
+                          capsize=2, label=f"pairs not solved at the start" if (i, key) == (hard[0][0], "LeWM") else None)
+        if key == "LeWM" and hard:
+            ax_s.scatter([i + 0.32 for i, u in hard if u.get("random")],
+                         [100 * u["random"]["rate"] for _, u in hard if u.get("random")], marker="_", s=80, color="0.5")
+    wrap = lambda env: env.replace(" (", "\n(")  # "tworoom (50-step goal)" on two lines
+    ax_s.set_xticks(x, [f"{wrap(r['env'])}\n({len(r['seeds'])} seeds)" for r in rows], fontsize=7)
     ax_s.set_ylabel("planning success (%)")
     ax_s.set_ylim(0, 100)
     ax_s.legend(fontsize=7)
@@ -674,7 +691,7 @@ def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray],
         gci = np.array([[100 * v for v in p["gap_ci"]] for _, p in gaps])
         ax_d.errorbar(gi, g, yerr=[g - gci[:, 0], gci[:, 1] - g], fmt="D", color="tab:green", capsize=3,
                       label="J_pred ordering gap x 100")
-    ax_d.set_xticks(x, [r["env"] for r in rows], fontsize=7)
+    ax_d.set_xticks(x, [wrap(r["env"]) for r in rows], fontsize=7)
     ax_d.set_ylabel("AnisoWM - LeWM")
     ax_d.legend(fontsize=7)
     ax_d.set_title("paired differences (95 % intervals)", fontsize=9)

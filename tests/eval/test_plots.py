@@ -190,3 +190,24 @@ def test_kappa_sweep_and_spectrum_tables(tmp_path):
     with pytest.raises(ValueError):
         tables.markdown_table(["a"], [[1, 2]])
     assert tables.write_markdown(md, tmp_path / "t.md").read_text() == md + "\n"
+
+
+def test_comparison_summary_marks_success_on_pairs_not_solved_at_the_start(tmp_path):
+    def row(env, solved):
+        comparison = {"success_a": 0.4, "success_a_ci": [0.33, 0.47], "success_b": 0.42, "success_b_ci": [0.35, 0.49],
+                      "difference": 0.02, "difference_ci": [-0.04, 0.08]}
+        unsolved = {"solved_at_start": solved, "num_pairs": 140, "LeWM": {"rate": 0.15, "ci": [0.1, 0.22]},
+                    "AnisoWM": {"rate": 0.18, "ci": [0.12, 0.25]}, "random": {"rate": 0.06, "ci": [0.03, 0.12]}}
+        return {"env": env, "seeds": [1], "comparison": comparison, "random_success_rate": 0.3,
+                "ranking": {"pred": {"gap": 0.01, "gap_ci": [0.0, 0.02]}}, "unsolved_at_start": unsolved}
+
+    spectra = {"cube seed 1": np.linspace(1.2, 0.6, 16)}
+    marked = {"kappas": [1.0, 2.0], "rows": [row("pusht", 0.005), row("cube", 0.30)]}
+    plain = {"kappas": [1.0, 2.0], "rows": [row("pusht", 0.005), row("cube", 0.05)]}  # below the 10 % shown
+    a = plots.plot_comparison_summary(marked, spectra, tmp_path / "marked.png")
+    b = plots.plot_comparison_summary(plain, spectra, tmp_path / "plain.png")
+    assert_png(a)
+    assert_png(b)
+    assert not np.array_equal(imread(a), imread(b))  # the hollow markers are drawn for cube only when >= 10 %
+    with pytest.raises(ValueError, match="no finished"):
+        plots.plot_comparison_summary({"rows": []}, spectra, tmp_path / "none.png")
