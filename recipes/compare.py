@@ -124,6 +124,12 @@ def rank_diagnostic(cfg: DictConfig, env: str, seed: int, runs: dict) -> dict | 
     return json.loads((out / "ranking.json").read_text())
 
 
+def checkpoints_present(cfg: DictConfig, env: str, seed: int) -> bool:
+    """Whether both kappas' checkpoints (and their run results) of one (env, seed) are in ``out_dir``."""
+    return all((Path(cfg.out_dir) / run_name(env, float(k), seed) / name).is_file()
+               for k in cfg.kappas for name in ("model.pt", "result.json"))
+
+
 def local_cost(cfg: DictConfig, env: str, seed: int, runs: dict) -> dict:
     out = Path(cfg.out_dir) / f"local_cost_{env}_seed{seed}"
     if not (out / "local_cost.json").is_file():
@@ -132,7 +138,7 @@ def local_cost(cfg: DictConfig, env: str, seed: int, runs: dict) -> dict:
             f"env={env}", f"preset={cfg.preset.name}", f"data_dir={runs['data_dir']}", f"split_seed={cfg.split_seed}",
             f"preset.eval.seed={cfg.pair_seed}", f"out_dir={out}", f"+checkpoints={{LeWM: {base}, AnisoWM: {treat}}}"])
     shutil.copy(out / "local_cost.png", Path(cfg.results_dir) / f"local_cost_{env}.png")
-    return json.loads((out / "local_cost.json").read_text())
+    return {"seed": seed, **json.loads((out / "local_cost.json").read_text())}
 
 
 def harder_variant(cfg: DictConfig, env: str, kappa: float, seed: int, runs: dict) -> dict:
@@ -245,8 +251,8 @@ def summarize(cfg: DictConfig) -> dict:
                      "ranking": ordering_gaps(ranked),
                      "unsolved_at_start": unsolved_at_start([by[(k0, s)] for s in seeds], [by[(k1, s)] for s in seeds],
                                                             record)})
-    local = {p.stem.removeprefix("local_cost_"): json.loads(p.read_text())["grids"]
-             for p in sorted(results.glob("local_cost_*.json"))}
+    local = {p.stem.removeprefix("local_cost_"): json.loads(p.read_text()) for p in sorted(results.glob("local_cost_*.json"))}
+    local = {env: {"seed": d.get("seed", cfg.seeds[0]), "grids": d["grids"]} for env, d in local.items()}
     return {"preset": cfg.preset.name, "kappas": [k0, k1], "num_pairs": int(cfg.num_pairs), "rows": rows,
             "paper": OmegaConf.to_container(cfg.paper), "local_cost": local,
             "runs_done": len(runs), "runs_planned": len(cfg.envs) * len(cfg.seeds) * len(cfg.kappas)}
@@ -304,10 +310,10 @@ def summary_markdown(summary: dict) -> str:
                   "alone; success on the other pairs (pooled over the seeds; Wilson 95 % intervals), in %:\n\n" + tables.markdown_table(
                       ["env", "solved at start", "other pairs", "LeWM", "AnisoWM", "random"], unsolved))
     geometry = "".join(
-        f"\n\nLocal cost geometry ({env}, first seed; lowest-10 % latent-cost region around the goal vs the "
+        f"\n\nLocal cost geometry ({env}, seed {lc['seed']}; lowest-10 % latent-cost region around the goal vs the "
         f"physical neighbourhood): " + ", ".join(f"{name} Spearman rho {g['spearman']:.2f}, IoU {g['iou']:.2f}"
-                                                 for name, g in grids.items()) + f" ([figure](local_cost_{env}.png))."
-        for env, grids in summary.get("local_cost", {}).items())
+                                                 for name, g in lc["grids"].items()) + f" ([figure](local_cost_{env}.png))."
+        for env, lc in summary.get("local_cost", {}).items())
     return (f"Preset `{summary['preset']}`, {summary['num_pairs']} held-out pairs per run (the same pairs for both "
             f"kappas and all seeds), success in %; {summary['runs_done']} of {summary['runs_planned']} runs done.\n\n"
             + table + geometry)
@@ -362,17 +368,32 @@ def main(cfg: DictConfig) -> None:
                 info = {}
                 for kappa in (float(k) for k in cfg.kappas):
                     path = results / "runs" / f"{run_name(env, kappa, seed)}.json"
-                    run_dir = train_and_evaluate(cfg, env, kappa, seed)
-                    info["data_dir"] = json.loads((run_dir / "result.json").read_text())["dataset"]
-                    if not path.is_file():
+                    if path.is_file():  # recorded (perhaps on another machine, its checkpoints gone): not retrained
+                        run_dir = Path(cfg.out_dir) / run_name(env, kappa, seed)
+                    else:
+                        run_dir = train_and_evaluate(cfg, env, kappa, seed)
                         tables.write_json(record_run(cfg, env, kappa, seed, run_dir), path)
+                    if (run_dir / "result.json").is_file():
+                        info["data_dir"] = json.loads((run_dir / "result.json").read_text())["dataset"]
                     aggregate(cfg)
+                have = checkpoints_present(cfg, env, seed)
+                todo = []
                 if cfg.diagnostics.ranking and not (results / "ranking" / f"{env}_seed{seed}.json").is_file():
+                    todo.append("ranking")
+                if env in cfg.diagnostics.local_cost_envs and not (results / f"local_cost_{env}.json").is_file():
+                    todo.append("local cost")  # on the first seed whose two checkpoints are here
+                if env in cfg.harder and not all((results / "harder" / f"{run_name(env, k, seed)}.json").is_file()
+                                                 for k in cfg.kappas):
+                    todo.append("harder variant")
+                if todo and not have:
+                    log.warning("%s seed %s: %s skipped: the checkpoints of its recorded runs are not in %s",
+                                env, seed, ", ".join(todo), cfg.out_dir)
+                    continue
+                if "ranking" in todo:
                     tables.write_json(rank_diagnostic(cfg, env, seed, info), results / "ranking" / f"{env}_seed{seed}.json")
-                if env in cfg.diagnostics.local_cost_envs and seed == cfg.seeds[0] \
-                        and not (results / f"local_cost_{env}.json").is_file():
+                if "local cost" in todo:
                     tables.write_json(local_cost(cfg, env, seed, info), results / f"local_cost_{env}.json")
-                if env in cfg.harder:
+                if "harder variant" in todo:
                     for kappa in (float(k) for k in cfg.kappas):
                         path = results / "harder" / f"{run_name(env, kappa, seed)}.json"
                         if not path.is_file():

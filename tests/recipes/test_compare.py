@@ -1,6 +1,7 @@
 """recipes/compare.py end to end at the smoke preset: paired runs, diagnostics, summary, README, resume."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -58,6 +59,12 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
     module = recipes.module("compare")
     monkeypatch.setattr(module, "_python", lambda *a: pytest.fail(f"rerun started {a}"))
     before = (results / "summary.json").read_text()
+    recipes.main("compare", _overrides(tmp_path, smoke_data, readme))
+    assert (results / "summary.json").read_text() == before
+
+    # On a machine without the checkpoints (a fresh clone: only results/ is committed) the recorded runs are
+    # not retrained either, and the summary is rebuilt from the committed JSON alone.
+    shutil.rmtree(tmp_path / "out")
     recipes.main("compare", _overrides(tmp_path, smoke_data, readme))
     assert (results / "summary.json").read_text() == before
 
