@@ -361,6 +361,10 @@ def prepare_dataset_dir(
         elif is_complete(path):
             shutil.rmtree(shards, ignore_errors=True)  # leftovers of a crash after COMPLETE
             return None
+    for folder in (path, *path.parents):
+        if folder.is_symlink() and not folder.exists():  # mkdir would fail with a bare "File exists"
+            raise FileNotFoundError(f"{folder} is a symbolic link to {os.readlink(folder)}, which does not exist: "
+                                    "create its target or remove the link")
     shards.mkdir(parents=True, exist_ok=True)
     atomic_write_text(shards / PLAN, json.dumps(plan, indent=1, sort_keys=True))
     for tmp in shards.glob("*.tmp"):  # half-written shards of an interrupted run

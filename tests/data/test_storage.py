@@ -139,6 +139,13 @@ def test_never_clears_a_foreign_directory(tmp_path):
     assert (tmp_path / "precious.txt").read_text() == "keep me"
 
 
+def test_a_dangling_symlink_on_the_path_is_named(tmp_path):
+    (tmp_path / "data").symlink_to(tmp_path / "gone")  # e.g. a data/ link to a checkout that was removed
+    with pytest.raises(FileNotFoundError, match="data is a symbolic link to .*gone, which does not exist"):
+        prepare_dataset_dir(tmp_path / "data" / "tworoom", {"kind": "synthetic"})
+    assert not (tmp_path / "gone").exists()
+
+
 def test_finalize_rejects_episodes_out_of_order(tmp_path):
     path = tmp_path / "ds"
     prepare_dataset_dir(path, {"kind": "synthetic"})
