@@ -231,12 +231,16 @@ def summarize(cfg: DictConfig) -> dict:
     ranking = {p.stem: json.loads(p.read_text()) for p in sorted(results.glob("ranking/*.json"))}
     records = {p.stem: json.loads(p.read_text()) for p in sorted(results.glob("pairs/*.json"))}
     k0, k1 = (float(k) for k in cfg.kappas)
+    # Every recorded env and seed, not only this invocation's (a subset run must not shrink the summary):
+    # the configured ones first, in their order, then any others found in results_dir.
+    envs = _union(cfg.envs, [r["env"] for r in runs])
+    all_seeds = _union(cfg.seeds, [r["seed"] for r in runs + harder])
     rows = []
-    for label, pool, record in [(e, [r for r in runs if r["env"] == e], records.get(e)) for e in cfg.envs] + \
+    for label, pool, record in [(e, [r for r in runs if r["env"] == e], records.get(e)) for e in envs] + \
             [(f"{e} ({cfg.harder[e].offset}-step goal)", [r for r in harder if r["env"] == e],
               records.get(f"{e}_offset{cfg.harder[e].offset}")) for e in cfg.harder]:
         by = {(r["kappa"], r["seed"]): r for r in pool}
-        seeds = [s for s in cfg.seeds if (k0, s) in by and (k1, s) in by]
+        seeds = [s for s in all_seeds if (k0, s) in by and (k1, s) in by]
         if not seeds:
             continue
         a = np.array([by[(k0, s)]["success"] for s in seeds], dtype=bool)
@@ -255,7 +259,16 @@ def summarize(cfg: DictConfig) -> dict:
     local = {env: {"seed": d.get("seed", cfg.seeds[0]), "grids": d["grids"]} for env, d in local.items()}
     return {"preset": cfg.preset.name, "kappas": [k0, k1], "num_pairs": int(cfg.num_pairs), "rows": rows,
             "paper": OmegaConf.to_container(cfg.paper), "local_cost": local,
-            "runs_done": len(runs), "runs_planned": len(cfg.envs) * len(cfg.seeds) * len(cfg.kappas)}
+            "runs_done": len(runs), "runs_planned": len(envs) * len(all_seeds) * len(cfg.kappas)}
+
+
+def _union(configured, found) -> list:
+    """``configured`` in its order, then the values of ``found`` not in it (first appearance)."""
+    out = list(configured)
+    for x in found:
+        if x not in out:
+            out.append(x)
+    return out
 
 
 def _mean_minutes(seconds: list) -> float:

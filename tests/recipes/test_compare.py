@@ -68,6 +68,14 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
     recipes.main("compare", _overrides(tmp_path, smoke_data, readme))
     assert (results / "summary.json").read_text() == before
 
+    # An invocation for a subset (another env and seed) keeps every recorded row in the summary and README.
+    subset = [o.replace("envs=[tworoom]", "envs=[pusht]").replace("seeds=[1]", "seeds=[7]")
+              for o in _overrides(tmp_path, smoke_data, readme)]
+    recipes.main("compare", [*subset, "aggregate_only=true"])
+    after = json.loads((results / "summary.json").read_text())
+    assert after["rows"] == summary["rows"] and after["runs_done"] == 2
+    assert "| tworoom | 1 |" in readme.read_text()
+
 
 def test_compare_refuses_a_baseline_other_than_lewm(tmp_path, recipes):
     with pytest.raises(ValueError, match="LeWM first"):
