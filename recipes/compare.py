@@ -21,6 +21,7 @@ and Cube the local cost geometry too, and for TwoRoom the harder variant (goal o
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import os
@@ -65,13 +66,18 @@ def train_and_evaluate(cfg: DictConfig, env: str, kappa: float, seed: int) -> Pa
     if not (out / "result.json").is_file() or not (out / "eval" / "evaluation.json").is_file():
         data = [f"data_dir={cfg.data_dirs[env]}"] if env in cfg.data_dirs else []
         _python("train_lewm.py", [*_common(cfg, env), f"kappa={kappa}", f"seed={seed}", f"out_dir={out}",
-                                  "evaluate=true", *data, *list(cfg.train_overrides)])
+                                  f"data_seed={cfg.data_seed}", "evaluate=true", *data, *list(cfg.train_overrides)])
     return out
 
 
 def record_run(cfg: DictConfig, env: str, kappa: float, seed: int, run_dir: Path) -> dict:
     """The small JSON result of one run (what is committed; the checkpoints are not)."""
     result = json.loads((run_dir / "result.json").read_text())
+    dataset = dataset_identity(result["dataset"])
+    if dataset["seed"] != int(cfg.data_seed):
+        raise RuntimeError(f"{run_dir.name} trained on {result['dataset']}, collected with seed {dataset['seed']}, but "
+                           f"this comparison's data_seed is {cfg.data_seed}: every run of an env must train on the same "
+                           "data (move that dataset aside, or pass data_dirs / data_seed)")
     ev = json.loads((run_dir / "eval" / "evaluation.json").read_text())
     per_pair = sorted(ev["per_pair"], key=lambda r: r["pair"])
     metrics = run_dir / "metrics.csv"
@@ -82,7 +88,7 @@ def record_run(cfg: DictConfig, env: str, kappa: float, seed: int, run_dir: Path
         "success": [int(r["success"]) for r in per_pair],
         "first_success_step": [int(r["first_success_step"]) for r in per_pair],
         "pairs": [[int(r["start_row"]), int(r["goal_row"])] for r in per_pair],
-        "steps": result["steps"], "train_seconds": result["train_seconds"],
+        "dataset": dataset, "steps": result["steps"], "train_seconds": result["train_seconds"],
         "eval_seconds": ev.get("seconds"), "seconds_per_plan": ev.get("seconds_per_plan"),
         "prediction_loss": final_scalar(metrics, "loss_prediction", last=10),
         "cem": ev.get("config", {}).get("cem"),
@@ -98,6 +104,24 @@ def record_run(cfg: DictConfig, env: str, kappa: float, seed: int, run_dir: Path
                                             "counts_above_mean": evo.counts_above_mean[keep].tolist(),
                                             "condition_numbers": evo.condition_numbers[keep].tolist()}}
     return record
+
+
+def dataset_identity(path: str | os.PathLike) -> dict:
+    """The seed a dataset was collected with and a SHA-256 of its column checksums: two runs with equal
+    ``sha256`` trained on identical rows, so their evaluation pairs are the same states."""
+    meta = json.loads((Path(path) / "meta.json").read_text())
+    columns = meta.get("checksums", {}).get("columns")
+    if not columns:
+        raise RuntimeError(f"{path} has no column checksums (a format-1 dataset): recollect it")
+    digest = hashlib.sha256(json.dumps(columns, sort_keys=True).encode()).hexdigest()
+    return {"seed": int(meta["seed"]), "sha256": digest}
+
+
+def same_data(*records: dict | None) -> bool:
+    """Whether the records (runs or pair records) are on the same dataset; records written before the
+    dataset was recorded count as compatible (nothing to compare)."""
+    known = {r["dataset"]["sha256"] for r in records if r and r.get("dataset")}
+    return len(known) <= 1
 
 
 def run_preset(run_dir: Path) -> dict | None:
@@ -153,6 +177,7 @@ def harder_variant(cfg: DictConfig, env: str, kappa: float, seed: int, runs: dic
     ev = json.loads((out / "evaluation.json").read_text())
     per_pair = sorted(ev["per_pair"], key=lambda r: r["pair"])
     return {"env": env, "variant": f"offset {h.offset}, budget {h.budget}", "kappa": kappa, "seed": seed,
+            "dataset": dataset_identity(runs["data_dir"]),
             "success_rate": ev["success_rate"], "success_ci": ev["success_ci"], "num_pairs": ev["num_pairs"],
             "random_success_rate": ev.get("random", {}).get("success_rate"),
             "success": [int(r["success"]) for r in per_pair]}
@@ -173,7 +198,7 @@ def pair_record(env: str, evaluation: Path, data_dir: str | os.PathLike) -> dict
     state = load_dataset(data_dir, verify=False).rows["state"]
     outcome, solved = start_outcomes(env, state[rows[:, 0]].numpy(), state[rows[:, 1]].numpy())
     rnd = ev.get("random", {}).get("per_pair_success")
-    return {"env": env, "pairs": rows.tolist(), "start_outcome": outcome.tolist(),
+    return {"env": env, "dataset": dataset_identity(data_dir), "pairs": rows.tolist(), "start_outcome": outcome.tolist(),
             "solved_at_start": solved.astype(int).tolist(),
             "random_success": None if rnd is None else [int(x) for x in rnd]}
 
@@ -197,6 +222,28 @@ def ensure_pair_records(cfg: DictConfig) -> None:
             continue
         env = label.split("_offset")[0]
         tables.write_json(pair_record(env, evaluation, json.loads(result.read_text())["dataset"]), path)
+
+
+def check_pair_record(results: Path, label: str, data_dir: str | os.PathLike) -> None:
+    """Refuse a pair record made from another dataset than ``data_dir``'s (a regenerated dataset, or one
+    collected with another seed: its rows are other states). A record written before records carried
+    their dataset is checked by recomputing its start outcomes, and then given the dataset's identity."""
+    path = results / "pairs" / f"{label}.json"
+    if not path.is_file():
+        return
+    record, identity = json.loads(path.read_text()), dataset_identity(data_dir)
+    if "dataset" in record:
+        if record["dataset"]["sha256"] != identity["sha256"]:
+            raise RuntimeError(f"{path} was made from another dataset than {data_dir}: every run of an env must "
+                               "train and plan on the same data")
+        return
+    rows = np.asarray(record["pairs"], dtype=np.int64)
+    state = load_dataset(data_dir, verify=False).rows["state"]
+    outcome, _ = start_outcomes(label.split("_offset")[0], state[rows[:, 0]].numpy(), state[rows[:, 1]].numpy())
+    if not np.allclose(outcome, record["start_outcome"], rtol=1e-12, atol=0):
+        raise RuntimeError(f"{path}: its pairs' start outcomes differ from {data_dir}'s (largest difference "
+                           f"{np.abs(outcome - np.asarray(record['start_outcome'])).max():.3g}): another dataset")
+    tables.write_json({"env": record["env"], "dataset": identity, **record}, path)
 
 
 def unsolved_at_start(pool_a: list[dict], pool_b: list[dict], record: dict | None) -> dict | None:
@@ -241,13 +288,20 @@ def summarize(cfg: DictConfig) -> dict:
               records.get(f"{e}_offset{cfg.harder[e].offset}")) for e in cfg.harder]:
         by = {(r["kappa"], r["seed"]): r for r in pool}
         seeds = [s for s in all_seeds if (k0, s) in by and (k1, s) in by]
+        unpaired = [s for s in seeds if not same_data(by[(k0, s)], by[(k1, s)])]
+        if unpaired:
+            log.warning("%s: the two kappas of seed(s) %s trained on different datasets: left out", label, unpaired)
+            seeds = [s for s in seeds if s not in unpaired]
+        if record is not None and not same_data(record, *(by[(k, s)] for k in (k0, k1) for s in seeds)):
+            log.warning("%s: the pair record is of another dataset than the runs: no solved-at-start table", label)
+            record = None
         if not seeds:
             continue
         a = np.array([by[(k0, s)]["success"] for s in seeds], dtype=bool)
         b = np.array([by[(k1, s)]["success"] for s in seeds], dtype=bool)
         c = compare_paired(a, b, num_samples=int(cfg.bootstrap_samples), seed=0)
         ranked = [ranking[f"{label}_seed{s}"]["comparison"] for s in seeds if f"{label}_seed{s}" in ranking]
-        rows.append({"env": label, "seeds": seeds, "comparison": c.to_dict(),
+        rows.append({"env": label, "seeds": seeds, "comparison": c.to_dict(), "unpaired_seeds": unpaired,
                      "random_success_rate": float(np.mean([by[(k1, s)]["random_success_rate"] or 0 for s in seeds])),
                      "count_above_mean": [by[(k1, s)].get("spectrum", {}).get("count_above_mean") for s in seeds],
                      "prediction_loss": {str(k): [by[(k, s)].get("prediction_loss") for s in seeds] for k in (k0, k1)},
@@ -388,6 +442,8 @@ def main(cfg: DictConfig) -> None:
                         tables.write_json(record_run(cfg, env, kappa, seed, run_dir), path)
                     if (run_dir / "result.json").is_file():
                         info["data_dir"] = json.loads((run_dir / "result.json").read_text())["dataset"]
+                        for label in (env, *([f"{env}_offset{cfg.harder[env].offset}"] if env in cfg.harder else [])):
+                            check_pair_record(results, label, info["data_dir"])
                     aggregate(cfg)
                 have = checkpoints_present(cfg, env, seed)
                 todo = []

@@ -39,7 +39,9 @@ log = logging.getLogger("train_lewm")
 
 # Config keys that do not change what is trained: a resume may differ in these (out_dir: a run directory
 # moved elsewhere resumes there; preset.eval / preset.cem: the evaluation only).
-RESUMABLE_CHANGES = ("evaluate", "preset.eval", "preset.cem", "out_dir", "workers", "logger", "allow_config_change", "verify_data")
+# data_seed only matters when a collection runs: a resumed run trains on the dataset it started on.
+RESUMABLE_CHANGES = ("evaluate", "preset.eval", "preset.cem", "out_dir", "workers", "logger", "allow_config_change",
+                     "verify_data", "data_seed")
 
 
 def collect_if_missing(cfg: DictConfig, ctx) -> Path:
@@ -48,7 +50,7 @@ def collect_if_missing(cfg: DictConfig, ctx) -> Path:
         log.info("collecting %d %s episodes at %d px into %s", cfg.preset.data.episodes, cfg.env.name,
                  cfg.preset.resolution, data_dir)
         collect_dataset(cfg.env.name, data_dir, episodes=cfg.preset.data.episodes,
-                        resolution=cfg.preset.resolution, workers=cfg.workers, seed=cfg.seed,
+                        resolution=cfg.preset.resolution, workers=cfg.workers, seed=cfg.data_seed,
                         backend="gymnasium", env_kwargs=reference_env_kwargs(cfg.env.name))
     ctx.barrier()
     return data_dir

@@ -7,6 +7,7 @@ defaults:
 envs: [pusht, tworoom, reacher, cube]   # one seed of every env first, then the next seed
 kappas: [1.0, 2.0]                      # LeWM first: the difference is AnisoWM - LeWM
 seeds: [3072, 1234, 42]                 # the paper's training seeds
+data_seed: 3072        # every run of an env trains on the dataset collected with this seed (the first run collects it)
 split_seed: 0          # one episode split for every run: every run plans the same held-out pairs
 pair_seed: 0           # which held-out pairs
 num_pairs: 200         # held-out pairs per run

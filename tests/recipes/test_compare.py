@@ -62,6 +62,28 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
     recipes.main("compare", _overrides(tmp_path, smoke_data, readme))
     assert (results / "summary.json").read_text() == before
 
+    # Every record names its dataset; a run, a pair record or a comparison on other data is refused or left out.
+    assert runs[1]["dataset"] == runs[2]["dataset"] == record["dataset"] and runs[1]["dataset"]["seed"] == 3072
+    pair_path, run_path = results / "pairs" / "tworoom.json", results / "runs" / "tworoom_kappa1_seed1.json"
+    legacy = {k: v for k, v in record.items() if k != "dataset"}  # a record written before records named it
+    pair_path.write_text(json.dumps(legacy))
+    recipes.main("compare", _overrides(tmp_path, smoke_data, readme))
+    assert json.loads(pair_path.read_text())["dataset"] == record["dataset"]  # checked against the data, upgraded
+    pair_path.write_text(json.dumps({**record, "dataset": {"seed": 3072, "sha256": "0" * 64}}))
+    with pytest.raises(RuntimeError, match="another dataset"):
+        recipes.main("compare", _overrides(tmp_path, smoke_data, readme))
+    pair_path.write_text(json.dumps(record))
+    saved = run_path.read_text()
+    run_path.unlink()
+    with pytest.raises(RuntimeError, match="data_seed is 7"):
+        recipes.main("compare", [*_overrides(tmp_path, smoke_data, readme), "data_seed=7"])
+    run_path.write_text(json.dumps({**runs[1], "dataset": {"seed": 3072, "sha256": "0" * 64}}))
+    recipes.main("compare", [*_overrides(tmp_path, smoke_data, readme), "aggregate_only=true"])
+    assert not any(r["env"] == "tworoom" for r in json.loads((results / "summary.json").read_text())["rows"])
+    run_path.write_text(saved)
+    recipes.main("compare", _overrides(tmp_path, smoke_data, readme))
+    assert (results / "summary.json").read_text() == before
+
     # On a machine without the checkpoints (a fresh clone: only results/ is committed) the recorded runs are
     # not retrained either, and the summary is rebuilt from the committed JSON alone.
     shutil.rmtree(tmp_path / "out")
