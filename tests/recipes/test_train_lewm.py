@@ -92,3 +92,16 @@ def test_rerun_without_evaluation_keeps_the_first_runs_records(smoke_run, recipe
     # the first run's hydra record is untouched (a command-line rerun gets its own timestamped run dir:
     # tests/recipes/test_run_dirs.py checks every recipe's hydra.run.dir)
     assert first_overrides.read_text() == first_text and "evaluate=false" not in first_text
+
+
+def test_a_missing_dataset_is_collected_with_data_seed_not_the_training_seed(tmp_path, recipes):
+    """Every training seed of an env trains on the same data: the collection seed is ``data_seed``."""
+    data = tmp_path / "data"
+    with contextlib.redirect_stdout(io.StringIO()):
+        recipes.main("train_lewm", _overrides(tmp_path / "out", data, "seed=5", "data_seed=11", "evaluate=false"))
+    meta = json.loads((data / "meta.json").read_text())
+    assert meta["seed"] == 11 and meta["num_episodes"] == 12
+    # a later run (another seed and data_seed) uses the dataset on disk as it is, and resumes ignore data_seed
+    with contextlib.redirect_stdout(io.StringIO()):
+        recipes.main("train_lewm", _overrides(tmp_path / "out", data, "seed=5", "data_seed=12", "evaluate=false"))
+    assert json.loads((data / "meta.json").read_text()) == meta
