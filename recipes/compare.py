@@ -88,12 +88,17 @@ def record_run(cfg: DictConfig, env: str, kappa: float, seed: int, run_dir: Path
         "success": [int(r["success"]) for r in per_pair],
         "first_success_step": [int(r["first_success_step"]) for r in per_pair],
         "pairs": [[int(r["start_row"]), int(r["goal_row"])] for r in per_pair],
-        "dataset": dataset, "steps": result["steps"], "train_seconds": result["train_seconds"],
+        "dataset": dataset, "steps": result["steps"],
+        # a resumed run's process timed only its own steps: no per-run training time then
+        "train_seconds": None if result.get("resumed_at_step") else result["train_seconds"],
         "eval_seconds": ev.get("seconds"), "seconds_per_plan": ev.get("seconds_per_plan"),
         "prediction_loss": final_scalar(metrics, "loss_prediction", last=10),
         "cem": ev.get("config", {}).get("cem"),
         "preset": run_preset(run_dir),
     }
+    if result.get("resumed_at_step"):
+        record["train_note"] = (f"resumed at step {result['resumed_at_step']}: {result['steps'] - result['resumed_at_step']} "
+                                f"steps trained in {result['train_seconds']:.0f} s in this process")
     if kappa > 1:
         spec = target_spectrum(run_dir / "checkpoint.pt")
         evo = spectrum_evolution_from_log(run_dir / "target_spectrum.jsonl")
@@ -304,6 +309,8 @@ def summarize(cfg: DictConfig) -> dict:
         rows.append({"env": label, "seeds": seeds, "comparison": c.to_dict(), "unpaired_seeds": unpaired,
                      "random_success_rate": float(np.mean([by[(k1, s)]["random_success_rate"] or 0 for s in seeds])),
                      "count_above_mean": [by[(k1, s)].get("spectrum", {}).get("count_above_mean") for s in seeds],
+                     "latent_dim": next((len(by[(k1, s)]["spectrum"]["variances"]) for s in seeds
+                                         if "spectrum" in by[(k1, s)]), None),
                      "prediction_loss": {str(k): [by[(k, s)].get("prediction_loss") for s in seeds] for k in (k0, k1)},
                      "train_minutes": _mean_minutes([by[(k, s)].get("train_seconds") for k in (k0, k1) for s in seeds]),
                      "ranking": ordering_gaps(ranked),
@@ -347,6 +354,14 @@ def ordering_gaps(comparisons: list[dict]) -> dict:
     return out
 
 
+def _spectrum_counts(row: dict) -> str:
+    """AnisoWM's learned target: coordinates with variance above the mean, per seed (paper, D = 192: 95 in
+    PushT to 124 in Reacher)."""
+    counts, dim = row.get("count_above_mean") or [], row.get("latent_dim")
+    shown = [str(c) for c in counts if c is not None]
+    return (", ".join(shown) + (f" (of {dim})" if dim else "")) if shown else "-"
+
+
 def _pct(x: float) -> str:
     return f"{100 * x:.1f}"
 
@@ -354,7 +369,7 @@ def _pct(x: float) -> str:
 def summary_markdown(summary: dict) -> str:
     head = ["env", "seeds", "LeWM (k=1) [95 % CI]", "AnisoWM (k=2) [95 % CI]", "AnisoWM - LeWM [95 % CI]",
             "discordant (LeWM only / AnisoWM only)", "McNemar p", "random", "J_enc gap", "J_pred gap",
-            "train min/run", "paper LeWM / AnisoWM"]
+            "target coords above mean (of D)", "train min/run", "paper LeWM / AnisoWM"]
     rows = []
     for r in summary["rows"]:
         c = r["comparison"]
@@ -366,6 +381,7 @@ def summary_markdown(summary: dict) -> str:
             f"{100 * c['difference']:+.1f} [{100 * c['difference_ci'][0]:+.1f}, {100 * c['difference_ci'][1]:+.1f}]",
             f"{c['only_a']} / {c['only_b']}", f"{c['mcnemar_p']:.3f}", _pct(r["random_success_rate"]),
             *(f"{g['gap']:+.3f} [{g['gap_ci'][0]:+.3f}, {g['gap_ci'][1]:+.3f}]" if g else "-" for g in gaps),
+            _spectrum_counts(r),
             f"{r['train_minutes']:.0f}" if np.isfinite(r["train_minutes"]) else "-",
             " / ".join(f"{v:g}" for v in summary["paper"].get(r["env"], [])) or "-"])
     table = tables.markdown_table(head, rows)

@@ -109,6 +109,7 @@ def train(cfg: DictConfig) -> dict:
                       extra_state={"replay_rng": (replay.get_rng_state, replay.set_rng_state)})
     if trainer.maybe_resume():
         log.info("resumed at step %d / %d", trainer.step, steps)
+    start_step = trainer.step
     if spectrum is not None:  # also at step 0: a run killed before its first checkpoint logged entries too
         spectrum.truncate_after(trainer.step)  # entries a killed run logged after its last checkpoint
     if logger is not None:  # also without a checkpoint (step 0): a run killed before its first one
@@ -128,7 +129,8 @@ def train(cfg: DictConfig) -> dict:
         plot_training_curves(logger.path, out_dir / "curves.png", kappa=cfg.kappa if cfg.kappa > 1 else None,
                              title=f"{cfg.env.name}, kappa {cfg.kappa:g}")
     ctx.barrier()
-    return {"rank": rank, "world": world, "steps": steps, "train_seconds": train_seconds,
+    # train_seconds: this process's training only (a resumed run trained steps - resumed_at_step steps here)
+    return {"rank": rank, "world": world, "steps": steps, "train_seconds": train_seconds, "resumed_at_step": start_step,
             "final_metrics": metrics, "model_path": str(model_path), "dataset": str(dataset.path), "ctx": ctx}
 
 

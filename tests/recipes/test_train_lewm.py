@@ -84,6 +84,7 @@ def test_rerun_without_evaluation_keeps_the_first_runs_records(smoke_run, recipe
     # result.json does not pass the earlier evaluation off as this model's; eval/ was moved aside whole
     result = json.loads((out / "result.json").read_text())
     assert "evaluation" not in result
+    assert result["resumed_at_step"] == 6  # its train_seconds timed no training: compare.py reports none
     prev = result["previous_evaluation"]
     assert prev["success_rate"] == first_ev["success_rate"] and "evaluate=false" in prev["reason"]
     assert not (out / "eval").exists()
