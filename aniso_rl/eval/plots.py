@@ -674,7 +674,7 @@ def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray],
             ax_s.scatter([i + 0.32 for i, u in hard if u.get("random")],
                          [100 * u["random"]["rate"] for _, u in hard if u.get("random")], marker="_", s=80, color="0.5")
     wrap = lambda env: env.replace(" (", "\n(")  # "tworoom (50-step goal)" on two lines
-    ax_s.set_xticks(x, [f"{wrap(r['env'])}\n({len(r['seeds'])} seeds)" for r in rows], fontsize=7)
+    ax_s.set_xticks(x, [f"{wrap(r['env'])}\n({len(r['seeds'])} seed{'s' * (len(r['seeds']) != 1)})" for r in rows], fontsize=7)
     ax_s.set_ylabel("planning success (%)")
     ax_s.set_ylim(0, 100)
     ax_s.legend(fontsize=7)
