@@ -66,7 +66,7 @@ def train_and_evaluate(cfg: DictConfig, env: str, kappa: float, seed: int) -> Pa
     if not (out / "result.json").is_file() or not (out / "eval" / "evaluation.json").is_file():
         data = [f"data_dir={cfg.data_dirs[env]}"] if env in cfg.data_dirs else []
         _python("train_lewm.py", [*_common(cfg, env), f"kappa={kappa}", f"seed={seed}", f"out_dir={out}",
-                                  f"data_seed={cfg.data_seed}", "evaluate=true", *data, *list(cfg.train_overrides)])
+                                  f"data_seed={cfg.data_seed}", "require_data_seed=true", "evaluate=true", *data, *list(cfg.train_overrides)])
     return out
 
 

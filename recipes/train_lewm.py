@@ -41,7 +41,7 @@ log = logging.getLogger("train_lewm")
 # moved elsewhere resumes there; preset.eval / preset.cem: the evaluation only).
 # data_seed only matters when a collection runs: a resumed run trains on the dataset it started on.
 RESUMABLE_CHANGES = ("evaluate", "preset.eval", "preset.cem", "out_dir", "workers", "logger", "allow_config_change",
-                     "verify_data", "data_seed")
+                     "verify_data", "data_seed", "require_data_seed")
 
 
 def collect_if_missing(cfg: DictConfig, ctx) -> Path:
@@ -54,6 +54,20 @@ def collect_if_missing(cfg: DictConfig, ctx) -> Path:
                         backend="gymnasium", env_kwargs=reference_env_kwargs(cfg.env.name))
     ctx.barrier()
     return data_dir
+
+
+def check_data_seed(dataset, *, data_dir, data_seed: int, required: bool) -> None:
+    """A dataset already on disk is used as it is, whatever seed collected it: say so when that is not
+    ``data_seed``, and refuse it (before any training) when ``required`` (recipes/compare.py: every run of
+    an env must train on the same episodes)."""
+    seed = dataset.meta.get("seed")
+    if seed is None or int(seed) == int(data_seed):
+        return
+    msg = (f"{data_dir} was collected with seed {seed}, not data_seed={data_seed}: this run trains on those "
+           "episodes (move the dataset aside to collect the data_seed ones, or pass data_dir)")
+    if required:
+        raise RuntimeError(msg + "; require_data_seed=true refuses it")
+    log.warning("%s", msg)
 
 
 def train(cfg: DictConfig) -> dict:
@@ -84,6 +98,7 @@ def train(cfg: DictConfig) -> dict:
     dataset = load_dataset(collect_if_missing(cfg, ctx), verify=bool(cfg.verify_data))
     check_dataset_compatible(dataset, env_name=env_id, resolution=cfg.preset.resolution,
                              action_dim=cfg.env.action_dim)
+    check_data_seed(dataset, data_dir=cfg.data_dir, data_seed=cfg.data_seed, required=bool(cfg.require_data_seed))
     # Every rank samples the same global batch of B clips (same seed) and trains on its B / W shard, so
     # a W-process run sees exactly the clips of a one-process run (tests/reliability/test_ddp_recipe.py).
     replay = make_clip_replay_buffer(dataset, num_frames=t.num_frames, frameskip=frameskip,

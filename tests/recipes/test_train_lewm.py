@@ -106,3 +106,11 @@ def test_a_missing_dataset_is_collected_with_data_seed_not_the_training_seed(tmp
     with contextlib.redirect_stdout(io.StringIO()):
         recipes.main("train_lewm", _overrides(tmp_path / "out", data, "seed=5", "data_seed=12", "evaluate=false"))
     assert json.loads((data / "meta.json").read_text()) == meta
+    # ... unless require_data_seed (recipes/compare.py sets it): refused before any training
+    with pytest.raises(RuntimeError, match="collected with seed 11, not data_seed=12"):
+        recipes.main("train_lewm", _overrides(tmp_path / "strict", data, "seed=5", "data_seed=12",
+                                              "require_data_seed=true", "evaluate=false"))
+    assert not (tmp_path / "strict" / "checkpoint.pt").exists() and not (tmp_path / "strict" / "model.pt").exists()
+    with contextlib.redirect_stdout(io.StringIO()):  # the matching seed passes
+        recipes.main("train_lewm", _overrides(tmp_path / "out", data, "seed=5", "data_seed=11",
+                                              "require_data_seed=true", "evaluate=false"))
