@@ -93,6 +93,7 @@ def record_run(cfg: DictConfig, env: str, kappa: float, seed: int, run_dir: Path
         "train_seconds": None if result.get("resumed_at_step") else result["train_seconds"],
         "eval_seconds": ev.get("seconds"), "seconds_per_plan": ev.get("seconds_per_plan"),
         "prediction_loss": final_scalar(metrics, "loss_prediction", last=10),
+        "fit": result.get("prediction_loss"),  # eval-mode loss on training vs held-out clips (newer runs)
         "cem": ev.get("config", {}).get("cem"),
         "preset": run_preset(run_dir),
     }

@@ -6,7 +6,8 @@
 
 Steps, top to bottom: collect the offline dataset if it is missing (scripted policy, both cores);
 build the clip replay buffer (episode-level train/val split); build the world model, the loss and
-LeWM's optimiser; train with checkpoints (resumes after an interruption); save the model; evaluate
+LeWM's optimiser; train with checkpoints (resumes after an interruption); save the model; measure its
+prediction loss on training vs held-out clips (eval mode); evaluate
 planning with the LeWM protocol (and a random policy on the same pairs); print the success rates.
 Under torchrun (DistributedDataParallel, global BatchNorm, the Lambda-Reg statistic all-reduced with the
 same directions on every rank) the objective is the one-process objective on the same global batch;
@@ -41,7 +42,7 @@ log = logging.getLogger("train_lewm")
 # moved elsewhere resumes there; preset.eval / preset.cem: the evaluation only).
 # data_seed only matters when a collection runs: a resumed run trains on the dataset it started on.
 RESUMABLE_CHANGES = ("evaluate", "preset.eval", "preset.cem", "out_dir", "workers", "logger", "allow_config_change",
-                     "verify_data", "data_seed", "require_data_seed")
+                     "verify_data", "data_seed", "require_data_seed", "fit_clips")
 
 
 def collect_if_missing(cfg: DictConfig, ctx) -> Path:
@@ -139,6 +140,11 @@ def train(cfg: DictConfig) -> dict:
                          action_dim=cfg.env.action_dim, frameskip=frameskip, split_seed=cfg.split_seed,
                          val_fraction=t.val_fraction, dataset=dataset.path, dataset_meta=dataset.meta,
                          kappa=cfg.kappa, run_config=config)
+    fit = None
+    if ctx.is_main and cfg.fit_clips > 0:
+        fit = fit_losses(model, dataset, cfg, device=device)
+        log.info("prediction loss (eval mode, %d clips): train %.4f, held-out %.4f (x%.2f)", fit["clips"],
+                 fit["train"], fit["val"], fit["val_over_train"])
     if logger is not None:  # rank 0: curves.png from metrics.csv (the whole run, resumes included)
         logger.flush()
         plot_training_curves(logger.path, out_dir / "curves.png", kappa=cfg.kappa if cfg.kappa > 1 else None,
@@ -146,7 +152,27 @@ def train(cfg: DictConfig) -> dict:
     ctx.barrier()
     # train_seconds: this process's training only (a resumed run trained steps - resumed_at_step steps here)
     return {"rank": rank, "world": world, "steps": steps, "train_seconds": train_seconds, "resumed_at_step": start_step,
-            "final_metrics": metrics, "model_path": str(model_path), "dataset": str(dataset.path), "ctx": ctx}
+            "final_metrics": metrics, "prediction_loss": fit, "model_path": str(model_path), "dataset": str(dataset.path),
+            "ctx": ctx}
+
+
+def fit_losses(model, dataset, cfg: DictConfig, *, device) -> dict:
+    """The trained model's prediction loss on ``fit_clips`` training clips and as many held-out ones (eval
+    mode, fixed sampling seed, so every run of a split sees the same clips): held-out / train well above 1
+    says more data would help, ~1 says more steps or capacity would."""
+    from aniso_rl.eval import teacher_forced_loss
+
+    t = cfg.preset.train
+    batch = min(int(t.batch_size), int(cfg.fit_clips))
+    num_batches = -(-int(cfg.fit_clips) // batch)
+    out = {"clips": batch * num_batches}
+    for split in ("train", "val"):
+        buffer = make_clip_replay_buffer(dataset, num_frames=t.num_frames, frameskip=cfg.env.frameskip, batch_size=batch,
+                                         split=split, val_fraction=t.val_fraction, split_seed=cfg.split_seed,
+                                         device=device, seed=0)
+        out[split] = teacher_forced_loss(model, buffer.sample, num_batches=num_batches)
+    out["val_over_train"] = out["val"] / out["train"]
+    return out
 
 
 def evaluate(cfg: DictConfig, model_path: str, dataset_path: str) -> dict:

@@ -8,7 +8,8 @@ One concept per module:
   compared, paired bootstrap);
 * geometry: :mod:`.target_spectra` (the learned target), :mod:`.feature_spectra` (measured features),
   :mod:`.local_cost` (latent cost around a goal), :mod:`.loss_vs_success` (across runs), with
-  :mod:`.scalar_logs` reading training logs back.
+  :mod:`.scalar_logs` reading training logs back;
+* fit: :mod:`.prediction_loss` (teacher-forced loss on training vs held-out clips, eval mode).
 """
 
 from ..training.model_file import load_world_model
@@ -26,6 +27,7 @@ from .local_cost import (
     spearman_rho,
 )
 from .loss_vs_success import RunSummary, prediction_vs_success
+from .prediction_loss import teacher_forced_loss
 from .planning import (
     PairLabel,
     RandomBlockPolicy,
@@ -73,6 +75,7 @@ from .target_spectra import (
 __all__ = [
     # planning evaluation
     "evaluate_checkpoint", "EvaluationConfig", "CEMConfig", "make_planner", "load_world_model", "RandomBlockPolicy",
+    "teacher_forced_loss",
     "PairLabel", "evaluate_planning", "goal_states_for_pairs", "start_outcomes",
     "write_episode_media", "EvalPairs", "sample_eval_pairs", "wilson_interval",
     # ranking
