@@ -318,7 +318,8 @@ def summarize(cfg: DictConfig) -> dict:
                      "unsolved_at_start": unsolved_at_start([by[(k0, s)] for s in seeds], [by[(k1, s)] for s in seeds],
                                                             record)})
     local = {p.stem.removeprefix("local_cost_"): json.loads(p.read_text()) for p in sorted(results.glob("local_cost_*.json"))}
-    local = {env: {"seed": d.get("seed", cfg.seeds[0]), "grids": d["grids"]} for env, d in local.items()}
+    # a record without its seed predates recording it: not guessed from this invocation's seeds
+    local = {env: {"seed": d.get("seed"), "grids": d["grids"]} for env, d in local.items()}
     return {"preset": cfg.preset.name, "kappas": [k0, k1], "num_pairs": int(cfg.num_pairs), "rows": rows,
             "paper": OmegaConf.to_container(cfg.paper), "local_cost": local,
             "runs_done": len(runs), "runs_planned": len(envs) * len(all_seeds) * len(cfg.kappas)}
@@ -394,7 +395,7 @@ def summary_markdown(summary: dict) -> str:
                   "alone; success on the other pairs (pooled over the seeds; Wilson 95 % intervals), in %:\n\n" + tables.markdown_table(
                       ["env", "solved at start", "other pairs", "LeWM", "AnisoWM", "random"], unsolved))
     geometry = "".join(
-        f"\n\nLocal cost geometry ({env}, seed {lc['seed']}; lowest-10 % latent-cost region around the goal vs the "
+        f"\n\nLocal cost geometry ({env}, {'seed not recorded' if lc['seed'] is None else 'seed %s' % lc['seed']}; lowest-10 % latent-cost region around the goal vs the "
         f"physical neighbourhood): " + ", ".join(f"{name} Spearman rho {g['spearman']:.2f}, IoU {g['iou']:.2f}"
                                                  for name, g in lc["grids"].items()) + f" ([figure](local_cost_{env}.png))."
         for env, lc in summary.get("local_cost", {}).items())

@@ -3,8 +3,9 @@
 Training logs the prediction loss of the batches it trains on, with dropout on. Whether more data or more
 steps would help a run is a different question: how the loss on held-out episodes compares with the loss
 on training episodes, both with the model in eval mode. ``recipes/train_lewm.py`` records both after
-training (``result.json``: ``prediction_loss``); on the cpu preset they read, val / train: Cube 1.29
-(some overfitting: 2,000 episodes), PushT 1.02, Reacher 0.99 (none), TwoRoom 1.15.
+training (``result.json``: ``prediction_loss``); on the cpu preset they read, held-out / train on 4,096 clips
+each: Cube 1.20 (some overfitting: 2,000 episodes), PushT 1.07, Reacher 1.02, TwoRoom 1.03. Use a few
+thousand clips: with 1,024 the ratio for one Cube model ranged 1.09-1.38 over sampling seeds.
 """
 
 from __future__ import annotations

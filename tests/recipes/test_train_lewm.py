@@ -41,7 +41,7 @@ def test_smoke_train_checkpoint_evaluate(smoke_run, recipes):
     assert result["steps"] == 6
     # the saved model's eval-mode prediction loss on training and held-out clips (the same clips every run)
     fit = result["prediction_loss"]
-    assert fit["clips"] == 1024 and 0 < fit["train"] < 10 and 0 < fit["val"] < 10
+    assert fit["clips"] == 4096 and 0 < fit["train"] < 10 and 0 < fit["val"] < 10
     assert fit["val_over_train"] == pytest.approx(fit["val"] / fit["train"])
     ev = json.loads((out / "eval" / "evaluation.json").read_text())
     assert ev["num_pairs"] == 4 and len(ev["per_pair"]) == 4 and "random" in ev
