@@ -84,6 +84,8 @@ def train(cfg: DictConfig) -> dict:
                          weight_decay=t.weight_decay, warmup_fraction=t.warmup_fraction, grad_clip=t.grad_clip,
                          num_frames=t.num_frames, val_fraction=t.val_fraction, log_every=t.log_every,
                          checkpoint_every=t.checkpoint_every, world=world)
+    if not isinstance(cfg.fit_clips, int) or cfg.fit_clips < 0:
+        raise ValueError(f"fit_clips must be an integer >= 0 (0: skip the fit measurement), got {cfg.fit_clips!r}")
     torch.manual_seed(cfg.seed)  # the same initial model on every rank (DDP also broadcasts rank 0's)
     frameskip = cfg.env.frameskip
     model = make_world_model(action_dim=cfg.env.action_dim, frameskip=frameskip, history=cfg.env.history,

@@ -110,6 +110,9 @@ def test_a_missing_dataset_is_collected_with_data_seed_not_the_training_seed(tmp
     with contextlib.redirect_stdout(io.StringIO()):
         recipes.main("train_lewm", _overrides(tmp_path / "out", data, "seed=5", "data_seed=12", "evaluate=false"))
     assert json.loads((data / "meta.json").read_text()) == meta
+    with pytest.raises(ValueError, match="fit_clips must be an integer >= 0"):  # before any training
+        recipes.main("train_lewm", _overrides(tmp_path / "badfit", data, "fit_clips=-1", "evaluate=false"))
+    assert not (tmp_path / "badfit" / "checkpoint.pt").exists()
     # ... unless require_data_seed (recipes/compare.py sets it): refused before any training
     with pytest.raises(RuntimeError, match="collected with seed 11, not data_seed=12"):
         recipes.main("train_lewm", _overrides(tmp_path / "strict", data, "seed=5", "data_seed=12",
