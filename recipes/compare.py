@@ -417,6 +417,17 @@ def update_readme(readme: Path, block: str) -> bool:
     return True
 
 
+def spectrum_evolution_run(runs: list[dict], env: str, seeds: list) -> tuple[str, dict] | None:
+    """(label, evolution) of the summary figure's spectrum-over-training panel: ``env``'s AnisoWM run of the
+    first of ``seeds`` that logged one (then any other seed, lowest first), not whichever file sorts first."""
+    logged = {r["seed"]: r for r in runs if r["env"] == env and "evolution" in r.get("spectrum", {})}
+    order = [s for s in seeds if s in logged] + sorted(s for s in logged if s not in seeds)
+    if not order:
+        return None
+    run = logged[order[0]]
+    return f"{env} seed {run['seed']}", run["spectrum"]["evolution"]
+
+
 def aggregate(cfg: DictConfig) -> dict:
     results = Path(cfg.results_dir)
     ensure_pair_records(cfg)
@@ -427,8 +438,7 @@ def aggregate(cfg: DictConfig) -> dict:
     if summary["rows"]:
         runs = _load(results, "runs/*.json")
         spectra = {f"{r['env']} seed {r['seed']}": np.asarray(r["spectrum"]["variances"]) for r in runs if "spectrum" in r}
-        evolution = next(((f"{r['env']} seed {r['seed']}", r["spectrum"]["evolution"]) for r in runs
-                          if r["env"] == cfg.spectrum_evolution_env and "evolution" in r.get("spectrum", {})), None)
+        evolution = spectrum_evolution_run(runs, cfg.spectrum_evolution_env, list(cfg.seeds))
         plots.plot_comparison_summary(summary, spectra, results / "summary.png", evolution=evolution)
     if cfg.readme:
         figure = Path(cfg.results_dir) / "summary.png"

@@ -17,7 +17,7 @@ train_overrides: []    # extra train_lewm.py overrides for every run (e.g. ["pre
 diagnostics:
   ranking: true                      # J_enc / J_pred ordering on both checkpoints of each (env, seed)
   local_cost_envs: [pusht, cube]     # local cost geometry (first seed)
-spectrum_evolution_env: tworoom   # the summary figure's spectrum-over-training panel: this env's first AnisoWM run
+spectrum_evolution_env: tworoom   # the summary figure's spectrum-over-training panel: this env's AnisoWM run of the first seed
 harder:                # a harder protocol beside the saturated one (same checkpoints, same start rows)
   tworoom:
     offset: 50         # goal 50 env steps ahead (LeWM: 25)

@@ -102,3 +102,29 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
 def test_compare_refuses_a_baseline_other_than_lewm(tmp_path, recipes):
     with pytest.raises(ValueError, match="LeWM first"):
         recipes.main("compare", [f"out_dir={tmp_path}", f"results_dir={tmp_path}", "kappas=[2.0,1.0]"])
+
+
+def test_spectrum_evolution_panel_is_the_first_configured_seed_not_the_first_file(recipes):
+    module = recipes.module("compare")
+    evo = lambda step: {"variances": [1.0], "evolution": {"steps": [step]}}
+    runs = [{"env": "tworoom", "seed": 1234, "spectrum": evo(1)},   # file order: seed1234 < seed3072 < seed42
+            {"env": "tworoom", "seed": 3072, "spectrum": evo(2)},
+            {"env": "tworoom", "seed": 42, "spectrum": evo(3)},
+            {"env": "pusht", "seed": 3072, "spectrum": evo(4)},
+            {"env": "tworoom", "seed": 7, "spectrum": {"variances": [1.0]}}]  # LeWM-like: no evolution logged
+    assert module.spectrum_evolution_run(runs, "tworoom", [3072, 1234, 42]) == ("tworoom seed 3072", {"steps": [2]})
+    assert module.spectrum_evolution_run(runs, "tworoom", [42, 3072]) == ("tworoom seed 42", {"steps": [3]})
+    # seeds not configured: the lowest recorded one, not the first in file order
+    assert module.spectrum_evolution_run(runs, "tworoom", [5]) == ("tworoom seed 42", {"steps": [3]})
+    assert module.spectrum_evolution_run(runs, "cube", [3072]) is None
+
+
+def test_local_cost_record_without_its_seed_is_labelled_unrecorded(recipes):
+    module = recipes.module("compare")
+    grids = {"LeWM": {"spearman": 0.5, "iou": 0.25}, "AnisoWM": {"spearman": 0.75, "iou": 0.5}}
+    summary = {"preset": "cpu", "num_pairs": 200, "runs_done": 0, "runs_planned": 2, "rows": [], "paper": {},
+               "local_cost": {"pusht": {"seed": None, "grids": grids}, "cube": {"seed": 3072, "grids": grids}}}
+    md = module.summary_markdown(summary)
+    assert "Local cost geometry (pusht, seed not recorded;" in md
+    assert "Local cost geometry (cube, seed 3072;" in md
+    assert "LeWM Spearman rho 0.50, IoU 0.25, AnisoWM Spearman rho 0.75, IoU 0.50" in md
