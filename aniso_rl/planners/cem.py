@@ -180,16 +180,20 @@ class LatentCEMPlanner(MPCPlannerBase):
     def make_primer(self) -> TensorDictPrimer:
         """A ``TensorDictPrimer`` for the planner state (append it to the env, with an ``InitTracker``).
 
-        It declares the state in the env's specs (so collectors allocate and carry it from one step to
-        the next) and resets it to "no plan" (remaining 0, mean 0, std ``init_std``) at every reset.
+        It declares the state (plan mean, std, blocks remaining) in the env's specs, so collectors
+        allocate and carry it from one step to the next, and resets it to "no plan" (remaining 0, mean 0,
+        std ``init_std``) at every reset. The cost is an output, not state (a reset replans, and a
+        replan overwrites it): left out of the env's specs, it is declared by the planner's own spec.
+        That matters for speed: a torchrl 0.15 ``Collector`` whose env already declares every key of
+        the policy's spec runs the policy once at construction to discover its outputs, i.e. one whole
+        wasted plan per collector (a tenth of a 50-pair evaluation's planning at the cpu preset).
         """
         h, a = self.planning_horizon, self.action_dim
         specs = Composite()
         specs[self.mean_key] = Unbounded((h, a))
         specs[self.std_key] = Unbounded((h, a))
         specs[self.remaining_key] = Unbounded((1,), dtype=torch.int64)
-        specs[self.cost_key] = Unbounded((1,))
-        defaults = {self.mean_key: 0.0, self.std_key: self.init_std, self.remaining_key: 0, self.cost_key: 0.0}
+        defaults = {self.mean_key: 0.0, self.std_key: self.init_std, self.remaining_key: 0}
         return TensorDictPrimer(specs, default_value=defaults, expand_specs=True)
 
     # ---- randomness ---------------------------------------------------------------------------------

@@ -155,6 +155,28 @@ def test_planner_drives_a_collector_over_two_envs(smoke_model, smoke_cem):
     assert torch.equal(batch["action"][:, 1], batch["planner", "mean"][:, 0, 1].clamp(spec.space.low, spec.space.high))
 
 
+def test_a_collector_runs_no_plan_before_its_first_step(smoke_model, smoke_cem, monkeypatch):
+    # torchrl 0.15's Collector runs the policy once at construction when the env already declares every
+    # key of the policy's spec: the primer leaves the cost (an output, not state) to the planner's spec.
+    spec = _planning_env(0).action_spec_unbatched
+    planner = _planner(smoke_model, spec, smoke_cem)
+    calls = []
+    plan = planner.plan
+    monkeypatch.setattr(planner, "plan", lambda *a, **k: calls.append(len(calls)) or plan(*a, **k))
+    primer = planner.make_primer()
+    envs = SerialEnv(2, [partial(_planning_env, 0, primer, 10), partial(_planning_env, 1, primer, 10)])
+    collector = Collector(envs, planner, frames_per_batch=4, total_frames=4)
+    try:
+        assert calls == []
+        batch = next(iter(collector))
+    finally:
+        collector.shutdown()
+    assert calls == [0]  # one plan for both envs at the first step; the second block executes it
+    assert batch["planner", "cost"].shape == (2, 2, 1)
+    assert torch.equal(batch["planner", "cost"][:, 0], batch["planner", "cost"][:, 1])  # carried, not replanned
+    assert (batch["planner", "cost"] != 0).all()
+
+
 @pytest.mark.slow
 def test_planner_drives_a_collector_over_a_parallel_env(smoke_model, smoke_cem):
     from torchrl.envs import ParallelEnv
