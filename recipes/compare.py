@@ -286,8 +286,8 @@ def summarize(cfg: DictConfig) -> dict:
     k0, k1 = (float(k) for k in cfg.kappas)
     # Every recorded env and seed, not only this invocation's (a subset run must not shrink the summary):
     # the configured ones first, in their order, then any others found in results_dir.
-    envs = _union(cfg.envs, [r["env"] for r in runs])
-    all_seeds = _union(cfg.seeds, [r["seed"] for r in runs + harder])
+    envs = _in_summary_order(cfg.summary_order.envs, cfg.envs, [r["env"] for r in runs])
+    all_seeds = _in_summary_order(cfg.summary_order.seeds, cfg.seeds, [r["seed"] for r in runs + harder])
     rows = []
     for label, pool, record in [(e, [r for r in runs if r["env"] == e], records.get(e)) for e in envs] + \
             [(f"{e} ({cfg.harder[e].offset}-step goal)", [r for r in harder if r["env"] == e],
@@ -332,6 +332,14 @@ def _union(configured, found) -> list:
         if x not in out:
             out.append(x)
     return out
+
+
+def _in_summary_order(order, configured, found) -> list:
+    """The configured and the recorded values, in the fixed ``order`` first (then any others): the summary's
+    rows and its seed order (which the paired bootstrap resamples in) do not depend on which subset an
+    invocation names."""
+    present = _union(configured, found)
+    return [x for x in _union(order, present) if x in present]
 
 
 def _mean_minutes(seconds: list) -> float:
@@ -438,7 +446,7 @@ def aggregate(cfg: DictConfig) -> dict:
     if summary["rows"]:
         runs = _load(results, "runs/*.json")
         spectra = {f"{r['env']} seed {r['seed']}": np.asarray(r["spectrum"]["variances"]) for r in runs if "spectrum" in r}
-        evolution = spectrum_evolution_run(runs, cfg.spectrum_evolution_env, list(cfg.seeds))
+        evolution = spectrum_evolution_run(runs, cfg.spectrum_evolution_env, list(cfg.summary_order.seeds))
         plots.plot_comparison_summary(summary, spectra, results / "summary.png", evolution=evolution)
     if cfg.readme:
         figure = Path(cfg.results_dir) / "summary.png"

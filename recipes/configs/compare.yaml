@@ -17,6 +17,9 @@ train_overrides: []    # extra train_lewm.py overrides for every run (e.g. ["pre
 diagnostics:
   ranking: true                      # J_enc / J_pred ordering on both checkpoints of each (env, seed)
   local_cost_envs: [pusht, cube]     # local cost geometry (first seed)
+summary_order:         # row and seed order of the summary, whichever subset an invocation names (the paired
+  envs: [pusht, tworoom, reacher, cube]   # bootstrap resamples pairs in seed order: a subset run must not
+  seeds: [3072, 1234, 42]                 # reorder the table or redraw its intervals)
 spectrum_evolution_env: tworoom   # the summary figure's spectrum-over-training panel: this env's AnisoWM run of the first seed
 harder:                # a harder protocol beside the saturated one (same checkpoints, same start rows)
   tworoom:

@@ -128,3 +128,22 @@ def test_local_cost_record_without_its_seed_is_labelled_unrecorded(recipes):
     assert "Local cost geometry (pusht, seed not recorded;" in md
     assert "Local cost geometry (cube, seed 3072;" in md
     assert "LeWM Spearman rho 0.50, IoU 0.25, AnisoWM Spearman rho 0.75, IoU 0.50" in md
+
+
+def test_a_subset_invocation_neither_reorders_nor_redraws_the_summary(tmp_path, recipes):
+    # The committed cpu-preset results: rebuilt by an invocation naming one env and seed, the summary must be
+    # the one of the full invocation (row order, seed order, hence the same paired-bootstrap intervals).
+    from pathlib import Path
+
+    committed = Path(__file__).resolve().parents[2] / "results" / "compare_cpu"
+    if not (committed / "runs").is_dir():
+        pytest.skip("no committed comparison results")
+    results = tmp_path / "results"
+    shutil.copytree(committed, results)
+    common = [f"out_dir={tmp_path / 'out'}", f"results_dir={results}", "readme=null", "aggregate_only=true"]
+    recipes.main("compare", common)
+    full = json.loads((results / "summary.json").read_text())
+    recipes.main("compare", [*common, "envs=[cube]", "seeds=[1234]"])
+    subset = json.loads((results / "summary.json").read_text())
+    assert [r["env"] for r in subset["rows"]] == [r["env"] for r in full["rows"]]
+    assert subset["rows"] == full["rows"]
