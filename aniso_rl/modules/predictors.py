@@ -128,12 +128,17 @@ class CausalAttention(nn.Module):
         self.to_qkv = nn.Linear(dim, 3 * inner, bias=False)
         self.to_out = nn.Sequential(nn.Linear(inner, dim), nn.Dropout(dropout))
 
-    def forward(self, x: Tensor, past: tuple[Tensor, Tensor] | None = None) -> tuple[Tensor, tuple[Tensor, Tensor]]:
-        """x [B, n, D] new tokens; past (k, v) [B, h, p, d] of the preceding tokens. Returns y, (k, v)."""
+    def forward(self, x: Tensor, past: tuple[Tensor, Tensor] | None = None,
+                last_only: bool = False) -> tuple[Tensor, tuple[Tensor, Tensor]]:
+        """x [B, n, D] new tokens; past (k, v) [B, h, p, d] of the preceding tokens. Returns y, (k, v).
+
+        ``last_only``: y of the last token only ([B, 1, D]; keys / values of all n tokens are still made)."""
         b, n, _ = x.shape
         q, k, v = self.to_qkv(self.norm(x)).view(b, n, 3, self.heads, self.dim_head).permute(2, 0, 3, 1, 4)
         if past is not None:
             k, v = torch.cat([past[0], k], dim=2), torch.cat([past[1], v], dim=2)
+        if last_only:  # the last token sees every key: no mask
+            q, n = q[:, :, -1:], 1
         p = k.shape[2] - n
         drop = self.dropout if self.training else 0.0
         if fp32_attention_region(x):
@@ -187,8 +192,11 @@ class AdaLNBlock(nn.Module):
                                   shift_m.contiguous(), scale_m + 1, gate_m.contiguous())
 
     def forward(self, x: Tensor, c: Tensor | None, past: tuple[Tensor, Tensor] | None = None,
-                modulation: Tensor | PreparedModulation | None = None):
-        """x [B, n, D], c [B, n, D] (or its precomputed ``modulation``: [B, n, 6 D] or prepared) -> (x', (k, v))."""
+                modulation: Tensor | PreparedModulation | None = None, last_only: bool = False):
+        """x [B, n, D], c [B, n, D] (or its precomputed ``modulation``: [B, n, 6 D] or prepared) -> (x', (k, v)).
+
+        ``last_only``: x' of the last token only, [B, 1, D] (the keys / values of all n tokens are returned):
+        a last block whose other outputs nobody reads skips their attention output and MLP."""
         norm, fc1, _, drop1, fc2, drop2 = self.mlp
         if isinstance(modulation, PreparedModulation):
             shift_a, scale1_a, gate_a, shift_m, scale1_m, gate_m = modulation
@@ -200,12 +208,15 @@ class AdaLNBlock(nn.Module):
                 y, kv = self.attn(_modulate(self.norm1(x), shift_a, scale_a), past)
                 x = x + gate_a * y
                 h = linear_gelu(norm(_modulate(self.norm2(x), shift_m, scale_m)), fc1)
-                return x + gate_m * drop2(fc2(drop1(h))), kv
+                x = x + gate_m * drop2(fc2(drop1(h)))
+                return (x[:, -1:] if last_only else x), kv
             scale1_a, scale1_m = scale_a + 1, scale_m + 1
         # Inference: the same terms in fewer passes over the activations, which are memory-bound at the
         # planner's 3,000 x 3 x 128 tokens (one elementwise pass ~160 us in bf16 on 2 threads):
         # modulate x (1 + s) + b and the gated residual x + g y are one addcmul each (3 and 2 passes before).
-        y, kv = self.attn(torch.addcmul(shift_a, self.norm1(x), scale1_a), past)
+        y, kv = self.attn(torch.addcmul(shift_a, self.norm1(x), scale1_a), past, last_only=last_only)
+        if last_only:  # only the last token goes on: the attention made its keys / values from all n
+            x, gate_a, shift_m, scale1_m, gate_m = (t[..., -1:, :] for t in (x, gate_a, shift_m, scale1_m, gate_m))
         x = torch.addcmul(x, gate_a, y)
         h = linear_gelu(norm(torch.addcmul(shift_m, self.norm2(x), scale1_m)), fc1)
         return torch.addcmul(x, gate_m, drop2(fc2(drop1(h)))), kv
@@ -262,10 +273,13 @@ class ARPredictor(nn.Module):
         return [block.modulation(a) for block in self.blocks]
 
     def forward(self, z: Tensor, a: Tensor | None, past: KVCache | None = None, return_cache: bool = False,
-                modulations: list[Tensor] | None = None, final_norm: bool = True):
+                modulations: list[Tensor] | None = None, final_norm: bool = True, last_only: bool = False):
         """``a`` [B, T, D] or, instead, ``modulations`` (per block [B, T, 6 D] or prepared, from :meth:`modulations`:
         a rollout computes each action token's modulation once, not once per window it appears in).
-        ``final_norm=False`` returns the tokens before the final LayerNorm (the caller applies it)."""
+        ``final_norm=False`` returns the tokens before the final LayerNorm (the caller applies it).
+        ``last_only=True`` returns the last token's output only, [B, 1, D] (a rollout reads no other; the
+        cache still holds every token): the last block then skips the other tokens' attention output and
+        MLP, e.g. 2 of the 9 token passes of the last block in a 5-step rollout with history 3."""
         if modulations is None and (a is None or z.shape != a.shape):
             raise ValueError(f"z and a must both be [B, T, {self.dim}], got {tuple(z.shape)} and "
                              f"{None if a is None else tuple(a.shape)}")
@@ -277,8 +291,10 @@ class ARPredictor(nn.Module):
             raise ValueError(f"context of {p + n} tokens exceeds the predictor history {self.history}")
         x = self.dropout(z + self.pos_embedding[:, p : p + n])
         cache: KVCache = []
+        last = len(self.blocks) - 1
         for i, block in enumerate(self.blocks):
-            x, kv = block(x, a, None if past is None else past[i], None if modulations is None else modulations[i])
+            x, kv = block(x, a, None if past is None else past[i], None if modulations is None else modulations[i],
+                          last_only=last_only and i == last)
             cache.append(kv)
         if final_norm:
             x = self.norm(x)

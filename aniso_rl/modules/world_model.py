@@ -308,7 +308,8 @@ class LeWorldModel(nn.Module):
             past = [tuple(t.repeat_interleave(n, dim=0) for t in kv) for kv in past]
         first = max(0, start - n_shared)  # first candidate token in the window
         z = torch.stack(cand_z[first : i + 1], dim=1)
-        return blocks(z, None, past=past, return_cache=True, final_norm=False,
+        # only the last token's output is read (the next latent): the last block skips the others'
+        return blocks(z, None, past=past, return_cache=True, final_norm=False, last_only=True,
                       modulations=[_time_window(m, first, i + 1) for m in act_mod])
 
     # ---- TensorDict API ----------------------------------------------------------------------------

@@ -111,3 +111,28 @@ def test_vit_attention_under_cpu_bf16_autocast_matches_fp32(tokens):
     # measured 0.0029-0.0038 relative for output and gradient; a wrong scale or mask gives > 0.1
     rel = lambda a, b: float((a.float() - b).norm() / b.norm())
     assert rel(low, ref) < 0.01 and rel(g_low, g_ref) < 0.01
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+@pytest.mark.parametrize("n_past, n_new", [(0, 1), (0, 3), (1, 2)])
+def test_last_only_is_the_last_token_of_the_full_output_and_keeps_the_whole_cache(dtype, n_past, n_new):
+    pred = _randomised(ARPredictor(dim=32, depth=3, heads=4, dim_head=8, mlp_dim=64, dropout=0.0)).eval().to(dtype)
+    z, a = torch.randn(5, 3, 32, dtype=dtype), torch.randn(5, 3, 32, dtype=dtype)
+    with torch.inference_mode():
+        past = pred(z[:, :n_past], a[:, :n_past], return_cache=True)[1] if n_past else None
+        window = (z[:, n_past:n_past + n_new], a[:, n_past:n_past + n_new])
+        full, cache = pred(*window, past=past, return_cache=True)
+        last, last_cache = pred(*window, past=past, return_cache=True, last_only=True)
+        prepared = [m.window(n_past, n_past + n_new) for m in pred.modulations(a, prepared=True)]
+        last_prep = pred(window[0], None, past=past, modulations=prepared, last_only=True)
+        with reference_kernels():
+            last_ref = pred(*window, past=past, last_only=True)
+    assert last.shape == (5, 1, 32)
+    # the same terms for the last token (its attention sees every key either way): equal up to the
+    # rounding of a different batch of rows in the kernels (bf16: a few 2^-8 roundings)
+    tol = 1e-6 if dtype == torch.float32 else 0.02
+    torch.testing.assert_close(last, full[:, -1:], rtol=tol, atol=tol)
+    torch.testing.assert_close(last_prep, last, rtol=tol, atol=tol)
+    torch.testing.assert_close(last_ref.float(), full[:, -1:].float(), rtol=5 * tol, atol=5 * tol)
+    for (k, v), (k_last, v_last) in zip(cache, last_cache):  # every token's keys / values, every block
+        assert torch.equal(k, k_last) and torch.equal(v, v_last)
