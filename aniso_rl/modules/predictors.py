@@ -25,7 +25,7 @@ from torch import Tensor, nn
 from ..precision import fp32_attention_region
 
 __all__ = ["CausalAttention", "AdaLNBlock", "ARPredictor", "KVCache", "PreparedModulation", "fast_paths_enabled",
-           "linear_gelu", "reference_kernels"]
+           "fused_linear", "linear_gelu", "reference_kernels"]
 
 KVCache = list[tuple[Tensor, Tensor]]  # per block: keys, values [B, heads, p, dim_head]
 
@@ -80,19 +80,41 @@ def _short_attention(q: Tensor, k: Tensor, v: Tensor, causal_from: int | None) -
     return torch.matmul(scores.softmax(-1).to(v.dtype), v)
 
 
+def _fused_linear_applies(x: Tensor, weight: Tensor) -> bool:
+    # fp32 keeps MKL's addmm (+ GELU): as fast there (0.334 vs 0.350 s per CEM iteration)
+    return (_FAST_PATHS["enabled"] and x.device.type == "cpu" and not torch.is_grad_enabled()
+            and not torch.is_autocast_enabled("cpu") and x.dtype == weight.dtype == torch.bfloat16
+            and _HAS_FUSED_LINEAR)
+
+
+def _onednn_linear(x: Tensor, weight: Tensor, bias: Tensor | None, activation: str) -> Tensor:
+    lead = x.shape[:-1]
+    y = torch.ops.mkldnn._linear_pointwise(x.reshape(-1, x.shape[-1]), weight, bias, activation, [],
+                                           "none" if activation == "gelu" else "")
+    return y.reshape(*lead, -1)
+
+
+def fused_linear(x: Tensor, linear: nn.Linear) -> Tensor:
+    """``linear(x)``; at bf16 CPU inference one oneDNN call with the bias in the GEMM epilogue.
+
+    ``F.linear`` (``addmm``) first writes the broadcast bias over the whole output, then accumulates: one
+    more pass over it. Measured bf16, 2 threads: [15000, 128] -> 768 (the planner's AdaLN modulation of
+    10 envs x 300 candidates x 5 actions) 1.23 vs 3.63 ms, [9000, 128] -> 128 0.22 vs 0.29 ms, [300, 1024] ->
+    192 0.13 vs 0.14 ms; bit-identical outputs.
+    """
+    if _fused_linear_applies(x, linear.weight):
+        return _onednn_linear(x, linear.weight, linear.bias, "none")
+    return linear(x)
+
+
 def linear_gelu(x: Tensor, linear: nn.Linear) -> Tensor:
     """``gelu(linear(x))``; at bf16 CPU inference one fused oneDNN call (GELU in the GEMM epilogue).
 
     Measured for [900, 192] -> [900, 2048] bf16: 0.96 ms fused vs 3.2 ms as two ops (the separate GELU
     pass over the 2048-wide activations dominates). Same exact (erf) GELU; bf16 output rounding only.
     """
-    if (_FAST_PATHS["enabled"] and x.device.type == "cpu" and not torch.is_grad_enabled()
-            and not torch.is_autocast_enabled("cpu") and x.dtype == linear.weight.dtype and _HAS_FUSED_LINEAR
-            and x.dtype == torch.bfloat16):  # fp32: MKL's addmm + GELU is as fast (0.334 vs 0.350 s / iter)
-        lead = x.shape[:-1]
-        y = torch.ops.mkldnn._linear_pointwise(x.reshape(-1, x.shape[-1]), linear.weight, linear.bias, "gelu", [],
-                                               "none")
-        return y.reshape(*lead, -1)
+    if _fused_linear_applies(x, linear.weight):
+        return _onednn_linear(x, linear.weight, linear.bias, "gelu")
     return F.gelu(linear(x))
 
 
@@ -134,7 +156,7 @@ class CausalAttention(nn.Module):
 
         ``last_only``: y of the last token only ([B, 1, D]; keys / values of all n tokens are still made)."""
         b, n, _ = x.shape
-        q, k, v = self.to_qkv(self.norm(x)).view(b, n, 3, self.heads, self.dim_head).permute(2, 0, 3, 1, 4)
+        q, k, v = fused_linear(self.norm(x), self.to_qkv).view(b, n, 3, self.heads, self.dim_head).permute(2, 0, 3, 1, 4)
         if past is not None:
             k, v = torch.cat([past[0], k], dim=2), torch.cat([past[1], v], dim=2)
         if last_only:  # the last token sees every key: no mask
@@ -148,7 +170,7 @@ class CausalAttention(nn.Module):
         else:
             y = self._attend(q, k, v, p, n, drop)
         y = y.transpose(1, 2).reshape(b, n, self.heads * self.dim_head)
-        return self.to_out(y), (k, v)
+        return self.to_out[1](fused_linear(y, self.to_out[0])), (k, v)
 
     def _attend(self, q: Tensor, k: Tensor, v: Tensor, p: int, n: int, drop: float) -> Tensor:
         if (not self.training and k.shape[2] <= SHORT_WINDOW and q.dtype in _LOW_PRECISION
@@ -185,9 +207,25 @@ class AdaLNBlock(nn.Module):
         """The AdaLN-zero modulation [.., 6 D] of conditioning ``c`` [.., D] (reusable across windows)."""
         return self.adaLN_modulation(c)
 
-    def prepared_modulation(self, c: Tensor) -> PreparedModulation:
-        """:meth:`modulation` split into contiguous parts with ``1 + scale`` (for inference rollouts)."""
-        shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = self.adaLN_modulation(c).chunk(6, dim=-1)
+    def prepared_modulation(self, c: Tensor, silu_c: Tensor | None = None) -> PreparedModulation:
+        """:meth:`modulation` split into contiguous parts with ``1 + scale`` (for inference rollouts).
+
+        ``silu_c``: ``silu(c)`` if the caller has it (it is the same for every block). At bf16 CPU
+        inference each part is its own GEMM over a row block of the weight, with its bias (``+ 1`` for the
+        scales) in the epilogue: six contiguous outputs and no pass after the GEMM, where chunking the
+        ``[.., 6 D]`` output costs six copies (measured below in docs/performance.md)."""
+        linear = self.adaLN_modulation[1]
+        silu_c = F.silu(c) if silu_c is None else silu_c
+        if _fused_linear_applies(silu_c, linear.weight) and linear.bias is not None:
+            d = linear.out_features // 6
+            parts = []
+            for i in range(6):
+                bias = linear.bias[i * d:(i + 1) * d]
+                if i in (1, 4):  # the scales: 1 + scale, the 1 folded into the bias (rounded once, in the epilogue)
+                    bias = (bias.float() + 1).to(bias.dtype)
+                parts.append(_onednn_linear(silu_c, linear.weight[i * d:(i + 1) * d], bias, "none"))
+            return PreparedModulation(*parts)
+        shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = linear(silu_c).chunk(6, dim=-1)
         return PreparedModulation(shift_a.contiguous(), scale_a + 1, gate_a.contiguous(),
                                   shift_m.contiguous(), scale_m + 1, gate_m.contiguous())
 
@@ -219,7 +257,7 @@ class AdaLNBlock(nn.Module):
             x, gate_a, shift_m, scale1_m, gate_m = (t[..., -1:, :] for t in (x, gate_a, shift_m, scale1_m, gate_m))
         x = torch.addcmul(x, gate_a, y)
         h = linear_gelu(norm(torch.addcmul(shift_m, self.norm2(x), scale1_m)), fc1)
-        return torch.addcmul(x, gate_m, drop2(fc2(drop1(h)))), kv
+        return torch.addcmul(x, gate_m, drop2(fused_linear(drop1(h), fc2))), kv
 
 
 class ARPredictor(nn.Module):
@@ -269,7 +307,8 @@ class ARPredictor(nn.Module):
         """Per block, the AdaLN modulation [.., 6 D] of action embeddings ``a`` [.., D] (see ``forward``);
         ``prepared=True``: as :class:`PreparedModulation` (inference rollouts)."""
         if prepared:
-            return [block.prepared_modulation(a) for block in self.blocks]
+            silu_a = F.silu(a)  # the same for every block: once, not once per block
+            return [block.prepared_modulation(a, silu_a) for block in self.blocks]
         return [block.modulation(a) for block in self.blocks]
 
     def forward(self, z: Tensor, a: Tensor | None, past: KVCache | None = None, return_cache: bool = False,

@@ -136,3 +136,32 @@ def test_last_only_is_the_last_token_of_the_full_output_and_keeps_the_whole_cach
     torch.testing.assert_close(last_ref.float(), full[:, -1:].float(), rtol=5 * tol, atol=5 * tol)
     for (k, v), (k_last, v_last) in zip(cache, last_cache):  # every token's keys / values, every block
         assert torch.equal(k, k_last) and torch.equal(v, v_last)
+
+
+def test_bf16_prepared_modulation_from_six_gemms_equals_chunking_one():
+    pred = _randomised(ARPredictor(dim=32, depth=2, heads=4, dim_head=8, mlp_dim=64, dropout=0.0)).eval()
+    pred = pred.to(torch.bfloat16)
+    a = torch.randn(7, 3, 32, dtype=torch.bfloat16)
+    with torch.inference_mode():
+        fast = pred.modulations(a, prepared=True)
+        with reference_kernels():
+            ref = pred.modulations(a, prepared=True)  # one [.., 6 D] GEMM, chunked, + 1 in bf16
+        raw = pred.modulations(a)
+    for f, r, m in zip(fast, ref, raw):
+        assert all(t.is_contiguous() and t.shape == (7, 3, 32) for t in f)
+        for part_f, part_r in zip(f, r):
+            # bf16 outputs: the same products, rounded once (fast) or twice (+ 1 after rounding): <= 1 ulp of ~1
+            torch.testing.assert_close(part_f.float(), part_r.float(), rtol=0.0, atol=2 ** -6)
+        torch.testing.assert_close(f.scale1_attn.float() - 1, m.chunk(6, -1)[1].float(), rtol=0.0, atol=2 ** -6)
+
+
+def test_fused_linear_is_linear():
+    lin = torch.nn.Linear(16, 24)
+    x = torch.randn(5, 3, 16)
+    from aniso_rl.modules.predictors import fused_linear
+
+    with torch.inference_mode():
+        ref = lin(x)
+        torch.testing.assert_close(fused_linear(x, lin), ref, rtol=0, atol=0)  # fp32: the plain Linear
+        low = lin.bfloat16()
+        assert torch.equal(fused_linear(x.bfloat16(), low), low(x.bfloat16()))  # bias in the epilogue: bit-identical
