@@ -15,6 +15,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..precision import fp32_attention_region
+from .onednn import fused_linear_applies, onednn_linear
 
 __all__ = ["ViTEncoder", "CNNEncoder", "MLPProjector", "flatten_leading"]
 
@@ -187,3 +188,42 @@ class MLPProjector(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         y, lead = flatten_leading(x, 1)
         return self.net(y).reshape(*lead, self.out_dim)
+
+    def inference(self, x: Tensor) -> Tensor:
+        """:meth:`forward` in eval mode without autograd (the planner's rollout): on CPU the BatchNorm
+        (running statistics) folded into the first Linear, GELU in its oneDNN epilogue, the second Linear
+        with its bias in the epilogue. Equal to :meth:`forward` to float rounding; ``forward`` itself
+        where the fused kernels do not apply (training mode, autograd, autocast, :func:`reference_kernels`).
+
+        Why: ``pred_proj`` runs in fp32 on every candidate's predicted token (3,000 rows for 10 envs),
+        where BatchNorm and GELU were two more passes over the 512-wide hidden activations: 31 ms of a
+        ~200 ms CEM iteration (cpu predictor, 10 envs, bf16 blocks)."""
+        first, norm, _, last = self.net
+        if self.training or not fused_linear_applies(x, first.weight, (torch.float32, torch.bfloat16)):
+            return self(x)
+        if x.ndim < 1 or x.shape[-1] != first.in_features:
+            raise ValueError(f"x must be [..., {first.in_features}], got {tuple(x.shape)}")
+        weight, bias = self._folded_first_layer()
+        y, lead = flatten_leading(x, 1)
+        h = onednn_linear(y, weight, bias, "gelu")
+        return onednn_linear(h, last.weight, last.bias, "none").reshape(*lead, self.out_dim)
+
+    def _folded_first_layer(self) -> tuple[Tensor, Tensor]:
+        """``Linear -> BatchNorm`` (eval) as one Linear: W' = s W, b' = s (b - mean) + beta, s = gamma / sqrt(var + eps);
+        computed in float64, cached until any of its tensors changes (in place, as an optimizer does)."""
+        first, norm = self.net[0], self.net[1]
+        tensors = (first.weight, first.bias, norm.weight, norm.bias, norm.running_mean, norm.running_var)
+        version = tuple((t.data_ptr(), t._version) for t in tensors if t is not None)
+        cached = getattr(self, "_folded", None)
+        if cached is None or cached[0] != version:
+            with torch.no_grad():
+                scale = norm.running_var.double().add(norm.eps).rsqrt()
+                if norm.weight is not None:
+                    scale = scale * norm.weight.double()
+                bias = first.bias.double() if first.bias is not None else torch.zeros_like(scale)
+                bias = (bias - norm.running_mean.double()) * scale
+                if norm.bias is not None:
+                    bias = bias + norm.bias.double()
+                weight = (first.weight.double() * scale[:, None]).to(first.weight.dtype)
+                cached = self._folded = (version, weight, bias.to(first.weight.dtype))
+        return cached[1], cached[2]

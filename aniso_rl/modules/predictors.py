@@ -15,7 +15,6 @@ The token at time t is (z_t, a_t) and its output predicts z_{t+1}.
 
 from __future__ import annotations
 
-import contextlib
 from typing import NamedTuple
 
 import torch
@@ -23,6 +22,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..precision import fp32_attention_region
+from .onednn import fast_paths_enabled, fused_linear_applies, onednn_linear, reference_kernels
 
 __all__ = ["CausalAttention", "AdaLNBlock", "ARPredictor", "KVCache", "PreparedModulation", "fast_paths_enabled",
            "fused_linear", "linear_gelu", "reference_kernels"]
@@ -80,20 +80,6 @@ def _short_attention(q: Tensor, k: Tensor, v: Tensor, causal_from: int | None) -
     return torch.matmul(scores.softmax(-1).to(v.dtype), v)
 
 
-def _fused_linear_applies(x: Tensor, weight: Tensor) -> bool:
-    # fp32 keeps MKL's addmm (+ GELU): as fast there (0.334 vs 0.350 s per CEM iteration)
-    return (_FAST_PATHS["enabled"] and x.device.type == "cpu" and not torch.is_grad_enabled()
-            and not torch.is_autocast_enabled("cpu") and x.dtype == weight.dtype == torch.bfloat16
-            and _HAS_FUSED_LINEAR)
-
-
-def _onednn_linear(x: Tensor, weight: Tensor, bias: Tensor | None, activation: str) -> Tensor:
-    lead = x.shape[:-1]
-    y = torch.ops.mkldnn._linear_pointwise(x.reshape(-1, x.shape[-1]), weight, bias, activation, [],
-                                           "none" if activation == "gelu" else "")
-    return y.reshape(*lead, -1)
-
-
 def fused_linear(x: Tensor, linear: nn.Linear) -> Tensor:
     """``linear(x)``; at bf16 CPU inference one oneDNN call with the bias in the GEMM epilogue.
 
@@ -102,8 +88,8 @@ def fused_linear(x: Tensor, linear: nn.Linear) -> Tensor:
     10 envs x 300 candidates x 5 actions) 1.23 vs 3.63 ms, [9000, 128] -> 128 0.22 vs 0.29 ms, [300, 1024] ->
     192 0.13 vs 0.14 ms; bit-identical outputs.
     """
-    if _fused_linear_applies(x, linear.weight):
-        return _onednn_linear(x, linear.weight, linear.bias, "none")
+    if fused_linear_applies(x, linear.weight):
+        return onednn_linear(x, linear.weight, linear.bias, "none")
     return linear(x)
 
 
@@ -113,30 +99,9 @@ def linear_gelu(x: Tensor, linear: nn.Linear) -> Tensor:
     Measured for [900, 192] -> [900, 2048] bf16: 0.96 ms fused vs 3.2 ms as two ops (the separate GELU
     pass over the 2048-wide activations dominates). Same exact (erf) GELU; bf16 output rounding only.
     """
-    if _fused_linear_applies(x, linear.weight):
-        return _onednn_linear(x, linear.weight, linear.bias, "gelu")
+    if fused_linear_applies(x, linear.weight):
+        return onednn_linear(x, linear.weight, linear.bias, "gelu")
     return F.gelu(linear(x))
-
-
-_HAS_FUSED_LINEAR = torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
-_FAST_PATHS = {"enabled": True}
-
-
-def fast_paths_enabled() -> bool:
-    """False inside :func:`reference_kernels` (rollouts then also keep the raw modulations)."""
-    return _FAST_PATHS["enabled"]
-
-
-@contextlib.contextmanager
-def reference_kernels():
-    """Within this context inference uses the training kernels (SDPA, separate GELU): the computation the
-    fast paths must equal, and the baseline benchmarks/bench_planner.py times them against."""
-    previous = _FAST_PATHS["enabled"]
-    _FAST_PATHS["enabled"] = False
-    try:
-        yield
-    finally:
-        _FAST_PATHS["enabled"] = previous
 
 
 class CausalAttention(nn.Module):
@@ -174,7 +139,7 @@ class CausalAttention(nn.Module):
 
     def _attend(self, q: Tensor, k: Tensor, v: Tensor, p: int, n: int, drop: float) -> Tensor:
         if (not self.training and k.shape[2] <= SHORT_WINDOW and q.dtype in _LOW_PRECISION
-                and _FAST_PATHS["enabled"]):
+                and fast_paths_enabled()):
             return _short_attention(q, k, v, causal_from=p)
         if p == 0:
             y = F.scaled_dot_product_attention(q, k, v, dropout_p=drop, is_causal=True)
@@ -216,14 +181,14 @@ class AdaLNBlock(nn.Module):
         ``[.., 6 D]`` output costs six copies (measured below in docs/performance.md)."""
         linear = self.adaLN_modulation[1]
         silu_c = F.silu(c) if silu_c is None else silu_c
-        if _fused_linear_applies(silu_c, linear.weight) and linear.bias is not None:
+        if fused_linear_applies(silu_c, linear.weight) and linear.bias is not None:
             d = linear.out_features // 6
             parts = []
             for i in range(6):
                 bias = linear.bias[i * d:(i + 1) * d]
                 if i in (1, 4):  # the scales: 1 + scale, the 1 folded into the bias (rounded once, in the epilogue)
                     bias = (bias.float() + 1).to(bias.dtype)
-                parts.append(_onednn_linear(silu_c, linear.weight[i * d:(i + 1) * d], bias, "none"))
+                parts.append(onednn_linear(silu_c, linear.weight[i * d:(i + 1) * d], bias, "none"))
             return PreparedModulation(*parts)
         shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = linear(silu_c).chunk(6, dim=-1)
         return PreparedModulation(shift_a.contiguous(), scale_a + 1, gate_a.contiguous(),
@@ -241,7 +206,7 @@ class AdaLNBlock(nn.Module):
         else:
             mod = self.adaLN_modulation(c) if modulation is None else modulation
             shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = mod.chunk(6, dim=-1)
-            if not (_FAST_PATHS["enabled"] and not self.training and not torch.is_grad_enabled()):
+            if not (fast_paths_enabled() and not self.training and not torch.is_grad_enabled()):
                 # the training computation (and the reference the inference path is tested against)
                 y, kv = self.attn(_modulate(self.norm1(x), shift_a, scale_a), past)
                 x = x + gate_a * y

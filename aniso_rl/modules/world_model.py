@@ -252,7 +252,8 @@ class LeWorldModel(nn.Module):
         transformer, proj = self.predictor.module.transformer, self.predictor.module.pred_proj
         blocks = self._compute_copy(transformer, compute_dtype)
         cdtype = compute_dtype or embeddings.dtype
-        act_emb = self.encode_actions(actions).reshape(b * n, horizon, d)  # [BN, H, D]
+        act_encoder = self.action_encoder.module
+        act_emb = act_encoder.inference(actions).reshape(b * n, horizon, d)  # [BN, H, D]
         # Each action token's AdaLN modulation once per rollout (a token is in up to `history` windows).
         # prepared (contiguous parts, 1 + scale) unless the reference kernels are asked for
         prepared = fast_paths_enabled()
@@ -260,7 +261,7 @@ class LeWorldModel(nn.Module):
         # Shared tokens (z_j, executed a_j), j < c-1: only the last h-1 can ever be in a window.
         n_shared = min(c - 1, h - 1)
         shared_z = embeddings[:, c - 1 - n_shared : c - 1].to(cdtype)
-        shared_mod = (blocks.modulations(self.encode_actions(context_actions)[:, c - 1 - n_shared :].to(cdtype), prepared=prepared)
+        shared_mod = (blocks.modulations(act_encoder.inference(context_actions)[:, c - 1 - n_shared :].to(cdtype), prepared=prepared)
                       if n_shared else None)
         # Per-candidate tokens, the first is the latest real frame with candidate block 0.
         cand_z = [embeddings[:, c - 1].repeat_interleave(n, dim=0).to(cdtype)]
@@ -278,7 +279,7 @@ class LeWorldModel(nn.Module):
             cache_start, cache_len = start, total - start
             # Final LayerNorm and projector in the latents' dtype (fp32): the planner ranks candidates by
             # sums over these, and bf16's 8-bit mantissa would blur cost differences of 1e-4 relative.
-            z_next = proj(transformer.norm(y[:, -1].to(embeddings.dtype)))  # [BN, D]
+            z_next = proj.inference(transformer.norm(y[:, -1].to(embeddings.dtype)))  # [BN, D]
             outputs.append(z_next)
             cand_z.append(z_next.to(cdtype))
         out = torch.stack(outputs, dim=1).reshape(b, n, horizon, d)

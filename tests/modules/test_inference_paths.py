@@ -165,3 +165,50 @@ def test_fused_linear_is_linear():
         torch.testing.assert_close(fused_linear(x, lin), ref, rtol=0, atol=0)  # fp32: the plain Linear
         low = lin.bfloat16()
         assert torch.equal(fused_linear(x.bfloat16(), low), low(x.bfloat16()))  # bias in the epilogue: bit-identical
+
+
+def test_projector_inference_folds_batchnorm_and_follows_weight_updates():
+    from aniso_rl.modules.encoders import MLPProjector
+    from aniso_rl.modules.onednn import reference_kernels as ref_kernels
+
+    proj = MLPProjector(16, 48, 8)
+    x = torch.randn(64, 3, 16)
+    proj.train()
+    proj(x * 3 + 1)  # running statistics away from 0 / 1, so the fold has work to do
+    with torch.no_grad():
+        proj.net[1].weight.uniform_(0.5, 2.0)
+        proj.net[1].bias.normal_()
+    proj.eval()
+    with torch.inference_mode():
+        ref = proj(x)
+        fast = proj.inference(x)
+        with ref_kernels():
+            assert torch.equal(proj.inference(x), ref)  # the reference kernels: forward itself
+    assert fast.shape == ref.shape == (64, 3, 8)
+    torch.testing.assert_close(fast, ref, rtol=1e-5, atol=1e-5)  # fp32: the fold's rounding only
+    with torch.no_grad():
+        proj.net[1].running_mean.add_(1.0)  # an in-place update invalidates the folded weights
+    with torch.inference_mode():
+        torch.testing.assert_close(proj.inference(x), proj(x), rtol=1e-5, atol=1e-5)
+    proj.train()
+    assert torch.equal(proj.inference(x), proj(x))  # training mode: batch statistics, the plain forward
+    with torch.inference_mode(), pytest.raises(ValueError, match=r"\[\.\.\., 16\]"):
+        proj.eval().inference(torch.randn(4, 7))
+
+
+def test_action_encoder_inference_folds_the_conv_into_the_first_linear():
+    from aniso_rl.modules.action_encoders import ActionEncoder
+
+    enc = _randomised(ActionEncoder(10, 32, 64, 10))
+    u = torch.randn(6, 5, 10)
+    with torch.inference_mode():
+        ref, fast = enc(u), enc.inference(u)
+        with pytest.raises(ValueError, match=r"\[\.\.\., T, 10\]"):
+            enc.inference(torch.randn(6, 5, 9))
+    assert fast.shape == (6, 5, 32)
+    torch.testing.assert_close(fast, ref, rtol=1e-5, atol=1e-5)
+    with torch.no_grad():
+        enc.conv.weight.mul_(2.0)
+    with torch.inference_mode():
+        torch.testing.assert_close(enc.inference(u), enc(u), rtol=1e-5, atol=1e-5)
+    assert torch.equal(enc.inference(u), enc(u))  # with autograd: the plain forward
