@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import statistics
@@ -28,7 +29,7 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict
-from torch.utils.flop_counter import FlopCounterMode
+from torch.utils.flop_counter import FlopCounterMode, register_flop_formula
 from torchrl.modules import CEMPlanner
 
 from aniso_rl.modules import LeWorldModel, world_model_config
@@ -52,6 +53,14 @@ def _model(preset: str) -> LeWorldModel:
             if p.ndim > 1:
                 p.copy_(torch.randn(p.shape, generator=gen) * 0.02)
     return model.eval()
+
+
+if hasattr(torch.ops.mkldnn, "_linear_pointwise"):
+    # The fused oneDNN Linear (+ GELU / SiLU) of the inference fast paths is not an aten matmul: without this
+    # formula the counter skips it and the fraction of the peak reads low (it did before: 1.36 vs 1.73 TFLOP).
+    @register_flop_formula(torch.ops.mkldnn._linear_pointwise)
+    def _fused_linear_flops(x_shape, w_shape, *args, out_shape=None, **kwargs) -> int:
+        return 2 * math.prod(x_shape[:-1]) * x_shape[-1] * w_shape[0]
 
 
 def _flops(fn) -> int:
