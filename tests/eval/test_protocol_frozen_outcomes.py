@@ -77,6 +77,12 @@ def test_per_pair_outcomes_match_the_earlier_pair_matching(setting, name, num_en
                                                                           planning_horizon=5, replan_every=5))
         policy = make_planner(model, config)
         extra = {"primer": policy.make_primer()}
+        # The collector of the frozen implementation ran, and discarded, one plan of all envs at construction
+        # (since 9fff92f it runs none): that plan drew 2 iterations x [envs, 16, 5, 10] normals from the
+        # planner's own generator, whatever the latents. Drawing them here restores the planner's stream, so
+        # the values frozen then still apply.
+        d = model.latent_dim
+        policy.plan(torch.zeros(num_envs, d), torch.zeros(num_envs, d))
     else:
         policy, extra = RandomBlockPolicy(seed=0), {}
     res = evaluate_planning(policy, pairs, env_name="tworoom", resolution=32, image_size=32, action_mean=ds.action_mean,
