@@ -35,6 +35,10 @@ KVCache = list[tuple[Tensor, Tensor]]  # per block: keys, values [B, heads, p, d
 # candidates x 16 heads x 3 tokens. Measured per CEM iteration of the paper predictor (2 threads, AMX):
 # bf16 0.218 -> 0.168 s with this path; in fp32 it brings nothing (0.336 vs 0.328 s), so fp32 keeps SDPA.
 SHORT_WINDOW = 8
+# The fused oneDNN Linear layers (onednn.py) in both dtypes. fp32, one CEM iteration interleaved against
+# MKL addmm + separate GELU: 10 envs x 300 candidates (cpu predictor) 0.312-0.315 vs 0.365-0.389 s, paper
+# predictor 0.317-0.323 vs 0.323-0.341 s (an earlier measurement, fused GELU only: 0.334 vs 0.350 s).
+_INFERENCE_DTYPES = (torch.float32, torch.bfloat16)
 _LOW_PRECISION = (torch.bfloat16, torch.float16)
 
 
@@ -81,25 +85,25 @@ def _short_attention(q: Tensor, k: Tensor, v: Tensor, causal_from: int | None) -
 
 
 def fused_linear(x: Tensor, linear: nn.Linear) -> Tensor:
-    """``linear(x)``; at bf16 CPU inference one oneDNN call with the bias in the GEMM epilogue.
+    """``linear(x)``; at CPU inference (fp32 or bf16) one oneDNN call with the bias in the GEMM epilogue.
 
     ``F.linear`` (``addmm``) first writes the broadcast bias over the whole output, then accumulates: one
     more pass over it. Measured bf16, 2 threads: [15000, 128] -> 768 (the planner's AdaLN modulation of
     10 envs x 300 candidates x 5 actions) 1.23 vs 3.63 ms, [9000, 128] -> 128 0.22 vs 0.29 ms, [300, 1024] ->
     192 0.13 vs 0.14 ms; bit-identical outputs.
     """
-    if fused_linear_applies(x, linear.weight):
+    if fused_linear_applies(x, linear.weight, _INFERENCE_DTYPES):
         return onednn_linear(x, linear.weight, linear.bias, "none")
     return linear(x)
 
 
 def linear_gelu(x: Tensor, linear: nn.Linear) -> Tensor:
-    """``gelu(linear(x))``; at bf16 CPU inference one fused oneDNN call (GELU in the GEMM epilogue).
+    """``gelu(linear(x))``; at CPU inference (fp32 or bf16) one fused oneDNN call (GELU in the GEMM epilogue).
 
     Measured for [900, 192] -> [900, 2048] bf16: 0.96 ms fused vs 3.2 ms as two ops (the separate GELU
     pass over the 2048-wide activations dominates). Same exact (erf) GELU; bf16 output rounding only.
     """
-    if fused_linear_applies(x, linear.weight):
+    if fused_linear_applies(x, linear.weight, _INFERENCE_DTYPES):
         return onednn_linear(x, linear.weight, linear.bias, "gelu")
     return F.gelu(linear(x))
 
@@ -181,7 +185,7 @@ class AdaLNBlock(nn.Module):
         ``[.., 6 D]`` output costs six copies (measured below in docs/performance.md)."""
         linear = self.adaLN_modulation[1]
         silu_c = F.silu(c) if silu_c is None else silu_c
-        if fused_linear_applies(silu_c, linear.weight) and linear.bias is not None:
+        if fused_linear_applies(silu_c, linear.weight, _INFERENCE_DTYPES) and linear.bias is not None:
             d = linear.out_features // 6
             parts = []
             for i in range(6):

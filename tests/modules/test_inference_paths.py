@@ -69,7 +69,7 @@ def test_fused_linear_gelu_equals_linear_then_gelu():
     with torch.inference_mode():
         fused = linear_gelu(x, lin)
         fused16 = linear_gelu(x.bfloat16(), lin.bfloat16())
-    torch.testing.assert_close(fused, ref, rtol=1e-5, atol=1e-6)  # fp32 takes the unfused path
+    torch.testing.assert_close(fused, ref, rtol=1e-5, atol=1e-6)  # fp32 fused too: rounding of the epilogue only
     # bf16: inputs and weights rounded to 8-bit mantissas (2^-8 relative each), 16 products summed
     torch.testing.assert_close(fused16.float(), ref, rtol=0.03, atol=0.03)
 
@@ -162,7 +162,7 @@ def test_fused_linear_is_linear():
 
     with torch.inference_mode():
         ref = lin(x)
-        torch.testing.assert_close(fused_linear(x, lin), ref, rtol=0, atol=0)  # fp32: the plain Linear
+        torch.testing.assert_close(fused_linear(x, lin), ref, rtol=0, atol=0)  # fp32: bit-identical as well
         low = lin.bfloat16()
         assert torch.equal(fused_linear(x.bfloat16(), low), low(x.bfloat16()))  # bias in the epilogue: bit-identical
 
