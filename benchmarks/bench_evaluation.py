@@ -10,12 +10,16 @@ reported too (the layout must not change them beyond the planner's per-env noise
         [--env tworoom] [--pairs 50] [--layouts 2p 10s 25s 50s] [--precision fp32] [--threads 2]
 
 A layout may name its own planner precision: ``--layouts 2p:fp32 10s:bf16`` times the former default
-(2 parallel envs, fp32) against 10 envs per call with the bf16 planner in the same run.
+(2 parallel envs, fp32) against 10 envs per call with the bf16 planner in the same run. A trailing
+``:ref`` runs that layout with the reference kernels (``aniso_rl.modules.onednn.reference_kernels``:
+no inference fast path, the computation before any of them): ``2p:fp32:ref`` is the former default
+with the former kernels, a baseline that later speed-ups of the fp32 kernels do not move.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import time
 from pathlib import Path
@@ -23,6 +27,7 @@ from pathlib import Path
 import torch
 
 from aniso_rl.eval.planning import evaluate_planning
+from aniso_rl.modules.onednn import reference_kernels
 from aniso_rl.planners import LatentCEMPlanner
 from aniso_rl.precision import PRECISIONS
 
@@ -51,19 +56,24 @@ def main() -> None:
     budget = cem_budget("cpu")
     rows = {}
     for layout in args.layouts:
-        shape, _, precision = layout.partition(":")
-        precision = precision or args.precision
-        if not shape[:-1].isdigit() or shape[-1] not in "ps" or precision not in PRECISIONS:
-            p.error(f"layout {layout!r}: expected E followed by p or s, optionally :{' / :'.join(PRECISIONS)}")
+        shape, *rest = layout.split(":")
+        reference = rest[-1:] == ["ref"]
+        rest = rest[:-1] if reference else rest
+        precision = rest[0] if rest else args.precision
+        if (not shape[:-1].isdigit() or shape[-1] not in "ps" or precision not in PRECISIONS or len(rest) > 1):
+            p.error(f"layout {layout!r}: expected E followed by p or s, optionally :{' / :'.join(PRECISIONS)}, "
+                    "optionally :ref")
         envs, parallel = int(shape[:-1]), shape[-1] == "p"
         planner = LatentCEMPlanner.from_world_model(model, **budget, seed=0, precision=precision)
         t0 = time.perf_counter()
-        result = evaluate_planning(planner, pairs, primer=planner.make_primer(), env_name=args.env,
-                                   resolution=record.resolution, image_size=model.config.image_size,
-                                   action_mean=record.action_mean, action_std=record.action_std,
-                                   frameskip=record.frameskip, num_envs=envs, parallel=parallel, progress=False)
+        with reference_kernels() if reference else contextlib.nullcontext():
+            result = evaluate_planning(planner, pairs, primer=planner.make_primer(), env_name=args.env,
+                                       resolution=record.resolution, image_size=model.config.image_size,
+                                       action_mean=record.action_mean, action_std=record.action_std,
+                                       frameskip=record.frameskip, num_envs=envs, parallel=parallel, progress=False)
         seconds = time.perf_counter() - t0
-        rows[layout] = {"envs": envs, "parallel": parallel, "precision": precision, "seconds": seconds,
+        rows[layout] = {"envs": envs, "parallel": parallel, "precision": precision, "reference_kernels": reference,
+                        "seconds": seconds,
                         "pairs_per_second": args.pairs / seconds,
                         "success_rate": float(torch.as_tensor(result["success"], dtype=torch.float64).mean())}
         print(f"{layout:>9}: {seconds:6.1f} s, {args.pairs / seconds:5.2f} pairs/s, success {100 * rows[layout]['success_rate']:.0f} %")
