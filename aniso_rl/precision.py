@@ -24,7 +24,8 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["PRECISIONS", "cpu_has_bf16_matmul", "resolve_precision", "autocast", "fp32_attention_region"]
+__all__ = ["PRECISIONS", "cpu_has_bf16_matmul", "cpuinfo_has_bf16_matmul", "cpu_model_name", "describe_compute", "resolve_precision", "autocast",
+           "fp32_attention_region"]
 
 PRECISIONS = ("auto", "fp32", "bf16")
 
@@ -36,11 +37,56 @@ def cpu_has_bf16_matmul() -> bool:
         text = Path("/proc/cpuinfo").read_text()
     except OSError:  # not Linux: assume no (fp32 is always correct)
         return False
+    return cpuinfo_has_bf16_matmul(text)
+
+
+def cpuinfo_has_bf16_matmul(text: str) -> bool:
+    """Whether the first ``flags`` line of a ``/proc/cpuinfo`` text lists ``amx_bf16`` or ``avx512_bf16``.
+
+    Example:
+        >>> cpuinfo_has_bf16_matmul("flags\t: fpu avx2 fma avx512_bf16 amx_tile")
+        True
+        >>> cpuinfo_has_bf16_matmul("flags\t: fpu avx avx2 fma")   # AVX2-only (e.g. AMD Zen 3)
+        False
+    """
     for line in text.splitlines():
         if line.startswith("flags"):
             flags = set(line.split(":", 1)[1].split())
             return bool(flags & {"amx_bf16", "avx512_bf16"})
     return False
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_model_name() -> str | None:
+    """The CPU's model name from ``/proc/cpuinfo`` (``None`` where it cannot be read)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return None
+    for line in text.splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return None
+
+
+def describe_compute(precision: str, device: str | torch.device = "cpu") -> dict:
+    """What a run computed on: the device, its model, bf16 hardware, and the dtype ``precision`` resolved
+    to there. ``"auto"`` means bf16 on one machine and fp32 on another, so a result records this beside
+    its numbers (provenance: two runs of one config can differ by precision only).
+
+    Example:
+        >>> info = describe_compute("fp32", "cpu")
+        >>> info["dtype"], info["device"]
+        ('float32', 'cpu')
+    """
+    dtype = resolve_precision(precision, device)
+    dev = torch.device(device)
+    if dev.type == "cuda":
+        name, bf16 = torch.cuda.get_device_name(dev), True
+    else:
+        name, bf16 = cpu_model_name(), cpu_has_bf16_matmul()
+    return {"device": dev.type, "name": name, "bf16_matmul": bf16, "precision": precision,
+            "dtype": str(dtype).removeprefix("torch."), "threads": torch.get_num_threads(), "torch": torch.__version__}
 
 
 def resolve_precision(precision: str, device: str | torch.device = "cpu") -> torch.dtype:

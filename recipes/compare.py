@@ -95,6 +95,7 @@ def record_run(cfg: DictConfig, env: str, kappa: float, seed: int, run_dir: Path
         "prediction_loss": final_scalar(metrics, "loss_prediction", last=10),
         "fit": result.get("prediction_loss"),  # eval-mode loss on training vs held-out clips (newer runs)
         "cem": ev.get("config", {}).get("cem"),
+        "compute": result.get("compute"),  # the machine and the dtype `auto` resolved to (newer runs)
         "preset": run_preset(run_dir),
     }
     if result.get("resumed_at_step"):

@@ -33,7 +33,7 @@ from aniso_rl.eval.tables import retire_evaluation, write_json
 from aniso_rl.training import (Trainer, check_train_settings, make_lewm_loss, make_optimization, make_world_model, save_world_model,
                                setup_distributed, training_steps)
 from aniso_rl.training.loggers import SpectrumRecorder, make_logger
-from aniso_rl.precision import resolve_precision
+from aniso_rl.precision import describe_compute, resolve_precision
 from aniso_rl.validation import check_device
 
 log = logging.getLogger("train_lewm")
@@ -154,7 +154,9 @@ def train(cfg: DictConfig) -> dict:
     ctx.barrier()
     # train_seconds: this process's training only (a resumed run trained steps - resumed_at_step steps here)
     return {"rank": rank, "world": world, "steps": steps, "train_seconds": train_seconds, "resumed_at_step": start_step,
-            "final_metrics": metrics, "prediction_loss": fit, "model_path": str(model_path), "dataset": str(dataset.path),
+            "final_metrics": metrics, "prediction_loss": fit,
+            # `auto` is bf16 on one machine, fp32 on another: what this run (and its evaluation) computed in
+            "compute": describe_compute(cfg.preset.precision, device), "model_path": str(model_path), "dataset": str(dataset.path),
             "ctx": ctx}
 
 

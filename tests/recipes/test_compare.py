@@ -26,6 +26,7 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
     assert runs[1]["pairs"] == runs[2]["pairs"] and len(runs[1]["pairs"]) == 6  # paired: the same start/goal rows
     assert all(len(r["success"]) == 6 and set(r["success"]) <= {0, 1} for r in runs.values())
     assert "spectrum" in runs[2] and runs[2]["spectrum"]["condition_number"] <= 2.0 + 1e-4
+    assert all(r["compute"]["dtype"] == "float32" for r in runs.values())  # provenance: what `precision` became
     summary = json.loads((results / "summary.json").read_text())
     row = next(r for r in summary["rows"] if r["env"] == "tworoom")
     a, b = (sum(runs[k]["success"]) / 6 for k in (1, 2))

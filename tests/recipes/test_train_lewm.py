@@ -43,6 +43,9 @@ def test_smoke_train_checkpoint_evaluate(smoke_run, recipes):
     fit = result["prediction_loss"]
     assert fit["clips"] == 4096 and 0 < fit["train"] < 10 and 0 < fit["val"] < 10
     assert fit["val_over_train"] == pytest.approx(fit["val"] / fit["train"])
+    # what the run computed on (the smoke preset's fp32 on this machine's CPU)
+    assert result["compute"]["device"] == "cpu" and result["compute"]["dtype"] == "float32"
+    assert result["compute"]["precision"] == "fp32" and isinstance(result["compute"]["bf16_matmul"], bool)
     ev = json.loads((out / "eval" / "evaluation.json").read_text())
     assert ev["num_pairs"] == 4 and len(ev["per_pair"]) == 4 and "random" in ev
     assert 0.0 <= ev["success_ci"][0] <= ev["success_rate"] <= ev["success_ci"][1] <= 1.0
