@@ -1,0 +1,66 @@
+"""recipes/lever.py at the smoke preset: a lever run on the comparison's data and pairs, recorded against
+the comparison's run of the same env, kappa and seed (paired where the pairs agree), never rerun."""
+
+import json
+
+import numpy as np
+import pytest
+
+
+def _overrides(tmp_path, smoke_data, *extra):
+    return ["preset=smoke", "lever_env=tworoom", "seed=1", "num_pairs=6", f"+data_dirs.tworoom={smoke_data}",
+            "train_overrides=['workers=1','logger=csv']", f"out_dir={tmp_path / 'out'}",
+            f"results_dir={tmp_path / 'results'}", f"levers_dir={tmp_path / 'levers'}", *extra]
+
+
+def test_lever_name_is_the_overrides_last_keys_and_values(recipes):
+    module = recipes.module("lever")
+    assert module.lever_name("pusht", ["preset.train.steps=16000"], 1.0, 3072) == "pusht_steps16000_kappa1_seed3072"
+    assert module.lever_name("cube", ["preset.resolution=96", "preset.model.cnn_width=32"], 2.0, 42) == \
+        "cube_resolution96_cnn_width32_kappa2_seed42"
+    with pytest.raises(ValueError, match="not key=value"):
+        module.lever_name("cube", ["preset.resolution"], 1.0, 1)
+
+
+def test_a_lever_without_overrides_is_refused(tmp_path, smoke_data, recipes):
+    with pytest.raises(ValueError, match="overrides is empty"):
+        recipes.main("lever", _overrides(tmp_path, smoke_data))
+
+
+def test_lever_records_against_its_baseline_paired_and_is_not_rerun(tmp_path, smoke_data, recipes, monkeypatch):
+    module = recipes.module("lever")
+    lever = ["overrides=['preset.train.steps=8']"]
+    path = tmp_path / "levers" / "tworoom_steps8_kappa1_seed1.json"
+
+    # No comparison run of (tworoom, kappa 1, seed 1) yet: recorded, unpaired, with the reason.
+    record = recipes.main("lever", _overrides(tmp_path, smoke_data, *lever))
+    assert path.is_file() and json.loads(path.read_text())["lever"]["why"] == "no baseline record"
+    assert record["steps"] == 8 and len(record["success"]) == 6 and record["num_pairs"] == 6
+    assert record["lever"]["overrides"] == ["preset.train.steps=8"] and record["lever"]["paired"] is False
+    assert record["compute"]["dtype"] == "float32"
+
+    # A baseline on the same data and pairs (its successes differ on known pairs): re-recorded from the
+    # run directory without training again, paired.
+    baseline = {**record, "success": [1 - s if i < 3 else s for i, s in enumerate(record["success"])]}
+    baseline["success_rate"] = float(np.mean(baseline["success"]))
+    del baseline["lever"]
+    runs = tmp_path / "results" / "runs"
+    runs.mkdir(parents=True)
+    (runs / "tworoom_kappa1_seed1.json").write_text(json.dumps(baseline))
+    path.unlink()
+    monkeypatch.setattr(module.compare, "_python", lambda *a: pytest.fail(f"retrained {a}"))
+    block = recipes.main("lever", _overrides(tmp_path, smoke_data, *lever))["lever"]
+    flips = np.asarray(record["success"][:3])
+    assert block["paired"] is True
+    assert block["only_baseline"] == int((flips == 0).sum()) and block["only_lever"] == int((flips == 1).sum())
+    assert block["difference"] == pytest.approx(record["success_rate"] - baseline["success_rate"])
+    assert block["difference_ci"][0] <= block["difference"] <= block["difference_ci"][1]
+    assert 0 < block["mcnemar_p"] <= 1
+
+    # Recorded: a rerun reads the record (the baseline changing afterwards does not rewrite it).
+    (runs / "tworoom_kappa1_seed1.json").write_text(json.dumps({**baseline, "pairs": baseline["pairs"][::-1]}))
+    assert recipes.main("lever", _overrides(tmp_path, smoke_data, *lever))["lever"] == block
+    # Re-recorded against a baseline of other pairs: unpaired, and says why.
+    path.unlink()
+    block = recipes.main("lever", _overrides(tmp_path, smoke_data, *lever))["lever"]
+    assert block["paired"] is False and "other evaluation pairs" in block["why"]
