@@ -231,6 +231,36 @@ def ensure_pair_records(cfg: DictConfig) -> None:
         tables.write_json(pair_record(env, evaluation, json.loads(result.read_text())["dataset"]), path)
 
 
+def add_random_repeats(cfg: DictConfig, env: str, seed: int) -> None:
+    """Run the random policy with seeds 1..``random_repeats`` on the env's pairs (on the (env, seed) LeWM run's
+    evaluation setup) and add them to the pair record: its one episode per pair (seed 0, the evaluation's)
+    leaves a rarely successful baseline uncertain (Cube: 8 of 153 pairs, Wilson [2.7, 10.0] %)."""
+    from aniso_rl.eval import EvaluationConfig, random_policy_success
+
+    path = Path(cfg.results_dir) / "pairs" / f"{env}.json"
+    record = json.loads(path.read_text())
+    run_dir = Path(cfg.out_dir) / run_name(env, float(cfg.kappas[0]), seed)
+    c = json.loads((run_dir / "eval" / "evaluation.json").read_text())["config"]
+    config = EvaluationConfig(num_pairs=c["num_pairs"], goal_offset=c["goal_offset"], budget=c["budget"], seed=c["seed"],
+                              split=c["split"], split_seed=c["split_seed"], val_fraction=c["val_fraction"],
+                              num_envs=c["num_envs"], parallel=False, resolution=c["resolution"])
+    seeds = [s for s in range(1, int(cfg.random_repeats) + 1) if s != c["seed"]]
+    log.info("%s: the random policy with seeds %s on the %d pairs", env, seeds, c["num_pairs"])
+    rnd = random_policy_success(run_dir / "model.pt", c["dataset_path"], config, env_name=c["env"], seeds=seeds)
+    if rnd["pairs"] != record["pairs"]:
+        raise RuntimeError(f"{path}: the random repeats drew other pairs than the record's (another split or pair seed)")
+    record["random_repeats"] = {"seeds": rnd["seeds"], "success": [[int(x) for x in row] for row in rnd["success"]]}
+    tables.write_json(record, path)
+
+
+def random_repeats_missing(cfg: DictConfig, env: str) -> bool:
+    path = Path(cfg.results_dir) / "pairs" / f"{env}.json"
+    if int(cfg.random_repeats) < 1 or not path.is_file():
+        return False
+    have = json.loads(path.read_text()).get("random_repeats", {}).get("seeds", [])
+    return len(have) < int(cfg.random_repeats)
+
+
 def check_pair_record(results: Path, label: str, data_dir: str | os.PathLike) -> None:
     """Refuse a pair record made from another dataset than ``data_dir``'s (a regenerated dataset, or one
     collected with another seed: its rows are other states). A record written before records carried
@@ -269,9 +299,11 @@ def unsolved_at_start(pool_a: list[dict], pool_b: list[dict], record: dict | Non
         return {"rate": float(hits.mean()), "ci": list(wilson_interval(int(hits.sum()), int(hits.size)))}
 
     rnd = record.get("random_success")
+    # the evaluation's random episode (seed 0) and the repeats' (seeds 1..R): one episode per pair and seed
+    rnd = None if rnd is None else [rnd, *record.get("random_repeats", {}).get("success", [])]
     return {"solved_at_start": float(1 - keep.mean()), "num_pairs": int(keep.sum()),
             "LeWM": rate([r["success"] for r in pool_a]), "AnisoWM": rate([r["success"] for r in pool_b]),
-            "random": None if rnd is None else rate([rnd])}
+            "random": None if rnd is None else {**rate(rnd), "seeds": len(rnd)}}
 
 
 def _load(results: Path, pattern: str) -> list[dict]:
@@ -397,12 +429,14 @@ def summary_markdown(summary: dict) -> str:
             " / ".join(f"{v:g}" for v in summary["paper"].get(r["env"], [])) or "-"])
     table = tables.markdown_table(head, rows)
     ci = lambda x: "-" if x is None else f"{_pct(x['rate'])} [{_pct(x['ci'][0])}, {_pct(x['ci'][1])}]"
-    unsolved = [[r["env"], _pct(u["solved_at_start"]), u["num_pairs"], ci(u["LeWM"]), ci(u["AnisoWM"]), ci(u["random"])]
+    unsolved = [[r["env"], _pct(u["solved_at_start"]), u["num_pairs"], ci(u["LeWM"]), ci(u["AnisoWM"]), ci(u["random"]),
+                 (u["random"] or {}).get("seeds", 1 if u["random"] else "-")]
                 for r in summary["rows"] if (u := r.get("unsolved_at_start"))]
     if unsolved:
         table += ("\n\nPairs already solved before the first action succeed for any policy that leaves the scene "
-                  "alone; success on the other pairs (pooled over the seeds; Wilson 95 % intervals), in %:\n\n" + tables.markdown_table(
-                      ["env", "solved at start", "other pairs", "LeWM", "AnisoWM", "random"], unsolved))
+                  "alone; success on the other pairs (pooled over the seeds; Wilson 95 % intervals; the random policy "
+                  "pooled over its policy seeds, one episode per pair and seed), in %:\n\n" + tables.markdown_table(
+                      ["env", "solved at start", "other pairs", "LeWM", "AnisoWM", "random", "random seeds"], unsolved))
     geometry = "".join(
         f"\n\nLocal cost geometry ({env}, {'seed not recorded' if lc['seed'] is None else 'seed %s' % lc['seed']}; lowest-10 % latent-cost region around the goal vs the "
         f"physical neighbourhood): " + ", ".join(f"{name} Spearman rho {g['spearman']:.2f}, IoU {g['iou']:.2f}"
@@ -491,6 +525,8 @@ def main(cfg: DictConfig) -> None:
                 if env in cfg.harder and not all((results / "harder" / f"{run_name(env, k, seed)}.json").is_file()
                                                  for k in cfg.kappas):
                     todo.append("harder variant")
+                if random_repeats_missing(cfg, env):
+                    todo.append("random repeats")
                 if todo and not have:
                     log.warning("%s seed %s: %s skipped: the checkpoints of its recorded runs are not in %s",
                                 env, seed, ", ".join(todo), cfg.out_dir)
@@ -499,6 +535,8 @@ def main(cfg: DictConfig) -> None:
                     tables.write_json(rank_diagnostic(cfg, env, seed, info), results / "ranking" / f"{env}_seed{seed}.json")
                 if "local cost" in todo:
                     tables.write_json(local_cost(cfg, env, seed, info), results / f"local_cost_{env}.json")
+                if "random repeats" in todo:
+                    add_random_repeats(cfg, env, seed)
                 if "harder variant" in todo:
                     for kappa in (float(k) for k in cfg.kappas):
                         path = results / "harder" / f"{run_name(env, kappa, seed)}.json"

@@ -7,7 +7,7 @@ build the settings with :meth:`EvaluationConfig.from_preset` from their hydra co
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -135,6 +135,57 @@ def make_planner(model: torch.nn.Module, config: EvaluationConfig) -> LatentCEMP
     return LatentCEMPlanner.from_world_model(model, **asdict(config.cem), seed=config.seed, precision=config.precision)
 
 
+def _setup(model_path, dataset_path, config: EvaluationConfig, *, env_name: str, device):
+    """The model, its record, the evaluation pairs and the env arguments every policy of an evaluation shares."""
+    dataset = load_dataset(dataset_path)
+    resolution = int(config.resolution or dataset.meta.get("resolution", 0))
+    check_dataset_compatible(dataset, env_name=resolve_env_id(env_name), resolution=resolution)
+    # Refuses a model of another env / resolution, and a split other than the training one on its own
+    # dataset (the "held-out" pairs would come from training episodes).
+    model, record = load_world_model(model_path, device, env=short_env_name(resolve_env_id(env_name)),
+                                     resolution=resolution, dataset_meta=dataset.meta, split_seed=config.split_seed,
+                                     val_fraction=config.val_fraction)
+    split_seed = record.split_seed if config.split_seed is None else config.split_seed
+    val_fraction = record.val_fraction if config.val_fraction is None else config.val_fraction
+    pairs = sample_eval_pairs(dataset, config.num_pairs, config.goal_offset, seed=config.seed, split=config.split,
+                              val_fraction=val_fraction, split_seed=split_seed)
+    common = dict(env_name=env_name, resolution=resolution, image_size=model.config.image_size,
+                  action_mean=record.action_mean, action_std=record.action_std, frameskip=record.frameskip,
+                  budget=config.budget, num_envs=config.num_envs, parallel=config.parallel, device=device)
+    return model, record, pairs, common, (split_seed, val_fraction, resolution)
+
+
+def random_policy_success(
+    model_path: str | Path,
+    dataset_path: str | Path,
+    config: EvaluationConfig,
+    *,
+    env_name: str,
+    seeds: Sequence[int],
+    device: str | torch.device = "cpu",
+) -> dict[str, Any]:
+    """The random policy on an evaluation's pairs, once per seed in ``seeds``: more episodes of the baseline.
+
+    :func:`evaluate_checkpoint` runs the random policy once (with ``config.seed``); on an env where it
+    succeeds rarely that one episode per pair leaves its rate uncertain (e.g. 8 of 153 pairs: Wilson
+    interval [2.7, 10.0] %). The same pairs (``config``'s seed, split and offset) with other policy seeds
+    tighten it. Returns ``{"seeds": [S], "pairs": [[start_row, goal_row]] * P, "success": [S][P] bool}``.
+
+    Example (a trained ``model.pt``; :func:`evaluate_checkpoint`'s pairs for ``config``):
+        >>> random_policy_success("model.pt", "data/cube_64px_2000ep", config, env_name="cube", seeds=[1, 2])  # doctest: +SKIP
+    """
+    seeds = [int(s) for s in seeds]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct integers (at least one), got {seeds}")
+    _, _, pairs, common, _ = _setup(model_path, dataset_path, config, env_name=env_name, device=device)
+    success = []
+    for seed in seeds:
+        rnd = evaluate_planning(RandomBlockPolicy(seed=seed), pairs, **common, progress=False)
+        success.append([bool(x) for x in rnd["success"]])
+    rows = [[int(a), int(b)] for a, b in zip(pairs.start_rows.tolist(), pairs.goal_rows.tolist())]
+    return {"seeds": seeds, "pairs": rows, "success": success}
+
+
 def evaluate_checkpoint(
     model_path: str | Path,
     dataset_path: str | Path,
@@ -154,22 +205,9 @@ def evaluate_checkpoint(
     """
     config = EvaluationConfig() if config is None else config
     out_dir = Path(out_dir)
-    dataset = load_dataset(dataset_path)
-    resolution = int(config.resolution or dataset.meta.get("resolution", 0))
-    check_dataset_compatible(dataset, env_name=resolve_env_id(env_name), resolution=resolution)
-    # Refuses a model of another env / resolution, and a split other than the training one on its own
-    # dataset (the "held-out" pairs would come from training episodes).
-    model, record = load_world_model(model_path, device, env=short_env_name(resolve_env_id(env_name)),
-                                     resolution=resolution, dataset_meta=dataset.meta, split_seed=config.split_seed,
-                                     val_fraction=config.val_fraction)
-    split_seed = record.split_seed if config.split_seed is None else config.split_seed
-    val_fraction = record.val_fraction if config.val_fraction is None else config.val_fraction
-    pairs = sample_eval_pairs(dataset, config.num_pairs, config.goal_offset, seed=config.seed, split=config.split,
-                              val_fraction=val_fraction, split_seed=split_seed)
+    model, record, pairs, common, (split_seed, val_fraction, resolution) = _setup(
+        model_path, dataset_path, config, env_name=env_name, device=device)
     planner = make_planner(model, config)
-    common = dict(env_name=env_name, resolution=resolution, image_size=model.config.image_size,
-                  action_mean=record.action_mean, action_std=record.action_std, frameskip=record.frameskip,
-                  budget=config.budget, num_envs=config.num_envs, parallel=config.parallel, device=device)
     plans = max(1, config.budget // (record.frameskip * config.cem.replan_every))
     result = evaluate_planning(planner, pairs, primer=planner.make_primer(), plans_per_episode=plans, **common)
     summary = summarize(result, pairs)

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from aniso_rl.data.storage import load_dataset
+from aniso_rl.eval import EvaluationConfig, random_policy_success
 
 
 def _overrides(tmp_path, smoke_data, readme):
     return ["preset=smoke", "envs=[tworoom]", "seeds=[1]", "num_pairs=6", "diagnostics.local_cost_envs=[]",
-            "harder.tworoom.offset=10", "harder.tworoom.budget=20", f"+data_dirs.tworoom={smoke_data}",
+            "harder.tworoom.offset=10", "harder.tworoom.budget=20", f"+data_dirs.tworoom={smoke_data}", "random_repeats=2",
             "train_overrides=['workers=1','logger=csv']", f"out_dir={tmp_path / 'out'}",
             f"results_dir={tmp_path / 'results'}", f"readme={readme}"]
 
@@ -50,7 +51,21 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
     if keep.any():
         assert unsolved["LeWM"]["rate"] == pytest.approx(np.asarray(runs[1]["success"])[keep].mean())
         assert unsolved["AnisoWM"]["rate"] == pytest.approx(np.asarray(runs[2]["success"])[keep].mean())
-        assert unsolved["random"]["rate"] == pytest.approx(np.asarray(record["random_success"])[keep].mean())
+        # the random policy pooled over the evaluation's seed (0) and the repeats' (1, 2)
+        pooled = np.concatenate([np.asarray(x)[keep] for x in [record["random_success"], *record["random_repeats"]["success"]]])
+        assert unsolved["random"]["rate"] == pytest.approx(pooled.mean()) and unsolved["random"]["seeds"] == 3
+    assert record["random_repeats"]["seeds"] == [1, 2] and all(len(x) == 6 for x in record["random_repeats"]["success"])
+    # random_policy_success with the evaluation's own seed replays its random baseline exactly, on its pairs
+    run = tmp_path / "out" / "tworoom_kappa1_seed1"
+    ev = json.loads((run / "eval" / "evaluation.json").read_text())
+    c = ev["config"]
+    config = EvaluationConfig(num_pairs=c["num_pairs"], goal_offset=c["goal_offset"], budget=c["budget"], seed=c["seed"],
+                              split=c["split"], split_seed=c["split_seed"], val_fraction=c["val_fraction"],
+                              num_envs=c["num_envs"], parallel=False, resolution=c["resolution"])
+    again = random_policy_success(run / "model.pt", c["dataset_path"], config, env_name=c["env"], seeds=[c["seed"]])
+    assert again["pairs"] == record["pairs"] and again["success"][0] == ev["random"]["per_pair_success"]
+    with pytest.raises(ValueError, match="distinct"):
+        random_policy_success(run / "model.pt", c["dataset_path"], config, env_name=c["env"], seeds=[1, 1])
     assert (results / "summary.png").stat().st_size > 10_000
     text = readme.read_text()
     assert "old table" not in text and "| tworoom | 1 |" in text and text.endswith("after\n")
