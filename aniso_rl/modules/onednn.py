@@ -12,7 +12,8 @@ all three in one call. Measured, 2 threads, AMX CPU (docs/performance.md):
 | 15000, 10 -> 256 + SiLU (action encoder) | fp32 | 9.00 ms (Linear + F.silu) | 1.16 ms |
 
 Outputs are bit-identical for the plain Linear, equal to float rounding with an activation. The paths
-apply only without autograd, outside autocast, on CPU, with input and weight of one dtype; inside
+apply only without autograd, outside autocast, on CPU, with input and weight of one dtype, and in bf16
+only where oneDNN computes bf16 on this CPU (AVX512-core and later; not on AVX2-only CPUs); inside
 :func:`reference_kernels` every caller uses the training kernels instead (the reference the fast paths
 are tested and benchmarked against).
 """
@@ -27,6 +28,9 @@ from torch import Tensor
 __all__ = ["fast_paths_enabled", "fused_linear_applies", "onednn_linear", "reference_kernels"]
 
 _HAS_FUSED_LINEAR = torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+# oneDNN has no bf16 inner product below AVX512-core: on an AVX2-only CPU (e.g. AMD Zen 3) the fused call
+# raises "could not create a primitive descriptor"; bf16 then keeps the module's own kernels.
+_ONEDNN_BF16 = _HAS_FUSED_LINEAR and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
 _FAST_PATHS = {"enabled": True}
 _ACTIVATIONS = {"none": "", "gelu": "none", "swish": ""}  # oneDNN attr -> its algorithm argument
 
@@ -51,7 +55,8 @@ def reference_kernels():
 def fused_linear_applies(x: Tensor, weight: Tensor, dtypes=(torch.bfloat16,)) -> bool:
     """Whether :func:`onednn_linear` may replace the module call for ``x`` (see the module docstring)."""
     return (_FAST_PATHS["enabled"] and _HAS_FUSED_LINEAR and x.device.type == "cpu" and not torch.is_grad_enabled()
-            and not torch.is_autocast_enabled("cpu") and x.dtype == weight.dtype and x.dtype in dtypes)
+            and not torch.is_autocast_enabled("cpu") and x.dtype == weight.dtype and x.dtype in dtypes
+            and (x.dtype != torch.bfloat16 or _ONEDNN_BF16))
 
 
 def onednn_linear(x: Tensor, weight: Tensor, bias: Tensor | None, activation: str = "none") -> Tensor:

@@ -212,3 +212,18 @@ def test_action_encoder_inference_folds_the_conv_into_the_first_linear():
     with torch.inference_mode():
         torch.testing.assert_close(enc.inference(u), enc(u), rtol=1e-5, atol=1e-5)
     assert torch.equal(enc.inference(u), enc(u))  # with autograd: the plain forward
+
+
+def test_bf16_fused_linear_only_where_onednn_computes_bf16(monkeypatch):
+    # oneDNN has no bf16 inner product on AVX2-only CPUs (AMD Zen 3: "could not create a primitive
+    # descriptor"): bf16 keeps the module's kernels there, fp32 still fuses.
+    from aniso_rl.modules import onednn
+
+    lin = torch.nn.Linear(16, 24)
+    x = torch.randn(5, 16)
+    with torch.inference_mode():
+        monkeypatch.setattr(onednn, "_ONEDNN_BF16", False)
+        assert not onednn.fused_linear_applies(x.bfloat16(), lin.weight.bfloat16(), (torch.bfloat16,))
+        assert onednn.fused_linear_applies(x, lin.weight, (torch.float32,))
+        monkeypatch.setattr(onednn, "_ONEDNN_BF16", True)
+        assert onednn.fused_linear_applies(x.bfloat16(), lin.weight.bfloat16(), (torch.bfloat16,))
