@@ -59,8 +59,10 @@ def test_stock_planner_after_the_reset_module_drives_a_collector_on_tworoom(smok
     # The state each plan started from: the encoded frame and goal, a fresh window of one latent.
     with torch.no_grad():
         z, g = smoke_model.encode(batch["pixels"]), smoke_model.encode(batch["goal", "pixels"])
-    # the same encoder on the same frames, batched [2, 2] vs flat [4]: measured 0 difference
-    assert torch.allclose(batch["embedding"], z, atol=1e-6) and torch.allclose(batch["goal", "embedding"], g, atol=1e-6)
+    # the same encoder on the same frames, batched [2, 2] vs flat [4]: float rounding only (0 on an AMX Xeon;
+    # up to 2.7e-6 at |values| <= 3.3 on an AVX2-only EPYC, whose conv kernels block by batch size)
+    torch.testing.assert_close(batch["embedding"], z, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(batch["goal", "embedding"], g, rtol=1e-5, atol=1e-5)
     assert torch.equal(batch[LATENT_EMBEDDINGS][..., -1, :], batch["embedding"])
     assert (batch[LATENT_LENGTH] == 1).all() and (batch[LATENT_STEP] == 0).all()
 
