@@ -241,9 +241,7 @@ def add_random_repeats(cfg: DictConfig, env: str, seed: int) -> None:
     record = json.loads(path.read_text())
     run_dir = Path(cfg.out_dir) / run_name(env, float(cfg.kappas[0]), seed)
     c = json.loads((run_dir / "eval" / "evaluation.json").read_text())["config"]
-    config = EvaluationConfig(num_pairs=c["num_pairs"], goal_offset=c["goal_offset"], budget=c["budget"], seed=c["seed"],
-                              split=c["split"], split_seed=c["split_seed"], val_fraction=c["val_fraction"],
-                              num_envs=c["num_envs"], parallel=False, resolution=c["resolution"])
+    config = EvaluationConfig.from_record(c, parallel=False)
     seeds = [s for s in range(1, int(cfg.random_repeats) + 1) if s != c["seed"]]
     log.info("%s: the random policy with seeds %s on the %d pairs", env, seeds, c["num_pairs"])
     rnd = random_policy_success(run_dir / "model.pt", c["dataset_path"], config, env_name=c["env"], seeds=seeds)

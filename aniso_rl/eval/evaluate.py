@@ -129,6 +129,33 @@ class EvaluationConfig:
                      precision=preset["precision"], cem=CEMConfig(**preset["cem"]))
         return replace(config, **overrides)
 
+    @classmethod
+    def from_record(cls, record: Mapping[str, Any], **overrides) -> EvaluationConfig:
+        """The settings an ``evaluation.json`` was written with (its ``"config"`` dict, or the whole JSON):
+        the same pairs (seed, split, split seed, offset), budget, planner and resolution.
+        ``overrides``: any other field (``parallel=False``, ``random_baseline=False``).
+
+        Example:
+            >>> record = {"num_pairs": 4, "goal_offset": 25, "budget": 50, "seed": 0, "split": "val",
+            ...           "num_envs": 2, "split_seed": 3072, "val_fraction": 0.1, "resolution": 64,
+            ...           "cem": {"num_candidates": 16, "top_k": 4, "optim_steps": 2, "planning_horizon": 5,
+            ...                   "replan_every": 5, "precision": "fp32"}}
+            >>> config = EvaluationConfig.from_record(record, parallel=False)
+            >>> config.split_seed, config.resolution, config.cem.num_candidates, config.parallel
+            (3072, 64, 16, False)
+        """
+        c = record.get("config", record)
+        missing = [k for k in ("num_pairs", "goal_offset", "budget", "seed", "split", "split_seed") if k not in c]
+        if missing:
+            raise KeyError(f"not an evaluation record's config: missing {missing}")
+        cem = dict(c.get("cem") or {})
+        precision = cem.pop("precision", "fp32")
+        config = cls(num_pairs=c["num_pairs"], goal_offset=c["goal_offset"], budget=c["budget"], seed=c["seed"],
+                     split=c["split"], split_seed=c["split_seed"], val_fraction=c.get("val_fraction"),
+                     num_envs=c.get("num_envs", 2), resolution=c.get("resolution"), precision=precision,
+                     **({"cem": CEMConfig(**cem)} if cem else {}))
+        return replace(config, **overrides)
+
 
 def make_planner(model: torch.nn.Module, config: EvaluationConfig) -> LatentCEMPlanner:
     """The latent CEM planner of an evaluation: ``config.cem``'s budget, ``config.seed``, ``config.precision``."""

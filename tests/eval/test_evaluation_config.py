@@ -69,3 +69,27 @@ def test_make_planner_uses_the_budget_seed_and_precision():
     planner = make_planner(make_world_model("smoke", action_dim=2), config)
     assert (planner.num_candidates, planner.top_k, planner.optim_steps, planner.planning_horizon,
             planner.replan_every, planner.seed, planner.precision) == (16, 4, 2, 4, 2, 3, "fp32")
+
+
+def test_from_record_replays_an_evaluation(smoke_data, smoke_checkpoint, tmp_path):
+    """The settings rebuilt from an ``evaluation.json`` draw the same pairs and plan them the same way."""
+    import json
+
+    from aniso_rl.eval import evaluate_checkpoint
+
+    config = EvaluationConfig(num_pairs=3, goal_offset=5, budget=10, seed=4, num_envs=3, parallel=False,
+                              precision="fp32", media_episodes=0,
+                              cem=CEMConfig(num_candidates=8, top_k=2, optim_steps=2, planning_horizon=2,
+                                            replan_every=2))
+    first = evaluate_checkpoint(smoke_checkpoint, smoke_data, config, env_name="tworoom", out_dir=tmp_path / "a")
+    record = json.loads((tmp_path / "a" / "evaluation.json").read_text())
+    again = EvaluationConfig.from_record(record, parallel=False, media_episodes=0)
+    # split_seed / val_fraction / resolution come back resolved from the checkpoint and dataset
+    assert again.cem == config.cem and (again.num_pairs, again.seed, again.budget, again.goal_offset,
+                                        again.precision) == (3, 4, 10, 5, "fp32")
+    assert again.split_seed is not None and again.resolution == 32
+    second = evaluate_checkpoint(smoke_checkpoint, smoke_data, again, env_name="tworoom", out_dir=tmp_path / "b")
+    assert second["per_pair"] == first["per_pair"]
+    assert second["random"]["per_pair_success"] == first["random"]["per_pair_success"]
+    with pytest.raises(KeyError, match="not an evaluation record"):
+        EvaluationConfig.from_record({"num_pairs": 3})

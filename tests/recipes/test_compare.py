@@ -59,9 +59,7 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
     run = tmp_path / "out" / "tworoom_kappa1_seed1"
     ev = json.loads((run / "eval" / "evaluation.json").read_text())
     c = ev["config"]
-    config = EvaluationConfig(num_pairs=c["num_pairs"], goal_offset=c["goal_offset"], budget=c["budget"], seed=c["seed"],
-                              split=c["split"], split_seed=c["split_seed"], val_fraction=c["val_fraction"],
-                              num_envs=c["num_envs"], parallel=False, resolution=c["resolution"])
+    config = EvaluationConfig.from_record(ev, parallel=False)
     again = random_policy_success(run / "model.pt", c["dataset_path"], config, env_name=c["env"], seeds=[c["seed"]])
     assert again["pairs"] == record["pairs"] and again["success"][0] == ev["random"]["per_pair_success"]
     with pytest.raises(ValueError, match="distinct"):
