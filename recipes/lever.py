@@ -59,10 +59,21 @@ def lever_name(env: str, overrides, kappa: float, seed: int) -> str:
     return f"{env}_{'_'.join(parts)}_{compare.run_name(env, kappa, seed).split('_', 1)[1]}"
 
 
+def repository_path(path: Path) -> str:
+    """``path`` relative to the git checkout that holds it (``results/compare_cpu/runs/...``), so a record
+    names its baseline the same way wherever the checkout lies and whether ``results_dir`` was given
+    relative or absolute; as given when no checkout holds it."""
+    resolved = Path(path).resolve()
+    for parent in resolved.parents:
+        if (parent / ".git").exists():  # a directory in a clone, a file in a worktree
+            return resolved.relative_to(parent).as_posix()
+    return str(path)
+
+
 def lever_block(record: dict, baseline: dict | None, baseline_path: Path, overrides, pair_record: dict | None) -> dict:
     """The lever's comparison with its baseline run: paired where both planned the same pairs of the same
     data, unpaired (with the reason) otherwise."""
-    block = {"overrides": [str(o) for o in overrides], "baseline": str(baseline_path)}
+    block = {"overrides": [str(o) for o in overrides], "baseline": repository_path(baseline_path)}
     if baseline is None:
         return {**block, "paired": False, "why": "no baseline record"}
     block["baseline_success_rate"], block["baseline_success_ci"] = baseline["success_rate"], baseline["success_ci"]

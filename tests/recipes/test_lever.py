@@ -2,6 +2,7 @@
 the comparison's run of the same env, kappa and seed (paired where the pairs agree), never rerun."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -64,3 +65,24 @@ def test_lever_records_against_its_baseline_paired_and_is_not_rerun(tmp_path, sm
     path.unlink()
     block = recipes.main("lever", _overrides(tmp_path, smoke_data, *lever))["lever"]
     assert block["paired"] is False and "other evaluation pairs" in block["why"]
+
+
+def test_the_baseline_is_named_relative_to_its_checkout(tmp_path, recipes, monkeypatch):
+    module = recipes.module("lever")
+    checkout = tmp_path / "checkout"
+    (checkout / ".git").mkdir(parents=True)
+    runs = checkout / "results" / "compare_cpu" / "runs"
+    runs.mkdir(parents=True)
+    baseline = runs / "pusht_kappa1_seed3072.json"
+    # Absolute (a run from another worktree), or relative to the working directory: the same name.
+    assert module.repository_path(baseline) == "results/compare_cpu/runs/pusht_kappa1_seed3072.json"
+    monkeypatch.chdir(checkout / "results")
+    assert module.repository_path(Path("compare_cpu/runs/pusht_kappa1_seed3072.json")) == \
+        "results/compare_cpu/runs/pusht_kappa1_seed3072.json"
+    # A worktree's .git is a file.
+    (checkout / ".git").rmdir()
+    (checkout / ".git").write_text("gitdir: /elsewhere\n")
+    assert module.repository_path(baseline) == "results/compare_cpu/runs/pusht_kappa1_seed3072.json"
+    block = module.lever_block({}, None, baseline, ["preset.train.steps=8"], None)
+    assert block == {"overrides": ["preset.train.steps=8"], "baseline": "results/compare_cpu/runs/pusht_kappa1_seed3072.json",
+                     "paired": False, "why": "no baseline record"}
