@@ -259,6 +259,20 @@ def random_repeats_missing(cfg: DictConfig, env: str) -> bool:
     return len(have) < int(cfg.random_repeats)
 
 
+def pair_states_match(record: dict, data_dir: str | os.PathLike) -> tuple[bool, float]:
+    """Whether the dataset at ``data_dir`` holds a pair record's states at its pairs' rows: the start
+    outcomes recomputed from its states equal the record's (relative 1e-12), and the largest difference.
+    True as well of the same episodes rendered at another resolution (the resolution changes only the
+    pixels: tests/data/test_collection.py), whose pairs are the same tasks."""
+    rows = np.asarray(record["pairs"], dtype=np.int64)
+    state = load_dataset(data_dir, verify=False).rows["state"]
+    if rows.size and int(rows.max()) >= len(state):
+        return False, float("inf")
+    outcome, _ = start_outcomes(record["env"], state[rows[:, 0]].numpy(), state[rows[:, 1]].numpy())
+    largest = float(np.abs(outcome - np.asarray(record["start_outcome"])).max()) if rows.size else 0.0
+    return bool(np.allclose(outcome, record["start_outcome"], rtol=1e-12, atol=0)), largest
+
+
 def check_pair_record(results: Path, label: str, data_dir: str | os.PathLike) -> None:
     """Refuse a pair record made from another dataset than ``data_dir``'s (a regenerated dataset, or one
     collected with another seed: its rows are other states). A record written before records carried
@@ -272,12 +286,10 @@ def check_pair_record(results: Path, label: str, data_dir: str | os.PathLike) ->
             raise RuntimeError(f"{path} was made from another dataset than {data_dir}: every run of an env must "
                                "train and plan on the same data")
         return
-    rows = np.asarray(record["pairs"], dtype=np.int64)
-    state = load_dataset(data_dir, verify=False).rows["state"]
-    outcome, _ = start_outcomes(label.split("_offset")[0], state[rows[:, 0]].numpy(), state[rows[:, 1]].numpy())
-    if not np.allclose(outcome, record["start_outcome"], rtol=1e-12, atol=0):
+    match, largest = pair_states_match(record, data_dir)
+    if not match:
         raise RuntimeError(f"{path}: its pairs' start outcomes differ from {data_dir}'s (largest difference "
-                           f"{np.abs(outcome - np.asarray(record['start_outcome'])).max():.3g}): another dataset")
+                           f"{largest:.3g}): another dataset")
     tables.write_json({"env": record["env"], "dataset": identity, **record}, path)
 
 

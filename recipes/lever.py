@@ -12,8 +12,10 @@ same env, kappa and seed (``results_dir/runs/<env>_kappa<k>_seed<s>.json``):
 - the same dataset and pairs (overrides that keep the data and split): *paired*, the success difference
   with its bootstrap interval over pairs, the discordant pairs and the exact McNemar p, and both on the
   pairs not solved at the start (the env's pair record);
-- other pairs (more episodes change the split; another resolution another dataset): *unpaired*, each
-  rate with its Wilson interval, and the reason.
+- another resolution: the same episodes rendered anew, so the same pairs are the same tasks (checked: the
+  lever's dataset holds the pair record's states at the pairs' rows): *paired* as well, ``pairing`` says so;
+- other pairs (more episodes change the split) or other states: *unpaired*, each rate with its Wilson
+  interval, and the reason.
 
 A recorded lever is not rerun; delete its JSON to record it again from its run directory.
 """
@@ -70,17 +72,31 @@ def repository_path(path: Path) -> str:
     return str(path)
 
 
-def lever_block(record: dict, baseline: dict | None, baseline_path: Path, overrides, pair_record: dict | None) -> dict:
-    """The lever's comparison with its baseline run: paired where both planned the same pairs of the same
-    data, unpaired (with the reason) otherwise."""
+def lever_block(record: dict, baseline: dict | None, baseline_path: Path, overrides, pair_record: dict | None,
+                data_dir: str | Path | None = None) -> dict:
+    """The lever's comparison with its baseline run: paired where both planned the same pairs, unpaired
+    (with the reason) otherwise.
+
+    The same pairs: the same rows of the same dataset, or of the same episodes rendered at another
+    resolution (``data_dir``, the lever's dataset, holds the states of ``pair_record``, the env's pair
+    record of the baseline's dataset: ``compare.pair_states_match``); ``pairing`` says which.
+    """
     block = {"overrides": [str(o) for o in overrides], "baseline": repository_path(baseline_path)}
     if baseline is None:
         return {**block, "paired": False, "why": "no baseline record"}
     block["baseline_success_rate"], block["baseline_success_ci"] = baseline["success_rate"], baseline["success_ci"]
-    if not compare.same_data(record, baseline):
-        return {**block, "paired": False, "why": "another dataset than the baseline's"}
     if record["pairs"] != baseline["pairs"]:
         return {**block, "paired": False, "why": "other evaluation pairs than the baseline's (another split)"}
+    if pair_record is not None and not compare.same_data(baseline, pair_record):
+        pair_record = None  # describes other data than the baseline's
+    if compare.same_data(record, baseline) and compare.same_data(record, pair_record):
+        block["pairing"] = "the same dataset"
+    elif (pair_record is not None and data_dir is not None and record["pairs"] == pair_record["pairs"]
+          and compare.pair_states_match(pair_record, data_dir)[0]):
+        block["pairing"] = "the same states at the pairs' rows (the same episodes, another rendering)"
+    else:
+        return {**block, "paired": False, "why": "another dataset than the baseline's (other states at the pairs' rows"
+                + (")" if pair_record is not None else ", or no pair record of the baseline's data to tell)")}
     c = compare_paired(np.asarray([baseline["success"]], dtype=bool), np.asarray([record["success"]], dtype=bool))
     block.update(paired=True, difference=c.difference, difference_ci=list(c.difference_ci),
                  only_baseline=c.only_a, only_lever=c.only_b, mcnemar_p=c.mcnemar_p)
@@ -127,9 +143,8 @@ def main(cfg: DictConfig) -> dict:
         baseline = json.loads(baseline_path.read_text()) if baseline_path.is_file() else None
         pairs_path = results / "pairs" / f"{env}.json"
         pair_record = json.loads(pairs_path.read_text()) if pairs_path.is_file() else None
-        if pair_record is not None and not compare.same_data(record, pair_record):
-            pair_record = None
-        record["lever"] = lever_block(record, baseline, baseline_path, cfg.overrides, pair_record)
+        data_dir = json.loads((run_dir / "result.json").read_text())["dataset"]
+        record["lever"] = lever_block(record, baseline, baseline_path, cfg.overrides, pair_record, data_dir)
         tables.write_json(record, path)
     print(describe(record))
     return record

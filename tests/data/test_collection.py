@@ -176,3 +176,16 @@ def test_real_env_collection_end_to_end(tmp_path, name):
         env.step(rows["action"][t].numpy())
         np.testing.assert_allclose(env.get_state(), rows["state"][t + 1].numpy(), atol=tol, rtol=0)
     env.close()
+
+
+@pytest.mark.parametrize("env_name", ["tworoom", "pusht", "reacher", "cube"])
+def test_the_resolution_changes_only_the_pixels(tmp_path, env_name):
+    # A dataset at another resolution holds the same episodes (the scripted policies act on the state):
+    # its rows are the same tasks, so evaluation pairs of one are the same pairs of the other.
+    kwargs = dict(episodes=2, seed=3072, max_steps=12, progress=False, backend="gymnasium")
+    low = collect_dataset(env_name, tmp_path / "16", resolution=16, **kwargs)
+    high = collect_dataset(env_name, tmp_path / "24", resolution=24, **kwargs)
+    assert low.rows["pixels"].shape[-3:] == (16, 16, 3) and high.rows["pixels"].shape[-3:] == (24, 24, 3)
+    assert rows_equal(low.rows.exclude("pixels"), high.rows.exclude("pixels"))
+    assert not torch.equal(low.rows["state"], collect_dataset(env_name, tmp_path / "s1", resolution=16,
+                                                              **{**kwargs, "seed": 1}).rows["state"])

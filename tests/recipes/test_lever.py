@@ -86,3 +86,34 @@ def test_the_baseline_is_named_relative_to_its_checkout(tmp_path, recipes, monke
     block = module.lever_block({}, None, baseline, ["preset.train.steps=8"], None)
     assert block == {"overrides": ["preset.train.steps=8"], "baseline": "results/compare_cpu/runs/pusht_kappa1_seed3072.json",
                      "paired": False, "why": "no baseline record"}
+
+
+def test_another_rendering_of_the_same_episodes_is_paired_other_states_are_not(smoke_data, recipes):
+    # A 96 px lever plans the rows of another dataset (its own pixels): the same tasks only where that
+    # dataset holds the baseline's states at the pairs' rows, which the env's pair record tells.
+    from aniso_rl.data.storage import load_dataset
+    from aniso_rl.eval import start_outcomes
+
+    module = recipes.module("lever")
+    state = load_dataset(smoke_data, verify=False).rows["state"].numpy()
+    rows = np.array([[0, 5], [20, 25], [40, 45], [60, 65]])
+    outcome, solved = start_outcomes("tworoom", state[rows[:, 0]], state[rows[:, 1]])
+    pair_record = {"env": "tworoom", "dataset": {"seed": 3072, "sha256": "64px"}, "pairs": rows.tolist(),
+                   "start_outcome": outcome.tolist(), "solved_at_start": solved.astype(int).tolist(),
+                   "random_success": [0, 0, 0, 0]}
+    baseline = {"pairs": rows.tolist(), "dataset": {"seed": 3072, "sha256": "64px"}, "success": [0, 0, 1, 1],
+                "success_rate": 0.5, "success_ci": [0.15, 0.85]}
+    lever = {"pairs": rows.tolist(), "dataset": {"seed": 3072, "sha256": "96px"}, "success": [1, 0, 1, 1]}
+    block = module.lever_block(lever, baseline, Path("b.json"), ["preset.resolution=96"], pair_record, smoke_data)
+    assert block["paired"] is True and block["pairing"].startswith("the same states")
+    assert block["only_lever"] == 1 and block["only_baseline"] == 0 and block["difference"] == pytest.approx(0.25)
+    # Other states at the same rows (another collection seed): unpaired, and says why.
+    moved = {**pair_record, "start_outcome": (outcome * (1 + 1e-6)).tolist()}
+    block = module.lever_block(lever, baseline, Path("b.json"), ["preset.resolution=96"], moved, smoke_data)
+    assert block["paired"] is False and "other states" in block["why"]
+    # No pair record of the baseline's data: cannot tell, unpaired.
+    block = module.lever_block(lever, baseline, Path("b.json"), ["preset.resolution=96"], None, smoke_data)
+    assert block["paired"] is False and "no pair record" in block["why"]
+    # The same dataset as the baseline's: paired without looking at the states.
+    same = {**lever, "dataset": baseline["dataset"]}
+    assert module.lever_block(same, baseline, Path("b.json"), [], pair_record, None)["pairing"] == "the same dataset"
