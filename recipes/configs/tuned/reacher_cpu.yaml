@@ -1,7 +1,9 @@
 # @package _global_
 # Reacher at the cpu preset: merged by every recipe run with env=reacher preset=cpu (docs/reproduction.md).
 preset:
+  resolution: 96           # 64 px: LeWM 43.8 % over 3 seeds; 96 px: 52.7 % on the same 200 pairs (McNemar p 0.0013):
+                           # the success test (joints within 0.05 rad) is ~1 px of finger motion at 64 px
   train:
-    steps: 8000            # as PushT (2,000 steps planned 42 % Reacher, 36 % Cube on 50 pairs)
+    steps: 4000            # at 96 px 4,000 steps fit better than 8,000 at 64 px (loss 0.024 vs 0.027) in ~34 min here
   cem:
     optim_steps: 30        # the paper's 30 CEM iterations (10: the cpu preset)
