@@ -33,3 +33,17 @@ def test_every_tuned_file_names_an_existing_env_and_preset():
         env, preset = path.stem.rsplit("_", 1)
         assert (TUNED.parent / "env" / f"{env}.yaml").is_file(), path
         assert (TUNED.parent / "preset" / f"{preset}.yaml").is_file(), path
+
+
+@pytest.mark.parametrize("recipe", ["train_lewm", "evaluate", "rank_diagnostic", "local_cost_geometry", "kappa_sweep"])
+def test_reacher_at_the_cpu_preset_renders_at_96_px_with_4000_steps(recipes, recipe):
+    # Reacher's success test (joints within 0.05 rad) is ~1 px of finger motion at 64 px: the tuned file
+    # moves it to 96 px, where 4,000 steps planned 52.7 % vs 43.8 % at 64 px on the same pairs.
+    cfg = recipes.compose(recipe, ["env=reacher", "preset=cpu"])
+    assert cfg.preset.resolution == 96 and cfg.preset.train.steps == 4000 and cfg.preset.cem.optim_steps == 30
+
+
+def test_reacher_trains_on_its_96_px_dataset_and_other_envs_keep_64_px(recipes):
+    assert recipes.compose("train_lewm", ["env=reacher", "preset=cpu"]).data_dir == "data/reacher_96px_2000ep"
+    for env in ("pusht", "tworoom", "cube"):
+        assert recipes.compose("train_lewm", [f"env={env}", "preset=cpu"]).preset.resolution == 64
