@@ -37,7 +37,7 @@ from omegaconf import DictConfig, OmegaConf
 from aniso_rl.data.storage import load_dataset
 from aniso_rl.eval import final_scalar, paired_bootstrap_gap, spectrum_evolution_from_log, start_outcomes, target_spectrum
 from aniso_rl.eval import plots, tables
-from aniso_rl.eval.comparison import compare_paired
+from aniso_rl.eval.comparison import compare_paired, success_by_difficulty
 from aniso_rl.eval.protocol import wilson_interval
 
 log = logging.getLogger("compare")
@@ -293,12 +293,36 @@ def check_pair_record(results: Path, label: str, data_dir: str | os.PathLike) ->
     tables.write_json({"env": record["env"], "dataset": identity, **record}, path)
 
 
+def _on_record_pairs(pool: list[dict], record: dict | None) -> bool:
+    """Whether every run of ``pool`` planned the pair record's pairs, in its order."""
+    # harder-variant results carry no rows of their own: their evaluation is the record's, in its pair order
+    return record is not None and all(r.get("pairs", record["pairs"]) == record["pairs"]
+                                      and len(r["success"]) == len(record["pairs"]) for r in pool)
+
+
+def _random_episodes(record: dict) -> list | None:
+    """The random policy's per-pair successes: the evaluation's episode (policy seed 0) and the repeats'
+    (seeds 1..R), one episode per pair and seed."""
+    rnd = record.get("random_success")
+    return None if rnd is None else [rnd, *record.get("random_repeats", {}).get("success", [])]
+
+
+def by_difficulty(pool_a: list[dict], pool_b: list[dict], record: dict | None, bins: int) -> list[dict] | None:
+    """Both kappas' and the random policy's success (pooled over the seeds) in quantile bins of the pairs'
+    start outcome (how far each start is from its goal: 1 = the success boundary); ``None`` without a
+    matching pair record."""
+    if not _on_record_pairs(pool_a + pool_b, record) or "start_outcome" not in record:
+        return None
+    outcomes = {"LeWM": [r["success"] for r in pool_a], "AnisoWM": [r["success"] for r in pool_b]}
+    if (rnd := _random_episodes(record)) is not None:
+        outcomes["random"] = rnd
+    return success_by_difficulty(record["start_outcome"], outcomes, bins=min(int(bins), len(record["pairs"])))
+
+
 def unsolved_at_start(pool_a: list[dict], pool_b: list[dict], record: dict | None) -> dict | None:
     """Success of both kappas (pooled over the seeds) and of the random policy on the pairs *not* solved
     at the start; ``None`` without a matching pair record."""
-    # harder-variant results carry no rows of their own: their evaluation is the record's, in its pair order
-    if record is None or any(r.get("pairs", record["pairs"]) != record["pairs"] or len(r["success"]) != len(record["pairs"])
-                             for r in pool_a + pool_b):
+    if not _on_record_pairs(pool_a + pool_b, record):
         return None
     keep = ~np.asarray(record["solved_at_start"], dtype=bool)
     if not keep.any():
@@ -308,9 +332,7 @@ def unsolved_at_start(pool_a: list[dict], pool_b: list[dict], record: dict | Non
         hits = np.concatenate([np.asarray(o, dtype=bool)[keep] for o in outcomes])
         return {"rate": float(hits.mean()), "ci": list(wilson_interval(int(hits.sum()), int(hits.size)))}
 
-    rnd = record.get("random_success")
-    # the evaluation's random episode (seed 0) and the repeats' (seeds 1..R): one episode per pair and seed
-    rnd = None if rnd is None else [rnd, *record.get("random_repeats", {}).get("success", [])]
+    rnd = _random_episodes(record)
     return {"solved_at_start": float(1 - keep.mean()), "num_pairs": int(keep.sum()),
             "LeWM": rate([r["success"] for r in pool_a]), "AnisoWM": rate([r["success"] for r in pool_b]),
             "random": None if rnd is None else {**rate(rnd), "seeds": len(rnd)}}
@@ -359,7 +381,9 @@ def summarize(cfg: DictConfig) -> dict:
                      "train_minutes": _mean_minutes([by[(k, s)].get("train_seconds") for k in (k0, k1) for s in seeds]),
                      "ranking": ordering_gaps(ranked),
                      "unsolved_at_start": unsolved_at_start([by[(k0, s)] for s in seeds], [by[(k1, s)] for s in seeds],
-                                                            record)})
+                                                            record),
+                     "by_difficulty": by_difficulty([by[(k0, s)] for s in seeds], [by[(k1, s)] for s in seeds], record,
+                                                    int(cfg.difficulty_bins))})
     local = {p.stem.removeprefix("local_cost_"): json.loads(p.read_text()) for p in sorted(results.glob("local_cost_*.json"))}
     # a record without its seed predates recording it: not guessed from this invocation's seeds
     local = {env: {"seed": d.get("seed"), "grids": d["grids"]} for env, d in local.items()}
@@ -438,7 +462,7 @@ def summary_markdown(summary: dict) -> str:
             f"{r['train_minutes']:.0f}" if np.isfinite(r["train_minutes"]) else "-",
             " / ".join(f"{v:g}" for v in summary["paper"].get(r["env"], [])) or "-"])
     table = tables.markdown_table(head, rows)
-    ci = lambda x: "-" if x is None else f"{_pct(x['rate'])} [{_pct(x['ci'][0])}, {_pct(x['ci'][1])}]"
+    ci = lambda x: "-" if x is None or x["ci"] is None else f"{_pct(x['rate'])} [{_pct(x['ci'][0])}, {_pct(x['ci'][1])}]"
     unsolved = [[r["env"], _pct(u["solved_at_start"]), u["num_pairs"], ci(u["LeWM"]), ci(u["AnisoWM"]), ci(u["random"]),
                  (u["random"] or {}).get("seeds", 1 if u["random"] else "-")]
                 for r in summary["rows"] if (u := r.get("unsolved_at_start"))]
@@ -447,6 +471,16 @@ def summary_markdown(summary: dict) -> str:
                   "alone; success on the other pairs (pooled over the seeds; Wilson 95 % intervals; the random policy "
                   "pooled over its policy seeds, one episode per pair and seed), in %:\n\n" + tables.markdown_table(
                       ["env", "solved at start", "other pairs", "LeWM", "AnisoWM", "random", "random seeds"], unsolved))
+    ranked = [r for r in summary["rows"] if r.get("by_difficulty")]
+    if ranked:
+        table += (f"\n\nSuccess by how far each start is from its goal: the pairs in {len(ranked[0]['by_difficulty'])} "
+                  "equal-count bins of their start outcome (the success test's scalar before any action, 1 = the success "
+                  "boundary; bin 1 is the nearest), pooled over the seeds, in % with Wilson 95 % intervals (the random "
+                  "policy over its policy seeds):\n\n" + tables.markdown_table(
+                      ["env", "bin", "start outcome", "pairs", "LeWM", "AnisoWM", "random"],
+                      [[r["env"], i + 1, f"{b['range'][0]:.2f} - {b['range'][1]:.2f}", b["pairs"],
+                        *(ci(b["rates"].get(name)) for name in ("LeWM", "AnisoWM", "random"))]
+                       for r in ranked for i, b in enumerate(r["by_difficulty"])]))
     geometry = "".join(
         f"\n\nLocal cost geometry ({env}, {'seed not recorded' if lc['seed'] is None else 'seed %s' % lc['seed']}; lowest-10 % latent-cost region around the goal vs the "
         f"physical neighbourhood): " + ", ".join(f"{name} Spearman rho {g['spearman']:.2f}, IoU {g['iou']:.2f}"

@@ -33,7 +33,7 @@ from scipy.stats import binomtest
 
 from .protocol import wilson_interval
 
-__all__ = ["PairedComparison", "compare_paired", "mcnemar_exact", "paired_bootstrap_difference"]
+__all__ = ["PairedComparison", "compare_paired", "mcnemar_exact", "paired_bootstrap_difference", "success_by_difficulty"]
 
 
 def _as_outcomes(x, name: str) -> np.ndarray:
@@ -131,3 +131,53 @@ def compare_paired(a, b, *, num_samples: int = 10_000, confidence: float = 0.95,
         per_seed_a=[float(r.mean()) for r in a], per_seed_b=[float(r.mean()) for r in b],
         difference=float(b.mean() - a.mean()), difference_ci=(lo, hi), only_a=only_a, only_b=only_b, mcnemar_p=p,
     )
+
+
+def success_by_difficulty(difficulty, outcomes: dict, *, bins: int = 3, confidence: float = 0.95) -> list[dict]:
+    """Success pooled over seeds within quantile bins of a per-pair difficulty (e.g. the start outcome).
+
+    Where the pairs differ in how far the start is from the goal, one rate hides where a planner fails:
+    at the cpu preset PushT solves about half of the nearest third of its pairs and a sixth of the
+    farthest. Bins are the ``bins``-quantiles of ``difficulty`` (pairs at an edge go to the upper bin;
+    the last bin includes its upper edge), so with ties a bin may hold more or fewer than P / bins pairs.
+
+    Args:
+        difficulty: float ``[P]``, larger = harder (the pair's outcome scalar before any action, 1 = the
+            success boundary).
+        outcomes: name -> bool ``[S, P]`` (or ``[P]``) per-pair successes on the same P pairs, e.g.
+            ``{"LeWM": a, "AnisoWM": b, "random": r}``; rows (seeds) are pooled.
+        bins: number of quantile bins (1 <= bins <= P). confidence: Wilson interval level.
+
+    Returns:
+        one dict per bin, easiest first: ``range`` [lo, hi] of its difficulty, ``pairs`` (count) and
+        ``rates``: name -> ``{"rate", "ci"}`` over its pooled episodes (S x pairs).
+
+    Example:
+        >>> rows = success_by_difficulty([0.5, 2, 3, 9, 12, 15], {"LeWM": [1, 1, 0, 1, 0, 0]}, bins=2)
+        >>> [(r["pairs"], round(r["rates"]["LeWM"]["rate"], 3)) for r in rows]
+        [(3, 0.667), (3, 0.333)]
+    """
+    d = np.asarray(difficulty, dtype=np.float64)
+    if d.ndim != 1 or d.size == 0 or not np.isfinite(d).all():
+        raise ValueError(f"difficulty: need finite per-pair values [P], got shape {d.shape}")
+    if not 1 <= int(bins) <= d.size:
+        raise ValueError(f"bins must be in [1, {d.size}] (the number of pairs), got {bins}")
+    if not outcomes:
+        raise ValueError("outcomes is empty: name at least one policy's per-pair successes")
+    table = {name: _as_outcomes(o, name) for name, o in outcomes.items()}
+    for name, o in table.items():
+        if o.shape[1] != d.size:
+            raise ValueError(f"{name}: {o.shape[1]} pairs, but difficulty has {d.size}")
+    edges = np.quantile(d, np.linspace(0.0, 1.0, int(bins) + 1))
+    # searchsorted on the inner edges: bin i holds edges[i] <= d < edges[i + 1], the last one also d == max
+    which = np.searchsorted(edges[1:-1], d, side="right")
+    rows = []
+    for i in range(int(bins)):
+        keep = which == i
+        rates = {}
+        for name, o in table.items():
+            hits = o[:, keep]
+            rates[name] = {"rate": float(hits.mean()) if hits.size else float("nan"),
+                           "ci": list(wilson_interval(int(hits.sum()), int(hits.size), confidence)) if hits.size else None}
+        rows.append({"range": [float(edges[i]), float(edges[i + 1])], "pairs": int(keep.sum()), "rates": rates})
+    return rows

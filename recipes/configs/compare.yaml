@@ -12,6 +12,7 @@ split_seed: 0          # one episode split for every run: every run plans the sa
 pair_seed: 0           # which held-out pairs
 num_pairs: 200         # held-out pairs per run
 bootstrap_samples: 10000
+difficulty_bins: 3    # the summary's success-by-difficulty table: pairs in this many equal-count bins of their start outcome
 random_repeats: 4     # the random policy also with seeds 1..4 on each env's pairs (pooled with the evaluation's seed 0)
 data_dirs: {}          # env -> dataset directory (default: train_lewm.py's data/<env>_<px>px_<episodes>ep)
 train_overrides: []    # extra train_lewm.py overrides for every run (e.g. ["preset.train.steps=500"])

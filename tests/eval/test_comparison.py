@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from scipy.stats import binom
 
-from aniso_rl.eval.comparison import compare_paired, mcnemar_exact, paired_bootstrap_difference
+from aniso_rl.eval.comparison import compare_paired, mcnemar_exact, paired_bootstrap_difference, success_by_difficulty
+from aniso_rl.eval.protocol import wilson_interval
 
 
 def _pairs(p: int, both: int, only_a: int, only_b: int) -> tuple[np.ndarray, np.ndarray]:
@@ -79,3 +80,43 @@ def test_compare_paired_reports_rates_intervals_and_per_seed_rates():
 def test_bad_outcomes_are_refused(a, b, match):
     with pytest.raises(ValueError, match=match):
         compare_paired(a, b)
+
+
+def test_success_by_difficulty_bins_pairs_by_quantile_and_pools_seeds():
+    # 9 pairs, difficulty given out of order: the nearest third succeeds for both seeds, the middle third
+    # for one seed, the farthest never.
+    difficulty = np.array([7.0, 0.5, 4.0, 9.0, 1.0, 5.0, 2.0, 8.0, 6.0])
+    near, middle = difficulty < 3, (difficulty >= 3) & (difficulty < 6.5)
+    seed0, seed1 = near | middle, near.copy()
+    rows = success_by_difficulty(difficulty, {"LeWM": np.stack([seed0, seed1]), "random": np.zeros(9, dtype=bool)})
+    assert [r["pairs"] for r in rows] == [3, 3, 3]
+    assert [r["rates"]["LeWM"]["rate"] for r in rows] == [1.0, 0.5, 0.0]
+    assert rows[1]["rates"]["LeWM"]["ci"] == pytest.approx(wilson_interval(3, 6))  # 2 seeds x 3 pairs pooled
+    assert all(r["rates"]["random"]["rate"] == 0.0 for r in rows)
+    assert rows[0]["range"][0] == 0.5 and rows[-1]["range"][1] == 9.0  # the extremes fall inside the bins
+    assert sum(r["pairs"] for r in success_by_difficulty(difficulty, {"a": seed0}, bins=4)) == 9
+    assert success_by_difficulty(difficulty, {"a": seed0}, bins=1)[0]["rates"]["a"]["rate"] == pytest.approx(6 / 9)
+
+
+def test_success_by_difficulty_puts_tied_pairs_in_one_bin():
+    # 6 pairs tied at 0 (e.g. solved at the start), 3 harder: the ties never straddle a bin edge
+    difficulty = np.array([0, 0, 0, 0, 0, 0, 1, 2, 3], dtype=float)
+    rows = success_by_difficulty(difficulty, {"a": np.ones(9, dtype=bool)})
+    tied = [r["pairs"] for r in rows if r["range"][0] == 0.0 and r["pairs"]]
+    assert sum(r["pairs"] for r in rows) == 9 and 6 in tied
+    empty = [r for r in rows if r["pairs"] == 0]
+    assert all(r["rates"]["a"]["ci"] is None for r in empty)  # an empty bin reports no rate, not a fake 0
+
+
+@pytest.mark.parametrize("difficulty, outcomes, bins, match", [
+    ([1.0, np.nan, 2.0], {"a": [1, 0, 1]}, 2, "finite"),
+    ([[1.0, 2.0]], {"a": [1, 0]}, 1, "finite per-pair"),
+    ([1.0, 2.0, 3.0], {"a": [1, 0]}, 2, "2 pairs, but difficulty has 3"),
+    ([1.0, 2.0, 3.0], {"a": [1, 0, 1]}, 4, "bins must be in"),
+    ([1.0, 2.0, 3.0], {"a": [1, 0, 1]}, 0, "bins must be in"),
+    ([1.0, 2.0, 3.0], {}, 2, "outcomes is empty"),
+    ([1.0, 2.0, 3.0], {"a": [1, 0, 2]}, 2, "0/1"),
+])
+def test_success_by_difficulty_refuses_bad_input(difficulty, outcomes, bins, match):
+    with pytest.raises(ValueError, match=match):
+        success_by_difficulty(difficulty, outcomes, bins=bins)

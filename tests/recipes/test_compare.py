@@ -54,6 +54,15 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
         # the random policy pooled over the evaluation's seed (0) and the repeats' (1, 2)
         pooled = np.concatenate([np.asarray(x)[keep] for x in [record["random_success"], *record["random_repeats"]["success"]]])
         assert unsolved["random"]["rate"] == pytest.approx(pooled.mean()) and unsolved["random"]["seeds"] == 3
+    # Success by difficulty: the thirds of the pairs' start outcomes, each kappa's rate on its pairs
+    bins = row["by_difficulty"]
+    assert len(bins) == 3 and sum(b["pairs"] for b in bins) == 6
+    edges = np.quantile(expected, [1 / 3, 2 / 3])
+    which = np.searchsorted(edges, expected, side="right")
+    for i, b in enumerate(bins):
+        assert b["rates"]["LeWM"]["rate"] == pytest.approx(np.asarray(runs[1]["success"])[which == i].mean())
+        assert b["rates"]["AnisoWM"]["rate"] == pytest.approx(np.asarray(runs[2]["success"])[which == i].mean())
+    assert "Success by how far each start is from its goal" in (results / "summary.md").read_text()
     assert record["random_repeats"]["seeds"] == [1, 2] and all(len(x) == 6 for x in record["random_repeats"]["success"])
     # random_policy_success with the evaluation's own seed replays its random baseline exactly, on its pairs
     run = tmp_path / "out" / "tworoom_kappa1_seed1"
