@@ -14,21 +14,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
-import time
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict
 
-from aniso_rl.modules import LeWorldModel, world_model_config
-from aniso_rl.objectives import LambdaReg, LeWMLoss, SIGReg
-from aniso_rl.objectives.functional import Quadrature
-from aniso_rl.precision import autocast
-from aniso_rl.training import make_optimizer
+from aniso_rl.modules import world_model_config
+from aniso_rl.objectives import LambdaReg, SIGReg
 
 from machine import machine_record, print_machine
+from train_step import time_calls, train_step
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -44,17 +39,6 @@ def lewm_reference_sigreg(z: torch.Tensor, step: int, num_proj: int = 1024) -> t
     ecf = torch.exp(1j * x_t).mean(-3)
     err = (ecf - phi).abs().square().mul(phi)
     return (2 * torch.trapz(err, t, dim=-1) * z.shape[-2]).mean()
-
-
-def _time(fn, repeats: int, warmup: int = 2) -> list[float]:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return times
 
 
 class _DirectSIGReg(SIGReg):
@@ -89,7 +73,7 @@ def bench_regularizers(repeats: int) -> dict:
     res = {k: [] for k in fns}
     for _ in range(repeats):
         for k, f in fns.items():
-            res[k] += _time(f, 1, warmup=0 if res[k] else 2)
+            res[k] += time_calls(f, 1, warmup=0 if res[k] else 2)
     med = {k: statistics.median(v) for k, v in res.items()}
     check = float(sig(z0, step=0)), float(direct(z0, step=0)), float(lewm_reference_sigreg(z0, 0))
     return {
@@ -108,31 +92,13 @@ def bench_regularizers(repeats: int) -> dict:
 def bench_train_step(name: str, preset: str, batch: int, repeats: int, **overrides) -> dict:
     """One LeWM step (forward, backward, clip, AdamW) in fp32 and under bf16 autocast, interleaved."""
     cfg = world_model_config(preset, **overrides)
-    torch.manual_seed(0)
-    model = LeWorldModel(cfg)
-    loss = LeWMLoss(model, LambdaReg(cfg.latent_dim, kappa=2.0))
-    opt = make_optimizer(loss.model_parameters(), loss.target_parameters())
-    loss.attach(opt)
-    td = TensorDict(
-        {"pixels": torch.randn(batch, 4, 3, cfg.image_size, cfg.image_size), "action": torch.randn(batch, 4, cfg.action_dim)},
-        [batch, 4],
-    )
-
-    def step(dtype):
-        def f():
-            with autocast(dtype, "cpu"):
-                out = loss(td)
-            opt.zero_grad()
-            (out["loss_prediction"] + out["loss_lambdareg"]).backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            opt.step()
-        return f
+    step, model = train_step(cfg, batch)
 
     fns = {"fp32": step(torch.float32), "bf16": step(torch.bfloat16)}
     times = {k: [] for k in fns}
     for i in range(repeats):
         for k, f in (fns.items() if i % 2 == 0 else list(fns.items())[::-1]):
-            times[k] += _time(f, 1, warmup=1 if i == 0 else 0)
+            times[k] += time_calls(f, 1, warmup=1 if i == 0 else 0)
     sec = {k: statistics.median(v) for k, v in times.items()}
     return {
         "name": name, "preset": preset, "overrides": overrides, "clips_per_batch": batch,

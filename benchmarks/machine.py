@@ -13,6 +13,8 @@ import time
 
 import torch
 
+from aniso_rl.precision import cpu_has_bf16_matmul
+
 FLAGS_OF_INTEREST = ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile", "avx512_fp16")
 
 
@@ -44,13 +46,22 @@ def matmul_peak_gflops(dtype: torch.dtype = torch.float32, n: int = 2048, repeat
 
 
 def machine_record(threads: int) -> dict:
-    """The ``"machine"`` entry of a benchmark JSON (matmul peaks measured now, at ``threads`` threads)."""
+    """The ``"machine"`` entry of a benchmark JSON (matmul peaks measured now, at ``threads`` threads).
+
+    Without bf16 matrix hardware (no AMX / AVX512-BF16, no CUDA) torch emulates bf16 GEMMs at ~1.5
+    GFLOP/s (an AVX2 EPYC: 512^3 in 0.2 s), and a 2048^3 one did not finish in 10 minutes there, so the
+    bf16 peak is then measured at 512^3 (``bf16_peak_size``).
+    """
+    hardware = torch.cuda.is_available() or cpu_has_bf16_matmul()
+    bf16_n = 2048 if hardware else 512
     return {
         "cpu": cpu_description(), "torch": torch.__version__, "threads": threads,
         "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
         "load_average": os.getloadavg(),
         "matmul_peak_gflops": {"fp32": matmul_peak_gflops(torch.float32),
-                               "bf16": matmul_peak_gflops(torch.bfloat16)},
+                               "bf16": matmul_peak_gflops(torch.bfloat16, n=bf16_n)},
+        "bf16_matmul_hardware": hardware,
+        "bf16_peak_size": bf16_n,
     }
 
 
@@ -59,4 +70,5 @@ def print_machine(record: dict) -> None:
     peaks = record["matmul_peak_gflops"]
     print(f"CPU: {cpu['model']} ({cpu['cpus']} cpus; flags: {' '.join(cpu['flags']) or 'none of interest'}), "
           f"{record['threads']} threads, load {record['load_average'][0]:.2f}; matmul 2048^3: "
-          f"{peaks['fp32']:.0f} GFLOP/s fp32, {peaks['bf16']:.0f} GFLOP/s bf16")
+          f"{peaks['fp32']:.0f} GFLOP/s fp32, {peaks['bf16']:.0f} GFLOP/s bf16"
+          + ("" if record.get("bf16_matmul_hardware", True) else f" (no bf16 hardware: {record['bf16_peak_size']}^3)"))
