@@ -160,6 +160,9 @@ def train(cfg: DictConfig) -> dict:
             "ctx": ctx}
 
 
+FIT_BATCH = 256  # clips per forward pass of the fit measurement (fp32 pixels: 50 MB at 64 px, 620 MB at 224 px)
+
+
 def fit_losses(model, dataset, cfg: DictConfig, *, device) -> dict:
     """The trained model's prediction loss on ``fit_clips`` training clips and as many held-out ones (eval
     mode, fixed sampling seed, so every run of a split sees the same clips): held-out / train well above 1
@@ -167,7 +170,9 @@ def fit_losses(model, dataset, cfg: DictConfig, *, device) -> dict:
     from aniso_rl.eval import teacher_forced_loss
 
     t = cfg.preset.train
-    batch = min(int(t.batch_size), int(cfg.fit_clips))
+    # No gradients here: clips go FIT_BATCH at a time whatever the training batch (the smoke preset's 8 made
+    # the 2 x 4,096 clips 1,024 forward passes, ~100 s of a 6-step CI run; 16 passes of 256 take ~3 s).
+    batch = min(FIT_BATCH, int(cfg.fit_clips))
     num_batches = -(-int(cfg.fit_clips) // batch)
     out = {"clips": batch * num_batches}
     for split in ("train", "val"):

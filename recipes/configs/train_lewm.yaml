@@ -20,9 +20,10 @@ require_data_seed: false  # true: refuse (before training) a dataset on disk col
 data_dir: data/${env.name}_${preset.resolution}px_${preset.data.episodes}ep
 out_dir: outputs/train_lewm/${env.name}_${preset.name}_kappa${kappa}_seed${seed}
 evaluate: true
-fit_clips: 4096       # after training: prediction loss on this many training and held-out clips (eval mode;
-                      # result.json prediction_loss; 0: skip). 1,024 clips: held-out / train spread 1.09-1.38 over
-                      # sampling seeds (Cube), 4,096: 1.20-1.26
+# After training: the prediction loss on this many training and as many held-out clips (eval mode;
+# result.json prediction_loss; 0: skip). 1,024 clips: held-out / train spread 1.09-1.38 over sampling seeds
+# (Cube), 4,096: 1.20-1.26. A preset may set its own (the smoke preset's 12 episodes hold ~700 clips: 512).
+fit_clips: ${oc.select:preset.eval.fit_clips,4096}
 logger: csv           # csv | tensorboard | wandb | none
 verify_data: true     # check the dataset's column checksums before training (~1 s per 1.4 GB)
 allow_config_change: false  # resume a checkpoint written with other training arguments

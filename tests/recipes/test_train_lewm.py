@@ -41,7 +41,9 @@ def test_smoke_train_checkpoint_evaluate(smoke_run, recipes):
     assert result["steps"] == 6
     # the saved model's eval-mode prediction loss on training and held-out clips (the same clips every run)
     fit = result["prediction_loss"]
-    assert fit["clips"] == 4096 and 0 < fit["train"] < 10 and 0 < fit["val"] < 10
+    assert fit["clips"] == 512 and 0 < fit["train"] < 10 and 0 < fit["val"] < 10  # the smoke preset's fit_clips
+    assert recipes.compose("train_lewm", ["preset=cpu"]).fit_clips == 4096  # the other presets': 4,096
+    assert recipes.compose("train_lewm", ["preset=smoke", "fit_clips=64"]).fit_clips == 64
     assert fit["val_over_train"] == pytest.approx(fit["val"] / fit["train"])
     # what the run computed on (the smoke preset's fp32 on this machine's CPU)
     assert result["compute"]["device"] == "cpu" and result["compute"]["dtype"] == "float32"

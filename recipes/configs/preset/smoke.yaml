@@ -46,6 +46,7 @@ eval:
   parallel: false         # SerialEnv: worker start-up would dominate a 4-pair run
   split: val
   seed: 0
+  fit_clips: 512          # train_lewm.py's fit measurement: 2 x 512 clips (the dataset holds ~700), not 2 x 4,096
 cem:
   num_candidates: 16
   top_k: 4
