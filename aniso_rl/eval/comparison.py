@@ -29,7 +29,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.stats import binomtest
 
 from .protocol import wilson_interval
 
@@ -84,6 +83,8 @@ def paired_bootstrap_difference(a, b, *, num_samples: int = 10_000, confidence: 
 
 def mcnemar_exact(a, b) -> tuple[int, int, float]:
     """Exact two-sided McNemar test on pooled pairs: ``(only_a, only_b, p)``; p = 1 without discordance."""
+    from scipy.stats import binomtest  # here: scipy.stats costs ~2 s to import (see local_cost.spearman_rho)
+
     a, b = _check_pair(a, b)
     only_a, only_b = int((a & ~b).sum()), int((b & ~a).sum())
     n = only_a + only_b

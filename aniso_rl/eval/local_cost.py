@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from scipy.stats import rankdata
 from torch import Tensor
 
 from ._model_input import default_preprocess
@@ -32,6 +31,8 @@ def spearman_rho(x, y) -> float:
         >>> spearman_rho(x, np.exp(x)), spearman_rho(x, -x ** 3)
         (1.0, -1.0)
     """
+    from scipy.stats import rankdata  # here: scipy.stats costs ~2 s to import, in every recipe that imports aniso_rl.eval
+
     rx = rankdata(np.asarray(x, dtype=np.float64).reshape(-1))
     ry = rankdata(np.asarray(y, dtype=np.float64).reshape(-1))
     if rx.shape != ry.shape:
