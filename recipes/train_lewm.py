@@ -171,7 +171,8 @@ def fit_losses(model, dataset, cfg: DictConfig, *, device) -> dict:
 
     t = cfg.preset.train
     # No gradients here: clips go FIT_BATCH at a time whatever the training batch (the smoke preset's 8 made
-    # the 2 x 4,096 clips 1,024 forward passes, ~100 s of a 6-step CI run; 16 passes of 256 take ~3 s).
+    # the 2 x 4,096 clips 1,024 forward passes: 114 s of a profiled 6-step CI run on a loaded host; 2 x 16
+    # passes of 256 took 18.6 s there).
     batch = min(FIT_BATCH, int(cfg.fit_clips))
     num_batches = -(-int(cfg.fit_clips) // batch)
     out = {"clips": batch * num_batches}
