@@ -9,6 +9,10 @@ and goal frames, so the encoder is skipped (random latents). FLOPs of one plan a
 ``torch.utils.flop_counter`` (matmuls and attention) and compared with the fp32 and bf16 matmul peaks
 measured in the same run; the CPU model and flags are recorded (benchmarks/machine.py).
 
+Without bf16 matrix hardware (``benchmarks/machine.py``: no AMX / AVX512-BF16, no CUDA) the bf16 planner is
+left out, with the reason in ``bf16_skipped``, and the default output is ``planner_no_bf16_hardware.json``
+(``--emulated-bf16`` times it anyway). The fp32 rows then give the achieved fraction of the fp32 peak.
+
 Presets: ``paper`` (LeWM: 300 candidates / 30 elites / 30 iterations, horizon 5, history 3, the paper
 predictor) and ``cpu`` (the cpu predictor with the ``cem:`` budget of recipes/configs/preset/cpu.yaml). Writes
 benchmarks/results/planner.json and prints a table.
@@ -20,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import statistics
@@ -29,7 +32,6 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict
-from torch.utils.flop_counter import FlopCounterMode, register_flop_formula
 from torchrl.modules import CEMPlanner
 
 from aniso_rl.modules import LeWorldModel, world_model_config
@@ -37,7 +39,7 @@ from aniso_rl.modules.predictors import reference_kernels
 from aniso_rl.envs import LatentWorldModelEnv
 from aniso_rl.planners import LatentCEMPlanner
 
-from machine import machine_record, print_machine
+from machine import bf16_skip_reason, count_flops, machine_record, print_machine
 from presets import cem_budget
 
 RESULTS = Path(__file__).parent / "results"
@@ -55,21 +57,9 @@ def _model(preset: str) -> LeWorldModel:
     return model.eval()
 
 
-if hasattr(torch.ops.mkldnn, "_linear_pointwise"):
-    # The fused oneDNN Linear (+ GELU / SiLU) of the inference fast paths is not an aten matmul: without this
-    # formula the counter skips it and the fraction of the peak reads low (it did before: 1.36 vs 1.73 TFLOP).
-    @register_flop_formula(torch.ops.mkldnn._linear_pointwise)
-    def _fused_linear_flops(x_shape, w_shape, *args, out_shape=None, **kwargs) -> int:
-        return 2 * math.prod(x_shape[:-1]) * x_shape[-1] * w_shape[0]
-
-
-def _flops(fn) -> int:
-    with FlopCounterMode(display=False) as counter:
-        fn()
-    return int(counter.get_total_flops())
-
-
-def bench_preset(preset: str, repeats: int, envs: int, quick: bool) -> dict:
+def bench_preset(preset: str, repeats: int, envs: int, quick: bool, bf16: bool = True) -> dict:
+    """Seconds per plan of each variant at ``preset``'s budget; ``bf16=False`` leaves out the bf16 planner
+    (and its ranking agreement): on a CPU without bf16 hardware it would time the emulation."""
     # plan() only: no block is executed, so replan_every plays no part (and TorchRL's CEMPlanner has none)
     budget = {k: v for k, v in cem_budget(preset).items() if k != "replan_every"}
     if quick:
@@ -87,7 +77,7 @@ def bench_preset(preset: str, repeats: int, envs: int, quick: bool) -> dict:
     # that timed whole plans back to back saw the load average go from 2.7 to 5.9 in between).
     one = dict(budget, optim_steps=1)
     fp32 = LatentCEMPlanner(env, **one, seed=0)
-    bf16 = LatentCEMPlanner(env, **one, seed=0, precision="bf16")
+    bf16_planner = LatentCEMPlanner(env, **one, seed=0, precision="bf16")
     theirs = CEMPlanner(env, **one)
 
     def run_reference():  # the pre-0.2 computation: SDPA and separate GELU kernels, fp32
@@ -99,8 +89,10 @@ def bench_preset(preset: str, repeats: int, envs: int, quick: bool) -> dict:
             theirs.planning(start.clone())
 
     runs = {"reference_fp32": run_reference, "ours_fp32": lambda: fp32.plan(z0, goal),
-            "ours_bf16": lambda: bf16.plan(z0, goal), "torchrl": run_theirs}
-    flops = {name: _flops(fn) * budget["optim_steps"] for name, fn in runs.items()}
+            "ours_bf16": lambda: bf16_planner.plan(z0, goal), "torchrl": run_theirs}
+    if not bf16:
+        del runs["ours_bf16"]
+    flops = {name: count_flops(fn) * budget["optim_steps"] for name, fn in runs.items()}
     for fn in runs.values():  # warm-up (allocator, oneDNN kernel selection, the bf16 weight copy)
         fn()
     iters = {name: [] for name in runs}
@@ -114,7 +106,7 @@ def bench_preset(preset: str, repeats: int, envs: int, quick: bool) -> dict:
     times = {name: [sum(v[j * k:(j + 1) * k]) for j in range(repeats)] for name, v in iters.items()}
     med = {name: statistics.median(v) for name, v in times.items()}
     # Ranking agreement of the bf16 costs with fp32 costs on the same candidates (the elite choice).
-    agreement = ranking_agreement(model, z0, goal, budget, top_k=budget["top_k"])
+    agreement = ranking_agreement(model, z0, goal, budget, top_k=budget["top_k"]) if bf16 else None
     return {
         "budget": budget,
         "envs": envs,
@@ -154,39 +146,52 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=None, help="timed plans per planner (paper 1, cpu 3)")
     parser.add_argument("--envs", type=int, default=1, help="environments planned in one batch")
     parser.add_argument("--quick", action="store_true", help="2 CEM iterations only (smoke run)")
-    parser.add_argument("--out", type=Path, default=RESULTS / "planner.json")
+    parser.add_argument("--emulated-bf16", action="store_true",
+                        help="time the bf16 planner even without bf16 matrix hardware (hours: the emulation)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="default: results/planner.json, or planner_no_bf16_hardware.json without bf16 hardware")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     machine = machine_record(args.threads)
+    skipped = bf16_skip_reason(machine, emulated=args.emulated_bf16)
+    if skipped:
+        print(f"bf16 planner left out: {skipped}")
+    out = args.out or RESULTS / ("planner.json" if skipped is None else "planner_no_bf16_hardware.json")
     results = {}
     for preset in args.presets:
         repeats = args.repeats or (1 if preset == "paper" else 3)
-        results[preset] = bench_preset(preset, repeats, args.envs, args.quick)
+        results[preset] = bench_preset(preset, repeats, args.envs, args.quick, bf16=skipped is None)
     machine_end = machine_record(args.threads)
     # the less loaded of the two peak measurements: do not flatter the fractions
     peak = {k: max(machine["matmul_peak_gflops"][k], machine_end["matmul_peak_gflops"][k]) for k in ("fp32", "bf16")}
     for r in results.values():
         gf = r["achieved_gflops"]
         r["fraction_of_matmul_peak"] = {"ours_fp32_of_fp32": gf["ours_fp32"] / peak["fp32"],
-                                        "ours_bf16_of_bf16": gf["ours_bf16"] / peak["bf16"]}
+                                        "reference_fp32_of_fp32": gf["reference_fp32"] / peak["fp32"]}
+        if "ours_bf16" in gf:
+            r["fraction_of_matmul_peak"]["ours_bf16_of_bf16"] = gf["ours_bf16"] / peak["bf16"]
     report = {"machine": machine, "machine_end": machine_end, "matmul_peak_gflops": peak, "quick": args.quick,
+              "bf16_skipped": skipped,
               "presets": results,
               "target": {"bf16_speedup_vs_reference_paper": 5.0, "fraction_of_bf16_peak": 0.35}}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=2))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2))
 
     print_machine(machine)
     print(f"{'preset':<7} {'budget':<11} " + " ".join(f"{n + ' s/plan':>21}" for n in results[args.presets[0]]["median_seconds_per_plan"])
-          + f" {'bf16 speedup':>12} {'% bf16 peak':>11} {'rank rho/top-k':>15}")
+          + (f" {'bf16 speedup':>12} {'% bf16 peak':>11} {'rank rho/top-k':>15}" if skipped is None
+             else f" {'% fp32 peak':>11}"))
     for preset, r in results.items():
         b, med = r["budget"], r["median_seconds_per_plan"]
-        ag = r["bf16_ranking_vs_fp32_random_weights"]
-        print(f"{preset:<7} {b['num_candidates']}/{b['top_k']}/{b['optim_steps']:<5} "
-              + " ".join(f"{v:>21.2f}" for v in med.values())
-              + f" {r['speedup_vs_reference_fp32']['ours_bf16']:>11.2f}x"
-              f" {100 * r['fraction_of_matmul_peak']['ours_bf16_of_bf16']:>10.0f}%"
-              f" {ag['spearman']:>7.3f}/{ag['top_k_overlap']}")
-    print(f"wrote {args.out}")
+        ag, frac = r["bf16_ranking_vs_fp32_random_weights"], r["fraction_of_matmul_peak"]
+        line = f"{preset:<7} {b['num_candidates']}/{b['top_k']}/{b['optim_steps']:<5} " + " ".join(f"{v:>21.2f}" for v in med.values())
+        if ag is None:
+            line += f" {100 * frac['ours_fp32_of_fp32']:>10.0f}%"
+        else:
+            line += (f" {r['speedup_vs_reference_fp32']['ours_bf16']:>11.2f}x {100 * frac['ours_bf16_of_bf16']:>10.0f}%"
+                     f" {ag['spearman']:>7.3f}/{ag['top_k_overlap']}")
+        print(line)
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

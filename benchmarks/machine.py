@@ -6,12 +6,14 @@ Machines differ between runs (an AVX2-only CPU at ~75 GFLOP/s fp32, a Sapphire R
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import subprocess
 import time
 
 import torch
+from torch.utils.flop_counter import FlopCounterMode, register_flop_formula
 
 from aniso_rl.precision import cpu_has_bf16_matmul
 
@@ -45,6 +47,22 @@ def matmul_peak_gflops(dtype: torch.dtype = torch.float32, n: int = 2048, repeat
     return 2 * n**3 / best / 1e9
 
 
+if hasattr(torch.ops.mkldnn, "_linear_pointwise"):
+    # The fused oneDNN Linear (+ GELU / SiLU) of the inference fast paths is not an aten matmul: without this
+    # formula the counter skips it and the fraction of the peak reads low (it did before: 1.36 vs 1.73 TFLOP).
+    @register_flop_formula(torch.ops.mkldnn._linear_pointwise)
+    def _fused_linear_flops(x_shape, w_shape, *args, out_shape=None, **kwargs) -> int:
+        return 2 * math.prod(x_shape[:-1]) * x_shape[-1] * w_shape[0]
+
+
+def count_flops(fn) -> int:
+    """FLOPs of one call of ``fn`` (``torch.utils.flop_counter``: matmuls, convolutions and their
+    backward, attention, and the fused oneDNN Linear registered above; element-wise work is not counted)."""
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return int(counter.get_total_flops())
+
+
 def machine_record(threads: int) -> dict:
     """The ``"machine"`` entry of a benchmark JSON (matmul peaks measured now, at ``threads`` threads).
 
@@ -63,6 +81,20 @@ def machine_record(threads: int) -> dict:
         "bf16_matmul_hardware": hardware,
         "bf16_peak_size": bf16_n,
     }
+
+
+def bf16_skip_reason(record: dict, emulated: bool = False) -> str | None:
+    """Why a benchmark leaves out its bf16 variants on this machine, or None where it runs them.
+
+    Without bf16 matrix hardware torch emulates bf16 GEMMs ~50x below the fp32 peak (``machine_record``):
+    a bf16 plan or training step there would take hours and measure the emulation, not the method.
+    ``emulated=True`` runs them anyway (e.g. to check that the bf16 code path works on such a CPU).
+    """
+    if emulated or record.get("bf16_matmul_hardware", True):
+        return None
+    return (f"no bf16 matrix hardware on {record['cpu']['model']!r} (flags: {' '.join(record['cpu']['flags'])}): "
+            f"bf16 is emulated at {record['matmul_peak_gflops']['bf16']:.1f} GFLOP/s vs "
+            f"{record['matmul_peak_gflops']['fp32']:.0f} fp32")
 
 
 def print_machine(record: dict) -> None:
