@@ -24,24 +24,27 @@ __all__ = ["spearman_rho", "LocalCostGrid", "local_cost_grid", "render_via_set_s
 
 
 def spearman_rho(x, y) -> float:
-    """Spearman's rank correlation (Pearson of average ranks; ``nan`` if either is constant).
+    """Spearman's rank correlation: ``scipy.stats.spearmanr`` on the flattened inputs, as a float.
+
+    ``nan`` if either input is constant (scipy's value, without its ``ConstantInputWarning``); inputs of
+    different sizes are refused.
 
     Example:
         >>> x = np.arange(10.0)
-        >>> spearman_rho(x, np.exp(x)), spearman_rho(x, -x ** 3)
+        >>> round(spearman_rho(x, np.exp(x)), 12), round(spearman_rho(x, -x ** 3), 12)
         (1.0, -1.0)
     """
-    from scipy.stats import rankdata  # here: scipy.stats costs ~2 s to import, in every recipe that imports aniso_rl.eval
+    import warnings
 
-    rx = rankdata(np.asarray(x, dtype=np.float64).reshape(-1))
-    ry = rankdata(np.asarray(y, dtype=np.float64).reshape(-1))
-    if rx.shape != ry.shape:
-        raise ValueError(f"x {rx.shape} and y {ry.shape} differ")
-    rx, ry = rx - rx.mean(), ry - ry.mean()
-    denom = math.sqrt(float((rx * rx).sum() * (ry * ry).sum()))
-    if denom == 0.0:
-        return math.nan
-    return float(np.clip((rx * ry).sum() / denom, -1.0, 1.0))
+    from scipy.stats import ConstantInputWarning, spearmanr  # here: scipy.stats costs ~2 s to import
+
+    x = np.asarray(x, dtype=np.float64).reshape(-1)
+    y = np.asarray(y, dtype=np.float64).reshape(-1)
+    if x.shape != y.shape:
+        raise ValueError(f"x {x.shape} and y {y.shape} differ")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConstantInputWarning)  # a constant input is nan, as documented
+        return float(spearmanr(x, y).statistic)
 
 
 @dataclass

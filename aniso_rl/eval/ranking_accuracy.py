@@ -222,19 +222,26 @@ def paired_bootstrap_gap(acc_a, acc_b, *, num_samples: int = 10_000, confidence:
                          seed: int = 0) -> tuple[float, float]:
     """Percentile bootstrap interval of mean(acc_b - acc_a) resampling cases (paired).
 
-    Evaluation pairs vary a lot (docs/environments.md): a gap of a few hundredths over ~40 cases needs an
-    interval. Vectorised: one [num_samples, C] index draw.
+    ``scipy.stats.bootstrap(paired=True, method="percentile")``: one level, the cases. Evaluation pairs
+    vary a lot (docs/environments.md): a gap of a few hundredths over ~40 cases needs an interval.
+    (Success over several training seeds needs two levels, seeds then pairs, which scipy does not
+    resample: :func:`~aniso_rl.eval.comparison.paired_bootstrap_difference`.)
 
     Example:
         >>> lo, hi = paired_bootstrap_gap(np.full(30, 0.5), np.full(30, 0.6))
         >>> round(lo, 6), round(hi, 6)
         (0.1, 0.1)
     """
-    d = np.asarray(acc_b, dtype=np.float64) - np.asarray(acc_a, dtype=np.float64)
-    if d.ndim != 1 or d.size == 0:
-        raise ValueError("need two equal-length, non-empty per-case accuracy vectors")
-    rng = np.random.default_rng(seed)
-    means = d[rng.integers(0, d.size, size=(num_samples, d.size))].mean(axis=1)
-    alpha = (1.0 - confidence) / 2
-    lo, hi = np.quantile(means, [alpha, 1 - alpha])
+    from scipy.stats import bootstrap  # here: scipy.stats costs ~2 s to import
+
+    a, b = np.asarray(acc_a, dtype=np.float64), np.asarray(acc_b, dtype=np.float64)
+    if a.ndim != 1 or a.shape != b.shape or a.size == 0:
+        raise ValueError(f"need two equal-length, non-empty per-case accuracy vectors, got shapes {a.shape} "
+                         f"and {b.shape}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    result = bootstrap((a, b), lambda x, y, axis: np.mean(y - x, axis=axis), paired=True, vectorized=True,
+                       n_resamples=int(num_samples), confidence_level=confidence, method="percentile",
+                       rng=np.random.default_rng(seed))
+    lo, hi = result.confidence_interval
     return float(lo), float(hi)

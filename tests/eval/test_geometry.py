@@ -33,9 +33,8 @@ from ._synthetic import PointEnv, position_pixels
 # ---- Spearman --------------------------------------------------------------------------------------------
 def test_spearman_of_a_monotone_map_is_one_and_of_its_reverse_minus_one():
     x = np.random.default_rng(0).normal(size=300)
-    # equal (or exactly negated) centred ranks: numerator and sqrt(S * S) = S are the same float: exact
-    assert spearman_rho(x, np.exp(3 * x)) == 1.0
-    assert spearman_rho(x, -np.tanh(x)) == -1.0
+    assert spearman_rho(x, np.exp(3 * x)) == pytest.approx(1.0, abs=1e-12)  # scipy's rounding: 1 - 1e-16
+    assert spearman_rho(x, -np.tanh(x)) == pytest.approx(-1.0, abs=1e-12)
 
 
 def test_spearman_matches_scipy_with_ties_and_constant_is_nan():
@@ -43,6 +42,16 @@ def test_spearman_matches_scipy_with_ties_and_constant_is_nan():
     x, y = rng.integers(0, 6, 200), rng.integers(0, 6, 200) + rng.integers(0, 6, 200)
     assert spearman_rho(x, y) == pytest.approx(scipy.stats.spearmanr(x, y).statistic, abs=1e-12)  # 200 terms: 4e-14
     assert math.isnan(spearman_rho(x, np.ones(200)))
+    with pytest.raises(ValueError, match="differ"):
+        spearman_rho(x, y[:-1])
+
+
+def test_spearman_of_a_constant_input_is_nan_without_a_warning():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert math.isnan(spearman_rho(np.arange(5.0), np.zeros(5)))
 
 
 # ---- effective rank and the feature spectrum ----------------------------------------------------------------
@@ -195,7 +204,7 @@ def test_isotropic_linear_latent_gives_rho_one_and_matches_the_circle():
     assert grid.latent_cost.shape == (11, 11)
     d2 = (grid.positions - center) ** 2
     np.testing.assert_allclose(grid.latent_cost, 4 * d2.sum(-1))  # integer positions: exact in float32
-    assert grid.spearman == 1.0
+    assert grid.spearman == pytest.approx(1.0, abs=1e-12)
     assert grid.iou == 1.0 and grid.inside_circle == 1.0
     assert grid.latent_low.sum() >= math.ceil(0.1 * 121)
     assert grid.radius == pytest.approx(np.sort(grid.physical_distance.ravel())[12])
@@ -246,4 +255,4 @@ def test_prediction_vs_success_marks_best_and_lowest_runs():
     assert d["best_planning"] == 0 and d["lowest_loss"] == 1 and not d["same_run"]
     assert d["spearman"] == pytest.approx(0.5)  # ranks (3, 1, 2) vs (3, 2, 1)
     one = prediction_vs_success([RunSummary("a", 2, 0.1, 0.9), RunSummary("b", 2, 0.2, 0.8)])
-    assert one["same_run"] and one["spearman"] == -1.0
+    assert one["same_run"] and one["spearman"] == pytest.approx(-1.0, abs=1e-12)

@@ -174,7 +174,7 @@ def test_json_round_trip_of_results(tmp_path):
     assert data["nan"] is None
     assert data["ranking"]["summary"]["enc"]["gap"] == pytest.approx(comp.gap("enc"))
     assert data["ranking"]["accuracy"]["pred"]["LeWM"] == pytest.approx(comp.accuracy["pred"]["LeWM"].tolist())
-    assert data["grid"]["spearman"] == 1.0
+    assert data["grid"]["spearman"] == pytest.approx(1.0, abs=1e-12)
     assert data["spectrum"]["count_above_mean"] == 0
 
 

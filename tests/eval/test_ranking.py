@@ -297,3 +297,17 @@ def test_paired_bootstrap_gap_brackets_the_mean_difference():
     lo, hi = paired_bootstrap_gap(a, b, num_samples=4000)
     assert lo < (b - a).mean() < hi
     assert 0.03 < lo and hi < 0.07  # gap 0.05 +- SE 0.0032: both bounds ~6 SE away
+
+
+def test_paired_bootstrap_gap_is_scipys_paired_percentile_bootstrap():
+    import scipy.stats
+
+    rng = np.random.default_rng(3)
+    a, b = rng.uniform(size=25), rng.uniform(size=25)
+    ref = scipy.stats.bootstrap((a, b), lambda x, y, axis: np.mean(y - x, axis=axis), paired=True, vectorized=True,
+                                n_resamples=2000, method="percentile", rng=np.random.default_rng(7))
+    assert paired_bootstrap_gap(a, b, num_samples=2000, seed=7) == tuple(map(float, ref.confidence_interval))
+    with pytest.raises(ValueError, match="equal-length"):
+        paired_bootstrap_gap(a, b[:-1])
+    with pytest.raises(ValueError, match="confidence"):
+        paired_bootstrap_gap(a, b, confidence=95)
