@@ -18,7 +18,10 @@ tolerance (``tests/reliability/test_ddp_recipe.py``).
 
 from __future__ import annotations
 
+import ctypes
 import os
+import signal
+import sys
 from dataclasses import dataclass
 
 import torch
@@ -27,8 +30,8 @@ from torch import Tensor, nn
 
 from ..objectives.functional import _all_reduce_sum  # autograd all-reduce: backward sums the gradients
 
-__all__ = ["DistributedContext", "setup_distributed", "GlobalBatchNorm1d", "convert_global_batchnorm",
-           "wrap_distributed"]
+__all__ = ["DistributedContext", "setup_distributed", "die_with_launcher", "GlobalBatchNorm1d",
+           "convert_global_batchnorm", "wrap_distributed"]
 
 
 @dataclass(frozen=True)
@@ -57,12 +60,14 @@ def setup_distributed(device: str | torch.device = "cpu") -> DistributedContext:
     """Read torchrun's ``WORLD_SIZE`` / ``RANK`` / ``LOCAL_RANK`` and initialise the default group.
 
     One process (no torchrun): rank 0 of 1, no process group. CUDA ranks use ``cuda:LOCAL_RANK`` and
-    NCCL; CPU ranks use gloo.
+    NCCL; CPU ranks use gloo. A rank started by torchrun dies with it (:func:`die_with_launcher`).
     """
     world = int(os.environ.get("WORLD_SIZE", "1"))
     dev = torch.device(device)
     if world == 1:
         return DistributedContext(0, 1, dev, None)
+    if "TORCHELASTIC_RUN_ID" in os.environ:
+        die_with_launcher()
     rank, local = int(os.environ["RANK"]), int(os.environ.get("LOCAL_RANK", "0"))
     if dev.type == "cuda":
         dev = torch.device("cuda", local)
@@ -70,6 +75,24 @@ def setup_distributed(device: str | torch.device = "cpu") -> DistributedContext:
     if not dist.is_initialized():
         dist.init_process_group("nccl" if dev.type == "cuda" else "gloo")
     return DistributedContext(rank, world, dev, dist.group.WORLD)
+
+
+def die_with_launcher() -> bool:
+    """Have the kernel SIGKILL this process when its parent (torchrun's agent) dies; returns whether it could.
+
+    torchrun starts every rank in a session of its own, so ``kill -9`` of torchrun's process group leaves
+    the ranks training on: a rerun then shares the run folder with them (duplicated ``metrics.csv`` rows).
+    Linux only (``prctl(PR_SET_PDEATHSIG)``); elsewhere a no-op that returns False.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    parent = os.getppid()
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) != 0:  # 1 = PR_SET_PDEATHSIG
+        return False
+    if os.getppid() != parent:  # the launcher died before the request took effect
+        os._exit(1)
+    return True
 
 
 class GlobalBatchNorm1d(nn.BatchNorm1d):
