@@ -8,11 +8,16 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Mapping
 
 import numpy as np
 import torch
 
-__all__ = ["as_real", "as_int", "check_device"]
+__all__ = ["as_real", "as_int", "as_bool", "check_booleans", "check_device", "non_finite_tensors",
+           "check_finite_tensors"]
+
+# How many offending tensors a refusal names: a corrupted file can hold hundreds; the count says the rest.
+_MAX_NAMED = 10
 
 
 def as_real(name: str, value, *, low: float | None = None, low_inclusive: bool = True,
@@ -61,6 +66,52 @@ def as_int(name: str, value, *, low: int | None = None) -> int:
     return out
 
 
+def as_bool(name: str, value) -> bool:
+    """``value`` if it is a real boolean (Python or NumPy ``bool``), else a ``TypeError`` naming ``name``.
+
+    Strings are refused, ``"false"`` and ``"no"`` included: ``bool("no")`` is True, so a string passed for
+    a flag used to mean "yes" (``overwrite=no`` deleted a dataset). Hydra parses ``true`` / ``false`` on
+    the command line as booleans; ``0`` / ``1`` are refused too (a flag is not a count).
+
+    Example:
+        >>> as_bool("overwrite", False)
+        False
+        >>> as_bool("overwrite", "no")
+        Traceback (most recent call last):
+        ...
+        TypeError: overwrite must be true or false, got 'no' (str)
+    """
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise TypeError(f"{name} must be true or false, got {value!r} ({type(value).__name__})")
+
+
+def check_booleans(options: Mapping, names) -> None:
+    """:func:`as_bool` on each option of ``names`` present in ``options``, raising once for all offenders.
+
+    For the flags of a recipe's configuration, checked before any work starts. A dotted name
+    (``"preset.eval.parallel"``) looks into nested mappings.
+
+    Example:
+        >>> check_booleans({"evaluate": "no", "eval": {"parallel": "off"}}, ["evaluate", "eval.parallel"])
+        Traceback (most recent call last):
+        ...
+        TypeError: these options must be true or false: evaluate='no' (str), eval.parallel='off' (str)
+    """
+    bad = []
+    for name in names:
+        node, found = options, True
+        for part in name.split("."):
+            if not isinstance(node, Mapping) or part not in node:
+                found = False
+                break
+            node = node[part]
+        if found and not isinstance(node, (bool, np.bool_)):
+            bad.append(f"{name}={node!r} ({type(node).__name__})")
+    if bad:
+        raise TypeError("these options must be true or false: " + ", ".join(bad))
+
+
 def check_device(device) -> "torch.device":
     """``device`` as a ``torch.device`` that exists on this machine, else a ``ValueError`` saying why.
 
@@ -81,3 +132,50 @@ def check_device(device) -> "torch.device":
     elif dev.type not in ("cpu", "mps", "xpu"):
         raise ValueError(f"device {device!r}: unsupported device type {dev.type!r}")
     return dev
+
+
+def non_finite_tensors(tensors: Mapping) -> dict[str, tuple[int, int, int]]:
+    """``{name: (nan_count, inf_count, numel)}`` of the floating / complex tensors holding a NaN or inf.
+
+    Integer, bool and non-tensor entries (``num_batches_tracked``, step counters) cannot hold either and
+    are skipped. A tensor on the ``meta`` device has no values and is skipped too.
+
+    Example:
+        >>> non_finite_tensors({"w": torch.tensor([1.0, float("nan"), float("inf")]), "n": torch.tensor(3)})
+        {'w': (1, 1, 3)}
+    """
+    out = {}
+    for name, value in tensors.items():
+        if not isinstance(value, torch.Tensor) or value.is_meta:
+            continue
+        if not (value.is_floating_point() or value.is_complex()):
+            continue
+        finite = torch.isfinite(value)
+        if bool(finite.all()):
+            continue
+        nan = int(torch.isnan(value).sum())
+        out[str(name)] = (nan, int((~finite).sum()) - nan, int(value.numel()))
+    return out
+
+
+def check_finite_tensors(tensors: Mapping, where: str, *, error: type[Exception] = ValueError) -> None:
+    """Raise ``error`` naming every tensor of ``tensors`` with a NaN or inf (see :func:`non_finite_tensors`).
+
+    Why every loader of weights calls it: a NaN weight loads without complaint and yields NaN
+    embeddings, which a planner then ranks as if they were costs (every candidate "ties").
+
+    Example:
+        >>> check_finite_tensors({"a": torch.ones(2), "b": torch.tensor([0.0, float("inf")])}, "model.pt")
+        Traceback (most recent call last):
+        ...
+        ValueError: model.pt: 1 tensor holds non-finite values: 'b' has non-finite values (0 NaN, 1 inf of 2)
+    """
+    bad = non_finite_tensors(tensors)
+    if not bad:
+        return
+    named = [f"{name!r} has non-finite values ({nan} NaN, {inf} inf of {numel})"
+             for name, (nan, inf, numel) in list(bad.items())[:_MAX_NAMED]]
+    if len(bad) > _MAX_NAMED:
+        named.append(f"and {len(bad) - _MAX_NAMED} more")
+    holds = "tensor holds" if len(bad) == 1 else "tensors hold"
+    raise error(f"{where}: {len(bad)} {holds} non-finite values: " + "; ".join(named))

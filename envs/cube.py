@@ -3,18 +3,20 @@
 The reference is a UR5e arm with a Robotiq 2F-85 gripper driven through differential IK. As a
 faithful smaller model (docs/environments.md), the arm is replaced by a floating hand (x, y, z slides
 + yaw hinge, PD position servos, gravity partly compensated) with two coupled sliding fingers, tuned
-so that one control step moves it as the reference does (``assets/cube.xml``): the first step from
-rest (24.0 mm, 0.063 rad), the steady step (21.5 mm, 0.066 rad), the slower +z (18.3 mm) and the
-1.1 mm-per-step sag under a zero action of the reference's uncompensated arm. Kept
-exactly: physics options (dt 0.002 s x 25 substeps, implicitfast, elliptic cones, impratio 10), the
-cube (4 cm, density 1240, friction (1, 0.005, 0.0001), solref 0.004 1), the action semantics, the
-workspace, the sampling ranges, the ``front_pixels`` camera and the 0.04 m success rule.
+so that one control step moves it as the reference arm does at the workspace centre, per direction
+(``assets/cube.xml``, ``TARGET_GAIN_PLUS`` / ``_MINUS``): the shorter first step from rest, the steady
+step (-x 24.5 mm, +x 20.9, +-y 21.4, +z 18.5, -z 21.0; yaw 0.056 then 0.066 rad), the lean of
+vertical moves toward the arm's base and the 1.4 mm-per-step sag under a zero action of the
+reference's uncompensated arm. Kept exactly: physics options (dt 0.002 s x 25 substeps,
+implicitfast, elliptic cones, impratio 10), the cube (4 cm, density 1240, friction
+(1, 0.005, 0.0001), solref 0.004 1), the action semantics, the workspace, the sampling ranges, the
+``front_pixels`` camera and the 0.04 m success rule.
 
 Action (A = 5), ``Box(-1, 1)``, de-normalised to increments relative to the *current* pose:
     (dx, dy, dz) * 0.05 m, dyaw * 0.3 rad, dclosure * 1.0
-    position target = hand position + (dx, dy, dz) - 0.0276 s |u| hand velocity, clipped to the
-                      workspace [0.25, 0.6] x [-0.35, 0.35] x [0.02, 0.35] m (u: the action in
-                      [-1, 1]; the velocity term reproduces the reference arm's transient)
+    position target = hand position + 0.05 m (G+ max(u, 0) + G- min(u, 0)), clipped to the
+                      workspace [0.25, 0.6] x [-0.35, 0.35] x [0.02, 0.35] m (u: the xyz action in
+                      [-1, 1]; G+- ~ identity: the reference arm's per-direction response)
     yaw target      = hand yaw + dyaw, clipped to [-pi, pi] (as the reference clips it)
     closure target  = current closure + dclosure, clipped to [0, 1]; +1 closes
 
@@ -25,11 +27,11 @@ State layout (S = 25, float64) = ``qpos`` (13) then ``qvel`` (12):
     [6:9]   cube position (m)            [9:13]  cube orientation quaternion (w, x, y, z)
     [13:16] hand linear velocity         [16]    hand yaw rate
     [17:19] finger velocities            [19:22] cube linear velocity   [22:25] cube angular velocity
-The servo targets are not state: every step recomputes them from the current pose, velocity and
-action, and the model runs without solver warm start, so ``set_state(get_state())`` continues
-bit-for-bit. ``set_state`` refuses states wildly outside the scene: hand beyond the workspace by
-0.1 m or yaw beyond pi + 0.5, fingers beyond their travel by 5 mm, cube outside
-[-1, 2] x [-1.5, 1.5] x [-0.02, 1] m, speeds beyond 10 m/s (hand), 20 m/s (cube), 100 / 500 rad/s.
+The servo targets are not state: every step recomputes them from the current pose and action, and
+the model runs without solver warm start, so ``set_state(get_state())`` continues bit-for-bit.
+``set_state`` refuses states wildly outside the scene: hand beyond the workspace by 0.1 m or yaw
+beyond pi + 0.5, fingers beyond their travel by 5 mm, cube outside [-1, 2] x [-1.5, 1.5] x [-0.02, 1] m,
+speeds beyond 10 m/s (hand), 20 m/s (cube), 100 / 500 rad/s.
 
 proprio (P = 5): hand x, y, z, yaw, closure.   goal_state (G = 3): target cube position (m). The
 target also has a yaw (sampled, used only to draw the goal image); it is not part of the success test.
@@ -74,14 +76,28 @@ CUBE_SAMPLING_HIGH = np.array([0.55, 0.3])
 CUBE_HALF_SIZE = 0.02  # resting cube centre height z = 0.02
 SUCCESS_RADIUS = 0.04  # m, position only
 FINGER_TRAVEL = 0.0425  # m per finger: 8.5 cm opening, as the 2F-85
-# Servo target = pose + action - VEL_COMP |u| velocity per axis (s; x, y, z, yaw; u = the normalised
-# action in [-1, 1]). The reference's arm moves further in its first step from rest than in steady
-# motion (-x: 24.0 vs ~21.5 mm): OGBench gives its joint PD a velocity-dependent gain, which weakens
-# the drive once the arm moves. A plain PD servo cannot do that (its first step is the shorter one:
-# 19.9 mm); a velocity term in the per-step target reproduces both numbers (tests/envs/test_cube.py).
-# Scaled by |u| so that a zero action just stops the hand (an unscaled term would pull it back
-# 2.5 mm after a saturated move); yaw needs none (0.063 / 0.066 rad from the servo gains alone).
-VEL_COMP = np.array([0.0276, 0.0276, 0.0276, 0.0])
+# Servo position target = pose + 0.05 m (TARGET_GAIN_PLUS @ max(u, 0) + TARGET_GAIN_MINUS @ min(u, 0))
+# (u = the normalised xyz action): column j is the target offset, in units of the 0.05 m action, for
+# u_j = +1 (PLUS) or u_j = -1 (MINUS, sign flipped). The identity would be OGBench's own rule (target =
+# pose + action); the reference's arm does not move like that: its joint PD has different time constants
+# per joint (kp / kv 11.25 /s shoulder and elbow, 20 /s wrist 1-2, 5 /s wrist 3) and no gravity
+# compensation, which through its kinematics makes it answer by direction. Measured at the workspace
+# centre (0.425, 0, 0.25), steady saturated step: -x 24.5 mm but +x 20.9 (x gains 1.078 / 0.922), +-y
+# 21.4 / 21.3; and +-z lean toward the base, moving x by -3.9 / +4.8 mm per step (the z column's x
+# entries) and y by +1.3 / -1.6. Entries below 0.03 (cross motions under 0.5 mm per step) are left out.
+# Fitted with the servo gains of assets/cube.xml (docs/environments.md, tests/envs/test_cube.py). The
+# response adds up over the components, as the reference's nearly does: over 11 saturated diagonal
+# actions ours is within 2.2 mm per step of the reference's.
+TARGET_GAIN_PLUS = np.array([
+    [0.9222, 0.0, -0.1723],
+    [0.0, 1.0022, 0.0609],
+    [0.0, 0.0, 1.0052],
+])
+TARGET_GAIN_MINUS = np.array([
+    [1.0781, 0.0, -0.2092],
+    [0.0, 0.9969, 0.0737],
+    [0.0, 0.0, 0.9954],
+])
 
 # ---- state layout (documented in the module docstring) ---------------------------------------------
 NQ, NV = 13, 12
@@ -197,11 +213,13 @@ class CubeEnv(MujocoEnvMixin, GoalEnv):
         """Apply one 0.05 s control step; returns (obs, reward, terminated, truncated, info)."""
         u = self._validate_action(action)
         a = u * ACTION_SCALE
-        q, v = self.data.qpos, self.data.qvel
-        # Servo targets: pose + action, less a velocity term that grows with |action| (VEL_COMP)
-        comp = VEL_COMP * np.abs(u[:4]) * v[0:4]
-        self.data.ctrl[0:3] = np.clip(q[HAND_POS] + a[:3] - comp[:3], WORKSPACE_LOW, WORKSPACE_HIGH)
-        self.data.ctrl[3] = np.clip(q[HAND_YAW] + a[3] - comp[3], -YAW_LIMIT, YAW_LIMIT)
+        q = self.data.qpos
+        # Servo targets: pose + the per-direction offset of the action (TARGET_GAIN_PLUS / _MINUS)
+        xyz = u[:3]
+        offset = ACTION_SCALE[0] * (TARGET_GAIN_PLUS @ np.maximum(xyz, 0.0)
+                                    + TARGET_GAIN_MINUS @ np.minimum(xyz, 0.0))
+        self.data.ctrl[0:3] = np.clip(q[HAND_POS] + offset, WORKSPACE_LOW, WORKSPACE_HIGH)
+        self.data.ctrl[3] = np.clip(q[HAND_YAW] + a[3], -YAW_LIMIT, YAW_LIMIT)
         self.data.ctrl[4] = np.clip(closure_from_state(q) + a[4], 0.0, 1.0) * FINGER_TRAVEL
         mujoco.mj_step(self.model, self.data, nstep=N_SUBSTEPS)
         # mj_step leaves body poses at the start of the last substep: refresh them for rendering.

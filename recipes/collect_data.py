@@ -23,6 +23,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from aniso_rl.data import collect_dataset, reference_env_kwargs, verify_dataset
+from aniso_rl.validation import check_booleans
 
 log = logging.getLogger("collect_data")
 
@@ -56,6 +57,7 @@ def summary(ds) -> dict:
 
 @hydra.main(version_base=None, config_path="configs", config_name="collect_data")
 def main(cfg: DictConfig) -> None:
+    check_booleans(cfg, ["overwrite", "verify", "progress"])  # overwrite=no is the string "no": true in Python
     start = time.perf_counter()
     if cfg.env_kwargs is None:
         env_kwargs = reference_env_kwargs(cfg.env.name)  # TwoRoom: episodes end on success

@@ -37,6 +37,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from aniso_rl.files import atomic_write_json, atomic_write_text
+from aniso_rl.validation import check_booleans
 from aniso_rl.theory import expected as ex
 from aniso_rl.theory import linear_gaussian_2d as lg2
 from aniso_rl.theory.linear_gaussian import isotropic_gram_first_order
@@ -319,6 +320,7 @@ def write_outputs(t: Table, cfg, runtime: float) -> tuple[Path, Path, str]:
 def main(cfg: DictConfig) -> dict:
     """Run every check of recipes/configs/theory_check.yaml; returns the JSON payload."""
     cfg = OmegaConf.to_container(cfg, resolve=True)
+    check_booleans(cfg, ["adam_check"])  # adam_check=no is the string "no": true in Python
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
     t0 = time.perf_counter()
     t = Table(cfg["tol_factor"])

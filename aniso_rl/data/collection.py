@@ -40,6 +40,8 @@ from aniso_rl.data.lifeline import die_with_parent, make_lifeline
 from aniso_rl.data.storage import OfflineDataset, finalize_dataset, load_dataset, prepare_dataset_dir, write_shard
 from aniso_rl.data.validation import check_int, check_resolution
 from aniso_rl.envs.factory import make_env, resolve_env_id, short_env_name
+from aniso_rl.folder_lock import FolderLock
+from aniso_rl.validation import as_bool
 
 logger = logging.getLogger(__name__)
 
@@ -359,6 +361,8 @@ def collect_dataset(
     # max_steps=-1 gave episodes of 2 frames and no action, marked COMPLETE
     max_steps = check_int("max_steps", max_steps, 1, allow_none=True)
     episodes_per_shard = check_int("episodes_per_shard", episodes_per_shard, 1, allow_none=True)
+    progress, overwrite, verify = (as_bool(name, value) for name, value in
+                                   (("progress", progress), ("overwrite", overwrite), ("verify", verify)))
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     env_id = resolve_env_id(env_name)
@@ -377,6 +381,17 @@ def collect_dataset(
         "max_steps": max_steps,
         "env_kwargs": env_kwargs,
     }
+    # One collection per folder (two would interleave shards and race on finalize): refused at once,
+    # naming the holder's pid; the kernel drops the lock if this process dies.
+    with FolderLock(out_dir, f"collection of {env_id}"):
+        return _collect_locked(out_dir, plan, overwrite=overwrite, verify=verify, episodes=episodes,
+                               episodes_per_shard=episodes_per_shard, env_id=env_id, resolution=resolution,
+                               seed=seed, policy=policy, policy_name=policy_name, max_steps=max_steps,
+                               backend=backend, env_kwargs=env_kwargs, workers=workers, progress=progress)
+
+
+def _collect_locked(out_dir, plan, *, overwrite, verify, episodes, episodes_per_shard, env_id, resolution, seed,
+                    policy, policy_name, max_steps, backend, env_kwargs, workers, progress) -> OfflineDataset:
     done = prepare_dataset_dir(out_dir, plan, overwrite=overwrite)
     if done is None:
         logger.info("%s is already complete", out_dir)

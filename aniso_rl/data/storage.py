@@ -5,7 +5,8 @@ Layout of a dataset directory::
     out_dir/
       rows/         TensorDict memmap, batch [N] (one row per frame, episodes contiguous, in order)
       meta.json     env id, resolution, action / state / proprio dims, policy, seed, counts, per-dimension
-                    action mean/std, columns (dtype, shape) and a SHA-256 per column file ("checksums")
+                    action mean/std, columns (dtype, shape) and "checksums": a SHA-256 per column file
+                    and one per meta.json field
       COMPLETE      marker, written last: only a directory holding it loads
       _shards/      while writing: plan.json + shard_00000/ ... (each renamed into place when finished)
 
@@ -40,11 +41,16 @@ space is checked before each memmap is created and its blocks are reserved (memm
 disk is an ``OSError`` naming the sizes, never a ``Bus error``.
 
 Integrity (why: a deleted column file loaded and failed later as ``AttributeError``; overwritten pixel
-bytes went unnoticed): :func:`load_dataset` checks that every column listed in ``meta.json`` exists
-with its recorded dtype, shape and file size (:class:`CorruptDatasetError` names the column), and with
-``verify=True`` (the default) that each column file still has the SHA-256 recorded at finalize
-(:func:`verify_dataset`; ~1 s per 1.4 GB, see checksums.py). Datasets of format 1 (no checksums) load
-with a logged warning when verification is asked.
+bytes went unnoticed; an edited ``action_std`` of 0 or NaN, ``seed`` or ``num_episodes`` loaded
+silently): :func:`load_dataset` checks that every column listed in ``meta.json`` exists with its
+recorded dtype, shape and file size (:class:`CorruptDatasetError` names the column) and that the values
+that can be checked for free are sane (``num_episodes`` is the episode column's count, ``action_mean`` /
+``action_std`` have ``A`` finite entries and the std's are >= 0, ``resolution`` is a positive integer,
+the pixels' height); with ``verify=True`` (the default) also that each ``meta.json`` field still has the
+SHA-256 recorded at finalize (the field is named) and each column file its SHA-256 (:func:`verify_dataset`;
+~1 s per 1.4 GB, see checksums.py). Datasets written before a checksum existed load with a logged warning
+when verification is asked: format 1 (no checksums) and format 2 (column checksums, none of the
+``meta.json`` values, which then get the sanity checks only); recollecting (``overwrite=True``) adds them.
 """
 
 from __future__ import annotations
@@ -62,9 +68,10 @@ from typing import Any
 import torch
 from tensordict import TensorDict
 
-from aniso_rl.data.checksums import ALGORITHM, column_file, column_name, file_digest
+from aniso_rl.data.checksums import ALGORITHM, column_file, column_name, file_digest, meta_digests
 from aniso_rl.data.memmap_io import empty_memmap
 from aniso_rl.files import atomic_write_text
+from aniso_rl.folder_lock import LOCK_FILE
 
 logger = logging.getLogger(__name__)
 
@@ -84,7 +91,8 @@ __all__ = [
 ]
 
 # 1: rows + meta.json with columns. 2: + "checksums" (a SHA-256 per column file) and state/proprio dims.
-FORMAT_VERSION = 2
+# 3: + checksums["meta"] (a SHA-256 per meta.json field: action statistics, seed, counts...).
+FORMAT_VERSION = 3
 COMPLETE = "COMPLETE"
 META = "meta.json"
 ROWS = "rows"
@@ -100,8 +108,10 @@ class CorruptDatasetError(IncompleteDatasetError):
     """A dataset marked complete whose files disagree with its ``meta.json``.
 
     A column file is missing, has another dtype / shape / size than recorded, or (:func:`verify_dataset`)
-    bytes that no longer hash to the recorded checksum. The message names every such column. A subclass
-    of :class:`IncompleteDatasetError`, so code that refuses incomplete datasets refuses these too.
+    bytes that no longer hash to the recorded checksum; or a ``meta.json`` value is not sane or
+    (``verify``) was changed after the dataset was written. The message names every such column or
+    field. A subclass of :class:`IncompleteDatasetError`, so code that refuses incomplete datasets
+    refuses these too.
     """
 
 
@@ -183,7 +193,8 @@ def load_dataset(path: str | os.PathLike, verify: bool = True) -> OfflineDataset
         FileNotFoundError: ``path`` does not exist.
         IncompleteDatasetError: no ``COMPLETE`` marker (interrupted / running collection).
         CorruptDatasetError: marked complete, but ``meta.json`` or a column file is unreadable, missing,
-            of another dtype / shape / size than ``meta.json`` records, or (``verify``) changed bytes.
+            of another dtype / shape / size than ``meta.json`` records, a ``meta.json`` value fails its
+            sanity check, or (``verify``) a ``meta.json`` field or column file changed since it was written.
 
     Examples:
         >>> ds = load_dataset("data/tworoom_64")  # doctest: +SKIP
@@ -206,6 +217,9 @@ def load_dataset(path: str | os.PathLike, verify: bool = True) -> OfflineDataset
         meta = json.loads((path / META).read_text())
     except (OSError, ValueError) as err:
         raise CorruptDatasetError(f"{path} is marked complete but its {META} cannot be read: {err}") from err
+    if not isinstance(meta, dict):
+        raise CorruptDatasetError(f"{path / META} holds a JSON {type(meta).__name__}, not the object (field: value) "
+                                  "of a dataset's meta.json")
     _check_column_files(path, meta)  # before load_memmap: a missing file would silently drop the column
     try:
         rows = TensorDict.load_memmap(path / ROWS, mode="r")
@@ -216,21 +230,23 @@ def load_dataset(path: str | os.PathLike, verify: bool = True) -> OfflineDataset
             f"{path}: rows have shape {tuple(rows.shape)} but meta.json says {meta.get('num_frames')} frames"
         )
     _check_columns(path, meta, rows)
+    bounds = _check_meta_values(path, meta, rows)
     if verify:
         _verify_checksums(path, meta)
-    return OfflineDataset(path=path, rows=rows, meta=meta)
+    return OfflineDataset(path=path, rows=rows, meta=meta, _bounds=bounds)
 
 
 def verify_dataset(dataset: OfflineDataset | str | os.PathLike) -> list[str]:
-    """Check every column file of a dataset against the checksum recorded in ``meta.json`` at finalize.
+    """Check ``meta.json``'s fields and every column file against the checksums recorded at finalize.
 
     Reads every byte (SHA-256, 8 MiB at a time): ~1 s per 1.4 GB when the files are in the page cache,
     the disk's read speed otherwise. Returns the names of the verified columns; a dataset written
-    before checksums existed (format 1) has none: a warning is logged and ``[]`` returned.
+    before checksums existed (format 1) has none: a warning is logged and ``[]`` returned. One of
+    format 2 has column checksums but none of its ``meta.json`` values: a warning is logged.
 
     Raises:
-        CorruptDatasetError: naming each column whose bytes changed (and the structural errors of
-            :func:`load_dataset`).
+        CorruptDatasetError: naming each ``meta.json`` field that was changed, added or removed, or
+            each column whose bytes changed (and the structural errors of :func:`load_dataset`).
 
     Examples:
         >>> verify_dataset("data/tworoom_64")  # doctest: +SKIP
@@ -251,6 +267,7 @@ def _verify_checksums(path: Path, meta: dict[str, Any]) -> list[str]:
         )
         return []
     algorithm = sums.get("algorithm", ALGORITHM)
+    _verify_meta(path, meta, sums.get("meta"), algorithm)
     start, changed, total = time.perf_counter(), [], 0
     for name, expected in sums["columns"].items():
         file = column_file(path / ROWS, name)
@@ -273,6 +290,79 @@ def _verify_checksums(path: Path, meta: dict[str, Any]) -> list[str]:
     return list(sums["columns"])
 
 
+def _verify_meta(path: Path, meta: dict[str, Any], recorded: dict[str, str] | None, algorithm: str) -> None:
+    """Each ``meta.json`` field (but the checksums) still hashes to its digest recorded at finalize."""
+    if recorded is None:
+        logger.warning(
+            "%s: its %s values have no checksum (format %s, written before they were recorded): its action "
+            "statistics, seed and counts get the sanity checks only; recollect it (overwrite=True) to get them",
+            path, META, meta.get("format_version"),
+        )
+        return
+    found = meta_digests(meta, algorithm)
+    changed = [name for name in sorted(set(found) & set(recorded)) if found[name] != recorded[name]]
+    problems = [f"{name!r} (now {_short(meta[name])})" for name in changed]
+    problems += [f"{name!r} (added)" for name in sorted(set(found) - set(recorded))]
+    problems += [f"{name!r} (removed)" for name in sorted(set(recorded) - set(found))]
+    if problems:
+        raise CorruptDatasetError(
+            f"{path}: {META} field{'s' if len(problems) > 1 else ''} {', '.join(problems)} changed since the dataset "
+            f"was written (checksum mismatch); restore {META} or recollect the dataset (overwrite=True)"
+        )
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _check_meta_values(path: Path, meta: dict[str, Any], rows: TensorDict):
+    """The free sanity checks of ``meta.json``'s values; returns the episode bounds (computed for the count).
+
+    ``num_episodes`` must be the episode column's count, ``action_dim`` / ``action_mean`` / ``action_std``
+    the action column's size, with finite entries and std's >= 0, ``resolution`` (when recorded) a positive
+    integer equal to the pixels' height. A std of 0 is what :func:`action_statistics` gives a constant
+    action dimension (a dataset with one valid action has only such dimensions); the replay floors it at
+    1e-6, so it is accepted here, and only the checksum (``verify``) tells an edited 0 from a computed one.
+    """
+    problems = []
+    columns = meta["columns"]
+    action_shape = columns.get("action", {}).get("shape")
+    action_dim = int(action_shape[-1]) if action_shape else None
+    if "action_dim" in meta and action_dim is not None and meta["action_dim"] != action_dim:
+        problems.append(f"'action_dim' is {_short(meta['action_dim'])}, the action column has {action_dim}")
+    for name, nonnegative in (("action_mean", False), ("action_std", True)) if action_dim is not None else ():
+        value = meta.get(name)
+        ok = (isinstance(value, list) and len(value) == action_dim
+              and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                      and (v >= 0 or not nonnegative) for v in value))
+        if not ok:
+            want = "finite numbers >= 0" if nonnegative else "finite numbers"
+            problems.append(f"{name!r} is {_short(value)}, not {action_dim} {want}")
+    resolution = meta.get("resolution")
+    pixel_shape = columns.get("pixels", {}).get("shape")
+    if resolution is not None:
+        if not _is_int(resolution) or resolution < 1:
+            problems.append(f"'resolution' is {_short(resolution)}, not a positive integer")
+        elif pixel_shape and len(pixel_shape) == 3 and resolution != pixel_shape[0]:
+            problems.append(f"'resolution' is {resolution}, the pixels are {pixel_shape[0]} px high")
+    bounds = None
+    if "episode" in columns:
+        ids, counts = torch.unique_consecutive(torch.as_tensor(rows["episode"]), return_counts=True)
+        bounds = (ids.long(), (torch.cumsum(counts, 0) - counts).long(), counts.long())
+        if meta.get("num_episodes") != ids.numel() or not _is_int(meta.get("num_episodes")):
+            problems.append(f"'num_episodes' is {_short(meta.get('num_episodes'))}, the episode column holds "
+                            f"{ids.numel()} episodes")
+    if problems:
+        raise CorruptDatasetError(f"{path}: {META} values that cannot be right: " + "; ".join(problems)
+                                  + f" (an edited or damaged {META}: restore it or recollect the dataset)")
+    return bounds
+
+
 def _column_nbytes(info: dict[str, Any], num_frames: int) -> int | None:
     dtype = getattr(torch, str(info.get("dtype")), None)
     if not isinstance(dtype, torch.dtype):
@@ -293,6 +383,9 @@ def _check_column_files(path: Path, meta: dict[str, Any]) -> None:
         raise CorruptDatasetError(f"{path}: rows have shape {tuple(stored)} but {META} says {num_frames} frames")
     problems = []
     for name, info in columns.items():
+        if not isinstance(info, dict) or not isinstance(info.get("shape"), list):
+            raise CorruptDatasetError(f"{path}: {META} column {name!r} is {_short(info)}, not "
+                                      "{'dtype': ..., 'shape': [...]}")
         file = column_file(path / ROWS, name)
         expected = _column_nbytes(info, num_frames)
         if not file.is_file():
@@ -344,7 +437,7 @@ def prepare_dataset_dir(
     path = Path(path)
     plan = json.loads(json.dumps(plan))  # normalise (tuples -> lists) so equality is exact
     shards = path / SHARDS
-    if path.exists() and any(path.iterdir()):
+    if path.exists() and any(child.name != LOCK_FILE for child in path.iterdir()):
         old_plan = _read_plan(path)
         if overwrite or old_plan is None or old_plan != plan:
             if not _looks_like_dataset(path):
@@ -382,6 +475,8 @@ def _read_plan(path: Path) -> dict[str, Any] | None:
                 data = json.loads(candidate.read_text())
             except ValueError:
                 return None
+            if not isinstance(data, dict):  # not a plan this library wrote: nothing to resume
+                return None
             return data.get("plan", data) if candidate.name == META else data
     return None
 
@@ -400,6 +495,8 @@ def _plan_diff(old: dict | None, new: dict) -> str:
 
 def _clear_dir(path: Path) -> None:
     for child in path.iterdir():
+        if child.name == LOCK_FILE:  # the collection's own lock (aniso_rl.folder_lock): never deleted
+            continue
         if child.is_dir() and not child.is_symlink():
             shutil.rmtree(child)
         else:
@@ -470,7 +567,8 @@ def finalize_dataset(
     """Concatenate shards ``0..num_shards-1`` into ``rows/``, write ``meta.json``, then ``COMPLETE``.
 
     ``meta`` is completed with the counts, the action statistics, the action / state / proprio dims, the
-    column schema, a SHA-256 per column file (``"checksums"``) and ``plan``.
+    column schema, ``plan`` and ``"checksums"``: a SHA-256 per column file and one per ``meta.json``
+    field (``checksums["meta"]``, :func:`~aniso_rl.data.checksums.meta_digests`).
     Shards must hold whole episodes in increasing episode order, or split episodes only at shard
     boundaries in row order (imports); episodes must end up contiguous.
 
@@ -540,6 +638,8 @@ def finalize_dataset(
             full_meta[f"{name}_dim"] = int(columns[name]["shape"][0])
     if plan is not None:
         full_meta["plan"] = json.loads(json.dumps(plan))
+    full_meta = json.loads(json.dumps(full_meta))  # as load_dataset will parse it (tuples -> lists, str keys)
+    full_meta["checksums"]["meta"] = meta_digests(full_meta)
     atomic_write_text(path / META, json.dumps(full_meta, indent=1))
     # last, and atomically (a disk full while writing it must not leave an empty marker that loads)
     atomic_write_text(path / COMPLETE, "ok\n")

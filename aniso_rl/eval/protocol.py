@@ -56,7 +56,10 @@ def sample_eval_pairs(
     val_fraction: float = 0.05,
     split_seed: int = 0,
 ) -> EvalPairs:
-    """Draw ``num_pairs`` start rows uniformly (seeded) among rows with ``goal_offset`` more steps.
+    """Draw ``num_pairs`` distinct start rows uniformly (seeded) among rows with ``goal_offset`` more steps.
+
+    Without replacement: the success rate and its Wilson interval treat the P pairs as P independent
+    trials, which repeated pairs are not. A split with fewer candidate rows than ``num_pairs`` is refused.
 
     Args:
         dataset: the offline dataset (rows with "episode", "step", "state", "pixels").
@@ -64,6 +67,11 @@ def sample_eval_pairs(
         seed: the pair-sampling seed.
         split: ``"val"`` (held-out episodes, default), ``"train"`` (LeWM's behaviour) or ``"all"``;
             with the same ``val_fraction`` / ``split_seed`` as the training replay buffer.
+
+    Raises:
+        ValueError: ``num_pairs`` or ``goal_offset`` < 1; no episode of the split longer than
+            ``goal_offset``; fewer candidate start rows in the split than ``num_pairs`` (the message
+            gives their number).
 
     Example:
         >>> pairs = sample_eval_pairs(dataset, 50, 25, seed=0)  # doctest: +SKIP
@@ -80,12 +88,16 @@ def sample_eval_pairs(
     if not starts:
         raise ValueError(f"no episode of split {split!r} has more than {goal_offset} steps")
     candidates = torch.cat(starts)
+    if candidates.numel() < num_pairs:
+        # Drawing with replacement would repeat pairs (200 from the smoke split's candidates gave 85
+        # distinct ones) while the rate and its Wilson interval count every draw as independent.
+        n = candidates.numel()
+        raise ValueError(
+            f"split {split!r} (val_fraction={val_fraction}, split_seed={split_seed}) has {n} candidate start rows "
+            f"(rows with {goal_offset} more steps, in {len(starts)} episodes), fewer than num_pairs={num_pairs}: "
+            f"pairs are drawn without replacement; ask for at most {n}, or use more episodes")
     gen = torch.Generator().manual_seed(int(seed))
-    replace = candidates.numel() < num_pairs
-    if replace:
-        pick = torch.randint(candidates.numel(), (num_pairs,), generator=gen)
-    else:
-        pick = torch.randperm(candidates.numel(), generator=gen)[:num_pairs]
+    pick = torch.randperm(candidates.numel(), generator=gen)[:num_pairs]
     start_rows = candidates[pick].sort().values
     goal_rows = start_rows + goal_offset
     rows = dataset.rows

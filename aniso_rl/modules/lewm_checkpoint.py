@@ -41,6 +41,7 @@ from dataclasses import replace
 import torch
 from torch import Tensor
 
+from ..validation import check_finite_tensors
 from .world_model import LeWorldModel, WorldModelConfig, world_model_config
 
 __all__ = [
@@ -114,20 +115,29 @@ def _model_entries(state_dict: Mapping, prefix: str | None) -> dict[str, Tensor]
     return out
 
 
-def _rename(entries: Mapping[str, Tensor]) -> tuple[dict[str, Tensor], list[str]]:
-    """Map names by the rules and fuse query/key/value; returns (ours, LeWM names without a counterpart)."""
+def _rename(entries: Mapping[str, Tensor]) -> tuple[dict[str, Tensor], list[str], list[str]]:
+    """Map names by the rules and fuse query/key/value.
+
+    Returns (ours, LeWM names without a counterpart, duplicates): a duplicate is one tensor of ours
+    that two LeWM entries fill (the HF layout's ``encoder.encoder.layer.<i>...`` and the renamed
+    ``encoder.layers.<i>...`` of the same layer): which one is meant cannot be told, so it is refused.
+    """
     out: dict[str, Tensor] = {}
+    sources: dict[str, list[str]] = {}
     qkv: dict[tuple[str, str], dict[int, Tensor]] = {}
     unmatched = []
     for name, value in entries.items():
         m = _QKV.match(name)
         if m:
-            layer = m.group(1) or m.group(3)
-            qkv.setdefault((layer, m.group(5)), {})[_QKV_ORDER[m.group(2) or m.group(4)]] = value
+            layer, part = m.group(1) or m.group(3), _QKV_ORDER[m.group(2) or m.group(4)]
+            qkv.setdefault((layer, m.group(5)), {})[part] = value
+            sources.setdefault(f"{_ENC}blocks.{layer}.attn.qkv.{m.group(5)} (part {part})", []).append(name)
             continue
         for pattern, target in _RULES:
             if pattern.match(name):
-                out[pattern.sub(target, name)] = value
+                ours = pattern.sub(target, name)
+                out[ours] = value
+                sources.setdefault(ours, []).append(name)
                 break
         else:
             unmatched.append(name)
@@ -137,7 +147,8 @@ def _rename(entries: Mapping[str, Tensor]) -> tuple[dict[str, Tensor], list[str]
             unmatched += [f"encoder layer {layer}: {names[i]}.{kind}" for i in sorted(parts)]
             continue
         out[f"{_ENC}blocks.{layer}.attn.qkv.{kind}"] = torch.cat([parts[0], parts[1], parts[2]], dim=0)
-    return out, unmatched
+    duplicates = [f"{ours} <- {' and '.join(names)}" for ours, names in sorted(sources.items()) if len(names) > 1]
+    return out, unmatched, duplicates
 
 
 def infer_config(state_dict: Mapping, *, prefix: str | None = None, **overrides) -> WorldModelConfig:
@@ -257,10 +268,13 @@ def convert_lewm_state_dict(
 
     Raises:
         LeWMCheckpointError: listing the LeWM entries without a counterpart, the entries of ours that
-            nothing fills, and the shapes that differ.
+            nothing fills, the shapes that differ and the tensors given in both key layouts (the HF
+            ``encoder.encoder.layer.<i>`` and the renamed ``encoder.layers.<i>`` of one layer); or,
+            once the names map, naming each LeWM tensor (parameter or buffer) holding a NaN or inf.
     """
     cfg = _as_config(config, state_dict, prefix)
-    converted, unmatched = _rename(_model_entries(state_dict, prefix))
+    entries = _model_entries(state_dict, prefix)
+    converted, unmatched, duplicates = _rename(entries)
     with torch.device("meta"):  # names and shapes only: no memory, no initialisation
         expected = {k: v.shape for k, v in LeWorldModel(cfg).state_dict().items()}
     missing = sorted(set(expected) - set(converted))
@@ -268,6 +282,9 @@ def convert_lewm_state_dict(
     shapes = [f"{k}: LeWM {tuple(converted[k].shape)}, ours {tuple(expected[k])}"
               for k in sorted(set(converted) & set(expected)) if converted[k].shape != expected[k]]
     problems = []
+    if duplicates:
+        problems.append("tensors given twice, in both of LeWM's key layouts (keep one layout):\n    "
+                        + "\n    ".join(duplicates))
     if unmatched:
         problems.append("LeWM entries with no counterpart here:\n    " + "\n    ".join(sorted(unmatched)))
     if unexpected:
@@ -279,6 +296,8 @@ def convert_lewm_state_dict(
     if problems:
         raise LeWMCheckpointError("the LeWM state_dict does not map one-to-one onto LeWorldModel:\n  "
                                   + "\n  ".join(problems))
+    # Named as in the LeWM file: a NaN / inf weight loads silently and then makes every latent NaN.
+    check_finite_tensors(entries, "the LeWM state_dict", error=LeWMCheckpointError)
     return {k: converted[k] for k in expected}
 
 

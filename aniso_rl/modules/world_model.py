@@ -28,6 +28,7 @@ from tensordict.utils import NestedKey, unravel_key
 from torch import Tensor, nn
 
 from .. import keys
+from ..validation import check_finite_tensors
 from .action_encoders import ActionEncoder
 from .encoders import CNNEncoder, MLPProjector, ViTEncoder
 from .predictors import ARPredictor, KVCache, PreparedModulation, fast_paths_enabled
@@ -367,6 +368,8 @@ class LeWorldModel(nn.Module):
 
     @classmethod
     def from_checkpoint(cls, checkpoint: dict, **kwargs) -> "LeWorldModel":
+        """The model of :meth:`checkpoint`'s dict; a ``ValueError`` naming any NaN / inf parameter or buffer."""
+        check_finite_tensors(checkpoint["state_dict"], "LeWorldModel.from_checkpoint")
         model = cls(WorldModelConfig(**checkpoint["config"]), **kwargs)
         model.load_state_dict(checkpoint["state_dict"])
         return model

@@ -34,7 +34,8 @@ import torch
 
 from ..modules import LeWorldModel
 from ..modules.world_model import WorldModelConfig
-from .checkpoints import check_finite_state, load_checkpoint, save_checkpoint
+from ..validation import check_device, check_finite_tensors
+from .checkpoints import CorruptCheckpointError, load_checkpoint, save_checkpoint
 
 __all__ = ["MODEL_FORMAT", "ModelRecord", "ModelMismatchError", "ModelFormatError", "save_world_model",
            "load_world_model", "dataset_fingerprint", "check_model_matches"]
@@ -215,15 +216,19 @@ def load_world_model(
 ) -> tuple[LeWorldModel, ModelRecord]:
     """The world model of a ``model.pt`` in eval mode on ``device``, and its :class:`ModelRecord`.
 
-    Verifies the digest, that every parameter is finite and that the file is of format
-    :data:`MODEL_FORMAT` with every field (:class:`ModelFormatError` otherwise); ``expect``
-    (``env``, ``resolution``, ``action_dim``, ``frameskip``, ``dataset_meta``, ``split_seed``,
+    Verifies the digest, that every parameter, buffer and action statistic is finite
+    (:class:`~aniso_rl.training.CorruptCheckpointError` naming each tensor that is not) and that the
+    file is of format :data:`MODEL_FORMAT` with every field (:class:`ModelFormatError` otherwise);
+    ``expect`` (``env``, ``resolution``, ``action_dim``, ``frameskip``, ``dataset_meta``, ``split_seed``,
     ``val_fraction``) is checked with :func:`check_model_matches`. The record's tensors stay on the CPU.
+    A ``device`` this machine lacks (``"cuda"`` without a GPU) is a ``ValueError`` before the file is read.
     """
+    device = check_device(device)
     ckpt = load_checkpoint(path, map_location="cpu")
     if "config" not in ckpt or "state_dict" not in ckpt:
         raise ModelFormatError(f"{path} is not a world-model file (no 'config' / 'state_dict')")
-    check_finite_state(ckpt["state_dict"], str(path))
+    stats = {k: ckpt[k] for k in ("action_mean", "action_std") if isinstance(ckpt.get(k), torch.Tensor)}
+    check_finite_tensors({**ckpt["state_dict"], **stats}, str(path), error=CorruptCheckpointError)
     record = _record_from_file(ckpt, str(path))
     if expect:
         check_model_matches(record, source=str(path), **expect)

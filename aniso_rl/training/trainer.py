@@ -29,6 +29,7 @@ from torch import Tensor
 from tqdm.auto import tqdm
 
 from ..precision import autocast, resolve_precision
+from ..validation import as_bool
 from .checkpoints import check_finite_state, config_diff, load_checkpoint, remove_stale_temporaries, save_checkpoint
 
 __all__ = ["Trainer", "ConfigMismatchError"]
@@ -146,7 +147,8 @@ class Trainer:
         self.checkpoint_path = None if checkpoint_path is None else Path(checkpoint_path)
         self.checkpoint_every = max(1, int(checkpoint_every))
         self.config = dict(config or {})
-        self.config_ignore, self.allow_config_change = tuple(config_ignore), bool(allow_config_change)
+        self.config_ignore = tuple(config_ignore)
+        self.allow_config_change = as_bool("allow_config_change", allow_config_change)
         self.process_group, self.progress = process_group, progress
         self.extra_state = dict(extra_state or {})
         self.callbacks = list(callbacks or [])

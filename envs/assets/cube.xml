@@ -2,15 +2,16 @@
   Cube pick-and-place: the "faithful smaller model" of OGBench cube-single (docs/environments.md,
   "Cube"). The UR5e arm and its IK are replaced by a floating hand (x, y, z slides + yaw hinge, PD
   position servos, gravity partly compensated) with two coupled sliding fingers. The servo gains
-  below are tuned (tests/envs/test_cube.py checks them) so that, under the relative-action semantics
-  implemented in envs/cube.py (servo target = pose + action - 0.0276 s |u| velocity), one 0.05 s
-  control step reproduces the reference's measured response:
-    saturated x / y        24.0 mm in the first step from rest, then ~21.5 mm / step
-                           (reference: 24.0 mm; 2.1-2.2 cm)
-    saturated z            +z 18.3 mm / step (-z 20.1); a zero action sags 1.1 mm / step
-                           (reference: +z 18.3 mm, sag 1.1 mm: its arm is not gravity compensated)
-    saturated yaw          0.063 rad in the first step from rest, then 0.066 rad / step
-                           (reference: 0.063; 0.065-0.067)
+  below and the per-direction target gains in envs/cube.py (TARGET_GAIN_PLUS / _MINUS) are fitted
+  (tests/envs/test_cube.py checks them) so that one 0.05 s control step from rest reproduces the
+  reference arm measured at the workspace centre (0.425, 0, 0.25), saturated action, mm per step:
+             first step   steady (3rd)          first step   steady (3rd)
+    +x        19.4 (19.6)  20.9 (20.9)     -x    22.6 (22.4)  24.5 (24.5)
+    +y        19.0 (19.1)  21.4 (21.4)     -y    18.9 (18.7)  21.3 (21.3)
+    +z        15.9 (15.1)  18.5 (18.5)     -z    18.1 (18.8)  21.0 (21.0)   (reference in brackets)
+    +-z also move x by -3.9 / +4.8 mm per step (the reference arm's vertical leans toward its base)
+    zero action: the hand sags 1.4 mm / step (the reference arm is not gravity compensated)
+    yaw (saturated): 0.056 rad in the first step, then 0.066 rad / step (reference: the same)
     closure holding +1     0, .35, .60, .76, .85, .91, .95;  holding -1 from closed .65, .40, .24, .15
   Kept from the reference: physics options, the 4 cm cube (density 1240, friction 1 0.005 0.0001,
   solref 0.004 1, free joint), the workspace, the camera "front_pixels", floor, light and colours.
@@ -54,10 +55,9 @@
 
   <default>
     <default class="hand">
-      <!-- PD servos, overdamped (hand + fingers 1.3 kg: lag m/kv = 9 ms); kv fitted together with
-           the target's velocity term (envs/cube.py VEL_COMP) to the reference's 24.0 mm first step
-           and ~21.5 mm steady step of a saturated x / y action -->
-      <position kp="2000" kv="139.4" forcelimited="false"/>
+      <!-- PD servos, overdamped (hand + fingers 1.3 kg; damping ratios 1.5-1.7); per-axis kp / kv on
+           the actuators below -->
+      <position forcelimited="false"/>
     </default>
     <default class="pad">
       <geom type="box" material="gripper" friction="1 0.005 0.0001" condim="4" solref="0.004 1"/>
@@ -69,11 +69,11 @@
     <camera name="front_pixels" pos="1.053 -0.014 0.639" xyaxes="0 1 0 -0.628 0.001 0.778" fovy="45"/>
     <geom name="floor" type="plane" size="3 3 0.1" material="floor"/>
 
-    <!-- Hand. gravcomp 0.627 leaves 0.373 x 1.3 kg x g = 4.8 N of weight on the z servo: the
-         reference's arm is not gravity compensated and its hand sinks 1.1 mm per step under a zero
+    <!-- Hand. gravcomp 0.678 leaves 0.322 x 1.3 kg x g = 4.1 N of weight on the z servo: the
+         reference's arm is not gravity compensated and its hand sinks 1.4 mm per step under a zero
          action (each step re-targets the current, sagged pose). A held cube (0.079 kg) adds
          0.78 N. -->
-    <body name="hand" pos="0 0 0" gravcomp="0.627">
+    <body name="hand" pos="0 0 0" gravcomp="0.678">
       <joint name="hand_x" type="slide" axis="1 0 0"/>
       <joint name="hand_y" type="slide" axis="0 1 0"/>
       <joint name="hand_z" type="slide" axis="0 0 1"/>
@@ -88,14 +88,14 @@
            allow kp = 1224 N/m, so a grasp squeezes ~24 N at full command and ~3 N once the closure
            target is 0.06 past contact (the 2F-85 drive saturates at 5 N about as early), which keeps
            the cube through moderate gripper noise. -->
-      <body name="finger_left" pos="0 0.0475 0" gravcomp="0.627">
+      <body name="finger_left" pos="0 0.0475 0" gravcomp="0.678">
         <!-- axis -y: positive travel closes -->
         <joint name="finger_left" type="slide" axis="0 -1 0" range="0 0.0425" damping="0"/>
         <geom name="pad_left" class="pad" pos="0 0 0.01" size="0.011 0.005 0.02" mass="0.32"/>
         <geom name="link_left" type="box" pos="0 0.002 0.042" size="0.008 0.003 0.012"
               material="gripper" mass="0.08"/>
       </body>
-      <body name="finger_right" pos="0 -0.0475 0" gravcomp="0.627">
+      <body name="finger_right" pos="0 -0.0475 0" gravcomp="0.678">
         <joint name="finger_right" type="slide" axis="0 1 0" range="0 0.0425" damping="0"/>
         <geom name="pad_right" class="pad" pos="0 0 0.01" size="0.011 0.005 0.02" mass="0.32"/>
         <geom name="link_right" type="box" pos="0 -0.002 0.042" size="0.008 0.003 0.012"
@@ -127,14 +127,15 @@
   </equality>
 
   <actuator>
-    <position name="hand_x" class="hand" joint="hand_x" ctrlrange="0.25 0.6"/>
-    <position name="hand_y" class="hand" joint="hand_y" ctrlrange="-0.35 0.35"/>
-    <!-- z: more damping (kp/kv = 12.1 /s against 14.3 for x / y), fitted with the weight above to
-         the reference's +z 18.3 mm per step and 1.1 mm sag per step -->
-    <position name="hand_z" class="hand" joint="hand_z" kv="165.9" ctrlrange="0.02 0.35"/>
-    <!-- kp/kv = 4.9 /s: ~22 % of the commanded 0.3 rad per step = 0.066 rad; stiff enough against
-         the hand's rotational inertia that the first step from rest makes 0.063 rad (the reference) -->
-    <position name="hand_yaw" joint="hand_yaw" kp="3.844" kv="0.7786" ctrlrange="-3.14159265359 3.14159265359"/>
+    <!-- kp, kv per axis (inertia 1.3 kg) set how much shorter the first step from rest is than the
+         steady step (x 0.93, y 0.89, z 0.86 of it) and, with target gains ~1 (envs/cube.py), the steady
+         step; fitted together to the reference's first and third steps per direction (table above) -->
+    <position name="hand_x" class="hand" joint="hand_x" kp="2126" kv="180.8" ctrlrange="0.25 0.6"/>
+    <position name="hand_y" class="hand" joint="hand_y" kp="1474" kv="136.3" ctrlrange="-0.35 0.35"/>
+    <position name="hand_z" class="hand" joint="hand_z" kp="1167" kv="119.0" ctrlrange="0.02 0.35"/>
+    <!-- kp / kv = 4.9 /s: ~22 % of the commanded 0.3 rad per step = 0.066 rad; the inertia against
+         kp sets the first step from rest, 0.056 rad (the reference's) -->
+    <position name="hand_yaw" joint="hand_yaw" kp="1.238" kv="0.2508" ctrlrange="-3.14159265359 3.14159265359"/>
     <position name="gripper" joint="finger_left" kp="1224" kv="131.6" ctrlrange="0 0.0425"/>
   </actuator>
 </mujoco>

@@ -3,6 +3,7 @@
 import hashlib
 import json
 import logging
+import re
 
 import pytest
 import torch
@@ -16,7 +17,7 @@ COLUMNS = ["pixels", "action", "state", "proprio", "goal_state", "episode", "ste
 
 @pytest.fixture()
 def dataset(tmp_path):
-    return write_dataset(tmp_path / "ds", [[5, 7], [3]])
+    return write_dataset(tmp_path / "ds", [[5, 7], [3]], meta={"env_name": "synthetic", "seed": 3, "resolution": 8})
 
 
 def _meta(ds):
@@ -37,8 +38,12 @@ def _flip_byte(file, offset):
 
 def test_checksums_round_trip(dataset):
     meta = _meta(dataset)
-    assert meta["format_version"] == 2 and meta["checksums"]["algorithm"] == "sha256"
+    assert meta["format_version"] == 3 and meta["checksums"]["algorithm"] == "sha256"
     assert sorted(meta["checksums"]["columns"]) == sorted(COLUMNS)
+    # one digest per meta.json field but the checksums: the SHA-256 of the value's canonical JSON
+    assert sorted(meta["checksums"]["meta"]) == sorted(set(meta) - {"checksums"})
+    std = json.dumps(meta["action_std"], sort_keys=True, separators=(",", ":")).encode()
+    assert meta["checksums"]["meta"]["action_std"] == hashlib.sha256(std).hexdigest()
     for name, digest in meta["checksums"]["columns"].items():  # the hash of the file's bytes, as written
         assert hashlib.sha256((dataset.path / "rows" / f"{name}.memmap").read_bytes()).hexdigest() == digest
     assert sorted(verify_dataset(dataset.path)) == sorted(COLUMNS)
@@ -120,3 +125,89 @@ def test_unreadable_meta_is_corrupt(dataset):
     (dataset.path / "meta.json").write_text("{not json")
     with pytest.raises(CorruptDatasetError, match="meta.json cannot be read"):
         load_dataset(dataset.path)
+
+
+# ---- meta.json values: checksummed per field (verify), sanity-checked always ----------------------------
+@pytest.mark.parametrize("field, value", [
+    ("action_mean", [0.5, 0.0]), ("action_std", [1.0, 2.0]), ("seed", 7), ("env_name", "pusht"),
+    ("action_std", [0.0, 2.0]),  # 0 is a constant action dimension (sane): only the checksum can tell
+])
+def test_an_edited_meta_value_is_named(dataset, field, value):
+    meta = _meta(dataset)
+    meta[field] = value  # sane values
+    _write_meta(dataset, meta)
+    with pytest.raises(CorruptDatasetError, match=rf"meta.json field '{field}' \(now {re.escape(json.dumps(value))}\) "
+                                                   r"changed since the dataset was written \(checksum mismatch\)"):
+        load_dataset(dataset.path)
+    with pytest.raises(CorruptDatasetError, match=f"'{field}'"):
+        verify_dataset(dataset.path)
+    assert load_dataset(dataset.path, verify=False).meta[field] == value  # verify=False: as for the columns
+
+
+def test_added_and_removed_meta_fields_are_named(dataset):
+    meta = _meta(dataset)
+    meta["note"] = "edited"
+    del meta["created"]
+    _write_meta(dataset, meta)
+    with pytest.raises(CorruptDatasetError, match=r"fields 'note' \(added\), 'created' \(removed\) changed"):
+        load_dataset(dataset.path)
+
+
+def test_a_rewritten_but_equal_meta_still_verifies(dataset):
+    meta = _meta(dataset)
+    (dataset.path / "meta.json").write_text(json.dumps(dict(reversed(list(meta.items()))), indent=4))
+    assert load_dataset(dataset.path).meta == meta  # key order and indentation are not values
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("action_std", [-1.0, 1.0], r"'action_std' is \[-1.0, 1.0\], not 2 finite numbers >= 0"),
+    ("action_std", [float("nan"), 1.0], r"'action_std' is \[NaN, 1.0\], not 2 finite numbers >= 0"),
+    ("action_std", [1.0], r"'action_std' is \[1.0\], not 2 finite numbers >= 0"),
+    ("action_mean", [float("inf"), 0.0], r"'action_mean' is \[Infinity, 0.0\], not 2 finite numbers"),
+    ("action_mean", None, r"'action_mean' is null, not 2 finite numbers"),
+    ("num_episodes", 5, r"'num_episodes' is 5, the episode column holds 3 episodes"),
+    ("num_episodes", True, r"'num_episodes' is true, the episode column holds 3 episodes"),
+    ("resolution", 0, r"'resolution' is 0, not a positive integer"),
+    ("resolution", 8.0, r"'resolution' is 8.0, not a positive integer"),
+    ("resolution", 16, r"'resolution' is 16, the pixels are 8 px high"),
+    ("action_dim", 3, r"'action_dim' is 3, the action column has 2"),
+])
+def test_meta_values_that_cannot_be_right_are_refused_even_without_verify(dataset, field, value, message):
+    meta = _meta(dataset)
+    meta[field] = value
+    _write_meta(dataset, meta)
+    with pytest.raises(CorruptDatasetError, match=message):
+        load_dataset(dataset.path, verify=False)
+
+
+def test_format_2_dataset_without_meta_checksums_loads_with_a_warning(dataset, caplog):
+    meta = _meta(dataset)
+    del meta["checksums"]["meta"]
+    meta["format_version"] = 2
+    _write_meta(dataset, meta)
+    with caplog.at_level(logging.WARNING, logger="aniso_rl.data.storage"):
+        load_dataset(dataset.path, verify=False)
+    assert caplog.text == ""
+    with caplog.at_level(logging.WARNING, logger="aniso_rl.data.storage"):
+        assert load_dataset(dataset.path).num_episodes == 3
+        assert sorted(verify_dataset(dataset.path)) == sorted(COLUMNS)  # the columns are still verified
+    assert caplog.text.count("meta.json values have no checksum (format 2") == 2
+    meta["action_std"] = [float("inf"), 1.0]  # and the sanity checks still hold
+    _write_meta(dataset, meta)
+    with pytest.raises(CorruptDatasetError, match="'action_std' is"):
+        load_dataset(dataset.path)
+
+
+@pytest.mark.parametrize("content", ["[1, 2]", '"meta"', "3"])
+def test_a_meta_json_that_is_not_an_object_names_the_file(dataset, content):
+    (dataset.path / "meta.json").write_text(content)
+    with pytest.raises(CorruptDatasetError, match=r"ds/meta.json holds a JSON (list|str|int), not the object"):
+        load_dataset(dataset.path)
+
+
+def test_a_meta_json_list_in_a_rerun_directory_is_not_a_plan(dataset):
+    from aniso_rl.data.storage import prepare_dataset_dir
+
+    (dataset.path / "meta.json").write_text("[]")
+    with pytest.raises(FileExistsError, match="no plan recorded"):  # was AttributeError: 'list' has no 'get'
+        prepare_dataset_dir(dataset.path, {"kind": "synthetic"})

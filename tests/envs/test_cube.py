@@ -1,4 +1,5 @@
-"""Cube: measured reference response (reach, yaw, closing curve), the oracle, success rule, object API.
+"""Cube: measured reference response (per-direction steps, yaw, closing curve), the oracle, success
+rule, object API.
 
 The generic checks (spaces, env checker, bad input, seeded reset and policy, state round trip, the
 invisible target) are in test_contract.
@@ -13,13 +14,40 @@ from aniso_envs._mujoco_policies import CubeOraclePolicy
 from aniso_envs.cube import CubeEnv
 
 # ---- measured response of the reference (docs/environments.md, "Cube") ------------------------------
-REACH_PER_STEP = 0.0215  # m, saturated translation ("~2.1-2.2 cm")
-YAW_PER_STEP = 0.066  # rad, saturated yaw ("~0.065-0.067")
-FIRST_STEP = 0.0240  # m, first saturated -x step from rest (recorded reference episodes)
-FIRST_YAW_STEP = 0.063  # rad, first saturated yaw step from rest
-UP_PER_STEP = 0.0183  # m, saturated +z step
-SAG_PER_STEP = 0.0011  # m per step under a zero action (the reference's arm is not gravity compensated)
-SAG_OFFSET = 0.0024  # m: static offset of the z servo under the 4.8 N uncompensated weight
+# OGBench cube-single (ogbench 1.2.2; MuJoCo 3.1.6 and 3.3.7 give the same numbers to 0.01 mm): the
+# arm's hand placed by its IK at the workspace centre, at rest, yaw 0, then a saturated action held.
+# Hand displacement (x, y, z) in mm, in the first and in the third step.
+CENTRE = (0.425, 0.0, 0.25)
+REFERENCE_STEPS = {  # direction: (axis, sign, first step, third step)
+    "+x": (0, 1.0, (19.60, 0.16, 0.91), (20.93, -0.24, -1.08)),
+    "-x": (0, -1.0, (-22.42, -0.16, -2.98), (-24.47, 0.49, -1.02)),
+    "+y": (1, 1.0, (0.27, 19.10, -1.56), (0.43, 21.36, -1.32)),
+    "-y": (1, -1.0, (0.17, -18.74, -1.16), (0.46, -21.25, -1.35)),
+    "+z": (2, 1.0, (-5.36, 1.76, 15.10), (-3.91, 1.30, 18.46)),
+    "-z": (2, -1.0, (5.23, -1.68, -18.80), (4.75, -1.57, -21.04)),
+}
+# Tolerances (mm). Over 36 interior start poses (x 0.4 / 0.45, y -0.15 / 0 / 0.15, z 0.2 / 0.25, three
+# yaws) the reference's own first step varies by 1.7-2.0 mm in x (-x 21.2-23.1) and 0.6-1.3 mm in y and
+# z, so these pin the fit well inside the reference's spread over the workspace. The third step is
+# fitted exactly along the moving axis; the other components miss by the cross entries left out
+# (< 0.03 of the action, <= 0.5 mm) and the reference's x / y sag (0.4 / 0.2 mm per step). The model's
+# one first-to-steady ratio per axis cannot give both z directions theirs (reference +z 15.1 / 18.5,
+# -z 18.8 / 21.0): 0.8 mm there.
+FIRST_TOL = {0: 0.3, 1: 0.3, 2: 0.8}
+THIRD_TOL_AXIS, THIRD_TOL_VECTOR = 0.05, 0.6
+# Saturated diagonal actions at the centre, third step (mm): the reference's response adds up over the
+# components within 1.6 mm; ours (which adds up exactly) is within 2.2 mm of it.
+REFERENCE_DIAGONALS = {
+    (1, 1, 0): (21.4, 20.0, -1.0), (-1, 1, 0): (-22.9, 23.1, -1.0), (-1, -1, 0): (-22.7, -21.8, -1.1),
+    (1, 0, 1): (17.6, 0.7, 18.1), (1, 0, -1): (25.3, -1.5, -19.8), (-1, 0, 1): (-26.9, 1.4, 19.2),
+    (-1, 0, -1): (-18.7, -1.8, -20.8), (0, 1, 1): (-3.2, 22.0, 18.4), (0, 1, -1): (5.6, 20.5, -20.9),
+    (1, 1, 1): (18.0, 20.5, 18.1), (-1, -1, -1): (-17.5, -25.0, -21.0),
+}
+YAW_FIRST, YAW_STEADY = 0.0560, 0.0661  # rad, saturated yaw (either sign), first and third step
+SAG_PER_STEP = 0.0014  # m per step under a zero action (the reference's arm is not gravity compensated)
+# static offset of the z servo under the uncompensated weight: (1 - 0.678) 1.3 kg g / kp_z 1167 N/m
+SAG_OFFSET = 0.0035
+REACH_PER_STEP = 0.0215  # m, saturated translation, any direction ("~2.1-2.2 cm"; 18.5-24.5 mm above)
 CLOSING = [0.35, 0.60, 0.76, 0.85, 0.91, 0.95]  # holding +1 from open
 OPENING = [0.65, 0.40, 0.24, 0.15]  # holding -1 from closed
 TOL = 0.10  # relative
@@ -66,22 +94,21 @@ def test_model_constants_match_reference_facts(env):
     assert cam.fovy[0] == 45
 
 
-@pytest.mark.parametrize("axis", [0, 1, 2])
-def test_saturated_translation_per_step(env, axis):
-    env.set_state(_state(hand=(0.3, -0.2, 0.3)))
-    action = np.zeros(5)
-    action[axis] = 1.0 if axis < 2 else -1.0
-    xs = _hold(env, action, 6)[:, axis]
-    steps = np.abs(np.diff(xs))  # steady state: step 1 onwards (the first step starts from rest)
-    np.testing.assert_allclose(steps, REACH_PER_STEP, rtol=TOL)
-    others = [i for i in range(2) if i != axis]  # z sags by design (test_zero_action_sags_like_the_reference)
-    assert np.abs(_hold(env, np.zeros(5), 1)[0, others] - np.array((0.3, -0.2, 0.3))[others]).max() < 1e-4
+def test_saturated_translation_per_step(env):
+    """Past the first steps the hand keeps one step length per direction (the model is the same at
+    every pose: the reference's drifts by ~0.5 mm per step along -x, see docs/environments.md)."""
+    for action in ([1, 0, 0], [0, -1, 0], [0, 0, -1], [-1, 1, 0]):
+        env.set_state(_state(hand=(0.45, 0.0, 0.3)))
+        steps = np.diff(_hold(env, np.r_[action, 0, 0], 6)[:, :3], axis=0)[2:]
+        np.testing.assert_allclose(steps, np.broadcast_to(steps[0], steps.shape), atol=2e-5)
+        moving = np.flatnonzero(action)
+        np.testing.assert_allclose(np.abs(steps[:, moving]), REACH_PER_STEP, rtol=0.15)
 
 
 def test_saturated_yaw_per_step(env):
     env.set_state(_state(yaw=-1.0))
     yaws = _hold(env, [0, 0, 0, 1, 0], 6)[:, cube_module.HAND_YAW]
-    np.testing.assert_allclose(np.diff(yaws), YAW_PER_STEP, rtol=TOL)
+    np.testing.assert_allclose(np.diff(yaws), YAW_STEADY, rtol=0.01)
 
 
 def test_gripper_closing_and_opening_curves(env):
@@ -96,16 +123,16 @@ def test_gripper_closing_and_opening_curves(env):
 def test_workspace_and_yaw_clipping(env):
     env.set_state(_state(hand=(0.55, 0.3, 0.3), yaw=3.0))
     s = _hold(env, [1, 1, 1, 1, 0], 20)[-1]  # yaw closes ~22 % of its gap to the pi limit per step
-    # z: the uncompensated weight (4.8 N) holds the hand 4.8 N / 2000 N/m = 2.4 mm under a target
+    # z: the uncompensated weight (4.1 N) holds the hand 4.1 N / 1167 N/m = 3.5 mm under a target
     np.testing.assert_allclose(s[:3], [0.6, 0.35, 0.35 - SAG_OFFSET], atol=1e-3)
     assert s[3] == pytest.approx(np.pi, abs=1e-2)
-    s = _hold(env, [-1, -1, -1, 0, 0], 40)[-1]  # 0.7 m in y at 2.15 cm per step
+    s = _hold(env, [-1, -1, -1, 0, 0], 40)[-1]  # 0.7 m in y at ~2.1 cm per step
     np.testing.assert_allclose(s[:3], [0.25, -0.35, 0.02 - SAG_OFFSET], atol=1e-3)
 
 
 def test_zero_action_sags_like_the_reference(env):
-    """The reference arm is not gravity compensated: under a zero action its hand sinks 1.1 mm per
-    step (each step re-targets the sagged pose); x, y and yaw hold still."""
+    """The reference arm is not gravity compensated: under a zero action its hand sinks 1.4 mm per
+    step at the workspace centre (each step re-targets the sagged pose); x, y and yaw hold still."""
     start = _state(hand=(0.5, -0.1, 0.3), yaw=0.7)
     env.set_state(start)
     states = _hold(env, np.zeros(5), 20)
@@ -114,44 +141,64 @@ def test_zero_action_sags_like_the_reference(env):
     np.testing.assert_allclose(sag, SAG_PER_STEP, rtol=0.02)
 
 
-def _first_steps(env, axis, sign, start=None, n=6):
-    env.set_state(start if start is not None else _state(hand=(0.45, 0.0, 0.15), yaw=-1.0))
+def _steps(env, action, n=3, start=CENTRE, yaw=0.0):
+    """Hand displacement (x, y, z, yaw) per step [n, 4] of ``action`` [5] held from rest at ``start``."""
+    env.set_state(_state(hand=start, yaw=yaw))
+    trace = np.r_[env.get_state()[None, :4], _hold(env, action, n)[:, :4]]
+    return np.diff(trace, axis=0)
+
+
+@pytest.mark.parametrize("direction", sorted(REFERENCE_STEPS))
+def test_first_steps_from_rest_match_the_reference_by_direction(env, direction):
+    """Per direction, as the reference arm: a shorter first step from rest, then its own step length
+    (-x 24.5 mm but +x 20.9), and vertical moves that lean toward the arm's base (+z moves x -3.9 mm)."""
+    axis, sign, first, third = REFERENCE_STEPS[direction]
     action = np.zeros(5)
     action[axis] = sign
-    trace = np.r_[env.get_state()[axis], _hold(env, action, n)[:, axis]]
-    return np.abs(np.diff(trace))
+    steps = _steps(env, action)[:, :3] * 1000  # mm
+    assert steps[0, axis] == pytest.approx(first[axis], abs=FIRST_TOL[axis])
+    assert steps[2, axis] == pytest.approx(third[axis], abs=THIRD_TOL_AXIS)
+    np.testing.assert_allclose(steps[2], third, atol=THIRD_TOL_VECTOR)
+    assert abs(steps[0, axis]) < abs(steps[2, axis])  # the first step from rest is the shorter
 
 
-@pytest.mark.parametrize("axis,sign", [(0, -1.0), (0, 1.0), (1, 1.0)])
-def test_first_step_from_rest_matches_the_reference_transient(env, axis, sign):
-    """The reference arm's first saturated step from rest is its longest (24.0 mm in -x; a plain PD
-    servo made 19.9 mm), then ~21.5 mm per step."""
-    steps = _first_steps(env, axis, sign)
-    assert steps[0] == pytest.approx(FIRST_STEP, rel=0.01)
-    np.testing.assert_allclose(steps[3:], REACH_PER_STEP, rtol=0.01)
+def test_the_hand_moves_faster_toward_the_arm_base(env):
+    """The reference's direction asymmetry: -x is 3.5 mm per step faster than +x, y is symmetric."""
+    def third(action):
+        return _steps(env, np.r_[action, 0, 0])[2, :3] * 1000
+
+    assert abs(third([-1, 0, 0])[0]) - abs(third([1, 0, 0])[0]) == pytest.approx(24.47 - 20.93, abs=0.1)
+    assert abs(third([0, 1, 0])[1]) - abs(third([0, -1, 0])[1]) == pytest.approx(21.36 - 21.25, abs=0.1)
 
 
-def test_vertical_gain_matches_the_reference(env):
-    """+z is slower than x / y in the reference (18.3 mm per step; ours made 21.3 before)."""
-    up = _first_steps(env, 2, 1.0)
-    np.testing.assert_allclose(up[3:], UP_PER_STEP, rtol=0.01)
-    down = _first_steps(env, 2, -1.0, n=4)  # gravity helps: faster down than up
-    assert down[-1] > up[-1] + 2 * SAG_PER_STEP * 0.8
+def test_diagonal_moves_match_the_reference(env):
+    for action, reference in REFERENCE_DIAGONALS.items():
+        step = _steps(env, np.r_[action, 0, 0])[2, :3] * 1000
+        np.testing.assert_allclose(step, reference, atol=2.5, err_msg=str(action))
 
 
-def test_first_yaw_step_from_rest_matches_the_reference(env):
-    steps = _first_steps(env, 3, 1.0)
-    assert steps[0] == pytest.approx(FIRST_YAW_STEP, rel=0.02)  # a plain servo with more lag made 0.045
-    np.testing.assert_allclose(steps[2:], YAW_PER_STEP, rtol=0.02)
+def test_half_action_moves_half_as_far(env):
+    """The reference's response is linear in the action (|u| 0.5: +x 10.5, -x 12.1 mm per step)."""
+    for sign, reference in ((1.0, 10.5), (-1.0, 12.1)):
+        step = _steps(env, [0.5 * sign, 0, 0, 0, 0])[2, 0] * 1000
+        assert abs(step) == pytest.approx(reference, abs=0.3)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_first_yaw_step_from_rest_matches_the_reference(env, sign):
+    steps = _steps(env, [0, 0, 0, sign, 0], n=4, yaw=0.5)[:, 3]
+    assert abs(steps[0]) == pytest.approx(YAW_FIRST, rel=0.01)
+    np.testing.assert_allclose(np.abs(steps[2:]), YAW_STEADY, rtol=0.01)
 
 
 def test_zero_action_after_a_move_stops_the_hand(env):
-    """The velocity term scales with |action|: a zero action stops the hand (it does not pull back)."""
+    """A zero action re-targets the current pose: the hand coasts 1.8 mm after a saturated -x move (the
+    reference 0.8 mm) and then holds."""
     env.set_state(_state(hand=(0.45, 0.0, 0.25)))
     _hold(env, [-1, 0, 0, 0, 0], 6)
     x = np.r_[env.get_state()[0], _hold(env, np.zeros(5), 6)[:, 0]]
     coast = np.diff(x)
-    assert np.all(coast[:1] < 0) and np.abs(coast).max() < 0.004 and np.abs(coast[2:]).max() < 5e-4
+    assert np.all(coast[:1] < 0) and np.abs(coast).max() < 0.0025 and np.abs(coast[2:]).max() < 5e-4
 
 
 def test_success_rule(env):

@@ -108,3 +108,26 @@ def test_budget_is_respected_and_success_is_ever():
     assert float(res["final_outcome"][0]) == pytest.approx(19.5 / 16, rel=1e-6)  # sums of 5 px steps: exact
     # Pair 1 (y = 60, the door): the agent passes through and ends far away, 50 steps x 5 px.
     assert float(res["final_outcome"][1]) == pytest.approx((min(40 + 250, 203) - 80) / 16, rel=1e-6)
+
+
+# ---- pairs are drawn without replacement ------------------------------------------------------------------
+def _short_episodes_dataset(tmp_path):
+    from tests.data.helpers import write_dataset
+
+    # episodes of 30 and 28 rows: 30 - 25 + 28 - 25 = 8 start rows with 25 more steps; one of 20 rows has none
+    return write_dataset(tmp_path / "ds", [[30, 20, 28]])
+
+
+def test_pairs_are_distinct_and_a_split_with_too_few_candidates_is_refused(tmp_path):
+    ds = _short_episodes_dataset(tmp_path)
+    every = sample_eval_pairs(ds, num_pairs=8, goal_offset=25, seed=0, split="all")
+    assert every.start_rows.tolist() == [0, 1, 2, 3, 4, 50, 51, 52]  # all 8 candidates, once each
+    with pytest.raises(ValueError, match=r"split 'all' \(val_fraction=0.05, split_seed=0\) has 8 candidate start "
+                                         r"rows \(rows with 25 more steps, in 2 episodes\), fewer than num_pairs=9: "
+                                         r"pairs are drawn without replacement; ask for at most 8"):
+        sample_eval_pairs(ds, num_pairs=9, goal_offset=25, seed=0, split="all")
+    # With enough candidates the draw is the seeded permutation's first num_pairs (unchanged).
+    some = sample_eval_pairs(ds, num_pairs=5, goal_offset=25, seed=3, split="all")
+    candidates = torch.tensor([0, 1, 2, 3, 4, 50, 51, 52])
+    expected = candidates[torch.randperm(8, generator=torch.Generator().manual_seed(3))[:5]].sort().values
+    assert torch.equal(some.start_rows, expected) and some.start_rows.unique().numel() == 5

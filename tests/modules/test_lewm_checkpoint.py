@@ -271,3 +271,43 @@ def test_docstring_examples():
 
     result = doctest.testmod(module)
     assert result.attempted > 0 and result.failed == 0
+
+
+# ---- refused on load: non-finite weights, two key layouts for one tensor --------------------------------------
+SMALL = world_model_config("paper", encoder_depth=2, predictor_depth=1, projector_hidden=64, predictor_mlp_dim=64)
+
+
+def small_lewm_state_dict() -> dict[str, torch.Tensor]:
+    torch.manual_seed(0)
+    return to_lewm_state_dict(LeWorldModel(SMALL).state_dict())
+
+
+def test_non_finite_lewm_weights_and_buffers_are_refused_naming_them():
+    sd = small_lewm_state_dict()
+    sd["predictor.pos_embedding"][0, 1, :3] = float("nan")  # a parameter; LeWM's name
+    sd["projector.net.1.running_var"][5] = float("inf")  # a BatchNorm buffer
+    message = (r"the LeWM state_dict: 2 tensors hold non-finite values: 'projector.net.1.running_var' has non-finite "
+               r"values \(0 NaN, 1 inf of 64\); 'predictor.pos_embedding' has non-finite values \(3 NaN, 0 inf of "
+               r"576\)")  # in the state_dict's order
+    with pytest.raises(LeWMCheckpointError, match=message):
+        LeWorldModel.from_lewm_state_dict(sd, SMALL)
+    lightning = {"state_dict": {f"model.{k}": v for k, v in sd.items()}}
+    with pytest.raises(LeWMCheckpointError, match=message):
+        convert_lewm_state_dict(lightning, SMALL)
+    sd["predictor.pos_embedding"][0, 1, :3] = 0.0
+    sd["projector.net.1.running_var"][5] = 1.0
+    assert LeWorldModel.from_lewm_state_dict(sd, SMALL).config == SMALL
+
+
+def test_a_tensor_given_in_both_key_layouts_is_refused():
+    sd = small_lewm_state_dict()
+    old = "encoder.encoder.layer.1.layernorm_before.weight"
+    both = {**sd, "encoder.layers.1.layernorm_before.weight": sd[old] + 1,  # the renamed layout, other values
+            "encoder.layers.0.attention.k_proj.bias": sd["encoder.encoder.layer.0.attention.attention.key.bias"]}
+    with pytest.raises(LeWMCheckpointError, match="given twice, in both of LeWM's key layouts") as err:
+        LeWorldModel.from_lewm_state_dict(both, SMALL)
+    msg = str(err.value)
+    assert (f"encoder.module.backbone.blocks.1.norm1.weight <- {old} and encoder.layers.1.layernorm_before.weight"
+            in msg)
+    assert ("encoder.module.backbone.blocks.0.attn.qkv.bias (part 1) <- encoder.encoder.layer.0.attention.attention"
+            ".key.bias and encoder.layers.0.attention.k_proj.bias" in msg)

@@ -101,3 +101,28 @@ def test_ranks_die_when_torchrun_is_killed(tmp_path):
     for pid in survivors:
         os.kill(pid, signal.SIGKILL)
     assert survivors == [], "ranks outlived torchrun"
+
+
+def test_a_dataset_folder_being_collected_is_refused_to_a_second_collection(tmp_path):
+    from aniso_rl.data import collect_dataset
+
+    proc = _hold(tmp_path / "data")
+    try:
+        with pytest.raises(FolderLockedError, match=rf"{tmp_path / 'data'} is in use by process {proc.pid}"):
+            collect_dataset("tworoom", tmp_path / "data", episodes=1, resolution=16, progress=False)
+    finally:
+        proc.kill()
+        proc.wait(timeout=30)
+    # the holder gone, the folder (holding only the lock file) collects as a fresh dataset
+    ds = collect_dataset("tworoom", tmp_path / "data", episodes=1, resolution=16, progress=False, max_steps=3)
+    assert ds.num_episodes == 1
+
+
+@pytest.mark.parametrize("name", ["overwrite", "verify", "progress"])
+@pytest.mark.parametrize("value", ["no", "false", "off", 0])
+def test_collection_flags_take_booleans_only(tmp_path, name, value):
+    from aniso_rl.data import collect_dataset
+
+    with pytest.raises(TypeError, match=rf"{name} must be true or false, got {value!r}"):
+        collect_dataset("tworoom", tmp_path / "data", episodes=1, resolution=16, **{name: value})
+    assert not (tmp_path / "data").exists()  # refused before the folder is touched
