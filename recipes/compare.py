@@ -10,13 +10,24 @@ split (``split_seed``) and the same pair seed, so both kappas and every seed pla
 pairs and the comparison is paired. Order: one seed of every env (both kappas) before the next seed, so a
 partial sweep already covers every env.
 
-After each run its small result (per-pair successes, rates, spectrum, losses, timings) is written
-atomically to ``results_dir/runs/<env>_kappa<k>_seed<s>.json``; a finished run is skipped on rerun
-(and a killed training resumes from its checkpoint). When both kappas of an (env, seed) are done, the
-latent-cost ordering diagnostic (J_enc, J_pred) runs on the two checkpoints; for the first seed of PushT
-and Cube the local cost geometry too, and for TwoRoom the harder variant (goal offset and budget from
-``harder``) is evaluated on the same checkpoints. After every step the summary (``summary.json``,
-``summary.md``, ``summary.png``) and the README's results block are regenerated from the JSON files.
+After each run its small result (per-pair successes, rates, spectrum, losses, timings, and the settings
+that define it: preset, train overrides, steps, pairs, seeds) is written atomically to
+``results_dir/runs/<env>_kappa<k>_seed<s>.json``; a finished run is skipped on rerun (and a killed
+training resumes from its checkpoint). Before any run, every record of the invocation's envs is checked
+against the invocation (preset, ``train_overrides``, ``num_pairs``, split, pair and data seeds, kappas,
+the harder variant): a record of other settings is refused, not reused. When both kappas of an (env,
+seed) are done, the latent-cost ordering diagnostic (J_enc, J_pred) runs on the two checkpoints; for the
+first seed of PushT and Cube the local cost geometry too, and for TwoRoom the harder variant (goal offset
+and budget from ``harder``) is evaluated on the same checkpoints.
+
+After every step the summary (``summary.json``, ``summary.md``, ``summary.png``) is regenerated from the
+JSON files alone: its labels (preset, pair count, kappas, the harder variant's offset) are the records',
+never this invocation's, and records that cannot be one comparison are refused with the two files and
+the field named (runs of one env with other training or evaluation settings, two presets, pair counts or
+treatment kappas in one ``results_dir``, two records of one env, kappa and seed, unreadable JSON). The
+README's results block is rewritten only when the records are the comparison it shows (``readme_table``:
+its preset, pair count and train overrides, every env and seed of ``summary_order``); otherwise it is left
+as it is, with a warning, so a smoke or subset sweep never rewrites it.
 """
 
 from __future__ import annotations
@@ -25,6 +36,7 @@ import hashlib
 import json
 import logging
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -49,6 +61,233 @@ def run_name(env: str, kappa: float, seed: int) -> str:
     return f"{env}_kappa{kappa:g}_seed{seed}"
 
 
+# train_lewm.py arguments compare.py (and lever.py) set for every run, and the setting that sets each instead:
+# a train override of one of them would train another run than the record says (``kappa=2`` in both arms,
+# an ``out_dir`` whose result is never found).
+OWN_ARGUMENTS = {"env": "envs", "preset": "preset", "kappa": "kappas", "seed": "seeds", "split_seed": "split_seed",
+                 "data_seed": "data_seed", "require_data_seed": None, "evaluate": None, "out_dir": "out_dir",
+                 "data_dir": "data_dirs.<env>", "preset.eval.num_pairs": "num_pairs", "preset.eval.seed": "pair_seed"}
+
+
+def override_key(item) -> str:
+    """The config key a hydra override sets: ``preset.train.lr`` for ``+preset.train.lr=1e-2``."""
+    key, sep, _ = str(item).partition("=")
+    if not sep and not str(item).startswith("~"):
+        raise ValueError(f"override {item!r} is not key=value")
+    return key.strip().lstrip("+~").split("@", 1)[0]
+
+
+def check_overrides(overrides, what: str, own: dict | None = None) -> None:
+    """Refuse overrides of the arguments the recipe sets itself (``own``: key -> the recipe setting to use).
+
+    Example:
+        >>> check_overrides(["preset.train.steps=6", "workers=1"], "train_overrides")
+        >>> check_overrides(["kappa=2"], "train_overrides")
+        Traceback (most recent call last):
+        ...
+        ValueError: train_overrides sets kappa ('kappa=2'), which the recipe sets for every run: set kappas instead
+    """
+    own = OWN_ARGUMENTS if own is None else own
+    for item in overrides:
+        key = override_key(item)
+        if key in own:
+            hint = f"set {own[key]} instead" if own[key] else "it cannot be changed"
+            raise ValueError(f"{what} sets {key} ({str(item)!r}), which the recipe sets for every run: {hint}")
+
+
+def read_record(path: Path, required: tuple[str, ...] = ()) -> dict:
+    """One JSON record of ``results_dir``; an unreadable one (empty, truncated, not an object, missing
+    ``required`` keys) is refused with its path, not as a bare JSON error."""
+    try:
+        record = json.loads(Path(path).read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise RuntimeError(f"{path}: not a readable JSON record ({e}): restore it or move it aside") from e
+    if not isinstance(record, dict):
+        raise RuntimeError(f"{path}: not a JSON record (a {type(record).__name__}, not an object): restore it or "
+                           "move it aside")
+    missing = [k for k in required if k not in record]
+    if missing:
+        raise RuntimeError(f"{path}: a record without {', '.join(missing)}: restore it or move it aside")
+    return record
+
+
+RUN_KEYS = ("env", "kappa", "seed", "success", "success_rate", "success_ci", "num_pairs")
+
+
+def invocation_settings(cfg: DictConfig) -> dict:
+    """What an invocation's runs of an env share besides the kappa pair (what a reused record must match)."""
+    return {"preset": str(cfg.preset.name), "train_overrides": [str(o) for o in cfg.train_overrides],
+            "num_pairs": int(cfg.num_pairs), "split_seed": int(cfg.split_seed), "pair_seed": int(cfg.pair_seed),
+            "data_seed": int(cfg.data_seed)}
+
+
+def settings_mismatch(record: dict, cfg: DictConfig) -> str | None:
+    """How a run record's settings differ from this invocation's (``None``: they agree). A setting the record
+    does not hold (written before records carried it) agrees, except train overrides: a record without them
+    cannot be told from a run of this invocation's non-empty ones.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"preset": {"name": "cpu"}, "train_overrides": ["preset.train.steps=6"],
+        ...                         "num_pairs": 4, "split_seed": 0, "pair_seed": 0, "data_seed": 3072})
+        >>> record = {"preset": {"name": "cpu"}, "train_overrides": ["preset.train.steps=30"], "num_pairs": 4}
+        >>> settings_mismatch(record, cfg)
+        "was recorded with train_overrides ['preset.train.steps=30'], but this invocation's train_overrides is ['preset.train.steps=6']"
+        >>> settings_mismatch({**record, "train_overrides": ["preset.train.steps=6"]}, cfg) is None
+        True
+    """
+    have = {"preset": (record.get("preset") or {}).get("name"), "train_overrides": record.get("train_overrides"),
+            "num_pairs": record.get("num_pairs"), "split_seed": record.get("split_seed"),
+            "pair_seed": record.get("pair_seed"), "data_seed": (record.get("dataset") or {}).get("seed")}
+    for field, value in invocation_settings(cfg).items():
+        got = have[field]
+        if got is None:
+            if field == "train_overrides" and value:
+                return (f"records no train_overrides (written before records carried them), but this invocation's "
+                        f"train_overrides is {value}")
+            continue
+        if got != value:
+            return f"was recorded with {field} {got!r}, but this invocation's {field} is {value!r}"
+    return None
+
+
+def run_settings(record: dict) -> dict:
+    """The training and evaluation settings of a run record that every run of its env must share (``None``:
+    not recorded, agrees with any). Bookkeeping (logging and checkpoint intervals, the first process's
+    ``preset.eval``) is left out; ``precision`` is the dtype it resolved to (``auto`` without a ``compute``
+    block: unknown)."""
+    preset = record.get("preset") or {}
+    train = {k: v for k, v in (preset.get("train") or {}).items() if k not in ("log_every", "checkpoint_every")}
+    dtype = (record.get("compute") or {}).get("dtype") or {"fp32": "float32", "bf16": "bfloat16"}.get(preset.get("precision"))
+    return {"preset": preset.get("name"), "train_overrides": record.get("train_overrides"), "steps": record.get("steps"),
+            "num_pairs": record.get("num_pairs"), "split_seed": record.get("split_seed"),
+            "pair_seed": record.get("pair_seed"), "resolution": preset.get("resolution"),
+            "episodes": (preset.get("data") or {}).get("episodes"), "model": preset.get("model"),
+            "train": train or None, "precision": dtype,
+            "cem": {k: v for k, v in (record.get("cem") or {}).items() if k != "precision"} or None}
+
+
+def harder_settings(record: dict) -> dict:
+    """A harder-variant record's goal offset and budget (from its ``variant`` text where it predates the
+    fields) and its pair count."""
+    offset, budget = record.get("offset"), record.get("budget")
+    if offset is None and (m := re.fullmatch(r"offset (\d+), budget (\d+)", str(record.get("variant", "")))):
+        offset, budget = int(m[1]), int(m[2])
+    return {"offset": offset, "budget": budget, "num_pairs": record.get("num_pairs")}
+
+
+def _disagreement(named: list[tuple[Path, dict]], settings, what: str) -> None:
+    """Refuse records (``named``: (path, record)) whose ``settings`` differ in a field both record."""
+    first: dict[str, tuple[Path, str]] = {}
+    for path, record in named:
+        for field, value in settings(record).items():
+            if value is None:
+                continue
+            text = json.dumps(value, sort_keys=True)
+            if field not in first:
+                first[field] = (path, text)
+            elif first[field][1] != text:
+                raise RuntimeError(f"{first[field][0]} and {path} differ in {field} ({first[field][1]} vs {text}): "
+                                   f"{what} (move one aside, or rerun it with the other's settings)")
+
+
+def load_records(results: Path, kind: str = "runs") -> list[tuple[Path, dict]]:
+    """The run (``kind="runs"``) or harder-variant (``"harder"``) records of ``results_dir`` with their paths,
+    checked to be one comparison: each named for its env, kappa and seed and the only one of them; the runs of
+    one env on the same training and evaluation settings (``run_settings``; harder variants: the same goal
+    offset, budget and pairs); one preset, one pair count and one treatment kappa (besides LeWM's 1) in all."""
+    named = [(p, read_record(p, RUN_KEYS)) for p in sorted((Path(results) / kind).glob("*.json"))]
+    seen: dict[tuple, Path] = {}
+    for path, r in named:
+        key = (r["env"], float(r["kappa"]), int(r["seed"]))
+        if key in seen:
+            raise RuntimeError(f"{seen[key]} and {path} both record {r['env']} kappa {r['kappa']:g} seed {r['seed']}: "
+                               "a duplicate (keep one)")
+        seen[key] = path
+    for key, path in seen.items():
+        r = dict(zip(("env", "kappa", "seed"), key))
+        if path.stem != run_name(*key):
+            raise RuntimeError(f"{path} records {r['env']} kappa {r['kappa']:g} seed {r['seed']}, whose record is "
+                               f"{run_name(*key)}.json: rename it or move it aside")
+    settings = run_settings if kind == "runs" else harder_settings
+    for env in dict.fromkeys(r["env"] for _, r in named):
+        _disagreement([(p, r) for p, r in named if r["env"] == env], settings,
+                      f"the {kind} of {env} must share their settings to be compared")
+    across = (lambda r: {"preset": run_settings(r)["preset"], "num_pairs": r["num_pairs"]}) if kind == "runs" else \
+        (lambda r: {"num_pairs": r["num_pairs"]})
+    _disagreement(named, across, "one summary is one preset and one pair count")
+    treatments = {}
+    for path, r in named:
+        if float(r["kappa"]) != 1.0:
+            treatments.setdefault(float(r["kappa"]), path)
+    if len(treatments) > 1:
+        (k1, p1), (k2, p2) = list(treatments.items())[:2]
+        raise RuntimeError(f"{p1} and {p2} differ in kappa ({k1:g} vs {k2:g}): one summary compares LeWM (kappa 1) "
+                           "with one AnisoWM kappa (use another results_dir per kappa)")
+    return named
+
+
+def check_kappas(kappas) -> tuple[float, float]:
+    if len(kappas) != 2 or float(kappas[0]) != 1.0 or float(kappas[1]) == 1.0:
+        raise ValueError(f"kappas must be [1, k] with k != 1 (LeWM first, then AnisoWM), got {list(kappas)}")
+    return 1.0, float(kappas[1])
+
+
+def check_invocation(cfg: DictConfig) -> None:
+    """Everything a sweep can refuse before its first run: the kappa pair, the train overrides, the README,
+    readable records, and every record of the invocation's envs against the invocation's settings (a record
+    of other settings would be reused and paired with this invocation's runs)."""
+    check_kappas(cfg.kappas)
+    check_overrides(cfg.train_overrides, "train_overrides")
+    if cfg.readme and not Path(cfg.readme).is_file():
+        raise FileNotFoundError(f"readme={cfg.readme}: no such file from {Path.cwd()} (compare.py rewrites its results "
+                                "block): run from the repository root, or pass readme=null")
+    results = Path(cfg.results_dir)
+    runs, harder = load_records(results, "runs"), load_records(results, "harder")
+    if cfg.aggregate_only:
+        return  # nothing is run or reused: the records alone define the summary
+    kappas = [float(k) for k in cfg.kappas]
+    for path, r in runs:
+        if r["env"] not in cfg.envs:
+            continue
+        if float(r["kappa"]) not in kappas:
+            raise RuntimeError(f"{path} is a kappa {r['kappa']:g} run, but this invocation's kappas are {kappas}: "
+                               "its summary would mix them (use another results_dir)")
+        if why := settings_mismatch(r, cfg):
+            raise RuntimeError(f"{path} {why}: it would be reused and compared with this invocation's runs "
+                               "(use another results_dir, or move it aside to rerun it)")
+    for path, h in harder:
+        if h["env"] in cfg.envs and h["env"] in cfg.harder:
+            want = {"offset": int(cfg.harder[h["env"]].offset), "budget": int(cfg.harder[h["env"]].budget),
+                    "num_pairs": int(cfg.num_pairs)}
+            for field, value in harder_settings(h).items():
+                if value is not None and value != want[field]:
+                    raise RuntimeError(f"{path} was recorded with {field} {value!r}, but this invocation's harder "
+                                       f"variant has {want[field]!r} (use another results_dir, or move it aside)")
+
+
+def train_arguments(cfg: DictConfig, env: str, kappa: float, seed: int, out: Path, extra=()) -> list[str]:
+    """The train_lewm.py arguments of one run (``extra``: a lever's overrides, last)."""
+    data = [f"data_dir={cfg.data_dirs[env]}"] if env in cfg.data_dirs else []
+    return [*_common(cfg, env), f"kappa={kappa}", f"seed={seed}", f"out_dir={out}", f"data_seed={cfg.data_seed}",
+            "require_data_seed=true", "evaluate=true", *data, *(str(o) for o in cfg.train_overrides),
+            *(str(o) for o in extra)]
+
+
+def check_run_arguments(run_dir: Path, args: list[str]) -> None:
+    """Refuse a finished run directory whose last train_lewm.py process had other arguments than ``args``
+    (its result would be recorded under this invocation's settings); paths (``out_dir``, ``data_dir``: the
+    dataset is identified by its checksums) are not compared, and a directory without hydra records passes."""
+    records = sorted(Path(run_dir).glob("hydra/*/.hydra/overrides.yaml"))
+    if not records:
+        return
+    keep = lambda items: [str(a) for a in items if not str(a).startswith(("out_dir=", "data_dir="))]
+    ran = keep(OmegaConf.load(records[-1]))
+    if ran != keep(args):
+        raise RuntimeError(f"{run_dir} holds a finished run of other arguments ({' '.join(ran)}) than this "
+                           f"invocation's ({' '.join(keep(args))}): move it aside to train it anew")
+
+
 def _python(recipe: str, args: list[str]) -> None:
     cmd = [sys.executable, str(RECIPES / recipe), *args]
     log.info("%s", " ".join(cmd[1:]))
@@ -63,10 +302,11 @@ def _common(cfg: DictConfig, env: str) -> list[str]:
 def train_and_evaluate(cfg: DictConfig, env: str, kappa: float, seed: int) -> Path:
     """One train_lewm.py run (resumes if interrupted); returns its output directory."""
     out = Path(cfg.out_dir) / run_name(env, kappa, seed)
+    args = train_arguments(cfg, env, kappa, seed, out)
     if not (out / "result.json").is_file() or not (out / "eval" / "evaluation.json").is_file():
-        data = [f"data_dir={cfg.data_dirs[env]}"] if env in cfg.data_dirs else []
-        _python("train_lewm.py", [*_common(cfg, env), f"kappa={kappa}", f"seed={seed}", f"out_dir={out}",
-                                  f"data_seed={cfg.data_seed}", "require_data_seed=true", "evaluate=true", *data, *list(cfg.train_overrides)])
+        _python("train_lewm.py", args)
+    else:
+        check_run_arguments(out, args)
     return out
 
 
@@ -97,6 +337,7 @@ def record_run(cfg: DictConfig, env: str, kappa: float, seed: int, run_dir: Path
         "cem": ev.get("config", {}).get("cem"),
         "compute": result.get("compute"),  # the machine and the dtype `auto` resolved to (newer runs)
         "preset": run_preset(run_dir),
+        "train_overrides": [str(o) for o in cfg.train_overrides],  # what defines the run beside its preset
     }
     if result.get("resumed_at_step"):
         record["train_note"] = (f"resumed at step {result['resumed_at_step']}: {result['steps'] - result['resumed_at_step']} "
@@ -183,8 +424,8 @@ def harder_variant(cfg: DictConfig, env: str, kappa: float, seed: int, runs: dic
             f"out_dir={out}", "split_seed=null"])
     ev = json.loads((out / "evaluation.json").read_text())
     per_pair = sorted(ev["per_pair"], key=lambda r: r["pair"])
-    return {"env": env, "variant": f"offset {h.offset}, budget {h.budget}", "kappa": kappa, "seed": seed,
-            "dataset": dataset_identity(runs["data_dir"]),
+    return {"env": env, "variant": f"offset {h.offset}, budget {h.budget}", "offset": int(h.offset),
+            "budget": int(h.budget), "kappa": kappa, "seed": seed, "dataset": dataset_identity(runs["data_dir"]),
             "success_rate": ev["success_rate"], "success_ci": ev["success_ci"], "num_pairs": ev["num_pairs"],
             "random_success_rate": ev.get("random", {}).get("success_rate"),
             "success": [int(r["success"]) for r in per_pair]}
@@ -214,11 +455,11 @@ def ensure_pair_records(cfg: DictConfig) -> None:
     """Write ``results_dir/pairs/<label>.json`` for every env (and harder variant) with results but no record
     yet, from a run's evaluation in ``out_dir`` and its dataset; skipped (with a warning) where those are gone."""
     results, out = Path(cfg.results_dir), Path(cfg.out_dir)
-    wanted = {r["env"]: (run_name(r["env"], r["kappa"], r["seed"]), "eval") for r in _load(results, "runs/*.json")}
-    for h in _load(results, "harder/*.json"):
-        label = f"{h['env']}_offset{cfg.harder[h['env']].offset}" if h["env"] in cfg.harder else None
-        if label:
-            wanted.setdefault(label, (run_name(h["env"], h["kappa"], h["seed"]), f"eval_offset{cfg.harder[h['env']].offset}"))
+    wanted = {r["env"]: (run_name(r["env"], r["kappa"], r["seed"]), "eval") for _, r in load_records(results, "runs")}
+    for _, h in load_records(results, "harder"):
+        offset = harder_settings(h)["offset"]  # the record's variant, not this invocation's
+        if offset is not None:
+            wanted.setdefault(f"{h['env']}_offset{offset}", (run_name(h["env"], h["kappa"], h["seed"]), f"eval_offset{offset}"))
     for label, (run, sub) in wanted.items():
         path = results / "pairs" / f"{label}.json"
         evaluation, result = out / run / sub / "evaluation.json", out / run / "result.json"
@@ -238,7 +479,7 @@ def add_random_repeats(cfg: DictConfig, env: str, seed: int) -> None:
     from aniso_rl.eval import EvaluationConfig, random_policy_success
 
     path = Path(cfg.results_dir) / "pairs" / f"{env}.json"
-    record = json.loads(path.read_text())
+    record = read_record(path)
     run_dir = Path(cfg.out_dir) / run_name(env, float(cfg.kappas[0]), seed)
     c = json.loads((run_dir / "eval" / "evaluation.json").read_text())["config"]
     config = EvaluationConfig.from_record(c, parallel=False)
@@ -255,7 +496,7 @@ def random_repeats_missing(cfg: DictConfig, env: str) -> bool:
     path = Path(cfg.results_dir) / "pairs" / f"{env}.json"
     if int(cfg.random_repeats) < 1 or not path.is_file():
         return False
-    have = json.loads(path.read_text()).get("random_repeats", {}).get("seeds", [])
+    have = read_record(path).get("random_repeats", {}).get("seeds", [])
     return len(have) < int(cfg.random_repeats)
 
 
@@ -280,7 +521,7 @@ def check_pair_record(results: Path, label: str, data_dir: str | os.PathLike) ->
     path = results / "pairs" / f"{label}.json"
     if not path.is_file():
         return
-    record, identity = json.loads(path.read_text()), dataset_identity(data_dir)
+    record, identity = read_record(path), dataset_identity(data_dir)
     if "dataset" in record:
         if record["dataset"]["sha256"] != identity["sha256"]:
             raise RuntimeError(f"{path} was made from another dataset than {data_dir}: every run of an env must "
@@ -338,25 +579,29 @@ def unsolved_at_start(pool_a: list[dict], pool_b: list[dict], record: dict | Non
             "random": None if rnd is None else {**rate(rnd), "seeds": len(rnd)}}
 
 
-def _load(results: Path, pattern: str) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted(results.glob(pattern))]
+def _load(results: Path, pattern: str) -> dict[str, dict]:
+    return {p.stem: read_record(p) for p in sorted(results.glob(pattern))}
 
 
 def summarize(cfg: DictConfig) -> dict:
-    """Paired statistics per env (and variant) from the committed JSON results only."""
+    """Paired statistics per env (and variant) from the committed JSON results only: the preset, pair count,
+    kappas and harder-variant offsets are the records' (``load_records`` refuses records that disagree)."""
     results = Path(cfg.results_dir)
-    runs, harder = _load(results, "runs/*.json"), _load(results, "harder/*.json")
-    ranking = {p.stem: json.loads(p.read_text()) for p in sorted(results.glob("ranking/*.json"))}
-    records = {p.stem: json.loads(p.read_text()) for p in sorted(results.glob("pairs/*.json"))}
-    k0, k1 = (float(k) for k in cfg.kappas)
+    runs = [r for _, r in load_records(results, "runs")]
+    harder = [r for _, r in load_records(results, "harder")]
+    ranking, records = _load(results, "ranking/*.json"), _load(results, "pairs/*.json")
+    k0 = 1.0
+    k1 = next((float(r["kappa"]) for r in runs + harder if float(r["kappa"]) != k0), None)
     # Every recorded env and seed, not only this invocation's (a subset run must not shrink the summary):
-    # the configured ones first, in their order, then any others found in results_dir.
-    envs = _in_summary_order(cfg.summary_order.envs, cfg.envs, [r["env"] for r in runs])
-    all_seeds = _in_summary_order(cfg.summary_order.seeds, cfg.seeds, [r["seed"] for r in runs + harder])
+    # the configured ones (those being run; none for aggregate_only) and those found in results_dir.
+    configured_envs, configured_seeds = ([], []) if cfg.aggregate_only else (cfg.envs, cfg.seeds)
+    envs = _in_summary_order(cfg.summary_order.envs, configured_envs, [r["env"] for r in runs])
+    all_seeds = _in_summary_order(cfg.summary_order.seeds, configured_seeds, [r["seed"] for r in runs + harder])
+    offsets = {r["env"]: harder_settings(r)["offset"] for r in harder}
     rows = []
     for label, pool, record in [(e, [r for r in runs if r["env"] == e], records.get(e)) for e in envs] + \
-            [(f"{e} ({cfg.harder[e].offset}-step goal)", [r for r in harder if r["env"] == e],
-              records.get(f"{e}_offset{cfg.harder[e].offset}")) for e in cfg.harder]:
+            [(f"{e} ({offsets[e]}-step goal)", [r for r in harder if r["env"] == e], records.get(f"{e}_offset{offsets[e]}"))
+             for e in _in_summary_order(cfg.summary_order.envs, [], list(offsets))]:
         by = {(r["kappa"], r["seed"]): r for r in pool}
         seeds = [s for s in all_seeds if (k0, s) in by and (k1, s) in by]
         unpaired = [s for s in seeds if not same_data(by[(k0, s)], by[(k1, s)])]
@@ -384,12 +629,14 @@ def summarize(cfg: DictConfig) -> dict:
                                                             record),
                      "by_difficulty": by_difficulty([by[(k0, s)] for s in seeds], [by[(k1, s)] for s in seeds], record,
                                                     int(cfg.difficulty_bins))})
-    local = {p.stem.removeprefix("local_cost_"): json.loads(p.read_text()) for p in sorted(results.glob("local_cost_*.json"))}
+    local = {stem.removeprefix("local_cost_"): d for stem, d in _load(results, "local_cost_*.json").items()}
     # a record without its seed predates recording it: not guessed from this invocation's seeds
     local = {env: {"seed": d.get("seed"), "grids": d["grids"]} for env, d in local.items()}
-    return {"preset": cfg.preset.name, "kappas": [k0, k1], "num_pairs": int(cfg.num_pairs), "rows": rows,
+    return {"preset": next((run_settings(r)["preset"] for r in runs if run_settings(r)["preset"]), None),
+            "kappas": [k0] if k1 is None else [k0, k1],
+            "num_pairs": next((int(r["num_pairs"]) for r in runs + harder), None), "rows": rows,
             "paper": OmegaConf.to_container(cfg.paper), "local_cost": local,
-            "runs_done": len(runs), "runs_planned": len(envs) * len(all_seeds) * len(cfg.kappas)}
+            "runs_done": len(runs), "runs_planned": len(envs) * len(all_seeds) * 2}
 
 
 def _union(configured, found) -> list:
@@ -444,7 +691,9 @@ def _pct(x: float) -> str:
 
 
 def summary_markdown(summary: dict) -> str:
-    head = ["env", "seeds", "LeWM (k=1) [95 % CI]", "AnisoWM (k=2) [95 % CI]", "AnisoWM - LeWM [95 % CI]",
+    kappas = summary.get("kappas") or [1.0]  # the records' (no AnisoWM record yet: no k to name)
+    lewm, aniso = f"LeWM (k={kappas[0]:g})", f"AnisoWM (k={kappas[1]:g})" if len(kappas) > 1 else "AnisoWM"
+    head = ["env", "seeds", f"{lewm} [95 % CI]", f"{aniso} [95 % CI]", "AnisoWM - LeWM [95 % CI]",
             "discordant (LeWM only / AnisoWM only)", "McNemar p", "random", "J_enc gap", "J_pred gap",
             "target coords above mean (of D)", "train min/run", "paper LeWM / AnisoWM"]
     rows = []
@@ -486,9 +735,30 @@ def summary_markdown(summary: dict) -> str:
         f"physical neighbourhood): " + ", ".join(f"{name} Spearman rho {g['spearman']:.2f}, IoU {g['iou']:.2f}"
                                                  for name, g in lc["grids"].items()) + f" ([figure](local_cost_{env}.png))."
         for env, lc in summary.get("local_cost", {}).items())
-    return (f"Preset `{summary['preset']}`, {summary['num_pairs']} held-out pairs per run (the same pairs for both "
+    preset = "-" if summary["preset"] is None else summary["preset"]
+    pairs = "-" if summary["num_pairs"] is None else summary["num_pairs"]
+    return (f"Preset `{preset}`, {pairs} held-out pairs per run (the same pairs for both "
             f"kappas and all seeds), success in %; {summary['runs_done']} of {summary['runs_planned']} runs done.\n\n"
             + table + geometry)
+
+
+def readme_refusal(cfg: DictConfig, summary: dict) -> str | None:
+    """Why the README's results block must not show this summary (``None``: it may): the block is the
+    comparison of ``readme_table`` (its preset, pair count and train overrides) over every env and seed of
+    ``summary_order``; a smoke, subset or other-setting sweep leaves it as it is."""
+    table = cfg.readme_table
+    if summary["preset"] != table.preset or summary["num_pairs"] != int(table.num_pairs):
+        return (f"the records are preset {summary['preset']!r} with {summary['num_pairs']} pairs per run, the README's "
+                f"table preset {table.preset!r} with {int(table.num_pairs)} (readme_table)")
+    want = [str(o) for o in table.train_overrides]
+    for path, r in load_records(Path(cfg.results_dir), "runs"):
+        if r.get("train_overrides") not in (None, want):
+            return f"{path} was trained with train_overrides {r['train_overrides']}, the README's table with {want}"
+    done = {r["env"]: r["seeds"] for r in summary["rows"]}
+    missing = [f"{e} seed {s}" for e in cfg.summary_order.envs for s in cfg.summary_order.seeds if s not in done.get(e, [])]
+    if missing:
+        return f"the records do not hold the whole comparison of summary_order (missing: {', '.join(missing)})"
+    return None
 
 
 def update_readme(readme: Path, block: str) -> bool:
@@ -523,11 +793,13 @@ def aggregate(cfg: DictConfig) -> dict:
     md = summary_markdown(summary)
     tables.write_markdown(md, results / "summary.md")
     if summary["rows"]:
-        runs = _load(results, "runs/*.json")
+        runs = [r for _, r in load_records(results, "runs")]
         spectra = {f"{r['env']} seed {r['seed']}": np.asarray(r["spectrum"]["variances"]) for r in runs if "spectrum" in r}
         evolution = spectrum_evolution_run(runs, cfg.spectrum_evolution_env, list(cfg.summary_order.seeds))
         plots.plot_comparison_summary(summary, spectra, results / "summary.png", evolution=evolution)
-    if cfg.readme:
+    if cfg.readme and (why := readme_refusal(cfg, summary)):
+        log.warning("%s not updated: %s", cfg.readme, why)
+    elif cfg.readme:
         figure = Path(cfg.results_dir) / "summary.png"
         folder = os.path.relpath(results.resolve(), Path(cfg.readme).resolve().parent)
         block = md.replace("](local_cost_", f"]({folder}/local_cost_")  # links relative to the README
@@ -539,8 +811,7 @@ def aggregate(cfg: DictConfig) -> dict:
 
 @hydra.main(config_path="configs", config_name="compare", version_base=None)
 def main(cfg: DictConfig) -> None:
-    if len(cfg.kappas) != 2 or float(cfg.kappas[0]) != 1.0:
-        raise ValueError(f"kappas must be [1, k] (LeWM first), got {list(cfg.kappas)}")
+    check_invocation(cfg)
     results = Path(cfg.results_dir)
     for sub in ("runs", "ranking", "harder", "pairs"):
         (results / sub).mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,7 @@
 """One lever (a change of the training setting) tried on the comparison's data and evaluation pairs.
 
     python recipes/lever.py lever_env=pusht 'overrides=["preset.train.steps=16000"]'
-    python recipes/lever.py lever_env=cube 'overrides=["preset.data.episodes=4000"]' name=cube_4000ep_kappa1_seed3072
+    python recipes/lever.py lever_env=cube 'overrides=["preset.data.episodes=4000"]' name=cube_more_data
 
 The run is ``recipes/compare.py``'s (same preset and tuned file, ``data_seed``, ``split_seed``,
 ``pair_seed``, ``num_pairs``) plus ``overrides``, trained and evaluated in ``out_dir/levers/<name>``
@@ -17,11 +17,19 @@ same env, kappa and seed (``results_dir/runs/<env>_kappa<k>_seed<s>.json``):
 - other pairs (more episodes change the split) or other states: *unpaired*, each rate with its Wilson
   interval, and the reason.
 
-A recorded lever is not rerun; delete its JSON to record it again from its run directory.
+Its name is the env, each override's last key component and value, an 8-digit hash of the exact
+override list (``1e-2`` and ``1e+2`` are two levers) and the kappa and seed. A recorded lever is not
+rerun: its record is reused when it records the same env, kappa, seed and exact overrides, and the
+invocation's comparison settings (preset, train overrides, pairs, seeds); a record of that name that
+does not is refused. A record named before the hash (``pusht_steps16000_kappa1_seed3072.json``) is reused
+under the same condition. Delete a record to record it again from its run directory. Overrides of what
+lever.py sets itself (``kappa``, ``seed``, ``env``, ``out_dir``, the split, data and pair seeds...) are
+refused before any run: use ``kappa=``, ``seed=``, ``lever_env=``... instead.
 """
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import json
 import logging
@@ -49,16 +57,52 @@ def _load_compare():
 compare = _load_compare()  # the comparison's protocol and run records, not a copy of them
 
 
-def lever_name(env: str, overrides, kappa: float, seed: int) -> str:
-    """``pusht_steps16000_kappa1_seed3072`` for ``["preset.train.steps=16000"]``: each override's last key
-    component and its value."""
+# The arguments lever.py sets for its run (compare.py's, with lever.py's own settings to use instead)
+OWN_ARGUMENTS = {**compare.OWN_ARGUMENTS, "env": "lever_env", "kappa": "kappa", "seed": "seed",
+                 "out_dir": "out_dir (the run goes to out_dir/levers/<name>)"}
+
+
+def _readable(overrides) -> str:
     parts = []
     for item in overrides:
         key, sep, value = str(item).partition("=")
         if not sep:
             raise ValueError(f"override {item!r} is not key=value")
         parts.append(re.sub(r"[^A-Za-z0-9._]+", "-", key.rsplit(".", 1)[-1] + value).strip("-"))
-    return f"{env}_{'_'.join(parts)}_{compare.run_name(env, kappa, seed).split('_', 1)[1]}"
+    return "_".join(parts)
+
+
+def lever_name(env: str, overrides, kappa: float, seed: int) -> str:
+    """``pusht_steps16000_<hash>_kappa1_seed3072`` for ``["preset.train.steps=16000"]``: each override's last key
+    component and its value (readable, not one-to-one: ``1e+2`` reads ``1e-2``), then the first 8 hex digits of
+    the SHA-256 of the exact override list, which tells them apart.
+
+    Example:
+        >>> lever_name("pusht", ["preset.train.lr=1e-2"], 1.0, 3072) != lever_name("pusht", ["preset.train.lr=1e+2"], 1.0, 3072)
+        True
+    """
+    digest = hashlib.sha256(json.dumps([str(o) for o in overrides]).encode()).hexdigest()[:8]
+    return f"{env}_{_readable(overrides)}_{digest}_{compare.run_name(env, kappa, seed).split('_', 1)[1]}"
+
+
+def legacy_lever_name(env: str, overrides, kappa: float, seed: int) -> str:
+    """The name records had before the hash (``pusht_steps16000_kappa1_seed3072``): looked up too, and reused
+    only where the record's overrides are the request's."""
+    return f"{env}_{_readable(overrides)}_{compare.run_name(env, kappa, seed).split('_', 1)[1]}"
+
+
+def stored_mismatch(record: dict, cfg: DictConfig, env: str, kappa: float, seed: int) -> str | None:
+    """How a stored lever record differs from this request (``None``: it is this lever, reuse it)."""
+    lever = record.get("lever")
+    recorded = lever.get("overrides") if isinstance(lever, dict) else None
+    if recorded is None:
+        return "records no lever overrides (a record written before lever.py, its lever described in words)"
+    if recorded != [str(o) for o in cfg.overrides]:
+        return f"records the overrides {recorded}, not {[str(o) for o in cfg.overrides]}"
+    for field, value in (("env", env), ("kappa", kappa), ("seed", seed)):
+        if record.get(field) != value:
+            return f"records {field} {record.get(field)!r}, not {value!r}"
+    return compare.settings_mismatch(record, cfg)
 
 
 def repository_path(path: Path) -> str:
@@ -124,25 +168,38 @@ def main(cfg: DictConfig) -> dict:
     if not cfg.overrides:
         raise ValueError("overrides is empty: a lever is a change of the training setting "
                          "(e.g. 'overrides=[\"preset.train.steps=16000\"]')")
+    compare.check_overrides(cfg.overrides, "overrides", OWN_ARGUMENTS)
+    compare.check_overrides(cfg.train_overrides, "train_overrides", OWN_ARGUMENTS)
     env, kappa, seed = str(cfg.lever_env), float(cfg.kappa), int(cfg.seed)
     name = cfg.name or lever_name(env, cfg.overrides, kappa, seed)
     path = Path(cfg.levers_dir) / f"{name}.json"
+    legacy = None if cfg.name else Path(cfg.levers_dir) / f"{legacy_lever_name(env, cfg.overrides, kappa, seed)}.json"
+    record = None
     if path.is_file():
-        record = json.loads(path.read_text())
+        record = compare.read_record(path)
+        if why := stored_mismatch(record, cfg, env, kappa, seed):
+            raise RuntimeError(f"{path} {why}: another lever under this name (pass another name=, or move it aside)")
+    elif legacy is not None and legacy.is_file():
+        stored = compare.read_record(legacy)
+        if why := stored_mismatch(stored, cfg, env, kappa, seed):
+            log.info("%s %s: another lever, not reused", legacy, why)
+        else:
+            path, record = legacy, stored
+    if record is not None:
         log.info("%s is recorded: not rerun (delete it to record it again)", path)
     else:
         run_dir = Path(cfg.out_dir) / "levers" / name
+        args = compare.train_arguments(cfg, env, kappa, seed, run_dir, extra=cfg.overrides)
         if not (run_dir / "result.json").is_file() or not (run_dir / "eval" / "evaluation.json").is_file():
-            data = [f"data_dir={cfg.data_dirs[env]}"] if env in cfg.data_dirs else []
-            compare._python("train_lewm.py", [*compare._common(cfg, env), f"kappa={kappa}", f"seed={seed}",
-                                              f"out_dir={run_dir}", f"data_seed={cfg.data_seed}", "require_data_seed=true",
-                                              "evaluate=true", *data, *list(cfg.train_overrides), *list(cfg.overrides)])
+            compare._python("train_lewm.py", args)
+        else:
+            compare.check_run_arguments(run_dir, args)
         record = compare.record_run(cfg, env, kappa, seed, run_dir)
         results = Path(cfg.results_dir)
         baseline_path = results / "runs" / f"{compare.run_name(env, kappa, seed)}.json"
-        baseline = json.loads(baseline_path.read_text()) if baseline_path.is_file() else None
+        baseline = compare.read_record(baseline_path) if baseline_path.is_file() else None
         pairs_path = results / "pairs" / f"{env}.json"
-        pair_record = json.loads(pairs_path.read_text()) if pairs_path.is_file() else None
+        pair_record = compare.read_record(pairs_path) if pairs_path.is_file() else None
         data_dir = json.loads((run_dir / "result.json").read_text())["dataset"]
         record["lever"] = lever_block(record, baseline, baseline_path, cfg.overrides, pair_record, data_dir)
         tables.write_json(record, path)

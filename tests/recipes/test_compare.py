@@ -11,10 +11,13 @@ from aniso_rl.eval import EvaluationConfig, random_policy_success
 
 
 def _overrides(tmp_path, smoke_data, readme):
+    # readme_table / summary_order: this smoke comparison is the one the test README's block shows
     return ["preset=smoke", "envs=[tworoom]", "seeds=[1]", "num_pairs=6", "diagnostics.local_cost_envs=[]",
             "harder.tworoom.offset=10", "harder.tworoom.budget=20", f"+data_dirs.tworoom={smoke_data}", "random_repeats=2",
             "train_overrides=['workers=1','logger=csv']", f"out_dir={tmp_path / 'out'}",
-            f"results_dir={tmp_path / 'results'}", f"readme={readme}"]
+            f"results_dir={tmp_path / 'results'}", f"readme={readme}", "readme_table.preset=smoke",
+            "readme_table.num_pairs=6", "readme_table.train_overrides=['workers=1','logger=csv']",
+            "summary_order.envs=[tworoom]", "summary_order.seeds=[1]"]
 
 
 def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(tmp_path, smoke_data, recipes,
@@ -28,6 +31,10 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
     assert all(len(r["success"]) == 6 and set(r["success"]) <= {0, 1} for r in runs.values())
     assert "spectrum" in runs[2] and runs[2]["spectrum"]["condition_number"] <= 2.0 + 1e-4
     assert all(r["compute"]["dtype"] == "float32" for r in runs.values())  # provenance: what `precision` became
+    assert all(r["train_overrides"] == ["workers=1", "logger=csv"] and r["preset"]["name"] == "smoke" and r["steps"] == 6
+               for r in runs.values())  # the settings that define the run
+    harder = json.loads((results / "harder" / "tworoom_kappa2_seed1.json").read_text())
+    assert (harder["offset"], harder["budget"], harder["variant"]) == (10, 20, "offset 10, budget 20")
     summary = json.loads((results / "summary.json").read_text())
     row = next(r for r in summary["rows"] if r["env"] == "tworoom")
     a, b = (sum(runs[k]["success"]) / 6 for k in (1, 2))
@@ -98,8 +105,8 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
     pair_path.write_text(json.dumps(record))
     saved = run_path.read_text()
     run_path.unlink()
-    with pytest.raises(RuntimeError, match="data_seed is 7"):
-        recipes.main("compare", [*_overrides(tmp_path, smoke_data, readme), "data_seed=7"])
+    with pytest.raises(RuntimeError, match="was recorded with data_seed 3072, but this invocation's data_seed is 7"):
+        recipes.main("compare", [*_overrides(tmp_path, smoke_data, readme), "data_seed=7"])  # before any run
     run_path.write_text(json.dumps({**runs[1], "dataset": {"seed": 3072, "sha256": "0" * 64}}))
     recipes.main("compare", [*_overrides(tmp_path, smoke_data, readme), "aggregate_only=true"])
     assert not any(r["env"] == "tworoom" for r in json.loads((results / "summary.json").read_text())["rows"])
@@ -114,7 +121,7 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
     assert (results / "summary.json").read_text() == before
 
     # An invocation for a subset (another env and seed) keeps every recorded row in the summary and README.
-    subset = [o.replace("envs=[tworoom]", "envs=[pusht]").replace("seeds=[1]", "seeds=[7]")
+    subset = [{"envs=[tworoom]": "envs=[pusht]", "seeds=[1]": "seeds=[7]"}.get(o, o)
               for o in _overrides(tmp_path, smoke_data, readme)]
     recipes.main("compare", [*subset, "aggregate_only=true"])
     after = json.loads((results / "summary.json").read_text())
@@ -124,7 +131,7 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
 
 def test_compare_refuses_a_baseline_other_than_lewm(tmp_path, recipes):
     with pytest.raises(ValueError, match="LeWM first"):
-        recipes.main("compare", [f"out_dir={tmp_path}", f"results_dir={tmp_path}", "kappas=[2.0,1.0]"])
+        recipes.main("compare", [f"out_dir={tmp_path}", f"results_dir={tmp_path}", "kappas=[2.0,1.0]", "readme=null"])
 
 
 def test_spectrum_evolution_panel_is_the_first_configured_seed_not_the_first_file(recipes):

@@ -14,11 +14,17 @@ def _overrides(tmp_path, smoke_data, *extra):
             f"results_dir={tmp_path / 'results'}", f"levers_dir={tmp_path / 'levers'}", *extra]
 
 
-def test_lever_name_is_the_overrides_last_keys_and_values(recipes):
+def test_lever_name_is_the_overrides_last_keys_and_values_and_their_hash(recipes):
+    import hashlib
+
     module = recipes.module("lever")
-    assert module.lever_name("pusht", ["preset.train.steps=16000"], 1.0, 3072) == "pusht_steps16000_kappa1_seed3072"
-    assert module.lever_name("cube", ["preset.resolution=96", "preset.model.cnn_width=32"], 2.0, 42) == \
-        "cube_resolution96_cnn_width32_kappa2_seed42"
+    digest = lambda o: hashlib.sha256(json.dumps(o).encode()).hexdigest()[:8]
+    assert module.lever_name("pusht", ["preset.train.steps=16000"], 1.0, 3072) == \
+        f"pusht_steps16000_{digest(['preset.train.steps=16000'])}_kappa1_seed3072"
+    two = ["preset.resolution=96", "preset.model.cnn_width=32"]
+    assert module.lever_name("cube", two, 2.0, 42) == f"cube_resolution96_cnn_width32_{digest(two)}_kappa2_seed42"
+    # the names of records before the hash (the committed ones), looked up too
+    assert module.legacy_lever_name("pusht", ["preset.train.steps=16000"], 1.0, 3072) == "pusht_steps16000_kappa1_seed3072"
     with pytest.raises(ValueError, match="not key=value"):
         module.lever_name("cube", ["preset.resolution"], 1.0, 1)
 
@@ -31,7 +37,7 @@ def test_a_lever_without_overrides_is_refused(tmp_path, smoke_data, recipes):
 def test_lever_records_against_its_baseline_paired_and_is_not_rerun(tmp_path, smoke_data, recipes, monkeypatch):
     module = recipes.module("lever")
     lever = ["overrides=['preset.train.steps=8']"]
-    path = tmp_path / "levers" / "tworoom_steps8_kappa1_seed1.json"
+    path = tmp_path / "levers" / f"{module.lever_name('tworoom', ['preset.train.steps=8'], 1.0, 1)}.json"
 
     # No comparison run of (tworoom, kappa 1, seed 1) yet: recorded, unpaired, with the reason.
     record = recipes.main("lever", _overrides(tmp_path, smoke_data, *lever))
@@ -117,3 +123,21 @@ def test_another_rendering_of_the_same_episodes_is_paired_other_states_are_not(s
     # The same dataset as the baseline's: paired without looking at the states.
     same = {**lever, "dataset": baseline["dataset"]}
     assert module.lever_block(same, baseline, Path("b.json"), [], pair_record, None)["pairing"] == "the same dataset"
+
+
+def test_a_committed_lever_named_before_the_hash_is_reused_for_its_command(tmp_path, recipes, monkeypatch):
+    import shutil
+
+    committed = Path(__file__).resolve().parents[2] / "results" / "levers"
+    if not (committed / "pusht_steps16000_kappa1_seed3072.json").is_file():
+        pytest.skip("no committed lever records")
+    module = recipes.module("lever")
+    shutil.copytree(committed, tmp_path / "levers")
+    monkeypatch.setattr(module.compare, "_python", lambda *a: pytest.fail(f"retrained {a}"))
+    common = [f"levers_dir={tmp_path / 'levers'}", f"out_dir={tmp_path / 'out'}", "lever_env=pusht"]
+    record = recipes.main("lever", [*common, "overrides=['preset.train.steps=16000']"])
+    assert record == json.loads((committed / "pusht_steps16000_kappa1_seed3072.json").read_text())
+    # another lever whose readable name is the same (steps=16000 of another config key): not that record
+    monkeypatch.setattr(module.compare, "_python", lambda *a: (_ for _ in ()).throw(RuntimeError("trains")))
+    with pytest.raises(RuntimeError, match="trains"):
+        recipes.main("lever", [*common, "overrides=['+steps=16000']"])
