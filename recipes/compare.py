@@ -51,6 +51,7 @@ from aniso_rl.eval import final_scalar, paired_bootstrap_gap, spectrum_evolution
 from aniso_rl.eval import plots, tables
 from aniso_rl.eval.comparison import compare_paired, success_by_difficulty
 from aniso_rl.eval.protocol import wilson_interval
+from aniso_rl.validation import check_booleans
 
 log = logging.getLogger("compare")
 RECIPES = Path(__file__).parent
@@ -237,6 +238,7 @@ def check_invocation(cfg: DictConfig) -> None:
     """Everything a sweep can refuse before its first run: the kappa pair, the train overrides, the README,
     readable records, and every record of the invocation's envs against the invocation's settings (a record
     of other settings would be reused and paired with this invocation's runs)."""
+    check_booleans(cfg, ["aggregate_only", "diagnostics.ranking"])  # "no" is a true string
     check_kappas(cfg.kappas)
     check_overrides(cfg.train_overrides, "train_overrides")
     if cfg.readme and not Path(cfg.readme).is_file():

@@ -52,3 +52,10 @@ def test_the_evaluation_and_trainer_flags_refuse_strings():
 def test_check_booleans_names_every_offender_in_nested_options():
     with pytest.raises(TypeError, match=r"a='yes' \(str\), b.c=0 \(int\)"):
         check_booleans({"a": "yes", "b": {"c": 0}, "d": True}, ["a", "b.c", "d", "missing"])
+
+
+def test_compare_flags_refuse_strings_before_any_run(recipes, tmp_path):
+    with pytest.raises(TypeError, match=r"aggregate_only='no' \(str\)"):
+        recipes.main("compare", [f"results_dir={tmp_path / 'r'}", f"out_dir={tmp_path / 'o'}", "readme=null",
+                                 "aggregate_only=no"])
+    assert not (tmp_path / "r").exists() and not (tmp_path / "o").exists()
