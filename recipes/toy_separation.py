@@ -9,7 +9,8 @@ held-out conditional-mean prediction error, the normalised physical regret and t
 
 Outputs in out_dir: results.json (one entry per run, written atomically after every run: an interrupted
 run resumes where it stopped), summary.json (means and 95 % t intervals over seeds next to the analytic
-references), toy_separation.png (two panels as in the paper), and a printed table.
+references), toy_separation.png (two panels as in the paper; panel (b)'s bars are the 95 % t intervals
+with 3 seeds or more, else the per-seed min-max range), and a printed table.
 
 Configuration: recipes/configs/toy_separation.yaml (every key is a hydra override, e.g. ``seeds=3``,
 ``system.action_bound=0.45``, ``train.steps=500``); ``sweep=quick`` (recipes/configs/sweep/quick.yaml) is

@@ -3,6 +3,7 @@
     python recipes/train_lewm.py                                  # TwoRoom, cpu preset, kappa 2
     python recipes/train_lewm.py env=pusht preset=paper device=cuda kappa=1
     torchrun --nproc_per_node 2 recipes/train_lewm.py preset=paper device=cuda   # DDP
+    python recipes/train_lewm.py -m preset=smoke preset.model.latent_dim=32,64   # a sweep: one run dir per job
 
 Steps, top to bottom: collect the offline dataset if it is missing (scripted policy, both cores);
 build the clip replay buffer (episode-level train/val split); build the world model, the loss and
@@ -43,6 +44,61 @@ log = logging.getLogger("train_lewm")
 # data_seed only matters when a collection runs: a resumed run trains on the dataset it started on.
 RESUMABLE_CHANGES = ("evaluate", "preset.eval", "preset.cem", "out_dir", "workers", "logger", "allow_config_change",
                      "verify_data", "data_seed", "require_data_seed", "fit_clips")
+
+
+# The keys the default out_dir already names (env.name, preset.name, kappa, seed): a multirun job that
+# overrides only these trains in the out_dir of the same single run.
+NAMED_IN_OUT_DIR = ("env", "preset", "kappa", "seed")
+
+
+def multirun_subdir(overrides: list[str], *, named_in_out_dir: bool = True) -> str:
+    """The sub-directory of ``out_dir`` a multirun (``-m``) job trains in: its command-line ``overrides``
+    that change training, sorted, ``key=value`` joined by ``,`` (hydra's ``override_dirname`` format; a
+    ``/`` in a value becomes ``_``), without the :data:`RESUMABLE_CHANGES` keys and, when the default
+    ``out_dir`` is used (``named_in_out_dir``), the keys it names (:data:`NAMED_IN_OUT_DIR`).
+
+    Two jobs of a sweep that train differently get different directories (one directory for both made
+    the second resume the first's checkpoint: ``ConfigMismatchError``); a rerun of the sweep resumes each.
+
+    Example:
+        >>> multirun_subdir(["preset=smoke", "preset.model.latent_dim=64", "logger=none", "preset.eval.num_pairs=8"])
+        'preset.model.latent_dim=64'
+        >>> multirun_subdir(["kappa=1", "preset=smoke"])  # the default out_dir names both
+        ''
+        >>> multirun_subdir(["env=pusht", "env.frameskip=10"])  # it names env.name, not env.frameskip
+        'env.frameskip=10'
+        >>> multirun_subdir(["kappa=1", "out_dir=/tmp/sweep"], named_in_out_dir=False)
+        'kappa=1'
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    named = NAMED_IN_OUT_DIR if named_in_out_dir else ()
+
+    def changes_training(key: str) -> bool:  # named keys: the group or value itself (preset.train.lr is not named)
+        return key not in named and not any(key == k or key.startswith(k + ".") for k in RESUMABLE_CHANGES)
+
+    lines = [o.input_line for o in OverridesParser.create().parse_overrides(list(overrides))
+             if changes_training(o.key_or_group)]
+    return ",".join(sorted(lines)).replace("/", "_")
+
+
+def resolve_out_dir(cfg: DictConfig) -> None:
+    """A multirun job's ``out_dir``: ``out_dir / multirun_subdir(its overrides)`` (hydra's record of the job:
+    ``hydra.sweep.dir / <job number>``); a single run's (and a config composed outside ``hydra.main``) is
+    left as it is, so its resume finds the same directory."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.types import RunMode
+
+    if not HydraConfig.initialized() or HydraConfig.get().mode != RunMode.MULTIRUN:
+        return
+    hc = HydraConfig.get()
+    overrides = list(hc.overrides.task)
+    own_out_dir = any(o.key_or_group == "out_dir" for o in OverridesParser.create().parse_overrides(overrides))
+    sub = multirun_subdir(overrides, named_in_out_dir=not own_out_dir)
+    if sub:
+        cfg.out_dir = str(Path(cfg.out_dir) / sub)
+    log.info("multirun job %s: out_dir %s (hydra record: %s)", hc.job.num, cfg.out_dir, hc.runtime.output_dir)
 
 
 def collect_if_missing(cfg: DictConfig, ctx) -> Path:
@@ -116,6 +172,8 @@ def train(cfg: DictConfig) -> dict:
 
     # 3. Train (resumes from the checkpoint of an interrupted run with the same configuration).
     config = {**OmegaConf.to_container(cfg, resolve=True), "world_size": world}
+    if logger is not None:  # rank 0: out_dir/hparams.json, TensorBoard's hparams, the W&B run config
+        logger.log_hparams(config)
     spectrum = SpectrumRecorder(out_dir / "target_spectrum.jsonl") if ctx.is_main and cfg.kappa > 1 else None
     torch.manual_seed(cfg.seed + rank)  # dropout masks: independent across ranks, reproducible per rank
     trainer = Trainer(loss, optimizer, sample, steps, scheduler=scheduler, device=device, precision=cfg.preset.precision,
@@ -197,6 +255,7 @@ def evaluate(cfg: DictConfig, model_path: str, dataset_path: str) -> dict:
 
 @hydra.main(config_path="configs", config_name="train_lewm", version_base=None)
 def main(cfg: DictConfig) -> None:
+    resolve_out_dir(cfg)  # a multirun job: its own run directory
     result = train(cfg)
     if result["rank"] == 0 and cfg.evaluate:
         result["evaluation"] = evaluate(cfg, result["model_path"], result["dataset"])

@@ -19,6 +19,7 @@ from ..data.storage import load_dataset
 from ..envs.factory import resolve_env_id, short_env_name
 from ..planners import LatentCEMPlanner
 from ..precision import PRECISIONS
+from ..validation import as_bool
 from ..training.model_file import load_world_model
 from .planning import (
     RandomBlockPolicy,
@@ -109,6 +110,8 @@ class EvaluationConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        for name in ("parallel", "random_baseline"):  # "no" is a true string
+            as_bool(name, getattr(self, name))
         if self.split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
         if self.precision not in PRECISIONS:
@@ -238,7 +241,8 @@ def evaluate_checkpoint(
     plans = max(1, config.budget // (record.frameskip * config.cem.replan_every))
     result = evaluate_planning(planner, pairs, primer=planner.make_primer(), plans_per_episode=plans, **common)
     summary = summarize(result, pairs)
-    summary["media"] = [str(p) for p in write_episode_media(result, pairs, out_dir, config.media_episodes)]
+    media = write_episode_media(result, pairs, out_dir, config.media_episodes, env_name=env_name)
+    summary["media"] = [str(p) for p in media]
     torch.save(rollouts_tensordict(result).to_dict(), out_dir / "rollouts.pt")
     summary["config"] = {
         "model_path": str(model_path), "dataset_path": str(dataset_path), "env": env_name,

@@ -186,6 +186,19 @@ def _eval_env(env_name, resolution, frameskip, action_mean, action_std, image_si
     return env
 
 
+# ParallelEnv workers: spawn, always. A forked child of a process that has rendered with MuJoCo (EGL)
+# hangs at its first render, and torchrl 0.15's ParallelEnv forks whenever the user set the global
+# start method to "fork" (its own default is spawn): a recipe that drew a frame first would stall.
+WORKER_START_METHOD = "spawn"
+
+
+def batched_eval_env(num_envs: int, env_fns, *, parallel: bool):
+    """``ParallelEnv`` (``parallel`` and ``num_envs > 1``; workers started with spawn) or ``SerialEnv``."""
+    if parallel and num_envs > 1:
+        return ParallelEnv(num_envs, env_fns, mp_start_method=WORKER_START_METHOD)
+    return SerialEnv(num_envs, env_fns)
+
+
 def evaluate_planning(
     policy: nn.Module,
     pairs: EvalPairs,
@@ -214,7 +227,8 @@ def evaluate_planning(
         image_size: the model's input size (frames are resized with ``interpolate`` if different).
         action_mean, action_std: dataset statistics [A] (blocks are de-normalised with them).
         frameskip, budget: F and the raw-step budget (LeWM: 5, 50).
-        num_envs: E envs stepping in parallel (``ParallelEnv`` if ``parallel`` else ``SerialEnv``).
+        num_envs: E envs stepping in parallel (``ParallelEnv``, workers started with spawn, if ``parallel``
+            else ``SerialEnv``).
         primer: the planner's ``make_primer()`` (carries its plan state between steps).
         plans_per_episode: for the seconds-per-plan figure (default 1).
 
@@ -235,7 +249,7 @@ def evaluate_planning(
         goals = {"pixels": pairs.goal_pixels[idx], "goal_state": goal_states[idx], "state": pairs.start_state[idx]}
         fns.append(functools.partial(_eval_env, env_name, resolution, frameskip, action_mean, action_std, image_size,
                                      goals, idx, primer, blocks))
-    batched = (ParallelEnv if parallel and num_envs > 1 else SerialEnv)(num_envs, fns)
+    batched = batched_eval_env(num_envs, fns, parallel=parallel)
     # One batch = one episode of every env (E x blocks frames): a progress bar over episode rounds. Rounds
     # continue until every pair has been run (a batched env may reset once more than the collector, which
     # moves its cycle on by one pair: two spare rounds); a pair run twice keeps its first episode.
@@ -292,19 +306,108 @@ def evaluate_planning(
     return out
 
 
+# episodes.mp4: H.264 (yuv420p) plays in browsers and in W&B; OpenCV's "mp4v" (MPEG-4 Part 2) does not.
+VIDEO_MIN_HEIGHT = 192  # px of each image after upscaling: room for the labels (a 32 px frame is scaled x6)
+VIDEO_HOLD_SECONDS = 1.0  # the last frame of each episode, with its outcome, stays this long
+_FONT, _FONT_SCALE, _LINE = 0, 0.45, 16  # cv2.FONT_HERSHEY_SIMPLEX: ~9 px capitals, one text line per 16 px
+_WHITE, _GREEN, _RED, _BAR = (255, 255, 255), (80, 220, 80), (240, 80, 80), (32, 32, 32)
+
+
+def _video_frame(frame: np.ndarray, goal: np.ndarray, scale: int, *, title: str, step: str, status: str,
+                 status_color) -> np.ndarray:
+    """uint8 [3 * _LINE + 6 + H * scale (rounded up to even), 2 * W * scale + 2, 3] RGB: a dark bar with
+    the ``title``, the ``step`` and the ``status`` lines and the "current" / "goal" captions, above the
+    frame and the goal side by side (nearest-neighbour ``scale`` x, a 2 px dark line between them)."""
+    import cv2
+
+    up = [cv2.resize(x, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST) for x in (frame, goal)]
+    both = np.concatenate([up[0], np.full((up[0].shape[0], 2, 3), _BAR, np.uint8), up[1]], axis=1)
+    height, width = both.shape[:2]
+    bar = np.empty((3 * _LINE + 6, width, 3), np.uint8)
+    bar[:] = _BAR
+    cv2.putText(bar, title, (4, _LINE - 3), _FONT, _FONT_SCALE, _WHITE, 1, cv2.LINE_AA)
+    cv2.putText(bar, step, (4, 2 * _LINE - 3), _FONT, _FONT_SCALE, _WHITE, 1, cv2.LINE_AA)
+    if status:
+        (tw, _), _ = cv2.getTextSize(status, _FONT, _FONT_SCALE, 1)
+        cv2.putText(bar, status, (max(4, width - tw - 4), 2 * _LINE - 3), _FONT, _FONT_SCALE, status_color, 1, cv2.LINE_AA)
+    for caption, center in (("current", width // 4), ("goal", 3 * width // 4)):
+        (tw, _), _ = cv2.getTextSize(caption, _FONT, _FONT_SCALE, 1)
+        cv2.putText(bar, caption, (center - tw // 2, 3 * _LINE), _FONT, _FONT_SCALE, _WHITE, 1, cv2.LINE_AA)
+    out = np.concatenate([bar, both], axis=0)
+    if out.shape[0] % 2:  # yuv420p halves the chroma planes: even dimensions (the width, 2 W scale + 2, is)
+        out = np.concatenate([out, np.zeros((1, width, 3), np.uint8)], axis=0)
+    return out
+
+
+def _episode_video_frames(result: dict, pairs: EvalPairs, n: int, scale: int, hold: int, env_name: str | None):
+    """The labelled RGB frames of ``episodes.mp4``: each of the first ``n`` episodes frame by frame, then
+    its last frame ``hold`` more times with the outcome."""
+    frames = result["frames"][:n].numpy()
+    budget = frames.shape[1] - 1
+    for i in range(n):
+        goal = pairs.goal_pixels[i].numpy()
+        first = int(result["first_success_step"][i])
+        success = bool(result["success"][i])
+        title = f"pair {i} (episode {int(pairs.episodes[i])})"
+        title = f"{env_name} | {title}" if env_name else title
+        for t, frame in enumerate(frames[i]):
+            reached = success and 0 <= first <= t
+            yield _video_frame(frame, goal, scale, title=title, step=f"step {t} / {budget}",
+                               status=f"success at step {first}" if reached else "", status_color=_GREEN)
+        outcome = (f"success at step {first}" if first >= 0 else "success") if success else "failure"
+        last = _video_frame(frames[i, -1], goal, scale, title=title, step=f"step {budget} / {budget}", status=outcome,
+                            status_color=_GREEN if success else _RED)
+        for _ in range(hold):
+            yield last
+
+
+def _write_h264(path: Path, frames, fps: int) -> bool:
+    """Encode RGB frames as H.264 (libx264, yuv420p, moov atom first) with imageio-ffmpeg's ffmpeg; False
+    (nothing written) when imageio-ffmpeg is not installed."""
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        return False
+    writer = None
+    try:
+        for frame in frames:
+            if writer is None:
+                # crf 18: visually lossless for these flat renders; faststart: playable while it downloads
+                writer = imageio_ffmpeg.write_frames(
+                    str(path), (frame.shape[1], frame.shape[0]), fps=fps, codec="libx264", pix_fmt_in="rgb24",
+                    pix_fmt_out="yuv420p", quality=None, macro_block_size=2,
+                    output_params=["-crf", "18", "-movflags", "+faststart"])
+                writer.send(None)
+            writer.send(np.ascontiguousarray(frame))
+    finally:
+        if writer is not None:
+            writer.close()
+    return True
+
+
 def write_episode_media(result: dict, pairs: EvalPairs, out_dir: str | Path, num_episodes: int = 3, fps: int = 10,
-                        upscale: int = 2) -> list[Path]:
+                        upscale: int | None = None, env_name: str | None = None) -> list[Path]:
     """``episodes.png`` and ``episodes.mp4`` of the first ``num_episodes`` episodes.
 
     The PNG (:func:`~aniso_rl.eval.plots.plot_episode_strips`): one row per episode, frames every 5 raw
     steps then the goal column (titled "goal"), each row labelled with its pair index (as in
     ``evaluation.json``'s ``per_pair``), dataset episode, success / failure and first success step.
-    The MP4: each frame beside the goal, ``upscale`` x nearest-neighbour, ``fps`` frames per second.
+
+    The MP4, H.264 (yuv420p, even dimensions, ``+faststart``: browsers and W&B play it) at ``fps`` frames
+    per second: each frame beside the goal (nearest-neighbour ``upscale`` x; ``None``: the smallest factor
+    giving ``VIDEO_MIN_HEIGHT`` = 192 px), under a bar with ``env_name``, the pair and its episode, the raw
+    step ``t / budget``, "success at step k" (green) from the first success on, and the captions
+    "current" | "goal"; each episode's last frame then stays ``VIDEO_HOLD_SECONDS`` (1 s) with its outcome
+    ("success at step k" green, "failure" red). ``N (T + 1 + fps)`` frames for N episodes of T raw steps.
+    Without imageio-ffmpeg (``pip install imageio-ffmpeg``) the same frames go through OpenCV's MPEG-4
+    Part 2 ("mp4v", which browsers do not play), with a warning.
     """
     import cv2
 
     from . import plots
 
+    if upscale is not None and (int(upscale) != upscale or upscale < 1):
+        raise ValueError(f"upscale must be an integer >= 1 (None: automatic), got {upscale!r}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
@@ -315,16 +418,21 @@ def write_episode_media(result: dict, pairs: EvalPairs, out_dir: str | Path, num
             success=result["success"][:n].numpy(), first_success_step=result["first_success_step"][:n].numpy(),
             pair_ids=np.arange(n), episode_ids=pairs.episodes[:n].numpy())
         written.append(path)
-        h, w = result["frames"].shape[2:4]
+        h = result["frames"].shape[2]
+        scale = int(upscale) if upscale is not None else max(1, -(-VIDEO_MIN_HEIGHT // h))
+        hold = max(1, round(VIDEO_HOLD_SECONDS * fps))
         path = out_dir / "episodes.mp4"
-        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (2 * w * upscale, h * upscale))
-        for i in range(n):
-            goal = pairs.goal_pixels[i].numpy()
-            for frame in result["frames"][i].numpy():
-                both = np.concatenate([frame, goal], axis=1)
-                both = cv2.resize(both, None, fx=upscale, fy=upscale, interpolation=cv2.INTER_NEAREST)
-                writer.write(cv2.cvtColor(both, cv2.COLOR_RGB2BGR))
-        writer.release()
+        frames = _episode_video_frames(result, pairs, n, scale, hold, env_name)
+        if not _write_h264(path, frames, fps):
+            log.warning("imageio-ffmpeg is not installed: %s is MPEG-4 Part 2 (mp4v), which browsers and W&B do not "
+                        "play; pip install imageio-ffmpeg for H.264", path)
+            writer = None
+            for frame in frames:
+                if writer is None:
+                    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps,
+                                             (frame.shape[1], frame.shape[0]))
+                writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+            writer.release()
         written.append(path)
     return written
 

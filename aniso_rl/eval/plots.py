@@ -55,6 +55,7 @@ __all__ = [
     "plot_success_vs_kappa",
     "plot_prediction_vs_success",
     "plot_toy_separation",
+    "toy_separation_figure",
     "plot_training_curves",
     "plot_comparison_summary",
     "episode_strips_figure",
@@ -366,42 +367,38 @@ def _level_set(metric, through, center, circle):
     return (pts + center[:, None]).numpy()
 
 
-def plot_toy_separation(system: ToySystem, rows: Sequence[Mapping], runs: Mapping[str, Mapping], path, *,
-                        noise_scales: Sequence[float], seeds: int, dpi: int = 130) -> Path:
-    """The toy prediction-planning separation (paper Fig. ``toy``) in two panels.
+# t_{0.975, n-1}: 12.71 for 2 seeds (a half-width of 9 sd, ~8x the spread of the two values: the bars of a
+# 2-seed sweep ran far off the axes), 4.30 for 3, 2.26 for 10. Below 3 seeds panel (b) shows the range.
+TOY_T_INTERVAL_MIN_SEEDS = 3
 
-    (a) At the lowest noise: the reachable action disk, the first goal, the Euclidean task cost and the
-    Sigma^-1 reference cost through their optima, the learned SIGReg latent cost (mean pullback metric
-    over seeds) with the SIGReg choices, and the Lambda-Reg (kappa = cond Sigma) choices at the highest
-    noise. (b) Against the process-noise std: SIGReg's held-out conditional-mean prediction error (left
-    axis) and every method's normalised regret with its analytic reference dashed (right axis), means
-    and 95 % t intervals.
 
-    Args:
-        system: the toy system (:class:`~aniso_rl.theory.toy_system.ToySystem`; panel (a) uses only
-            its noise-free geometry: the disk, the goals, Sigma).
-        rows: one summary row per (method label, noise): ``"label"``, ``"kappa"``, ``"noise_std"``,
-            ``"reference_regret"`` and ``"conditional_mean_error"`` / ``"normalized_regret"`` as
-            ``{"mean", "half_width"}``.
-        runs: ``{"<label>/noise=<sigma>/seed=<s>": run}``, each run with ``"noise_std"``, ``"kappa"``,
-            ``"metric"`` [2, 2] and ``"chosen_actions"`` [G, 2] (labels ``"sigreg"``, ``"lambdareg_k<kappa>"``).
-        noise_scales: the swept noise stds (ticks of panel (b); its lowest is panel (a)'s).
-        seeds: the seeds per point (panel (b)'s title).
+def _toy_bars(rows: Sequence[Mapping], runs: Mapping[str, Mapping], metric: str, t_intervals: bool) -> np.ndarray:
+    """[2, R] lower / upper error-bar lengths of ``metric`` for each row: the 95 % t interval
+    (``half_width``) or the per-seed min-max range from ``runs`` (0 where the row has no per-seed values)."""
+    out = np.zeros((2, len(rows)))
+    for i, r in enumerate(rows):
+        mean = r[metric]["mean"]
+        if t_intervals:
+            half = r[metric]["half_width"]
+            out[:, i] = half if math.isfinite(half) else 0.0
+            continue
+        prefix = f"{r['label']}/noise={r['noise_std']:g}/seed="
+        values = [float(run[metric]) for k, run in runs.items() if k.startswith(prefix) and metric in run]
+        if values:
+            out[:, i] = mean - min(values), max(values) - mean
+    return np.clip(out, 0.0, None)
 
-    Example:
-        >>> import tempfile
-        >>> from aniso_rl.theory.toy_system import ToySystem
-        >>> err, reg = {"mean": 1e-3, "half_width": 1e-4}, {"mean": 0.2, "half_width": 0.01}
-        >>> rows = [{"label": "sigreg", "kappa": 1.0, "noise_std": n, "reference_regret": 0.23,
-        ...          "conditional_mean_error": err, "normalized_regret": reg} for n in (0.3, 0.03)]
-        >>> runs = {"sigreg/noise=0.03/seed=0": {"noise_std": 0.03, "kappa": 1.0, "metric": [[0.6, 0.0], [0.0, 2.5]],
-        ...                                       "chosen_actions": [[0.45, 0.2]]}}
-        >>> with tempfile.TemporaryDirectory() as tmp:
-        ...     p = plot_toy_separation(ToySystem(), rows, runs, Path(tmp) / "toy.png", noise_scales=[0.3, 0.03], seeds=1)
-        ...     p.stat().st_size > 10_000
-        True
+
+def toy_separation_figure(system: ToySystem, rows: Sequence[Mapping], runs: Mapping[str, Mapping], *,
+                          noise_scales: Sequence[float], seeds: int) -> Figure:
+    """The figure of :func:`plot_toy_separation` (returned for embedding or inspection; arguments there).
+
+    Panel (b)'s bars: the 95 % t interval when every point has at least ``TOY_T_INTERVAL_MIN_SEEDS`` (3)
+    seeds, else the per-seed min-max range (``runs`` must then hold each run's
+    ``"conditional_mean_error"`` and ``"normalized_regret"``); the title says which. Both axes' limits
+    hold every bar.
     """
-    noise0, noise_hi = min(noise_scales), max(noise_scales)
+    noise0 = min(noise_scales)
     fig = _figure(11, 4.6)
     ax, bx = fig.subplots(1, 2)
     # (a) the reachable disk, one goal, the task and the latent choices, and the metric level sets
@@ -418,6 +415,8 @@ def plot_toy_separation(system: ToySystem, rows: Sequence[Mapping], runs: Mappin
     ax.plot(*_level_set(sigma_inv, ref, goal, circle), "--", color="tab:red", lw=1.2, label=r"$\Sigma^{-1}$ reference cost")
     ax.plot(*task.tolist(), "o", color="tab:green", ms=8, label="task optimum")
     ax.plot(*ref.tolist(), "s", color="tab:red", ms=8, mfc="none", label=r"$\Sigma^{-1}$ optimum")
+    # Every learned quantity of panel (a) at the one sigma of its title (the Lambda-Reg choices were drawn at
+    # the highest noise under a lowest-noise title).
     sig = [r for k, r in runs.items() if k.startswith("sigreg/") and r["noise_std"] == noise0]
     if sig:
         metric = torch.tensor([r["metric"] for r in sig], dtype=torch.float64).mean(0)
@@ -427,11 +426,11 @@ def plot_toy_separation(system: ToySystem, rows: Sequence[Mapping], runs: Mappin
         ax.plot(chosen[:, 0], chosen[:, 1], "x", color="tab:blue", ms=7, label=f"SIGReg choices ({len(sig)} seeds)")
     cond = system.condition_number()
     lam = [r for k, r in runs.items()
-           if k.startswith("lambdareg_") and r["noise_std"] == noise_hi and abs(r["kappa"] - cond) < 1e-9]
+           if k.startswith("lambdareg_") and r["noise_std"] == noise0 and abs(r["kappa"] - cond) < 1e-9]
     if lam:
         chosen = torch.tensor([r["chosen_actions"][0] for r in lam], dtype=torch.float64)
         ax.plot(chosen[:, 0], chosen[:, 1], "+", color="tab:purple", ms=8,
-                label=rf"$\Lambda$Reg $\kappa$=c choices ($\sigma$={noise_hi:g})")
+                label=rf"$\Lambda$Reg $\kappa$=c choices ({len(lam)} seeds)")
     ax.set_aspect("equal")
     ax.set_xlim(-0.65, 1.35)
     ax.set_ylim(-0.65, 1.35)
@@ -440,22 +439,30 @@ def plot_toy_separation(system: ToySystem, rows: Sequence[Mapping], runs: Mappin
     ax.set_title(rf"(a) selected outcomes, $\sigma$={noise0:g}")
     ax.legend(fontsize=6.5, loc="lower right")
     # (b) prediction error and regret vs noise
+    counts = [int(r.get("seeds", r["normalized_regret"].get("n", seeds))) for r in rows]
+    t_intervals = bool(counts) and min(counts) >= TOY_T_INTERVAL_MIN_SEEDS
     colors = {"sigreg": "tab:blue"}
     palette = iter(["tab:purple", "tab:orange", "tab:brown"])
     cx = bx.twinx()
+    reg_low, reg_high, err_ends = [], [], []
     for label in dict.fromkeys(r["label"] for r in rows):
         own = [r for r in rows if r["label"] == label]
         color = colors.get(label) or colors.setdefault(label, next(palette))
         xs = [r["noise_std"] for r in own]
-        err = [r["conditional_mean_error"] for r in own]
-        reg = [r["normalized_regret"] for r in own]
         name = "SIGReg" if label == "sigreg" else rf"$\Lambda$Reg $\kappa$={own[0]['kappa']:g}"
         if label == "sigreg":
-            bx.errorbar(xs, [e["mean"] for e in err], yerr=[e["half_width"] for e in err], fmt="o-", color="tab:gray",
-                        capsize=3, label="SIGReg pred. error")
-        cx.errorbar(xs, [g["mean"] for g in reg], yerr=[g["half_width"] for g in reg], fmt="s-", color=color, capsize=3,
-                    label=f"{name} regret")
+            err = [r["conditional_mean_error"]["mean"] for r in own]
+            bars = _toy_bars(own, runs, "conditional_mean_error", t_intervals)
+            if t_intervals:  # a log axis: a t interval reaching 0 or below ends at a tenth of its mean
+                bars[0] = np.minimum(bars[0], np.asarray(err) * 0.9)
+            bx.errorbar(xs, err, yerr=bars, fmt="o-", color="tab:gray", capsize=3, label="SIGReg pred. error")
+            err_ends += (np.asarray(err) - bars[0]).tolist() + (np.asarray(err) + bars[1]).tolist()
+        reg = np.asarray([r["normalized_regret"]["mean"] for r in own])
+        bars = _toy_bars(own, runs, "normalized_regret", t_intervals)
+        cx.errorbar(xs, reg, yerr=bars, fmt="s-", color=color, capsize=3, label=f"{name} regret")
         cx.axhline(own[0]["reference_regret"], color=color, ls=(0, (4, 2 + 2 * len(colors))), lw=0.9)
+        reg_low += (reg - bars[0]).tolist() + [own[0]["reference_regret"]]
+        reg_high += (reg + bars[1]).tolist() + [own[0]["reference_regret"]]
     bx.set_xscale("log")
     bx.set_yscale("log")
     bx.set_xticks(list(noise_scales))
@@ -464,13 +471,63 @@ def plot_toy_separation(system: ToySystem, rows: Sequence[Mapping], runs: Mappin
     bx.set_xlabel(r"process-noise std $\sigma$")
     bx.set_ylabel("held-out cond.-mean prediction error (normalised)")
     cx.set_ylabel("normalised physical regret (dashed: analytic reference)")
-    top = max(r["normalized_regret"]["mean"] for r in rows)
-    cx.set_ylim(-0.02, max(0.45, 1.3 * top))  # with few seeds the t intervals can be far wider: clipped
+    err_ends = [e for e in err_ends if e > 0]
+    if err_ends:  # every bar and its caps inside the log axis (autoscaling put the lowest cap on the frame)
+        low, high = min(err_ends), max(err_ends)
+        pad = (high / low) ** 0.06 if high > low else 1.5
+        bx.set_ylim(low / pad, high * pad)
+    if reg_high:  # room for every bar and reference line (the regret is >= 0; the references sit at 0 .. 0.23)
+        low, high = min(reg_low), max(reg_high)
+        pad = 0.05 * max(high - low, 0.45)
+        cx.set_ylim(min(-0.02, low - pad), max(0.45, high + pad))
     h1, l1 = bx.get_legend_handles_labels()
     h2, l2 = cx.get_legend_handles_labels()
-    bx.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
-    bx.set_title(f"(b) noise sweep: mean and 95% t CI over {seeds} seeds")
-    return _save(fig, path, dpi)
+    # below the panel: inside it covered the bars of the lowest noise
+    bx.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3)
+    spread = "95% t CI" if t_intervals else "min-max range"
+    n = f"{min(counts)}-{max(counts)}" if counts and min(counts) != max(counts) else f"{counts[0] if counts else seeds}"
+    bx.set_title(f"(b) noise sweep: mean and {spread} over {n} seeds")
+    return fig
+
+
+def plot_toy_separation(system: ToySystem, rows: Sequence[Mapping], runs: Mapping[str, Mapping], path, *,
+                        noise_scales: Sequence[float], seeds: int, dpi: int = 130) -> Path:
+    """The toy prediction-planning separation (paper Fig. ``toy``) in two panels
+    (:func:`toy_separation_figure` returns the figure).
+
+    (a) At the lowest noise: the reachable action disk, the first goal, the Euclidean task cost and the
+    Sigma^-1 reference cost through their optima, the learned SIGReg latent cost (mean pullback metric
+    over seeds) with the SIGReg choices, and the Lambda-Reg (kappa = cond Sigma) choices. (b) Against the
+    process-noise std: SIGReg's held-out conditional-mean prediction error (left axis) and every method's
+    normalised regret with its analytic reference dashed (right axis): means with their 95 % t intervals
+    (3 seeds or more per point) or their per-seed min-max range (fewer: a 2-seed t interval is 9 sd wide).
+
+    Args:
+        system: the toy system (:class:`~aniso_rl.theory.toy_system.ToySystem`; panel (a) uses only
+            its noise-free geometry: the disk, the goals, Sigma).
+        rows: one summary row per (method label, noise): ``"label"``, ``"kappa"``, ``"noise_std"``,
+            ``"reference_regret"``, ``"seeds"`` (optional; else ``"n"`` of the intervals, else ``seeds``)
+            and ``"conditional_mean_error"`` / ``"normalized_regret"`` as ``{"mean", "half_width"}``.
+        runs: ``{"<label>/noise=<sigma>/seed=<s>": run}``, each run with ``"noise_std"``, ``"kappa"``,
+            ``"metric"`` [2, 2] and ``"chosen_actions"`` [G, 2] (labels ``"sigreg"``, ``"lambdareg_k<kappa>"``),
+            and for the min-max bars ``"conditional_mean_error"`` and ``"normalized_regret"``.
+        noise_scales: the swept noise stds (ticks of panel (b); its lowest is panel (a)'s).
+        seeds: the seeds per point (panel (b)'s title where the rows do not say).
+
+    Example:
+        >>> import tempfile
+        >>> from aniso_rl.theory.toy_system import ToySystem
+        >>> err, reg = {"mean": 1e-3, "half_width": 1e-4}, {"mean": 0.2, "half_width": 0.01}
+        >>> rows = [{"label": "sigreg", "kappa": 1.0, "noise_std": n, "reference_regret": 0.23,
+        ...          "conditional_mean_error": err, "normalized_regret": reg} for n in (0.3, 0.03)]
+        >>> runs = {"sigreg/noise=0.03/seed=0": {"noise_std": 0.03, "kappa": 1.0, "metric": [[0.6, 0.0], [0.0, 2.5]],
+        ...                                       "chosen_actions": [[0.45, 0.2]]}}
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     p = plot_toy_separation(ToySystem(), rows, runs, Path(tmp) / "toy.png", noise_scales=[0.3, 0.03], seeds=1)
+        ...     p.stat().st_size > 10_000
+        True
+    """
+    return _save(toy_separation_figure(system, rows, runs, noise_scales=noise_scales, seeds=seeds), path, dpi)
 
 
 # ---- run outputs ---------------------------------------------------------------------------------------------

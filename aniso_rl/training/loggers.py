@@ -19,7 +19,7 @@ import io
 import json
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -27,11 +27,13 @@ from torchrl.record.loggers import Logger
 
 from ..files import atomic_write_bytes
 
-__all__ = ["make_logger", "MetricsCSV", "MetricsLogger", "read_metrics", "SpectrumRecorder", "METRICS_FILE"]
+__all__ = ["make_logger", "MetricsCSV", "MetricsLogger", "read_metrics", "SpectrumRecorder", "flatten_hparams",
+           "METRICS_FILE", "HPARAMS_FILE"]
 
 
 LOGGERS = ("csv", "tensorboard", "wandb", "none")
 METRICS_FILE = "metrics.csv"
+HPARAMS_FILE = "hparams.json"  # MetricsLogger.log_hparams: the run's resolved configuration
 
 
 def make_logger(kind: str, log_dir: str | Path, exp_name: str, create: bool = True):
@@ -68,6 +70,41 @@ def make_logger(kind: str, log_dir: str | Path, exp_name: str, create: bool = Tr
 
         also = get_logger(kind, str(log_dir), exp_name)
     return MetricsLogger(log_dir, exp_name=exp_name, also=also)
+
+
+def _plain_config(cfg) -> dict:
+    """A DictConfig resolved to plain containers (a dict is used as it is)."""
+    from omegaconf import DictConfig, OmegaConf
+
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True)
+    if isinstance(cfg, Mapping):
+        return dict(cfg)
+    raise TypeError(f"hparams must be a dict or a DictConfig, got {type(cfg).__name__}")
+
+
+def flatten_hparams(cfg, prefix: str = "") -> dict[str, int | float | str | bool]:
+    """Nested config -> ``{"a.b": scalar}``: what TensorBoard's ``add_hparams`` accepts (int, float, str,
+    bool). Lists and tuples become their JSON text, ``None`` becomes ``"None"`` (``add_hparams`` would drop
+    the key), anything else its ``str``.
+
+    Example:
+        >>> flatten_hparams({"kappa": 2.0, "preset": {"name": "smoke", "train": {"lr": 1e-3}}, "dims": [1, 2],
+        ...                  "tag": None})
+        {'kappa': 2.0, 'preset.name': 'smoke', 'preset.train.lr': 0.001, 'dims': '[1, 2]', 'tag': 'None'}
+    """
+    out: dict[str, int | float | str | bool] = {}
+    for key, value in _plain_config(cfg).items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(flatten_hparams(dict(value), prefix=f"{name}."))
+        elif isinstance(value, (bool, int, float, str)):
+            out[name] = value
+        elif isinstance(value, (list, tuple)):
+            out[name] = json.dumps(list(value), default=str)
+        else:
+            out[name] = str(value)
+    return out
 
 
 def _format(value: float) -> str:
@@ -246,7 +283,21 @@ class MetricsLogger(Logger):
         self._forward("log_video", name, video, step=step, **kwargs)
 
     def log_hparams(self, cfg) -> None:
-        self._forward("log_hparams", cfg)
+        """Record the run's configuration: ``log_dir/hparams.json`` (nested, resolved, written atomically;
+        each call replaces it: a resumed run records its own invocation's), and ``also``'s hparams:
+        TensorBoard's as flat scalars (:func:`flatten_hparams`: its ``add_hparams`` takes int, float, str
+        and bool values only), any other backend's (W&B: the run config) as the nested dict.
+
+        Args:
+            cfg: a ``dict`` or an OmegaConf ``DictConfig`` (resolved here).
+        """
+        config = _plain_config(cfg)
+        atomic_write_bytes(Path(self.log_dir) / HPARAMS_FILE,
+                           (json.dumps(config, indent=1, sort_keys=True, default=str) + "\n").encode())
+        if self.also is not None:
+            from torchrl.record.loggers import TensorboardLogger
+
+            self.also.log_hparams(flatten_hparams(config) if isinstance(self.also, TensorboardLogger) else config)
 
     def log_histogram(self, name: str, data: Sequence, **kwargs):
         self._forward("log_histogram", name, data, **kwargs)

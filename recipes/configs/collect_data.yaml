@@ -24,5 +24,8 @@ out_dir: data/${env.name}_${resolution}px_${episodes}ep   # same naming as train
 hydra:
   run:
     dir: outputs/collect_data/${env.name}_${resolution}px_${episodes}ep/hydra/${now:%Y-%m-%d_%H-%M-%S}  # one folder per invocation
+  sweep:  # -m: multirun.yaml here, each job's record in <job number>/ (hydra's default: ./multirun/)
+    dir: outputs/collect_data/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
   job:
     chdir: false

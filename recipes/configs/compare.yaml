@@ -5,7 +5,7 @@ defaults:
   - _self_
 
 envs: [pusht, tworoom, reacher, cube]   # one seed of every env first, then the next seed
-kappas: [1.0, 2.0]                      # LeWM first: the difference is AnisoWM - LeWM
+kappas: [1.0, 2.0]                      # [1, k], k != 1: LeWM first, the difference is AnisoWM - LeWM
 seeds: [3072, 1234, 42]                 # the paper's training seeds
 data_seed: 3072        # every run of an env trains on the dataset collected with this seed (the first run collects it)
 split_seed: 0          # one episode split for every run: every run plans the same held-out pairs
@@ -15,7 +15,9 @@ bootstrap_samples: 10000
 difficulty_bins: 3    # the summary's success-by-difficulty table: pairs in this many equal-count bins of their start outcome
 random_repeats: 4     # the random policy also with seeds 1..4 on each env's pairs (pooled with the evaluation's seed 0)
 data_dirs: {}          # env -> dataset directory (default: train_lewm.py's data/<env>_<px>px_<episodes>ep)
-train_overrides: []    # extra train_lewm.py overrides for every run (e.g. ["preset.train.steps=500"])
+train_overrides: []    # extra train_lewm.py overrides for every run (e.g. ["preset.train.steps=500"]); recorded in each
+                       # run record, and a record of other overrides is refused, not reused. Not the arguments
+                       # compare.py sets (env, preset, kappa, seed, split/data seeds, out_dir, data_dir, pairs)
 diagnostics:
   ranking: true                      # J_enc / J_pred ordering on both checkpoints of each (env, seed)
   local_cost_envs: [pusht, cube]     # local cost geometry (first seed)
@@ -34,11 +36,20 @@ paper:                 # the paper's success rates (%, LeWM / AnisoWM), for the 
   cube: [74, 79]
 out_dir: outputs/compare/${preset.name}          # checkpoints, evaluations (not committed)
 results_dir: results/compare_${preset.name}      # the small JSON results and figures (committed)
-readme: README.md      # regenerate its <!-- compare:begin --> ... <!-- compare:end --> block; null: don't
-aggregate_only: false  # true: only rebuild summary.json / .md / .png and the README block from results_dir
+readme: README.md      # regenerate its <!-- compare:begin --> ... <!-- compare:end --> block (checked to exist before
+                       # any run; null: don't), only from records of the comparison that block shows:
+readme_table:          # this preset, pair count and train overrides, every env and seed of summary_order (else
+  preset: cpu          # the block is left as it is, with a warning: a smoke or subset sweep never rewrites it)
+  num_pairs: 200
+  train_overrides: []
+aggregate_only: false  # true: only rebuild summary.json / .md / .png and the README block from results_dir (the
+                       # records' preset, pairs and kappas label it, whatever this invocation's are)
 
 hydra:
   run:
     dir: ${out_dir}/hydra/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:  # -m: multirun.yaml here, each job's record in <job number>/ (hydra's default: ./multirun/)
+    dir: outputs/compare/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
   job:
     chdir: false

@@ -15,5 +15,8 @@ train_overrides: []     # extra hydra overrides for every run, e.g. ["preset.tra
 hydra:
   run:
     dir: ${out_dir}/hydra/${now:%Y-%m-%d_%H-%M-%S}  # one folder per invocation: a rerun keeps the first .hydra/overrides.yaml
+  sweep:  # -m: multirun.yaml here, each job's record in <job number>/ (hydra's default: ./multirun/)
+    dir: outputs/kappa_sweep/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
   job:
     chdir: false

@@ -15,5 +15,8 @@ readme: null       # a lever never touches the README's comparison block
 hydra:
   run:
     dir: ${out_dir}/hydra/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:  # -m: multirun.yaml here, each job's record in <job number>/ (hydra's default: ./multirun/)
+    dir: outputs/lever/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
   job:
     chdir: false

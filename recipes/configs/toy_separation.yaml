@@ -40,5 +40,8 @@ hydra:
   run:
     dir: .
   output_subdir: null
+  sweep:  # -m: multirun.yaml here (hydra's default: ./multirun/); no per-job record (output_subdir: null)
+    dir: outputs/toy_separation/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: .
   job:
     chdir: false

@@ -31,5 +31,9 @@ allow_config_change: false  # resume a checkpoint written with other training ar
 hydra:
   run:
     dir: ${out_dir}/hydra/${now:%Y-%m-%d_%H-%M-%S}  # one folder per invocation: a rerun keeps the first .hydra/overrides.yaml
+  sweep:  # -m: multirun.yaml here, each job's .hydra record in <job number>/; each job trains in
+    #      out_dir/<its training overrides> (recipes/train_lewm.py resolve_out_dir)
+    dir: outputs/train_lewm/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
   job:
     chdir: false

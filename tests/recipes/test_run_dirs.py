@@ -22,3 +22,12 @@ def test_hydra_run_dir_is_per_invocation(path):
 def test_every_recipe_config_was_checked():
     assert {p.stem for p in CONFIGS} >= {"train_lewm", "evaluate", "kappa_sweep", "collect_data", "rank_diagnostic",
                                           "local_cost_geometry"}
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=[p.stem for p in CONFIGS])
+def test_multirun_records_land_under_outputs(path):
+    """``-m``: multirun.yaml and the jobs' records in outputs/<recipe>/multirun/<timestamp>/ (hydra's
+    default is ./multirun/ in the working directory)."""
+    sweep = OmegaConf.to_container(OmegaConf.load(path), resolve=False)["hydra"]["sweep"]
+    assert sweep["dir"] == f"outputs/{path.stem}/multirun/${{now:%Y-%m-%d_%H-%M-%S}}", sweep
+    assert sweep["subdir"] in ("${hydra.job.num}", "."), sweep

@@ -74,6 +74,11 @@ def test_smoke_train_checkpoint_evaluate(smoke_run, recipes):
     # hydra's run dir is per invocation
     runs = sorted((out / "hydra").iterdir())
     assert len(runs) == 1 and (runs[0] / ".hydra" / "overrides.yaml").is_file()
+    # the resolved configuration (the checkpoint's, with world_size) next to metrics.csv: MetricsLogger.log_hparams
+    hparams = json.loads((out / "hparams.json").read_text())
+    assert hparams == json.loads(json.dumps(train_ckpt["config"]))
+    assert hparams["kappa"] == 2.0 and hparams["preset"]["name"] == "smoke" and hparams["out_dir"] == str(out)
+    assert hparams["preset"]["train"]["steps"] == 6 and hparams["world_size"] == 1
 
 
 def test_rerun_without_evaluation_keeps_the_first_runs_records(smoke_run, recipes):
@@ -126,3 +131,47 @@ def test_a_missing_dataset_is_collected_with_data_seed_not_the_training_seed(tmp
     with contextlib.redirect_stdout(io.StringIO()):  # the matching seed passes
         recipes.main("train_lewm", _overrides(tmp_path / "out", data, "seed=5", "data_seed=11",
                                               "require_data_seed=true", "evaluate=false"))
+
+
+def test_multirun_jobs_train_in_their_own_run_dirs(tmp_path, smoke_data, recipes):
+    """``-m preset.model.latent_dim=32,64``: two run directories (one made job 2 resume job 1's checkpoint:
+    ConfigMismatchError), each job's overrides in its name; hydra's records under outputs/train_lewm/multirun/."""
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "tworoom_32px_12ep").symlink_to(smoke_data)  # the smoke preset's default data_dir
+    cmd = [sys.executable, str(ROOT / "recipes" / "train_lewm.py"), "-m", "preset=smoke", "preset.model.latent_dim=32,64",
+           "workers=1", "evaluate=false", "fit_clips=0", "logger=csv"]
+    run = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300, env=ENV, check=False)
+    assert run.returncode == 0, run.stderr[-3000:]
+    base = tmp_path / "outputs" / "train_lewm" / "tworoom_smoke_kappa2.0_seed3072"
+    assert sorted(p.name for p in base.iterdir()) == ["preset.model.latent_dim=32", "preset.model.latent_dim=64"]
+    for dim in (32, 64):
+        out = base / f"preset.model.latent_dim={dim}"
+        model, record = load_world_model(out / "model.pt")
+        assert model.config.latent_dim == dim and record.run_config["out_dir"] == str(out.relative_to(tmp_path))
+        assert json.loads((out / "result.json").read_text())["steps"] == 6
+    (sweep,) = (tmp_path / "outputs" / "train_lewm" / "multirun").iterdir()
+    assert (sweep / "multirun.yaml").is_file()
+    assert [(sweep / str(j) / ".hydra" / "overrides.yaml").read_text().count(f"latent_dim={d}") for j, d in
+            ((0, 32), (1, 64))] == [1, 1]
+    assert not (tmp_path / "multirun").exists()  # hydra's default sweep dir
+
+
+def test_multirun_subdir_names_the_overrides_that_change_training(recipes):
+    import doctest
+
+    mod = recipes.module("train_lewm")
+    assert doctest.testmod(mod, report=False).failed == 0
+    sub = mod.multirun_subdir
+    # sorted; the keys that do not change training (a resume may differ in them) and their sub-keys dropped
+    assert sub(["seed=1", "coeff=0.5", "preset.train.lr=0.01", "workers=4", "logger=none", "evaluate=false",
+                "preset.cem.samples=30", "fit_clips=0", "out_dir=/x"]) == "coeff=0.5,preset.train.lr=0.01"
+    # distinct training overrides, distinct directories; a path value stays one directory level
+    assert sub(["preset.model.latent_dim=32"]) != sub(["preset.model.latent_dim=64"])
+    assert sub(["data_dir=/data/a", "+extra=1"]) == "+extra=1,data_dir=_data_a"
+    # the default out_dir names env, preset, kappa and seed; a given out_dir does not
+    assert sub(["env=pusht", "kappa=1", "seed=5", "preset=cpu"]) == ""
+    assert sub(["kappa=1", "seed=5"], named_in_out_dir=False) == "kappa=1,seed=5"
+    # a single run (or a config composed outside hydra.main) keeps its out_dir: a resume finds it
+    cfg = recipes.compose("train_lewm", ["preset=smoke"])
+    mod.resolve_out_dir(cfg)
+    assert cfg.out_dir == "outputs/train_lewm/tworoom_smoke_kappa2.0_seed3072"

@@ -127,3 +127,69 @@ def test_read_metrics_refuses_other_files(tmp_path):
     with pytest.raises(ValueError, match="not a metrics CSV"):
         read_metrics(tmp_path / "x.csv")
     assert loggers.METRICS_FILE == "metrics.csv"
+
+
+def _config():
+    from omegaconf import OmegaConf
+
+    return OmegaConf.create({"kappa": 2.0, "seed": 3, "out_dir": "runs/k${kappa}", "tag": None,
+                             "preset": {"name": "smoke", "train": {"lr": 1e-3, "steps": 6}, "dims": [1, 2]}})
+
+
+def test_log_hparams_writes_the_resolved_config_next_to_metrics_csv(tmp_path):
+    import json
+
+    logger = make_logger("csv", tmp_path, "run")
+    logger.log_hparams(_config())  # a DictConfig: interpolations resolved
+    expected = {"kappa": 2.0, "seed": 3, "out_dir": "runs/k2.0", "tag": None,
+                "preset": {"name": "smoke", "train": {"lr": 0.001, "steps": 6}, "dims": [1, 2]}}
+    assert json.loads((tmp_path / loggers.HPARAMS_FILE).read_text()) == expected
+    logger.log_hparams({"kappa": 4.0})  # a resumed invocation records its own configuration
+    assert json.loads((tmp_path / "hparams.json").read_text()) == {"kappa": 4.0}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["hparams.json"]  # atomic: no temporary left
+    with pytest.raises(TypeError, match="dict or a DictConfig"):
+        logger.log_hparams([("kappa", 2.0)])
+
+
+def test_log_hparams_gives_tensorboard_flat_scalars_and_other_backends_the_nested_config(tmp_path):
+    from torchrl.record.loggers import TensorboardLogger
+
+    got = {}
+
+    class FakeTensorboard(TensorboardLogger):  # TensorBoard itself is an optional extra
+        def __init__(self):
+            pass
+
+        def log_hparams(self, cfg):
+            got["tensorboard"] = cfg
+
+    class FakeWandb:
+        def log_hparams(self, cfg):
+            got["wandb"] = cfg
+
+    MetricsLogger(tmp_path / "tb", also=FakeTensorboard()).log_hparams(_config())
+    MetricsLogger(tmp_path / "wandb", also=FakeWandb()).log_hparams(_config())
+    # add_hparams takes int / float / str / bool values only (a dict, list or None raises or is dropped)
+    assert got["tensorboard"] == {"kappa": 2.0, "seed": 3, "out_dir": "runs/k2.0", "tag": "None", "preset.name": "smoke",
+                                  "preset.train.lr": 0.001, "preset.train.steps": 6, "preset.dims": "[1, 2]"}
+    assert got["wandb"]["preset"] == {"name": "smoke", "train": {"lr": 0.001, "steps": 6}, "dims": [1, 2]}
+    assert (tmp_path / "tb" / "hparams.json").is_file() and (tmp_path / "wandb" / "hparams.json").is_file()
+
+
+def test_log_hparams_reaches_tensorboard_event_files(tmp_path):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    logger = make_logger("tensorboard", tmp_path, "run")
+    logger.log_hparams(_config())
+    logger.shutdown()
+    hparams = {}
+    for path in tmp_path.rglob("events.out.tfevents.*"):
+        for event in EventFileLoader(str(path)).Load():
+            for value in event.summary.value:
+                if value.metadata.plugin_data.plugin_name == "hparams":
+                    data = plugin_data_pb2.HParamsPluginData.FromString(value.metadata.plugin_data.content)
+                    for key, v in data.session_start_info.hparams.items():
+                        hparams[key] = v.WhichOneof("kind") and getattr(v, v.WhichOneof("kind"))
+    assert hparams["preset.train.lr"] == 0.001 and hparams["preset.name"] == "smoke" and hparams["preset.dims"] == "[1, 2]"
