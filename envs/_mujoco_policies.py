@@ -36,6 +36,7 @@ from .cube import (
     NQ,
     quat_yaw,
 )
+from .policies import policy_rng
 
 
 class ReacherRandomPolicy:
@@ -43,13 +44,14 @@ class ReacherRandomPolicy:
 
     Args:
         action_space: a gymnasium Box (2-D for Reacher; any Box works).
-        seed: seed of the policy's own generator.
+        seed: seed of the policy's own generator (salted, :func:`aniso_envs.policies.policy_rng`: with the
+            env's seed unsalted, the first action was the reset's start angles over their limits).
     """
 
     def __init__(self, action_space: Any, seed: int | None = None):
         self.low = np.asarray(action_space.low, dtype=np.float64)
         self.high = np.asarray(action_space.high, dtype=np.float64)
-        self.rng = np.random.default_rng(seed)
+        self.rng = policy_rng(seed)
 
     def reset(self, obs: dict[str, np.ndarray] | None = None) -> None:
         """Nothing to reset: actions are independent of the observation."""

@@ -10,9 +10,13 @@ Observations are dicts with
     "desired_goal"  float64 [G]      state achieves (``goal_state_from_state(state)``) and the target
                                      (equal to ``goal_state``), so HER-style relabelling and
                                      goal-conditioned tools work unchanged
-``info`` always carries ``"is_success"`` (``np.bool_``) and ``"outcome"`` (``np.float64``, the normalised
-outcome scalar: 1.0 is the success boundary, lower is better). numpy scalars, not Python ``bool`` /
-``float``: TorchRL's ``default_info_dict_reader`` reads ``.dtype`` of every value.
+``info`` always carries ``"is_success"`` (a 0-d ``np.ndarray`` of dtype bool) and ``"outcome"``
+(``np.float64``, the normalised outcome scalar: 1.0 is the success boundary, lower is better). numpy
+values, not Python ``bool`` / ``float``: TorchRL's ``default_info_dict_reader`` reads ``.dtype`` of every
+value. The flag is a 0-d array, not an ``np.bool_``: gymnasium's vector envs (``SyncVectorEnv`` /
+``AsyncVectorEnv``, gymnasium 1.x ``VectorEnv._add_info``) batch Python scalars, ``np.number`` subclasses
+and arrays into typed arrays but anything else, ``np.bool_`` included (it is no ``np.number``), into an
+object array that ``torch.as_tensor`` refuses; a 0-d array batches to bool ``[num_envs]``.
 
 Goal-conditioned API (vectorised over leading dims, gymnasium-robotics' ``GoalEnv`` signatures):
 ``compute_reward(achieved [..., G], desired [..., G], info) -> float64 [...]``,
@@ -247,7 +251,8 @@ class GoalEnv(gym.Env):
 
     @staticmethod
     def _info(success: Any, outcome: Any, **extra: Any) -> dict[str, Any]:
-        info = {"is_success": np.bool_(success), "outcome": np.float64(outcome)}
+        """``{"is_success": 0-d bool array, "outcome": np.float64, **extra (np.float64)}`` (module docstring)."""
+        info = {"is_success": np.array(bool(success)), "outcome": np.float64(outcome)}
         info.update({k: np.float64(v) for k, v in extra.items()})
         return info
 

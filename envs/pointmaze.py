@@ -30,6 +30,15 @@ Vectors (float64):
 Reward: gymnasium-robotics' ``compute_reward`` (``reward_type="sparse"``: 1.0 within 0.45 m;
 ``"dense"``: exp(-distance)). ``terminated`` only with ``terminate_on_success=True`` (gymnasium-robotics'
 ``continuing_task=False``); the registered ids truncate at 300 (UMaze) / 600 (Medium) steps.
+``info`` carries ``"is_success"`` (the contract's key) and ``"success"`` (gymnasium-robotics' key), the
+same flag.
+
+gymnasium-robotics' constructor keywords are taken with its meaning, so code written for
+``gym.make("PointMaze_UMaze-v3", ...)`` runs unchanged: ``maze_map`` (a custom map, replacing ``maze``),
+``continuing_task`` (``False`` = ``terminate_on_success=True``) and ``reset_target`` (with a continuing
+task, a reached goal is replaced by a new random one, drawn from the reset's seeded generator as
+gymnasium-robotics draws it: that step's observation and reward still refer to the goal it reached, the
+next step's to the new one).
 
 ``set_state`` zeroes the solver's warm start (as a fresh gymnasium-robotics reset does), so a restored
 state continues exactly like a reset to that state; a trajectory in wall contact restored mid-way can
@@ -43,6 +52,19 @@ Example:
     >>> obs, reward, terminated, truncated, info = env.step([1.0, 0.0])
     >>> bool(obs["state"][2] > 0), bool(info["is_success"]) == (reward == 1.0)
     (True, True)
+    >>> env.close()
+
+gymnasium-robotics' keywords (a custom map; ``"g"`` / ``"r"`` mark goal / start cells as in
+``gymnasium_robotics.envs.maze.maps``):
+    >>> env = PointMazeEnv(resolution=16, maze_map=[[1, 1, 1, 1], [1, "r", 0, 1], [1, 0, "g", 1], [1, 1, 1, 1]],
+    ...                    continuing_task=False)
+    >>> obs, info = env.reset(seed=0)
+    >>> env.maze_name, env.terminate_on_success
+    ('custom', True)
+    >>> bool(np.abs(obs["goal_state"] - [0.5, -0.5]).max() <= 0.25)  # the "g" cell's centre +- 0.25 m noise
+    True
+    >>> bool(info["success"]) == bool(info["is_success"])
+    True
     >>> env.close()
 """
 
@@ -67,6 +89,7 @@ with contextlib.redirect_stderr(io.StringIO()):
     )
 
 MAZES = {"umaze": maps.U_MAZE, "medium": maps.MEDIUM_MAZE}
+MAZE_CELLS = (0, 1, maps.RESET, maps.GOAL, maps.COMBINED)  # free, wall, start, goal, start-or-goal
 SUCCESS_RADIUS = 0.45  # m, gymnasium-robotics' goal radius
 STATE_MARGIN = 0.5  # m beyond the maze's outer walls
 SPEED_LIMIT = 50.0  # m/s; the env clips to 5 before each step
@@ -89,7 +112,14 @@ class PointMazeEnv(MujocoEnvMixin, GoalEnv):
         render_mode: ``"rgb_array"`` or ``None`` (``render()`` returns None; observations keep pixels).
         pixels: include "pixels" in observations (False skips rendering).
         reward_type: ``"sparse"`` (the registered ids' default) or ``"dense"``.
-        terminate_on_success: end the episode on success (gymnasium-robotics' ``continuing_task=False``).
+        terminate_on_success: end the episode on success (default False).
+        maze_map: gymnasium-robotics' custom map (rows of ``1`` wall, ``0`` free, ``"r"`` start, ``"g"``
+            goal, ``"c"`` start or goal cells; 1 m cells); given, it replaces ``maze`` (``maze_name`` is
+            then ``"custom"``), as in gymnasium-robotics, where it overrides a registered id's map.
+        continuing_task: gymnasium-robotics' name for ``not terminate_on_success`` (its default True);
+            give either, or both agreeing.
+        reset_target: gymnasium-robotics' option (default False): with a continuing task, a goal reached
+            is replaced by a new random goal (when the maze has more than one goal cell).
 
     Shapes: pixels uint8 [R, R, 3]; state / proprio float64 [4]; goal_state float64 [2]; action [2].
     """
@@ -105,26 +135,34 @@ class PointMazeEnv(MujocoEnvMixin, GoalEnv):
         render_mode: str | None = "rgb_array",
         pixels: bool = True,
         reward_type: str = "sparse",
-        terminate_on_success: bool = False,
+        terminate_on_success: bool | None = None,
+        *,
+        maze_map: list[list[Any]] | None = None,
+        continuing_task: bool | None = None,
+        reset_target: bool = False,
     ) -> None:
-        if maze not in MAZES:
+        if maze_map is None and maze not in MAZES:
             raise ValueError(f"PointMazeEnv: maze must be one of {sorted(MAZES)}, got {maze!r}")
         if reward_type not in ("sparse", "dense"):
             raise ValueError(f"PointMazeEnv: reward_type must be 'sparse' or 'dense', got {reward_type!r}")
+        terminate = _resolve_termination(terminate_on_success, continuing_task)
         # action [-1, 1]^2, gymnasium-robotics' own action space (its actuators' ctrlrange)
         super().__init__(
             resolution, render_mode, action_dim=2, proprio_space=float_box(4), pixels=pixels,
-            terminate_on_success=terminate_on_success,
+            terminate_on_success=terminate,
         )
-        self.maze_name = maze
-        self.maze_map = MAZES[maze]
+        self.maze_name = "custom" if maze_map is not None else maze
+        self.maze_map = MAZES[maze] if maze_map is None else _check_maze_map(maze_map)
         self.reward_type = reward_type
+        self.continuing_task, self.reset_target = not terminate, bool(reset_target)
+        # gymnasium-robotics' own flags: its step then redraws a reached goal exactly as it would.
         self._maze = _RoboticsPointMaze(
             maze_map=self.maze_map, render_mode=None, reward_type=reward_type,
-            continuing_task=True, reset_target=False,
+            continuing_task=self.continuing_task, reset_target=self.reset_target,
         )
         with contextlib.suppress(OSError):  # the model is loaded: drop gymnasium-robotics' temp MJCF
             os.remove(self._maze.tmp_xml_file_path)
+        _check_start_and_goal_cells(self._maze.maze)
         self._init_mujoco(self._maze.point_env.model, self._maze.point_env.data)
         # The goal is not drawn (as in the other envs): hide gymnasium-robotics' red target sphere.
         self.model.site_rgba[self.model.site("target").id, 3] = 0.0
@@ -166,12 +204,18 @@ class PointMazeEnv(MujocoEnvMixin, GoalEnv):
         return obs, self._step_info()
 
     def step(self, action):
-        """One gymnasium-robotics step (velocity clip, 0.01 s of physics); returns the 5-tuple."""
+        """One gymnasium-robotics step (velocity clip, 0.01 s of physics); returns the 5-tuple.
+
+        With ``reset_target`` a reached goal is redrawn inside gymnasium-robotics' step; as there, this
+        step's observation, reward and info are those of the goal it reached (``get_goal_state()``
+        already returns the new one).
+        """
         a = self._validate_action(action)
+        goal = self.get_goal_state()
         self._maze.step(a)
         # mj_step leaves body poses at the start of the step: refresh them for the image.
         mujoco.mj_forward(self.model, self.data)
-        obs, info = self._obs(), self._step_info()
+        obs, info = self._obs(goal), self._step_info(goal)
         reward, terminated = self._reward_terminated(obs, info)
         return obs, reward, terminated, False, info
 
@@ -225,15 +269,56 @@ class PointMazeEnv(MujocoEnvMixin, GoalEnv):
         for flag in ("mjRND_SHADOW", "mjRND_SKYBOX", "mjRND_REFLECTION"):  # none shows top-down
             scene.flags[int(getattr(mujoco.mjtRndFlag, flag))] = 0
 
-    def _obs(self) -> dict[str, np.ndarray]:
+    def _obs(self, goal: np.ndarray | None = None) -> dict[str, np.ndarray]:
         obs: dict[str, np.ndarray] = {}
         if self.pixels:
             obs["pixels"] = self._render()
         state = self.get_state()
-        goal = self.get_goal_state()
+        goal = self.get_goal_state() if goal is None else goal
         obs.update(state=state, proprio=state.copy(), goal_state=goal, **self._goal_entries(state, goal))
         return obs
 
-    def _step_info(self) -> dict[str, Any]:
-        achieved, goal = self.data.qpos[:2], self.get_goal_state()
-        return self._info(self.compute_success(achieved, goal), maze_outcome(achieved, goal))
+    def _step_info(self, goal: np.ndarray | None = None) -> dict[str, Any]:
+        achieved = self.data.qpos[:2]
+        goal = self.get_goal_state() if goal is None else goal
+        info = self._info(self.compute_success(achieved, goal), maze_outcome(achieved, goal))
+        info["success"] = info["is_success"].copy()  # gymnasium-robotics' key for the same flag
+        return info
+
+
+def _resolve_termination(terminate_on_success: bool | None, continuing_task: bool | None) -> bool:
+    """``terminate_on_success`` from it and / or gymnasium-robotics' ``continuing_task`` (its negation)."""
+    if terminate_on_success is None:
+        return False if continuing_task is None else not bool(continuing_task)
+    if continuing_task is not None and bool(continuing_task) == bool(terminate_on_success):
+        raise ValueError(
+            f"PointMazeEnv: terminate_on_success={terminate_on_success!r} contradicts continuing_task="
+            f"{continuing_task!r} (continuing_task is gymnasium-robotics' name for not terminate_on_success)"
+        )
+    return bool(terminate_on_success)
+
+
+def _check_maze_map(maze_map: Any) -> list[list[Any]]:
+    """A rectangular map of gymnasium-robotics' cells (``MAZE_CELLS``) at least 3 x 3, as a list of lists."""
+    try:
+        rows = [list(row) for row in maze_map]
+    except TypeError:
+        raise ValueError(f"PointMazeEnv: maze_map must be a list of rows, got {maze_map!r}") from None
+    if len(rows) < 3 or len({len(r) for r in rows}) != 1 or len(rows[0]) < 3:
+        raise ValueError("PointMazeEnv: maze_map must be rectangular with at least 3 rows and 3 columns "
+                         f"(a wall ring around the free cells), got row lengths {[len(r) for r in rows]}")
+    bad = [(i, j, c) for i, r in enumerate(rows) for j, c in enumerate(r) if c not in MAZE_CELLS]
+    if bad:
+        i, j, c = bad[0]
+        raise ValueError(f"PointMazeEnv: maze_map[{i}][{j}] = {c!r} is not a cell of gymnasium-robotics' maps "
+                         f"(one of {list(MAZE_CELLS)})")
+    return rows
+
+
+def _check_start_and_goal_cells(maze: Any) -> None:
+    """Refuse a map whose resets cannot end: gymnasium-robotics redraws the start until it lies in another
+    cell than the goal (> 0.5 m away), forever if every start cell is the goal's cell."""
+    goals, starts = maze.unique_goal_locations, maze.unique_reset_locations
+    if not goals or not all(any(np.linalg.norm(s - g) > 0.5 for s in starts) for g in goals):
+        raise ValueError("PointMazeEnv: maze_map needs a goal cell and, for every goal cell, a start cell "
+                         "elsewhere (gymnasium-robotics' reset never places the ball in the goal's cell)")

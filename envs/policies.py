@@ -11,7 +11,8 @@ Policies (docs/environments.md, "Offline data"):
     tworoom  TwoRoomExpertPolicy: door centre first when the target is in the other room, then the
              target; unit direction + N(0, 2^2) per component, clipped to [-1, 1]
     pusht    PushTPushingPolicy: noisy pushing towards sampled target poses from all directions
-    reacher  ReacherRandomPolicy (``aniso_envs._mujoco_policies``): i.i.d. uniform actions
+    reacher  ReacherRandomPolicy (``aniso_envs._mujoco_policies``): i.i.d. uniform actions (salted seed,
+             :func:`policy_rng`, as TwoRoom's and PushT's)
     cube     CubeOraclePolicy (``aniso_envs._mujoco_policies``): noisy pick-and-place phase machine
     pointmaze, pointmaze_medium
              MazeWaypointPolicy (``aniso_envs._maze_policy``): noisy shortest-path waypoint controller
@@ -43,14 +44,27 @@ __all__ = ["TwoRoomExpertPolicy", "PushTPushingPolicy", "make_policy"]
 _SEED_SALT = 0x5EED_9017
 
 
+def policy_rng(seed: int | None) -> np.random.Generator:
+    """A data policy's generator: PCG64 seeded with ``[salt, seed]`` (``None``: fresh OS entropy).
+
+    Salted: gymnasium seeds an env's ``np_random`` with ``default_rng(seed)`` too (PCG64 from the
+    SeedSequence of ``seed``), so an unsalted policy given the env's seed replays the reset's uniform draws
+    as its own (Reacher's first action was exactly the start angles divided by their limits).
+
+    Example:
+        >>> a = policy_rng(0).uniform(-1, 1)
+        >>> a == policy_rng(0).uniform(-1, 1), a == np.random.default_rng(0).uniform(-1, 1)
+        (True, False)
+    """
+    return np.random.default_rng(None if seed is None else [_SEED_SALT, int(seed)])
+
+
 class _ScriptedPolicy:
-    """Shared bits: a seeded generator and clipping into the action space (float32)."""
+    """Shared bits: a seeded generator (:func:`policy_rng`) and clipping into the action space (float32)."""
 
     def __init__(self, action_space: spaces.Box, seed: int | None = None) -> None:
         self.action_space = action_space
-        # Salted: the same integer seeding both the env (gymnasium also uses PCG64 from SeedSequence)
-        # and the policy would otherwise replay the env's reset draws as the policy's noise.
-        self.rng = np.random.default_rng(None if seed is None else [_SEED_SALT, int(seed)])
+        self.rng = policy_rng(seed)
         self._low = np.asarray(action_space.low, dtype=np.float64)
         self._high = np.asarray(action_space.high, dtype=np.float64)
 

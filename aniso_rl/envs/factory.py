@@ -6,11 +6,17 @@ The gymnasium envs already put rendered pixels in their observation dict, so the
 * TorchRL renames an observation entry called ``"state"`` to ``"observation"`` (its convention for the
   single vector observation); a ``RenameTransform`` restores our key ``"state"`` (keys.STATE).
 * gymnasium's ``info`` is dropped by TorchRL unless an info reader is set. The aniso_envs envs report
-  numpy scalars (``np.bool_`` / ``np.float64``, envs/base.py), so TorchRL's own
+  numpy values (a 0-d bool array / ``np.float64``, envs/base.py), so TorchRL's own
   ``default_info_dict_reader(["is_success", "outcome"])`` reads them, with a fixed spec (:func:`info_spec`:
   bool and float64 ``[]``) so that rollouts stack them without spec inference. Other gymnasium ids go
   through :class:`GoalInfoReader` (same keys and spec), which also takes Python ``bool`` / ``float`` and
   missing keys: the stock reader calls ``.dtype`` on every value and has no NaN default.
+
+The env is a :class:`GymGoalEnv`, a ``TransformedEnv`` subclass, so the usual
+``TransformedEnv(make_env(...), transform)`` does not print torchrl 0.15's "Nested TransformedEnvs are
+automatically unwrapped" warning: torchrl unwraps (and warns about) only an exact ``TransformedEnv`` inside
+another, and nests this one (the outer env's ``base_env`` is the ``GymGoalEnv``; both behave the same).
+``env.append_transform(transform)`` adds a transform to the env itself, without a second layer.
 """
 
 from __future__ import annotations
@@ -19,10 +25,10 @@ from typing import Any
 
 import torch
 from torchrl.data import Composite, Unbounded
-from torchrl.envs import GymEnv, RenameTransform, TransformedEnv
+from torchrl.envs import EnvBase, GymEnv, RenameTransform, TransformedEnv
 from torchrl.envs.gym_like import BaseInfoDictReader, default_info_dict_reader
 
-__all__ = ["make_env", "resolve_env_id", "short_env_name", "GoalInfoReader", "info_spec", "INFO_KEYS"]
+__all__ = ["make_env", "resolve_env_id", "short_env_name", "GoalInfoReader", "GymGoalEnv", "info_spec", "INFO_KEYS"]
 
 INFO_KEYS = ("is_success", "outcome")  # what the protocol reads from ``info`` (envs/base.py contract)
 
@@ -103,13 +109,29 @@ def _info_reader(env_id: str) -> BaseInfoDictReader:
     return GoalInfoReader()
 
 
+class GymGoalEnv(TransformedEnv):
+    """The env :func:`make_env` returns: a ``GymEnv`` with the ``"observation"`` -> ``"state"`` rename.
+
+    A subclass only so that torchrl 0.15 does not take ``TransformedEnv(make_env(...), t)`` for an
+    accidental nesting: it auto-unwraps, with a ``UserWarning`` in every such pipeline, only when the inner
+    env is exactly a ``TransformedEnv``. Wrapped, this env stays a layer of the outer one (same outputs).
+
+    ``rand_action`` is ``EnvBase``'s (sample the env's own action spec), what ``TransformedEnv``'s does
+    here (``GymEnv`` keeps ``EnvBase``'s): an outer ``TransformedEnv`` whose transforms change the action
+    (e.g. :class:`~aniso_rl.envs.transforms.ActionBlockExpander`) refuses to delegate to an inner env that
+    overrides ``rand_action``, and then samples its own spec instead.
+    """
+
+    rand_action = EnvBase.rand_action
+
+
 def make_env(
     env_name: str,
     resolution: int | None = 64,
     seed: int | None = None,
     device: str | torch.device = "cpu",
     **env_kwargs: Any,
-) -> TransformedEnv:
+) -> GymGoalEnv:
     """A TorchRL env for ``env_name`` rendering ``resolution`` x ``resolution`` pixels.
 
     Output keys (unbatched env): ``"pixels"`` uint8 ``[H, W, 3]``, ``"state"`` / ``"proprio"`` /
@@ -124,6 +146,10 @@ def make_env(
         device: device of the TorchRL env's outputs.
         **env_kwargs: forwarded to ``gymnasium.make`` (env constructor options, ``max_episode_steps``).
 
+    Returns:
+        a :class:`GymGoalEnv` (a ``TransformedEnv``): add transforms with ``env.append_transform(t)`` or
+        wrap it, ``TransformedEnv(env, t)`` (no nested-TransformedEnv warning).
+
     Examples:
         >>> env = make_env("tworoom", resolution=64, seed=0)  # doctest: +SKIP
         >>> td = env.rollout(10)  # doctest: +SKIP
@@ -135,7 +161,7 @@ def make_env(
         env_kwargs["resolution"] = int(resolution)
     base = GymEnv(env_id, device=device, **env_kwargs)
     base.set_info_dict_reader(_info_reader(env_id))
-    env = TransformedEnv(base, RenameTransform(["observation"], ["state"], create_copy=False))
+    env = GymGoalEnv(base, RenameTransform(["observation"], ["state"], create_copy=False))
     if seed is not None:
         env.set_seed(int(seed))
     return env

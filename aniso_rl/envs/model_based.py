@@ -18,6 +18,13 @@ that is ``-J`` at the H-th step and 0 before, so the H-step return of TorchRL's 
 (A per-step negative goal distance would optimise a different, cumulative objective.) The env never
 reports ``done``.
 
+Mode: every step runs the world model in eval mode (BatchNorm projectors on their running statistics;
+a train-mode BatchNorm fails on one env's single latent, and would update its statistics on imagined
+latents), then restores the caller's mode, as :class:`~aniso_rl.planners.LatentCEMPlanner` does.
+
+Pickling: a torchrl ``Collector`` registers itself (a weakref, not picklable) in the env of a planner it
+runs; the env's pickled state leaves that reference out (an unpickled copy belongs to no collector).
+
 The stock planners roll out with ``auto_reset=False`` from the TensorDict they are called on: on a real
 env's observations, put :class:`~aniso_rl.planners.LatentStateFromPixels` before them (it encodes the
 frame and the goal and writes this env's reset state), e.g. as the policy of a ``Collector``.
@@ -27,7 +34,9 @@ frame and the goal and writes this env's reset state), e.g. as the policy of a `
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import contextlib
+from collections.abc import Iterator
+from typing import TYPE_CHECKING, Any
 
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
@@ -42,7 +51,30 @@ from ..keys import LATENT_ACTIONS, LATENT_EMBEDDINGS, LATENT_LENGTH, LATENT_STEP
 if TYPE_CHECKING:
     from ..planners.costs import GoalCost
 
-__all__ = ["LatentWorldModelEnv"]
+__all__ = ["LatentWorldModelEnv", "eval_mode"]
+
+
+@contextlib.contextmanager
+def eval_mode(module: nn.Module) -> Iterator[nn.Module]:
+    """Run ``module`` (and its children) in eval mode inside the block, restoring its mode afterwards.
+
+    Restores the modes exactly, also where children were in another mode than their parent (each
+    module's ``training`` flag is saved, not only the root's).
+
+    Example:
+        >>> net = nn.Sequential(nn.Linear(4, 8), nn.BatchNorm1d(8)).train()
+        >>> with eval_mode(net):
+        ...     out = net(torch.randn(1, 4))  # one row: a train-mode BatchNorm would raise
+        >>> net.training, net[1].training
+        (True, True)
+    """
+    modes = [(m, m.training) for m in module.modules()]
+    module.eval()
+    try:
+        yield module
+    finally:
+        for m, training in modes:
+            m.training = training
 
 
 def module_device(module: nn.Module) -> torch.device:
@@ -96,7 +128,7 @@ class LatentWorldModelEnv(ModelBasedEnvBase):
     Args:
         world_model: a :class:`~aniso_rl.modules.LeWorldModel` (or any module with ``rollout(embeddings
             [B, c, D], actions [B, H, A], context_actions=None) -> [B, H, D]``, ``latent_dim``,
-            ``history`` and ``config.action_dim``). Put it in ``eval()`` mode before planning.
+            ``history`` and ``config.action_dim``). Steps run it in eval mode (restored afterwards).
         cost: a :class:`~aniso_rl.planners.costs.GoalCost` (default
             :class:`~aniso_rl.planners.costs.TerminalGoalCost`).
         planning_horizon: H, the step whose prediction the terminal cost scores (reward at step H).
@@ -224,7 +256,8 @@ class LatentWorldModelEnv(ModelBasedEnvBase):
         return out
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        out = self.world_model(tensordict.select(*self.world_model.in_keys).clone(recurse=False))
+        with eval_mode(self.latent_model):
+            out = self.world_model(tensordict.select(*self.world_model.in_keys).clone(recurse=False))
         out = out.select(*self.world_model.out_keys)
         out.set(self.goal_embedding_key, tensordict.get(self.goal_embedding_key))
         out.update(self.full_done_spec.zero(tensordict.batch_size))
@@ -232,6 +265,13 @@ class LatentWorldModelEnv(ModelBasedEnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         """Deterministic: nothing to seed."""
+
+    def __getstate__(self) -> dict[str, Any]:
+        # torchrl's Collector.register_collector leaves a weakref here (through the planner's attribute
+        # forwarding): weakrefs do not pickle, and a copy belongs to no collector anyway.
+        state = super().__getstate__()
+        state.pop("_collector", None)
+        return state
 
 
 class _TensorDictStep(nn.Module):

@@ -17,7 +17,7 @@ import torch
 from ..data import check_dataset_compatible
 from ..data.storage import load_dataset
 from ..envs.factory import resolve_env_id, short_env_name
-from ..planners import LatentCEMPlanner
+from ..planners import CEMBudget, LatentCEMPlanner
 from ..precision import PRECISIONS
 from ..validation import as_bool
 from ..training.model_file import load_world_model
@@ -38,31 +38,9 @@ log = logging.getLogger(__name__)
 SPLITS = ("val", "train", "all")
 
 
-@dataclass(frozen=True)
-class CEMConfig:
-    """The latent CEM planner's budget (a preset's ``cem:`` node; LeWM's paper budget by default).
-
-    Attributes:
-        num_candidates: N sampled plans per iteration. top_k: K elites. optim_steps: CEM iterations.
-        planning_horizon: H blocks per plan. replan_every: blocks executed before replanning, in [1, H].
-    """
-
-    num_candidates: int = 300
-    top_k: int = 30
-    optim_steps: int = 30
-    planning_horizon: int = 5
-    replan_every: int = 5
-
-    def __post_init__(self):
-        for name in ("num_candidates", "top_k", "optim_steps", "planning_horizon", "replan_every"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"cem.{name} must be an integer >= 1, got {value!r}")
-        if self.top_k > self.num_candidates:
-            raise ValueError(f"cem.top_k ({self.top_k}) must be <= cem.num_candidates ({self.num_candidates})")
-        if self.replan_every > self.planning_horizon:
-            raise ValueError(f"cem.replan_every ({self.replan_every}) must be <= cem.planning_horizon "
-                             f"({self.planning_horizon})")
+# The evaluation's planner budget is the library's named-budget type (a preset's ``cem:`` node; LeWM's paper
+# budget by default): one validated definition for the recipes, the evaluation records and library users.
+CEMConfig = CEMBudget
 
 
 @dataclass(frozen=True)

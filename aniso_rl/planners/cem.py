@@ -20,12 +20,16 @@ independently. A replan warm-starts from the unexecuted tail of the previous pla
 0; nothing is left of it with the default ``replan_every = H``).
 
 The budgets of the presets (``planning_horizon``, ``optim_steps``, ``num_candidates``, ``top_k``,
-``replan_every``) live in the ``cem:`` section of ``recipes/configs/preset/<preset>.yaml`` only.
+``replan_every``) are named in :mod:`aniso_rl.planners.budgets` (``CEM_BUDGETS["paper"]``, ``"cpu"``,
+``"smoke"``, and the per-env tuned ones, the same numbers as the recipes' yaml):
+``LatentCEMPlanner(env, **CEM_BUDGETS["paper"].as_kwargs())``.
+
+A train-mode world model is planned with in eval mode (BatchNorm on running statistics) and left in the
+mode it was in, here and in :class:`~aniso_rl.envs.model_based.LatentWorldModelEnv`'s steps. A planner that
+a ``Collector`` ran stays picklable (the env drops the collector's weakref from its pickled state).
 """
 
 from __future__ import annotations
-
-import contextlib
 
 import torch
 from tensordict import NestedKey, TensorDictBase
@@ -35,7 +39,7 @@ from torchrl.envs import TensorDictPrimer
 from torchrl.modules.planners import MPCPlannerBase
 
 from .. import keys
-from ..envs.model_based import LatentWorldModelEnv
+from ..envs.model_based import LatentWorldModelEnv, eval_mode
 from ..precision import resolve_precision
 from ..validation import as_real
 from .costs import GoalCost
@@ -74,6 +78,7 @@ class LatentCEMPlanner(MPCPlannerBase):
     Example:
         >>> from tensordict import TensorDict
         >>> from aniso_rl.modules import LeWorldModel, world_model_config
+        >>> from aniso_rl.planners import CEM_BUDGETS
         >>> model = LeWorldModel(world_model_config("smoke")).eval()
         >>> planner = LatentCEMPlanner.from_world_model(
         ...     model, planning_horizon=5, optim_steps=2, num_candidates=16, top_k=4, seed=0)
@@ -81,6 +86,12 @@ class LatentCEMPlanner(MPCPlannerBase):
         >>> out = planner(td)
         >>> out["action"].shape, out["planner", "mean"].shape, out["planner", "remaining"].tolist()
         (torch.Size([2, 10]), torch.Size([2, 5, 10]), [[4], [4]])
+
+        A preset's budget by name (the smoke preset's: 16 candidates, 4 elites, 2 iterations):
+
+        >>> planner = LatentCEMPlanner(planner.env, **CEM_BUDGETS["smoke"].as_kwargs(), seed=0)
+        >>> planner.num_candidates, planner.optim_steps, planner.replan_every
+        (16, 2, 5)
     """
 
     def __init__(
@@ -211,18 +222,9 @@ class LatentCEMPlanner(MPCPlannerBase):
         self._generator = None
 
     # ---- the CEM itself (tensor API) ----------------------------------------------------------------
-    @contextlib.contextmanager
     def _eval_mode(self):
-        """BatchNorm projectors must use running statistics while planning (restored afterwards)."""
-        model = self.world_model
-        was_training = model.training
-        if was_training:
-            model.eval()
-        try:
-            yield
-        finally:
-            if was_training:
-                model.train()
+        """BatchNorm projectors must use running statistics while planning (modes restored afterwards)."""
+        return eval_mode(self.world_model)
 
     def plan(
         self,

@@ -22,29 +22,18 @@ pixels included: ``N x 2 x 3 x S x S x 4`` bytes per env (S = 224, N = 300 candi
 
 from __future__ import annotations
 
-import contextlib
-
 import torch
 from tensordict import NestedKey
 from tensordict.nn import TensorDictModule
 from torch import Tensor, nn
 
 from .. import keys
-from ..envs.model_based import LatentWorldModelEnv
+from ..envs.model_based import LatentWorldModelEnv, eval_mode
 from ..keys import LATENT_ACTIONS, LATENT_EMBEDDINGS, LATENT_LENGTH, LATENT_STEP
 
 __all__ = ["LatentStateFromPixels"]
 
-
-@contextlib.contextmanager
-def _eval_mode(model: nn.Module):
-    """Encode with running statistics (a BatchNorm projector in train mode fails on one frame per env)."""
-    was_training = model.training
-    model.eval()
-    try:
-        yield
-    finally:
-        model.train(was_training)
+_eval_mode = eval_mode  # the name aniso_rl.eval.ranking_costs imports
 
 
 class _EncodeAndReset(nn.Module):
@@ -67,7 +56,8 @@ class _EncodeAndReset(nn.Module):
                 raise ValueError(f"LatentStateFromPixels: the {name} pixels must be [.., 3, S, S], got {tuple(x.shape)}")
         model, device = self.latent_env.latent_model, self.latent_env.device
         # no_grad, not inference_mode: a Collector writes these into its buffers in place afterwards.
-        with _eval_mode(model), torch.no_grad():
+        # Eval mode: running statistics (a BatchNorm projector in train mode fails on one frame per env).
+        with eval_mode(model), torch.no_grad():
             z, g = (model.encode(x.reshape(-1, *x.shape[-3:]).to(device)).reshape(*x.shape[:-3], -1)
                     for x in (pixels, goal_pixels))
         state = self.latent_env.initial_state(z, g)

@@ -78,12 +78,15 @@ def test_ids_cover_every_registered_env():
     assert aniso_envs.ENV_IDS["pointmaze"] == "aniso_envs/PointMaze-UMaze-v0"
 
 
-def test_info_holds_numpy_scalars_and_goal_keys(made):
+def test_info_holds_numpy_values_and_goal_keys(made):
     env_id, env = made
     obs, info = env.reset(seed=0)
     for o, i in [(obs, info), env.step(env.action_space.sample())[::4]]:
-        assert isinstance(i["is_success"], np.bool_) and isinstance(i["outcome"], np.float64), env_id
-        assert all(isinstance(v, np.generic) for v in i.values())
+        flag = i["is_success"]
+        assert isinstance(flag, np.ndarray) and flag.shape == () and flag.dtype == bool, env_id
+        assert isinstance(i["outcome"], np.float64), env_id
+        # what gymnasium's vector envs batch into typed arrays: an ndarray or an np.number
+        assert all(isinstance(v, (np.ndarray, np.number)) for v in i.values())
         assert np.array_equal(o["desired_goal"], o["goal_state"])
         assert o["achieved_goal"].shape == o["goal_state"].shape
         np.testing.assert_array_equal(o["achieved_goal"], env.unwrapped.goal_state_from_state(o["state"]))
@@ -120,6 +123,50 @@ def test_torchrl_default_info_reader_reads_the_info(made):
     td = env.rollout(3)
     assert td["next", "is_success"].shape[0] == 3 and td["next", "outcome"].dtype.is_floating_point
     env.close()
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_sync_vector_env_batches_the_info_into_typed_arrays(env_id):
+    """gymnasium batches an ``np.bool_`` info value into an object array (np.bool_ is no np.number), which
+    ``torch.as_tensor`` refuses; the envs' 0-d bool arrays batch to bool [num_envs]."""
+    import torch
+
+    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode="sync", resolution=16)
+    _, info = envs.reset(seed=0)
+    for i in (info, envs.step(envs.action_space.sample())[4]):
+        assert i["is_success"].dtype == bool and i["is_success"].shape == (2,), env_id
+        assert i["outcome"].dtype == np.float64 and i["outcome"].shape == (2,), env_id
+        assert torch.as_tensor(i["is_success"]).dtype == torch.bool
+        assert torch.as_tensor(i["outcome"]).dtype == torch.float64
+        if "success" in i:  # PointMaze: gymnasium-robotics' key, the same flag
+            np.testing.assert_array_equal(i["success"], i["is_success"])
+    envs.close()
+
+
+def _render_then_step_an_async_vector_env(env_id):
+    """The parent renders an env first (MuJoCo: an EGL context), then steps a spawn AsyncVectorEnv."""
+    parent = gym.make(env_id, resolution=16)
+    parent.reset(seed=0)
+    assert parent.render().shape == (16, 16, 3)
+    # make_vec hands the workers the EnvSpec (entry point "aniso_envs.<module>:<Class>"): a spawned
+    # worker imports it without the registrations of the parent
+    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode="async", vector_kwargs={"context": "spawn"},
+                        resolution=16)
+    try:
+        obs, info = envs.reset(seed=0)
+        assert obs["pixels"].shape == (2, 16, 16, 3) and info["is_success"].dtype == bool
+        obs, _, _, _, info = envs.step(envs.action_space.sample())
+        assert info["is_success"].dtype == bool and info["outcome"].dtype == np.float64
+    finally:
+        envs.close()
+        parent.close()
+
+
+@pytest.mark.timeout(120)
+def test_spawn_async_vector_env_of_a_mujoco_env_after_the_parent_rendered():
+    """A forked worker of a process that rendered with MuJoCo hangs (gymnasium's Reacher-v5 too); spawn
+    workers start fresh interpreters: docs/environments.md tells users to pass ``context="spawn"``."""
+    _render_then_step_an_async_vector_env("aniso_envs/Reacher-v0")
 
 
 def test_render_mode_none_renders_nothing_but_keeps_pixels():

@@ -49,6 +49,70 @@ def test_episodes_equal_gymnasium_robotics_bit_for_bit(ours, reference):
     b_env.close()
 
 
+RING = [[1, 1, 1, 1, 1], [1, 0, 0, 0, 1], [1, 0, 1, 0, 1], [1, 0, 0, 0, 1], [1, 1, 1, 1, 1]]
+
+
+@pytest.mark.parametrize("kwargs", [{"continuing_task": True, "reset_target": True}, {"continuing_task": False},
+                                    {"maze_map": RING}, {"maze_map": RING, "reset_target": True}],
+                         ids=["reset_target", "episodic", "custom_map", "custom_map_reset_target"])
+def test_gymnasium_robotics_keywords_give_its_episodes(kwargs):
+    """The keywords of ``PointMaze_UMaze-v3`` are taken with its meaning: the same episodes bit for bit,
+    through goals reached (the ball is put on the goal: a reached goal is redrawn, or the episode ends)."""
+    a_env = gym.make("aniso_envs/PointMaze-UMaze-v0", resolution=16, pixels=False, **kwargs)
+    b_env = gym.make("PointMaze_UMaze-v3", **kwargs)
+    redrawn = terminated_at_goal = 0
+    for seed in range(2):
+        a, ia = a_env.reset(seed=seed)
+        b, ib = b_env.reset(seed=seed)
+        np.testing.assert_array_equal(a["state"], b["observation"])
+        np.testing.assert_array_equal(a["desired_goal"], b["desired_goal"])
+        assert bool(ia["success"]) == bool(ia["is_success"]) == ib["success"]
+        rng = np.random.default_rng(seed)
+        for t in range(60):
+            if t in (10, 40):  # onto the goal, at rest (both envs: qpos, qvel, mj_forward)
+                goal = a_env.unwrapped.get_goal_state()
+                a_env.unwrapped.set_state([*goal, 0.0, 0.0])
+                b_env.unwrapped.point_env.set_state(goal.copy(), np.zeros(2))
+            action = rng.uniform(-1, 1, 2).astype(np.float32)
+            goal_before = a_env.unwrapped.get_goal_state()
+            a, ra, da, ta, ia = a_env.step(action)
+            b, rb, db, tb, ib = b_env.step(action)
+            np.testing.assert_array_equal(a["state"], b["observation"])
+            np.testing.assert_array_equal(a["desired_goal"], b["desired_goal"])
+            np.testing.assert_array_equal(a_env.unwrapped.get_goal_state(), b_env.unwrapped.goal)
+            assert (ra, da, ta) == (rb, db, tb)
+            assert bool(ia["success"]) == bool(ia["is_success"]) == ib["success"]
+            redrawn += not np.array_equal(goal_before, a_env.unwrapped.get_goal_state())
+            terminated_at_goal += da
+            if da:
+                break
+    # not vacuous: the goal was reached at t = 10 of every episode
+    if kwargs.get("reset_target"):
+        assert redrawn >= 2
+    else:
+        assert redrawn == 0
+    assert terminated_at_goal == (2 if kwargs.get("continuing_task") is False else 0)
+    a_env.close()
+    b_env.close()
+
+
+def test_keyword_conflicts_and_bad_maps_are_refused():
+    with pytest.raises(ValueError, match="contradicts continuing_task"):
+        PointMazeEnv(resolution=16, terminate_on_success=True, continuing_task=True)
+    assert PointMazeEnv(resolution=16, terminate_on_success=True, continuing_task=False).terminate_on_success
+    assert not PointMazeEnv(resolution=16).terminate_on_success  # the default: a continuing task
+    with pytest.raises(ValueError, match="rectangular"):
+        PointMazeEnv(resolution=16, maze_map=[[1, 1, 1], [1, 0, 0, 1], [1, 1, 1]])
+    with pytest.raises(ValueError, match=r"maze_map\[1\]\[1\] = 'x'"):
+        PointMazeEnv(resolution=16, maze_map=[[1, 1, 1], [1, "x", 1], [1, 1, 1]])
+    # one free cell: gymnasium-robotics' reset would redraw the start forever
+    with pytest.raises(ValueError, match="start cell"):
+        PointMazeEnv(resolution=16, maze_map=[[1, 1, 1], [1, 0, 1], [1, 1, 1]])
+    env = PointMazeEnv(resolution=16, maze="medium", maze_map=RING)  # the map wins, as in gymnasium-robotics
+    assert env.maze_name == "custom" and env.maze_map == RING
+    env.close()
+
+
 def test_pixels_top_down_view_and_hidden_goal():
     env = PointMazeEnv(resolution=64)
     obs, _ = env.reset(seed=0, options={"state": [-1.0, 1.0, 0.0, 0.0], "goal_state": [1.0, -1.0]})
@@ -78,7 +142,7 @@ def test_success_radius_and_outcome(env):
 def test_reset_options(env):
     obs, info = env.reset(seed=3, options={"state": [0.1, 0.2, 0.0, 0.0], "goal_state": [0.3, 0.2]})
     assert obs["state"].tolist() == [0.1, 0.2, 0.0, 0.0] and obs["goal_state"].tolist() == [0.3, 0.2]
-    assert info["is_success"] and isinstance(info["is_success"], np.bool_)
+    assert info["is_success"] and info["is_success"].dtype == bool and info["is_success"].shape == ()
     obs, _ = env.reset(seed=3, options={"goal_cell": (1, 1), "reset_cell": (3, 1)})
     assert np.abs(obs["goal_state"] - [-1.0, 1.0]).max() <= 0.25  # cell centre + gymnasium-robotics' noise
     assert np.abs(obs["state"][:2] - [-1.0, -1.0]).max() <= 0.25

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import aniso_envs.reacher as reacher_module
-from aniso_envs.reacher import ReacherEnv, forward_kinematics, inverse_kinematics
+from aniso_envs.reacher import WRIST_LIMIT, ReacherEnv, forward_kinematics, inverse_kinematics
 
 # ---- reference facts (docs/environments.md, "Reacher"), restated here independently of the MJCF --------
 DT = 0.02  # physics timestep (s)
@@ -186,6 +186,27 @@ def test_random_policy_is_seeded_and_in_bounds(env):
     np.testing.assert_array_equal(a, b)
     assert a.dtype == np.float32 and a.shape == (200, 2)
     assert np.all(np.abs(a) <= 1) and np.abs(a).max() > 0.95 and abs(a.mean()) < 0.1
+
+
+def test_first_policy_actions_are_independent_of_the_start_state():
+    """gymnasium seeds the env with default_rng(seed): a policy seeded with the same integer unsalted drew the
+    reset's numbers again, its first action exactly the start angles over their limits (correlation 1)."""
+    from aniso_envs.policies import make_policy
+
+    env = ReacherEnv(resolution=16, pixels=False)
+    actions, starts = [], []
+    for seed in range(200):
+        obs, _ = env.reset(seed=seed)
+        policy = make_policy("reacher", env.action_space, seed=seed)
+        policy.reset(obs)
+        actions.append([policy(obs) for _ in range(2)])
+        starts.append(obs["state"][:2] / [np.pi, WRIST_LIMIT])  # the reset's uniform draws, in [-1, 1]
+    actions, starts = np.asarray(actions, np.float64).reshape(200, 4), np.asarray(starts)
+    assert not np.any(np.all(np.abs(actions[:, :2] - starts) < 1e-6, axis=1))
+    corr = np.corrcoef(actions.T, starts.T)[:4, 4:]  # [first two actions' 4 components, 2 start angles]
+    # measured max |r| = 0.13 over these 200 seeds (independent: std of r ~ 1 / sqrt(200) = 0.07); was 1.0
+    assert np.abs(corr).max() < 0.25, corr
+    env.close()
 
 
 def test_reflections_option_changes_only_the_look():

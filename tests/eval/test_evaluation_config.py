@@ -48,9 +48,10 @@ def test_defaults_are_lewms_protocol():
     ({"split": "test"}, "split must be one of"),
     ({"precision": "fp16"}, "precision must be one of"),
     ({"val_fraction": 1.0}, "val_fraction must be in"),
-    ({"cem": {"top_k": 500}}, r"cem.top_k \(500\) must be <= cem.num_candidates"),
-    ({"cem": {"replan_every": 6}}, r"cem.replan_every \(6\) must be <= cem.planning_horizon"),
-    ({"cem": {"optim_steps": 0}}, "cem.optim_steps must be an integer >= 1"),
+    ({"cem": {"top_k": 500}}, r"2 <= top_k <= num_candidates .*got top_k=500, num_candidates=300"),
+    ({"cem": {"top_k": 1}}, r"2 <= top_k <= num_candidates .*got top_k=1, num_candidates=300"),
+    ({"cem": {"replan_every": 6}}, r"replan_every \(6\) must be <= planning_horizon"),
+    ({"cem": {"optim_steps": 0}}, "CEMBudget.optim_steps must be an integer >= 1"),
 ])
 def test_bad_settings_are_refused_before_any_work(kwargs, message):
     with pytest.raises(ValueError, match=message):

@@ -1,5 +1,5 @@
 """Shared fixtures of the planner tests: a linear latent model with a known optimum, a randomised LeWM, and
-a small CEM budget (the presets' budgets live in recipes/configs/preset/*.yaml, not in the library)."""
+a small CEM budget (the presets' named budgets, aniso_rl.planners.CEM_BUDGETS, are tested in test_budgets.py)."""
 
 from __future__ import annotations
 

@@ -49,6 +49,16 @@ def test_deterministic_with_a_seed_and_global_rng_untouched(smoke_model, smoke_c
     assert not torch.allclose(a["planner", "mean"], c["planner", "mean"])
 
 
+def test_a_train_mode_model_plans_in_eval_mode_and_keeps_each_modules_mode(smoke_model, smoke_cem):
+    td = TensorDict({"pixels": torch.randn(1, 3, 32, 32), ("goal", "pixels"): torch.randn(1, 3, 32, 32)}, [1])
+    expected = LatentCEMPlanner.from_world_model(smoke_model, **smoke_cem, seed=0)(td.clone())
+    smoke_model.train()  # one env: a train-mode BatchNorm would raise on its single latent
+    smoke_model.encoder.eval()  # a mixed tree comes back as it was (model.train() made every module train)
+    out = LatentCEMPlanner.from_world_model(smoke_model, **smoke_cem, seed=0)(td.clone())
+    assert torch.equal(out["planner", "mean"], expected["planner", "mean"])
+    assert smoke_model.training and smoke_model.predictor.training and not smoke_model.encoder.training
+
+
 def test_converges_to_the_optimum_of_a_quadratic_cost(linear_model):
     z0, goal, best = linear_model.problem(batch=2)
     planner = _planner(linear_model)

@@ -49,6 +49,26 @@ def test_stepping_gives_the_model_rollout_and_minus_the_cost(smoke_model, cost):
         assert torch.all(rewards[:, :-1] == 0)
 
 
+def test_a_train_mode_model_steps_in_eval_mode_and_keeps_its_mode(smoke_model):
+    """One env's single latent through a train-mode BatchNorm raised "Expected more than 1 value per channel";
+    the env steps in eval mode, as LatentCEMPlanner plans, and leaves each module's mode as it found it."""
+    env = LatentWorldModelEnv(smoke_model, planning_horizon=3)
+    start = env.reset(TensorDict({"embedding": torch.randn(1, 32), ("goal", "embedding"): torch.randn(1, 32)}, [1]))
+    actions = torch.randn(1, 3, 10)
+    with torch.no_grad():
+        expected, _ = _step_through(env, start.clone(), actions)  # the model in eval mode (the fixture's)
+    smoke_model.train()  # the predictor's pred_proj BatchNorm in train mode
+    smoke_model.encoder.eval()  # a mixed tree: every module's own flag comes back
+    stats = {k: v.clone() for k, v in smoke_model.state_dict().items() if "running" in k}
+    with torch.no_grad():
+        latents, _ = _step_through(env, start.clone(), actions)
+    assert torch.equal(latents, expected)  # running statistics, as in eval mode
+    assert smoke_model.training and smoke_model.predictor.training and not smoke_model.encoder.training
+    assert all(torch.equal(smoke_model.state_dict()[k], v) for k, v in stats.items())  # not updated
+    assert CEMPlanner(env, planning_horizon=3, optim_steps=2, num_candidates=8, top_k=3)(start)["action"].shape == (1, 10)
+    assert smoke_model.training
+
+
 def test_reset_on_a_context_of_real_latents(smoke_model):
     env = LatentWorldModelEnv(smoke_model, planning_horizon=4)
     z, ctx, goal, actions = torch.randn(2, 2, 32), torch.randn(2, 1, 10), torch.randn(2, 32), torch.randn(2, 4, 10)

@@ -1,5 +1,6 @@
 """Planner-as-actor transforms on TwoRoom: pixels, goal injection, block expansion, rollout and Collector."""
 
+import pickle
 from functools import partial
 
 import pytest
@@ -153,6 +154,27 @@ def test_planner_drives_a_collector_over_two_envs(smoke_model, smoke_cem):
     # Independent envs (different starts and goals) got different plans from one batched call.
     assert not torch.allclose(batch["planner", "mean"][0, 0], batch["planner", "mean"][1, 0])
     assert torch.equal(batch["action"][:, 1], batch["planner", "mean"][:, 0, 1].clamp(spec.space.low, spec.space.high))
+
+
+def test_a_planner_a_collector_ran_pickles_and_plans_the_same_actions(smoke_model, smoke_cem):
+    # torchrl 0.15's Collector registers itself in the policy's env (a weakref, which does not pickle):
+    # through the planner's attribute forwarding, that is the planner's latent env.
+    spec = _planning_env(0).action_spec_unbatched
+    planner = _planner(smoke_model, spec, smoke_cem)
+    primer = planner.make_primer()
+    envs = SerialEnv(2, [partial(_planning_env, 0, primer, 10), partial(_planning_env, 1, primer, 10)])
+    collector = Collector(envs, planner, frames_per_batch=4, total_frames=4)
+    try:
+        batch = next(iter(collector))
+        assert planner.env.collector is collector  # registered while the collector lives
+        copy = pickle.loads(pickle.dumps(planner))
+    finally:
+        collector.shutdown()
+    assert copy.env.collector is None  # a copy belongs to no collector
+    td = batch[:, -1]["next"].exclude("planner").clone()  # the last frames: a fresh plan for both envs
+    mine, theirs = planner(td.clone()), copy(td.clone())  # the same generator state: the same samples
+    assert torch.equal(mine["action"], theirs["action"]) and torch.equal(mine["planner", "mean"],
+                                                                          theirs["planner", "mean"])
 
 
 def test_a_collector_runs_no_plan_before_its_first_step(smoke_model, smoke_cem, monkeypatch):

@@ -48,6 +48,7 @@ eval:
   parallel: true          # ParallelEnv workers (false: SerialEnv in this process)
   split: val              # held-out episodes; "train" = LeWM's behaviour
   seed: 0
+# = aniso_rl.planners.CEM_BUDGETS["paper"] (tests/planners/test_budgets.py checks they agree)
 cem:
   num_candidates: 300
   top_k: 30

@@ -1,0 +1,65 @@
+"""The named CEM budgets of the library are exactly the recipes' (every preset x env config composed)."""
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+from aniso_rl.eval import CEMConfig
+from aniso_rl.planners import CEM_BUDGETS, CEMBudget, LatentCEMPlanner, cem_budget
+
+CONFIGS = Path(__file__).resolve().parents[2] / "recipes" / "configs"
+PRESETS = sorted(p.stem for p in (CONFIGS / "preset").glob("*.yaml"))
+ENVS = sorted(p.stem for p in (CONFIGS / "env").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_every_composed_recipe_config_plans_with_the_librarys_budget(recipes, preset):
+    for env in ENVS:
+        cfg = recipes.compose("train_lewm", [f"env={env}", f"preset={preset}"])
+        assert CEMBudget(**cfg.preset.cem) == cem_budget(preset, env=env), (env, preset)
+
+
+def test_every_library_budget_is_a_preset_or_a_tuned_file():
+    tuned = {p.stem for p in (CONFIGS / "tuned").glob("*.yaml") if "cem" in OmegaConf.load(p).get("preset", {})}
+    assert set(CEM_BUDGETS) == set(PRESETS) | tuned
+    for name in tuned:  # and a tuned budget differs from its preset's (else it needs no name)
+        env, preset = name.rsplit("_", 1)
+        assert cem_budget(preset, env=env) is CEM_BUDGETS[name] != CEM_BUDGETS[preset]
+
+
+def test_the_paper_budget_is_lewms_and_the_fields_are_the_planners_and_the_evaluations():
+    assert CEM_BUDGETS["paper"] == CEMBudget(num_candidates=300, top_k=30, optim_steps=30, planning_horizon=5,
+                                             replan_every=5) == CEMBudget()
+    kwargs = CEM_BUDGETS["cpu"].as_kwargs()
+    assert kwargs == {"num_candidates": 300, "top_k": 30, "optim_steps": 10, "planning_horizon": 5, "replan_every": 5}
+    assert dataclasses.asdict(CEMConfig(**kwargs)) == kwargs  # the evaluation's CEMConfig takes the same fields
+
+
+def test_a_planner_built_from_a_named_budget(smoke_model):
+    planner = LatentCEMPlanner.from_world_model(smoke_model, **CEM_BUDGETS["smoke"].as_kwargs(), seed=0)
+    got = {f: getattr(planner, f) for f in CEM_BUDGETS["smoke"].as_kwargs()}
+    assert got == {"num_candidates": 16, "top_k": 4, "optim_steps": 2, "planning_horizon": 5, "replan_every": 5}
+
+
+def test_budgets_are_read_only_and_validated():
+    with pytest.raises(TypeError):
+        CEM_BUDGETS["paper"] = CEMBudget(num_candidates=10, top_k=2)  # a mapping proxy
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        CEM_BUDGETS["paper"].optim_steps = 3
+    assert CEM_BUDGETS["cpu"].replace(optim_steps=30) == CEM_BUDGETS["pusht_cpu"]
+    with pytest.raises(ValueError, match="2 <= top_k <= num_candidates"):
+        CEMBudget(top_k=1)
+    with pytest.raises(ValueError, match="2 <= top_k <= num_candidates"):
+        CEMBudget(num_candidates=10, top_k=11)
+    with pytest.raises(ValueError, match="optim_steps must be an integer >= 1"):
+        CEMBudget(optim_steps=2.5)
+    with pytest.raises(ValueError, match="num_candidates must be an integer >= 1"):
+        CEMBudget(num_candidates=True)
+    with pytest.raises(ValueError, match=r"replan_every \(6\) must be <= planning_horizon \(5\)"):
+        CEM_BUDGETS["paper"].replace(replan_every=6)
+    with pytest.raises(KeyError, match="presets: \\['cpu', 'paper', 'smoke'\\]"):
+        cem_budget("gpu")
+    with pytest.raises(KeyError, match="no CEM budget"):
+        cem_budget("pusht_cpu")  # a tuned name is not a preset: cem_budget("cpu", env="pusht")
