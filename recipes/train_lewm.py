@@ -18,6 +18,7 @@ rank 0 collects data, logs and evaluates.
 from __future__ import annotations
 
 import logging
+import os
 import time
 from pathlib import Path
 
@@ -34,8 +35,11 @@ from aniso_rl.eval.tables import retire_evaluation, write_json
 from aniso_rl.training import (Trainer, check_train_settings, make_lewm_loss, make_optimization, make_world_model, save_world_model,
                                setup_distributed, training_steps)
 from aniso_rl.training.loggers import SpectrumRecorder, make_logger
+from aniso_rl.folder_lock import FolderLock
 from aniso_rl.precision import describe_compute, resolve_precision
-from aniso_rl.validation import check_device
+from aniso_rl.training.checkpoints import check_process_count, checkpoint_path
+from aniso_rl.training.model_file import dataset_identity
+from aniso_rl.validation import as_int, check_booleans, check_device
 
 log = logging.getLogger("train_lewm")
 
@@ -127,9 +131,41 @@ def check_data_seed(dataset, *, data_dir, data_seed: int, required: bool) -> Non
     log.warning("%s", msg)
 
 
+BOOLEAN_OPTIONS = ("evaluate", "verify_data", "allow_config_change", "require_data_seed", "preset.eval.parallel")
+
+
+def check_evaluation_settings(cfg: DictConfig):
+    """The evaluation's settings (pairs, split, CEM budget, offset, budget), validated before training: a
+    bad one used to surface after the whole training run (hours at the paper preset). ``None`` when the
+    run does not evaluate."""
+    if not cfg.evaluate:
+        return None
+    from aniso_rl.eval import EvaluationConfig
+
+    return EvaluationConfig.from_preset(cfg.preset, cfg.env, split_seed=cfg.split_seed,
+                                        val_fraction=cfg.preset.train.val_fraction, resolution=cfg.preset.resolution)
+
+
+def check_splits_before_training(dataset, cfg: DictConfig, evaluation) -> None:
+    """A dataset whose held-out split cannot serve the fit measurement or the evaluation is refused before
+    training (``val_fraction=0`` or a 1-episode dataset trained fully, then failed "split 'val' is empty")."""
+    t = cfg.preset.train
+    if cfg.fit_clips > 0:
+        make_clip_replay_buffer(dataset, num_frames=t.num_frames, frameskip=cfg.env.frameskip, batch_size=1,
+                                split="val", val_fraction=t.val_fraction, split_seed=cfg.split_seed, seed=0)
+    if evaluation is not None:
+        from aniso_rl.eval.protocol import sample_eval_pairs
+
+        sample_eval_pairs(dataset, evaluation.num_pairs, evaluation.goal_offset, seed=evaluation.seed,
+                          split=evaluation.split, val_fraction=t.val_fraction, split_seed=cfg.split_seed)
+
+
 def train(cfg: DictConfig) -> dict:
     # 1. Everything that can be checked without data first: a bad kappa, device or logger must not wait
     #    for a collection that takes minutes (cpu preset) to hours (paper preset).
+    check_booleans(cfg, BOOLEAN_OPTIONS)  # evaluate=no is the string "no": true in Python
+    for name in ("seed", "split_seed", "data_seed"):
+        as_int(name, cfg[name], low=0)
     check_device(cfg.device)
     resolve_precision(cfg.preset.precision, cfg.device)  # validates the name before any work
     ctx = setup_distributed(cfg.device)
@@ -140,24 +176,29 @@ def train(cfg: DictConfig) -> dict:
                          weight_decay=t.weight_decay, warmup_fraction=t.warmup_fraction, grad_clip=t.grad_clip,
                          num_frames=t.num_frames, val_fraction=t.val_fraction, log_every=t.log_every,
                          checkpoint_every=t.checkpoint_every, world=world)
-    if not isinstance(cfg.fit_clips, int) or cfg.fit_clips < 0:
+    if isinstance(cfg.fit_clips, bool) or not isinstance(cfg.fit_clips, int) or cfg.fit_clips < 0:
         raise ValueError(f"fit_clips must be an integer >= 0 (0: skip the fit measurement), got {cfg.fit_clips!r}")
+    evaluation = check_evaluation_settings(cfg)
+    out_dir = Path(cfg.out_dir)
+    # A run folder holds one layout of checkpoints: a run resumed with another process count would start
+    # from step 0 and replace model.pt, metrics.csv and result.json beside the other layout's checkpoints.
+    check_process_count(out_dir, world)
     torch.manual_seed(cfg.seed)  # the same initial model on every rank (DDP also broadcasts rank 0's)
     frameskip = cfg.env.frameskip
     model = make_world_model(action_dim=cfg.env.action_dim, frameskip=frameskip, history=cfg.env.history,
                              device=device, **OmegaConf.to_container(cfg.preset.model, resolve=True))
     loss = make_lewm_loss(model, kappa=cfg.kappa, coeff=cfg.coeff, num_directions=cfg.num_directions,
                           seed=cfg.seed, process_group=ctx.process_group)
-    out_dir = Path(cfg.out_dir)
     # out_dir/metrics.csv (every logger but "none"), plus TensorBoard / W&B event files if chosen
     logger = make_logger(cfg.logger, out_dir, f"{cfg.env.name}_kappa{cfg.kappa}", create=ctx.is_main)
 
     # 2. Data: collected once (rank 0), checked against the env it is meant for.
     out_dir.mkdir(parents=True, exist_ok=True)
-    dataset = load_dataset(collect_if_missing(cfg, ctx), verify=bool(cfg.verify_data))
+    dataset = load_dataset(collect_if_missing(cfg, ctx), verify=cfg.verify_data)
     check_dataset_compatible(dataset, env_name=env_id, resolution=cfg.preset.resolution,
                              action_dim=cfg.env.action_dim)
-    check_data_seed(dataset, data_dir=cfg.data_dir, data_seed=cfg.data_seed, required=bool(cfg.require_data_seed))
+    check_data_seed(dataset, data_dir=cfg.data_dir, data_seed=cfg.data_seed, required=cfg.require_data_seed)
+    check_splits_before_training(dataset, cfg, evaluation)
     # Every rank samples the same global batch of B clips (same seed) and trains on its B / W shard, so
     # a W-process run sees exactly the clips of a one-process run (tests/reliability/test_ddp_recipe.py).
     replay = make_clip_replay_buffer(dataset, num_frames=t.num_frames, frameskip=frameskip,
@@ -171,16 +212,19 @@ def train(cfg: DictConfig) -> dict:
                                              warmup_fraction=t.warmup_fraction, adam_eps=t.adam_eps)
 
     # 3. Train (resumes from the checkpoint of an interrupted run with the same configuration).
-    config = {**OmegaConf.to_container(cfg, resolve=True), "world_size": world}
+    # The dataset's identity (meta.json's fingerprint and a digest of its column checksums) is part of what
+    # a checkpoint resumes only with: the same data_dir recollected with other episodes is another dataset.
+    config = {**OmegaConf.to_container(cfg, resolve=True), "world_size": world,
+              "dataset_identity": dataset_identity(dataset.meta)}
     if logger is not None:  # rank 0: out_dir/hparams.json, TensorBoard's hparams, the W&B run config
         logger.log_hparams(config)
     spectrum = SpectrumRecorder(out_dir / "target_spectrum.jsonl") if ctx.is_main and cfg.kappa > 1 else None
     torch.manual_seed(cfg.seed + rank)  # dropout masks: independent across ranks, reproducible per rank
     trainer = Trainer(loss, optimizer, sample, steps, scheduler=scheduler, device=device, precision=cfg.preset.precision,
                       grad_clip=t.grad_clip, logger=logger, log_every=t.log_every,
-                      checkpoint_path=out_dir / (f"checkpoint_rank{rank}.pt" if world > 1 else "checkpoint.pt"),
+                      checkpoint_path=checkpoint_path(out_dir, rank, world),
                       checkpoint_every=t.checkpoint_every, config=config, config_ignore=RESUMABLE_CHANGES,
-                      allow_config_change=bool(cfg.allow_config_change), process_group=ctx.process_group,
+                      allow_config_change=cfg.allow_config_change, process_group=ctx.process_group,
                       progress=ctx.is_main, callbacks=[spectrum] if spectrum else [],
                       extra_state={"replay_rng": (replay.get_rng_state, replay.set_rng_state)})
     if trainer.maybe_resume():
@@ -256,6 +300,20 @@ def evaluate(cfg: DictConfig, model_path: str, dataset_path: str) -> dict:
 @hydra.main(config_path="configs", config_name="train_lewm", version_base=None)
 def main(cfg: DictConfig) -> None:
     resolve_out_dir(cfg)  # a multirun job: its own run directory
+    # One writer per run folder (two runs at once duplicated metrics.csv rows): rank 0 holds the lock until
+    # the evaluation and result.json are written; a second run is refused, naming this process's pid.
+    lock = FolderLock(cfg.out_dir, "training") if int(os.environ.get("RANK", "0")) == 0 else None
+    if lock is not None:
+        lock.acquire()
+    try:
+        run(cfg)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def run(cfg: DictConfig) -> None:
+    """Train, evaluate, write result.json (what ``main`` runs under the run folder's lock)."""
     result = train(cfg)
     if result["rank"] == 0 and cfg.evaluate:
         result["evaluation"] = evaluate(cfg, result["model_path"], result["dataset"])

@@ -28,7 +28,8 @@ import torch
 from ..files import atomic_torch_save, remove_stale_temporaries
 
 __all__ = ["save_checkpoint", "load_checkpoint", "CorruptCheckpointError", "payload_digest",
-           "remove_stale_temporaries", "config_diff", "check_finite_state"]
+           "remove_stale_temporaries", "config_diff", "check_finite_state", "checkpoint_path",
+           "check_process_count", "ProcessCountMismatchError"]
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +38,52 @@ INTEGRITY = "integrity"
 
 class CorruptCheckpointError(RuntimeError):
     """A checkpoint file that cannot be read, fails its digest, or holds non-finite parameters."""
+
+
+class ProcessCountMismatchError(RuntimeError):
+    """A run folder holds the checkpoints of a run with another number of processes."""
+
+
+def checkpoint_path(run_dir: str | os.PathLike, rank: int, world: int) -> Path:
+    """Where rank ``rank`` of a ``world``-process run checkpoints: ``checkpoint.pt`` for one process,
+    ``checkpoint_rank<r>.pt`` for each rank of a multi-process run (every rank saves its own state)."""
+    return Path(run_dir) / ("checkpoint.pt" if world == 1 else f"checkpoint_rank{rank}.pt")
+
+
+def check_process_count(run_dir: str | os.PathLike, world: int) -> None:
+    """Refuse a run folder whose checkpoints were written by a run with another number of processes.
+
+    Without this a one-process run in the folder of a two-process run finds no ``checkpoint.pt``, trains
+    from step 0 and replaces ``model.pt``, ``metrics.csv`` and ``result.json`` beside the stale
+    ``checkpoint_rank*.pt`` (and the reverse).
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> run = pathlib.Path(tempfile.mkdtemp()); _ = (run / "checkpoint_rank0.pt").write_bytes(b"")
+        >>> _ = (run / "checkpoint_rank1.pt").write_bytes(b"")
+        >>> check_process_count(run, 2)
+        >>> check_process_count(run, 1)
+        Traceback (most recent call last):
+        ...
+        aniso_rl.training.checkpoints.ProcessCountMismatchError: ... a 2-process run ...
+    """
+    run_dir = Path(run_dir)
+    single = (run_dir / "checkpoint.pt").is_file()
+    ranks = sorted(int(p.stem[len("checkpoint_rank"):]) for p in run_dir.glob("checkpoint_rank*.pt")
+                   if p.stem[len("checkpoint_rank"):].isdigit())
+    if not single and not ranks:
+        return
+    found = 1 if single and not ranks else (len(ranks) if not single else None)
+    if found == world and (world == 1 or ranks == list(range(world))):
+        return
+    held = ("checkpoint.pt" if single else "") + (" and " if single and ranks else "") + \
+        (", ".join(f"checkpoint_rank{r}.pt" for r in ranks) if ranks else "")
+    what = "one-process and multi-process checkpoints" if found is None else (
+        "a one-process run" if found == 1 else f"a {found}-process run")
+    raise ProcessCountMismatchError(
+        f"{run_dir} holds the checkpoints of {what} ({held}), and this run has {world} process(es): resume "
+        f"it with the process count it started with (torchrun --nproc_per_node N for N > 1), or use another "
+        f"out_dir")
 
 
 def _leaves(obj: Any, path: str = ""):

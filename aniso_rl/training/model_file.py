@@ -38,7 +38,7 @@ from ..validation import check_device, check_finite_tensors
 from .checkpoints import CorruptCheckpointError, load_checkpoint, save_checkpoint
 
 __all__ = ["MODEL_FORMAT", "ModelRecord", "ModelMismatchError", "ModelFormatError", "save_world_model",
-           "load_world_model", "dataset_fingerprint", "check_model_matches"]
+           "load_world_model", "dataset_fingerprint", "dataset_identity", "check_model_matches"]
 
 MODEL_FORMAT = 2
 
@@ -110,6 +110,18 @@ class ModelRecord:
 def dataset_fingerprint(meta: dict[str, Any]) -> dict[str, Any]:
     """What identifies a dataset without reading its rows (from its ``meta.json``)."""
     return {k: meta.get(k) for k in ("env_id", "seed", "num_episodes", "num_frames", "resolution")}
+
+
+def dataset_identity(meta: dict[str, Any]) -> dict[str, Any]:
+    """:func:`dataset_fingerprint` plus ``content``: a SHA-256 of the column checksums ``meta.json`` records
+    (``None`` for a dataset written before checksums existed), so two datasets of the same counts and seed
+    but other rows (another collection into the same folder) differ. Reads no rows."""
+    import hashlib
+    import json
+
+    columns = (meta.get("checksums") or {}).get("columns")
+    content = None if not columns else hashlib.sha256(json.dumps(columns, sort_keys=True).encode()).hexdigest()
+    return {**dataset_fingerprint(meta), "content": content}
 
 
 def save_world_model(

@@ -126,3 +126,91 @@ def test_collection_flags_take_booleans_only(tmp_path, name, value):
     with pytest.raises(TypeError, match=rf"{name} must be true or false, got {value!r}"):
         collect_dataset("tworoom", tmp_path / "data", episodes=1, resolution=16, **{name: value})
     assert not (tmp_path / "data").exists()  # refused before the folder is touched
+
+
+# ---- the train recipe ------------------------------------------------------------------------------------
+def _short(data, out, *extra):
+    from .conftest import smoke_overrides
+
+    return smoke_overrides(data, out, "preset.train.steps=4", "preset.train.checkpoint_every=2", *extra)
+
+
+def test_a_second_training_in_a_run_folder_is_refused_naming_the_first(recipes, smoke_data, tmp_path):
+    out = tmp_path / "run"
+    proc = _hold(out)  # stands in for a first training (or a rank left over from a killed torchrun)
+    try:
+        with pytest.raises(FolderLockedError, match=rf"{out} is in use by process {proc.pid}"):
+            recipes.main("train_lewm", _short(smoke_data, out))
+    finally:
+        proc.kill()
+        proc.wait(timeout=30)
+    assert sorted(p.name for p in out.iterdir()) == [".lock"]  # nothing written by the refused run
+    recipes.main("train_lewm", _short(smoke_data, out))  # the first one gone, the folder trains
+    assert (out / "model.pt").is_file() and (out / "result.json").is_file()
+
+
+def test_a_recollected_data_dir_is_not_resumed(smoke_data, tmp_path):
+    import shutil
+
+    from aniso_rl.data import collect_dataset
+    from aniso_rl.data.collection import reference_env_kwargs
+    from aniso_rl.training import ConfigMismatchError
+
+    from .conftest import compose, train_recipe
+
+    data, out = tmp_path / "data", tmp_path / "run"
+    shutil.copytree(smoke_data, data)
+    recipe = train_recipe()
+    recipe.train(compose(_short(data, out)))
+    # The probe's case: the same folder recollected with other episodes (13 instead of 12, the same seed).
+    collect_dataset("tworoom", data, episodes=13, resolution=32, seed=3072, overwrite=True, progress=False,
+                    env_kwargs=reference_env_kwargs("tworoom"))
+    with pytest.raises(ConfigMismatchError, match=r"dataset_identity\.content: '[0-9a-f]{64}' -> '[0-9a-f]{64}'"):
+        recipe.train(compose(_short(data, out)))
+
+
+def test_another_process_count_in_a_run_folder_is_refused_before_any_write(smoke_data, tmp_path):
+    from aniso_rl.training.checkpoints import ProcessCountMismatchError, check_process_count
+
+    from .conftest import compose, train_recipe
+
+    out = tmp_path / "run"
+    out.mkdir()
+    for r in range(2):  # what a 2-process run leaves
+        (out / f"checkpoint_rank{r}.pt").write_bytes(b"")
+    with pytest.raises(ProcessCountMismatchError, match=r"a 2-process run .*this run has 1 process"):
+        train_recipe().train(compose(_short(smoke_data, out)))
+    assert sorted(p.name for p in out.iterdir()) == ["checkpoint_rank0.pt", "checkpoint_rank1.pt"]
+    # the reverse: a one-process run's folder, resumed by 2 (or 3) processes
+    single = tmp_path / "single"
+    single.mkdir()
+    (single / "checkpoint.pt").write_bytes(b"")
+    for world in (2, 3):
+        with pytest.raises(ProcessCountMismatchError, match=rf"a one-process run .*this run has {world}"):
+            check_process_count(single, world)
+    check_process_count(single, 1)
+    check_process_count(tmp_path / "fresh", 4)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("preset.eval.num_pairs=0", "num_pairs must be an integer >= 1"),
+    ("preset.cem.top_k=1", "top_k"),
+    ("preset.cem.num_candidates=0", "num_candidates"),
+    ("preset.cem.planning_horizon=0", "planning_horizon"),
+    ("preset.eval.split=foo", "split must be one of"),
+    ("preset.cem.replan_every=9", "replan_every"),
+    ("env.eval_offset=0", "goal_offset must be an integer >= 1"),
+    ("env.eval_budget=0", "budget must be an integer >= 1"),
+    ("preset.eval.num_pairs=5000", "fewer than num_pairs=5000"),
+    ("preset.train.val_fraction=0", "val"),
+    ("seed=1.5", "seed must be an integer, got 1.5"),
+    ("evaluate=no", "evaluate='no'"),
+    ("verify_data=off", "verify_data='off'"),
+])
+def test_settings_that_would_fail_after_training_are_refused_before_it(smoke_data, tmp_path, override, message):
+    from .conftest import compose, train_recipe
+
+    out = tmp_path / "run"
+    with pytest.raises((ValueError, TypeError), match=message):
+        train_recipe().train(compose(_short(smoke_data, out, "evaluate=true", override)))
+    assert not (out / "checkpoint.pt").exists() and not (out / "model.pt").exists()
