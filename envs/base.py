@@ -60,6 +60,14 @@ def check_resolution(resolution: Any, owner: str) -> int:
     return value
 
 
+def check_flag(value: Any, name: str, owner: str) -> bool:
+    """A real boolean (Python or NumPy), else a ``TypeError``: ``bool("false")`` is True, so a string flag
+    (``gym.make(..., terminate_on_success="false")``) used to mean the opposite of what it says."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise TypeError(f"{owner}: {name} must be True or False, got {value!r} ({type(value).__name__})")
+
+
 def check_render_mode(render_mode: Any, owner: str) -> str | None:
     if render_mode not in RENDER_MODES:
         raise ValueError(f"{owner}: render_mode must be 'rgb_array' or None, got {render_mode!r}")
@@ -136,8 +144,8 @@ class GoalEnv(gym.Env):
         owner = type(self).__name__
         self.render_mode = check_render_mode(render_mode, owner)
         self.resolution = check_resolution(resolution, owner)
-        self.pixels = bool(pixels)
-        self.terminate_on_success = bool(terminate_on_success)
+        self.pixels = check_flag(pixels, "pixels", owner)
+        self.terminate_on_success = check_flag(terminate_on_success, "terminate_on_success", owner)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(int(action_dim),), dtype=np.float32)
         state_space = float_box(self.state_dim) if state_space is None else state_space
         goal_space = float_box(self.goal_state_dim) if goal_space is None else goal_space

@@ -78,7 +78,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from .base import GoalEnv, float_box
+from .base import GoalEnv, check_flag, float_box
 from .mujoco_base import MujocoEnvMixin
 
 # gymnasium_robotics prints a notification about its Adroit envs to stderr at import: silence it.
@@ -154,7 +154,8 @@ class PointMazeEnv(MujocoEnvMixin, GoalEnv):
         self.maze_name = "custom" if maze_map is not None else maze
         self.maze_map = MAZES[maze] if maze_map is None else _check_maze_map(maze_map)
         self.reward_type = reward_type
-        self.continuing_task, self.reset_target = not terminate, bool(reset_target)
+        self.continuing_task = not terminate
+        self.reset_target = check_flag(reset_target, "reset_target", "PointMazeEnv")
         # gymnasium-robotics' own flags: its step then redraws a reached goal exactly as it would.
         self._maze = _RoboticsPointMaze(
             maze_map=self.maze_map, render_mode=None, reward_type=reward_type,
@@ -288,8 +289,11 @@ class PointMazeEnv(MujocoEnvMixin, GoalEnv):
 
 def _resolve_termination(terminate_on_success: bool | None, continuing_task: bool | None) -> bool:
     """``terminate_on_success`` from it and / or gymnasium-robotics' ``continuing_task`` (its negation)."""
+    if continuing_task is not None:
+        continuing_task = check_flag(continuing_task, "continuing_task", "PointMazeEnv")
     if terminate_on_success is None:
-        return False if continuing_task is None else not bool(continuing_task)
+        return False if continuing_task is None else not continuing_task
+    terminate_on_success = check_flag(terminate_on_success, "terminate_on_success", "PointMazeEnv")
     if continuing_task is not None and bool(continuing_task) == bool(terminate_on_success):
         raise ValueError(
             f"PointMazeEnv: terminate_on_success={terminate_on_success!r} contradicts continuing_task="

@@ -45,7 +45,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from .base import GoalEnv, float_box
+from .base import GoalEnv, check_flag, float_box
 from .mujoco_base import MujocoEnvMixin
 
 ASSET = Path(__file__).resolve().parent / "assets" / "reacher.xml"
@@ -130,7 +130,7 @@ class ReacherEnv(MujocoEnvMixin, GoalEnv):
             raise ValueError(f"ReacherEnv: goal_sampling must be 'qpos' or 'target', got {goal_sampling!r}")
         self.goal_sampling = goal_sampling
         self.action_repeat = int(action_repeat)
-        self.reflections = bool(reflections)
+        self.reflections = check_flag(reflections, "reflections", "ReacherEnv")
         self._init_mujoco(mujoco.MjModel.from_xml_path(str(ASSET)))
         self._camera = self.model.camera("fixed").id
         self._target_geom = self.model.geom("target").id

@@ -41,7 +41,7 @@ from torchrl.modules.planners import MPCPlannerBase
 from .. import keys
 from ..envs.model_based import LatentWorldModelEnv, eval_mode
 from ..precision import resolve_precision
-from ..validation import as_real
+from ..validation import as_int, as_real
 from .costs import GoalCost
 
 __all__ = ["LatentCEMPlanner"]
@@ -121,9 +121,13 @@ class LatentCEMPlanner(MPCPlannerBase):
     ):
         if not isinstance(env, LatentWorldModelEnv):
             raise TypeError(f"env must be a LatentWorldModelEnv (see from_world_model), got {type(env).__name__}")
-        replan_every = planning_horizon if replan_every is None else replan_every
-        if planning_horizon < 1 or optim_steps < 1:
-            raise ValueError("planning_horizon and optim_steps must be >= 1")
+        # integers only: planning_horizon=2.5 or num_candidates=2.5 used to be truncated without a word
+        planning_horizon = as_int("planning_horizon", planning_horizon, low=1)
+        optim_steps = as_int("optim_steps", optim_steps, low=1)
+        num_candidates = as_int("num_candidates", num_candidates, low=2)
+        top_k = as_int("top_k", top_k)
+        seed = as_int("seed", seed)
+        replan_every = planning_horizon if replan_every is None else as_int("replan_every", replan_every)
         if not 2 <= top_k <= num_candidates:
             raise ValueError(f"need 2 <= top_k <= num_candidates (the std of 1 elite is undefined), got "
                              f"top_k={top_k}, num_candidates={num_candidates}")
@@ -246,6 +250,8 @@ class LatentCEMPlanner(MPCPlannerBase):
             ``mean`` ``[B, H, A]`` (the plan), ``std`` ``[B, H, A]`` and the best cost ``[B]`` of the last
             iteration. Plain tensors (not inference tensors), on the model's device.
         """
+        _check_plan_shapes(embeddings, goal, init_mean, init_std, context_actions, self.planning_horizon,
+                           self.action_dim)
         if embeddings.ndim == 2:
             embeddings = embeddings.unsqueeze(1)
         # One host sync per plan (not per iteration): NaN frames used to yield plausible-looking actions.
@@ -280,6 +286,14 @@ class LatentCEMPlanner(MPCPlannerBase):
                 elites = cand.gather(1, top_idx[:, :, None, None].expand(b, k, h, a))  # [B, K, H, A]
                 mean, std = elites.mean(1), elites.std(1)
             best = top_cost[:, 0]
+        # The second host sync per plan: finite latents can still roll out to NaN (a NaN weight in the
+        # predictor, an overflow), and topk ranks NaN costs as if they were numbers: finite-looking actions.
+        finite = torch.isfinite(best) & torch.isfinite(mean).flatten(1).all(1)
+        if not bool(finite.all()):
+            bad = (~finite).nonzero().flatten().tolist()
+            raise ValueError(f"LatentCEMPlanner: the planning cost is NaN / inf for env(s) {bad[:10]} of {b} (the "
+                             "world model's rollout is non-finite: non-finite weights, or an overflow): refusing to "
+                             "return a plan")
         # Leave inference mode behind: callers may update these in place (collectors do).
         return mean.clone(), std.clone(), best.clone()
 
@@ -365,3 +379,25 @@ def _required(td: TensorDictBase, key: NestedKey, what: str) -> Tensor:
         raise TypeError(f"{key!r} holds uint8 frames: convert them with aniso_rl.envs.transforms.ModelPixels "
                         "(float, normalised [.., 3, H, W]) before planning")
     return value
+
+
+def _check_plan_shapes(embeddings: Tensor, goal: Tensor, init_mean, init_std, context_actions, horizon: int,
+                       action_dim: int) -> None:
+    """``plan``'s input shapes, refused with a message naming them (a wrong goal shape raised raw index errors)."""
+    if not isinstance(embeddings, Tensor) or embeddings.ndim not in (2, 3):
+        raise ValueError(f"embeddings must be [B, D] or [B, c, D], got {_shape(embeddings)}")
+    b, d = embeddings.shape[0], embeddings.shape[-1]
+    if not isinstance(goal, Tensor) or tuple(goal.shape) != (b, d):
+        raise ValueError(f"goal must be [B, D] = [{b}, {d}] like the embeddings {tuple(embeddings.shape)}, got "
+                         f"{_shape(goal)}")
+    for name, value in (("init_mean", init_mean), ("init_std", init_std)):
+        if value is not None and tuple(value.shape) != (b, horizon, action_dim):
+            raise ValueError(f"{name} must be [B, H, A] = [{b}, {horizon}, {action_dim}], got {_shape(value)}")
+    c = embeddings.shape[1] if embeddings.ndim == 3 else 1
+    if context_actions is not None and tuple(context_actions.shape) != (b, c - 1, action_dim):
+        raise ValueError(f"context_actions must be [B, c - 1, A] = [{b}, {c - 1}, {action_dim}] for {c} context "
+                         f"latents, got {_shape(context_actions)}")
+
+
+def _shape(x) -> str:
+    return str(tuple(x.shape)) if isinstance(x, Tensor) else type(x).__name__

@@ -59,3 +59,20 @@ def test_compare_flags_refuse_strings_before_any_run(recipes, tmp_path):
         recipes.main("compare", [f"results_dir={tmp_path / 'r'}", f"out_dir={tmp_path / 'o'}", "readme=null",
                                  "aggregate_only=no"])
     assert not (tmp_path / "r").exists() and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("env_id, kwargs", [
+    ("aniso_envs/TwoRoom-v0", {"terminate_on_success": "false"}),
+    ("aniso_envs/Reacher-v0", {"pixels": "no"}),
+    ("aniso_envs/Reacher-v0", {"reflections": "off"}),
+    ("aniso_envs/PointMaze-UMaze-v0", {"reset_target": "false"}),
+    ("aniso_envs/PointMaze-UMaze-v0", {"continuing_task": "true"}),
+])
+def test_env_flags_refuse_strings(env_id, kwargs):
+    import gymnasium as gym
+
+    import aniso_envs  # noqa: F401  (registers the ids)
+
+    (name, value), = kwargs.items()
+    with pytest.raises(TypeError, match=rf"{name} must be True or False, got {value!r}"):
+        gym.make(env_id, resolution=16, **kwargs)
