@@ -37,6 +37,7 @@ from aniso_rl.eval.plots import plot_toy_separation
 from aniso_rl.files import atomic_write_json, atomic_write_text
 from aniso_rl.theory.toy_experiment import ToyTrainConfig, run_toy, t_interval
 from aniso_rl.theory.toy_system import ToySystem
+from aniso_rl.validation import check_booleans
 
 
 def make_system(cfg: dict, noise: float) -> ToySystem:
@@ -130,6 +131,7 @@ def _one_run(job) -> tuple[str, dict]:
 def main(cfg: DictConfig) -> dict:
     """Run (or resume) the sweep of recipes/configs/toy_separation.yaml; returns the summary."""
     cfg = OmegaConf.to_container(cfg, resolve=True)
+    check_booleans(cfg, ["overwrite"])  # overwrite=no is the string "no": true in Python
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
     cfg["train"] = {**vars(ToyTrainConfig(**cfg["train"]))}  # validated, every field spelled out
     out = Path(cfg["out_dir"])

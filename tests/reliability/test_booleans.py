@@ -76,3 +76,15 @@ def test_env_flags_refuse_strings(env_id, kwargs):
     (name, value), = kwargs.items()
     with pytest.raises(TypeError, match=rf"{name} must be True or False, got {value!r}"):
         gym.make(env_id, resolution=16, **kwargs)
+
+
+@pytest.mark.parametrize("recipe, overrides, match", [
+    ("toy_separation", ["sweep=quick", "overwrite=no"], r"overwrite='no'"),
+    ("theory_check", ["checks=quick", "adam_check=off"], r"adam_check='off'"),
+])
+def test_recipe_flags_refuse_strings_before_any_work(tmp_path, recipe, overrides, match):
+    from tests.theory.test_theory_recipes import _config, _load  # loads the recipe as its dataclasses need
+
+    with pytest.raises(TypeError, match=match):
+        _load(recipe).main(_config(recipe, *overrides, f"out_dir={tmp_path / 'out'}"))
+    assert not (tmp_path / "out").exists()
