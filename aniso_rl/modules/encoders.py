@@ -173,9 +173,20 @@ class MLPProjector(nn.Module):
     Used after the encoder (``projector``) and after the predictor (``pred_proj``). BatchNorm runs over
     all leading dims flattened ([B, T] -> B*T rows), as the reference does.
 
+    It also goes after any other encoder, in front of a :class:`~aniso_rl.objectives.LambdaRegLoss`:
+    in training mode BatchNorm gives each hidden unit unit variance over the batch whatever the
+    encoder's scale, so embeddings that barely vary (a plain CNN on near-constant frames: std 0.005)
+    come out spread, where the regulariser's gradients are not small (docs/plugin.md). Training needs
+    more than one row; in eval mode it uses the running statistics.
+
+    Shapes: [*batch, in_dim] -> [*batch, out_dim].
+
     Example:
         >>> MLPProjector(192, 2048, 192)(torch.randn(8, 4, 192)).shape
         torch.Size([8, 4, 192])
+        >>> encoder = nn.Sequential(CNNEncoder(image_size=32, width=8, dim=64), MLPProjector(64, 256, 32))
+        >>> encoder(torch.randn(6, 4, 3, 32, 32)).shape
+        torch.Size([6, 4, 32])
     """
 
     def __init__(self, in_dim: int = 192, hidden_dim: int = 2048, out_dim: int = 192):
@@ -183,9 +194,11 @@ class MLPProjector(nn.Module):
         self.net = nn.Sequential(
             nn.Linear(in_dim, hidden_dim), nn.BatchNorm1d(hidden_dim), nn.GELU(), nn.Linear(hidden_dim, out_dim)
         )
-        self.out_dim = out_dim
+        self.in_dim, self.out_dim = in_dim, out_dim
 
     def forward(self, x: Tensor) -> Tensor:
+        if x.ndim < 1 or x.shape[-1] != self.in_dim:
+            raise ValueError(f"MLPProjector expects [*batch, {self.in_dim}] inputs, got {tuple(x.shape)}")
         y, lead = flatten_leading(x, 1)
         return self.net(y).reshape(*lead, self.out_dim)
 

@@ -10,7 +10,7 @@ from .functional import (
     lewm_quadrature,
     sample_directions,
 )
-from .lambdareg import LambdaRegLoss, slice_embeddings, unflatten_slices
+from .lambdareg import LambdaRegLoss, check_one_trajectory_per_slice, slice_embeddings, unflatten_slices
 from .lewm import LeWMLoss
 from .regularizers import GaussianTarget, LambdaReg, SIGReg
 
@@ -25,6 +25,7 @@ __all__ = [
     "sample_directions",
     "LambdaRegLoss",
     "LeWMLoss",
+    "check_one_trajectory_per_slice",
     "slice_embeddings",
     "unflatten_slices",
     "GaussianTarget",

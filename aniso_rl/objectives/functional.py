@@ -16,6 +16,11 @@ Its expectation for z ~ N(0, C) (paper Eq. ``r``) is ``E_v r_N(v^T C v)`` with::
     r_N(s) = sum_k w_k [1 + (N - 1) exp(-t_k^2 s) - 2 N exp(-t_k^2 (s + 1) / 2) + N exp(-t_k^2)]
 
 minimised at the unique root q in (0, 1) of r_N'(q) = 0 (Lemma 1); q = 0.98443 for N = 128.
+
+At s = 0, N samples at one point: r_N(0) = N sum_k w_k (1 - exp(-t_k^2 / 2))^2 = 0.40205 N (51.46 at
+N = 128), the least statistic of any point mass (|exp(i t a) - exp(-t^2 / 2)|^2 >= (1 - exp(-t^2 / 2))^2
+for every point a). There the gradient that spreads the samples is proportional to their spread: a
+collapsed batch stays collapsed (SIGReg's ``warn_collapse``).
 """
 
 from __future__ import annotations
@@ -181,6 +186,7 @@ def epps_pulley_statistic(
     directions: Tensor,
     quadrature: Quadrature,
     *,
+    mask: Tensor | None = None,
     process_group=None,
     reduction: str = "mean",
 ) -> Tensor:
@@ -194,51 +200,41 @@ def epps_pulley_statistic(
         z: samples [T, N, D] (T slices of N samples) or [N, D] (one slice).
         directions: unit directions [D, M], shared by all slices.
         quadrature: knots and weights [K] (see :func:`lewm_quadrature`).
+        mask: optional bool [T, N] (or [N]): ``False`` rows are left out (e.g. a replay sampler's
+            padding; their values may be anything, NaN included, and get zero gradient). Slice t is
+            then the statistic of its N_t valid rows: N_t times the weighted error of their mean, the
+            value :func:`epps_pulley_statistic` gives for ``z[t][mask[t]]`` alone, bit for bit (each
+            slice is computed on its gathered rows; reading the counts is one host sync on an
+            accelerator). An all-``True`` mask gives the unmasked result bit for bit.
         process_group: if given (an initialised ``torch.distributed`` group, or ``"world"`` for the
-            default group), the cos/sin means are averaged over the ranks and N is the global batch,
-            i.e. the single-device statistic of the concatenated batch (directions must be equal on
-            all ranks: seed them from the global step).
+            default group), the cos/sin sums and the (valid) counts are summed over the ranks, so N_t is
+            the global count: the single-device statistic of the concatenated batch (directions must
+            be equal on all ranks: seed them from the global step).
         reduction: ``"mean"`` (over directions and slices, a scalar: LeWM's value), ``"none"``
             (per slice and direction, [T, M]) or ``"slice"`` (mean over directions, [T]).
 
     Returns:
         The statistic (see ``reduction``), in the dtype of ``z``.
 
+    Raises:
+        ValueError: fewer than 2 (valid) samples in a slice, or shapes that do not match.
+
     Example:
         >>> z = torch.randn(4, 128, 16)
         >>> stat = epps_pulley_statistic(z, sample_directions(16, 64, seed=0), lewm_quadrature())
         >>> stat.shape
         torch.Size([])
-    """
-    if z.ndim == 2:
-        z = z.unsqueeze(0)
-    if z.ndim != 3:
-        raise ValueError(f"z must be [T, N, D] or [N, D], got shape {tuple(z.shape)}")
-    if directions.ndim != 2 or directions.shape[0] != z.shape[-1]:
-        raise ValueError(f"directions must be [D={z.shape[-1]}, M], got {tuple(directions.shape)}")
-    n_local = z.shape[1]
-    if n_local < 2 and process_group is None:
-        raise ValueError(f"the statistic needs at least N = 2 samples per slice, got N = {n_local}")
-    t, w = quadrature.knots.to(z), quadrature.weights.to(z)
-    x = z @ directions.to(z)  # [T, N, M]
-    cos_sum, sin_sum = characteristic_sums(x, t, quadrature.spacing)  # [T, M, K]
-    if process_group is not None:
-        group = None if process_group == "world" else process_group
-        # Sum the characteristic-function sums and the counts: unequal local batches stay exact.
-        packed = _all_reduce_sum(torch.stack([cos_sum, sin_sum]), group)
-        cos_sum, sin_sum = packed[0], packed[1]
-        n = torch.tensor(float(n_local), device=z.device)
-        import torch.distributed as dist
 
-        dist.all_reduce(n, group=group)
-        if float(n) < 2:
-            raise ValueError(f"the statistic needs at least N = 2 samples per slice, got N = {int(n)}")
-        n_global = n.to(z.dtype)
-    else:
-        n_global = torch.tensor(float(n_local), dtype=z.dtype, device=z.device)
-    cos_mean, sin_mean = cos_sum / n_global, sin_sum / n_global
-    err = (cos_mean - torch.exp(-0.5 * t**2)).square() + sin_mean.square()  # [T, M, K]
-    stat = (err @ w) * n_global  # [T, M]
+        Padded rows (``mask`` False) do not enter the statistic, whatever they hold:
+
+        >>> a, q = sample_directions(16, 64, seed=0), lewm_quadrature()
+        >>> mask = torch.ones(4, 128, dtype=torch.bool); mask[2:, 100:] = False
+        >>> padded = z.clone(); padded[~mask] = float("nan")
+        >>> bool(epps_pulley_statistic(padded, a, q, mask=mask, reduction="none")[2].equal(
+        ...     epps_pulley_statistic(z[2, :100], a, q, reduction="none")[0]))
+        True
+    """
+    stat, _ = _statistic_and_counts(z, directions, quadrature, mask=mask, process_group=process_group)
     if reduction == "none":
         return stat
     if reduction == "slice":
@@ -246,6 +242,87 @@ def epps_pulley_statistic(
     if reduction == "mean":
         return stat.mean()
     raise ValueError(f"reduction must be 'mean', 'slice' or 'none', got {reduction!r}")
+
+
+def _check_mask(mask: Tensor, z: Tensor) -> Tensor | None:
+    """The mask [T, N] of ``z`` [T, N, D], or ``None`` when every row is valid (one host read)."""
+    if not isinstance(mask, Tensor) or mask.dtype != torch.bool:
+        raise TypeError(f"mask must be a bool tensor, got {getattr(mask, 'dtype', type(mask).__name__)}")
+    if mask.shape != z.shape[:-1]:
+        raise ValueError(f"mask must have the embeddings' batch shape {tuple(z.shape[:-1])}, got {tuple(mask.shape)}")
+    # All valid: the unmasked computation, so that a full mask is bit-identical to no mask.
+    return None if bool(mask.all()) else mask
+
+
+def _too_few(counts: list[float], masked: bool) -> None:
+    for i, n in enumerate(counts):
+        if n < 2:
+            what = " valid (mask)" if masked else ""
+            raise ValueError(f"the statistic needs at least N = 2 samples per slice, got N = {int(n)}{what} "
+                             f"in slice {i}")
+
+
+def _statistic_and_counts(
+    z: Tensor, directions: Tensor, quadrature: Quadrature, *, mask: Tensor | None = None, process_group=None
+) -> tuple[Tensor, list[float]]:
+    """The per-slice, per-direction statistic [T, M] and each slice's (global, valid) count N_t.
+
+    The computation behind :func:`epps_pulley_statistic` (same arguments); the counts are Python floats
+    (already on the host: the check N_t >= 2 reads them), e.g. for the point-mass value N_t r_1(0).
+    """
+    if z.ndim == 2:
+        z = z.unsqueeze(0)
+        mask = None if mask is None else mask.unsqueeze(0)
+    if z.ndim != 3:
+        raise ValueError(f"z must be [T, N, D] or [N, D], got shape {tuple(z.shape)}")
+    if directions.ndim != 2 or directions.shape[0] != z.shape[-1]:
+        raise ValueError(f"directions must be [D={z.shape[-1]}, M], got {tuple(directions.shape)}")
+    if mask is not None:
+        mask = _check_mask(mask, z)
+    num_slices, n_local = z.shape[0], z.shape[1]
+    t, w = quadrature.knots.to(z), quadrature.weights.to(z)
+    a = directions.to(z)
+    if mask is None:
+        if n_local < 2 and process_group is None:
+            raise ValueError(f"the statistic needs at least N = 2 samples per slice, got N = {n_local}")
+        x = z @ a  # [T, N, M]
+        cos_sum, sin_sum = characteristic_sums(x, t, quadrature.spacing)  # [T, M, K]
+        counts = [float(n_local)] * num_slices
+    else:
+        # Each slice on its gathered valid rows (unequal N_t): exactly the computation of that slice alone.
+        counts = [float(c) for c in mask.sum(1).tolist()]
+        if process_group is None:
+            _too_few(counts, masked=True)
+        sums = [characteristic_sums(z[i][mask[i]].unsqueeze(0) @ a, t, quadrature.spacing) for i in range(num_slices)]
+        cos_sum, sin_sum = torch.cat([c for c, _ in sums]), torch.cat([s for _, s in sums])
+    if process_group is not None:
+        group = None if process_group == "world" else process_group
+        # Sum the characteristic-function sums and the counts: unequal local batches stay exact.
+        packed = _all_reduce_sum(torch.stack([cos_sum, sin_sum]), group)
+        cos_sum, sin_sum = packed[0], packed[1]
+        n = torch.tensor(counts, device=z.device)
+        import torch.distributed as dist
+
+        dist.all_reduce(n, group=group)
+        counts = [float(c) for c in n.tolist()]
+        _too_few(counts, masked=mask is not None)
+        n = n.to(z.dtype)
+        return _from_sums(cos_sum, sin_sum, n[:, None, None], t, w), counts
+    if mask is None:
+        n = torch.tensor(float(n_local), dtype=z.dtype, device=z.device)
+        return _from_sums(cos_sum, sin_sum, n, t, w), counts
+    # One slice at a time, as for that slice alone (the vectorised [T, M, K] @ [K] may round otherwise).
+    per_slice = [_from_sums(cos_sum[i:i + 1], sin_sum[i:i + 1], torch.tensor(counts[i], dtype=z.dtype,
+                                                                                 device=z.device), t, w)
+                 for i in range(num_slices)]
+    return torch.cat(per_slice), counts
+
+
+def _from_sums(cos_sum: Tensor, sin_sum: Tensor, n: Tensor, t: Tensor, w: Tensor) -> Tensor:
+    """N sum_k w_k |ecf - phi|^2 [T, M] from the sums [T, M, K] and the count(s) ``n``."""
+    cos_mean, sin_mean = cos_sum / n, sin_sum / n
+    err = (cos_mean - torch.exp(-0.5 * t**2)).square() + sin_mean.square()  # [T, M, K]
+    return (err @ w) * (n if n.ndim == 0 else n[..., 0])  # [T, M]
 
 
 def _as_double(s, quadrature: Quadrature) -> tuple[Tensor, Tensor, Tensor]:

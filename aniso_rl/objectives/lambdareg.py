@@ -22,7 +22,11 @@ from .. import keys
 from ..validation import as_int, as_real
 from .regularizers import LambdaReg, SIGReg
 
-__all__ = ["LambdaRegLoss", "slice_embeddings", "unflatten_slices"]
+__all__ = ["LambdaRegLoss", "check_one_trajectory_per_slice", "slice_embeddings", "unflatten_slices"]
+
+# What SliceSampler(pad_output=True) writes: True on real steps, False on the padding (repeats of a
+# short slice's last step). TorchRL's LossModule.loss_mask_key "auto" also looks here.
+SLICE_SAMPLER_MASK = ("collector", "mask")
 
 
 def slice_embeddings(z: Tensor, time_dim: int | None) -> Tensor:
@@ -72,6 +76,42 @@ def unflatten_slices(z: Tensor, slice_len: int) -> Tensor:
     return z.reshape(z.shape[0] // slice_len, slice_len, z.shape[-1])
 
 
+def check_one_trajectory_per_slice(trajectory: Tensor, slice_len: int, mask: Tensor | None = None, *,
+                                   key: NestedKey = keys.EPISODE) -> None:
+    """Raise ``ValueError`` if a slice of a flat batch holds rows of several trajectories.
+
+    ``trajectory``: the ids [B * T] (or [B * T, 1]) of a flat batch cut into slices of ``slice_len``
+    rows; ``mask`` (optional, [B * T] or [B, T] bool): only the valid rows are compared (padding
+    repeats its slice's last step anyway). The error names the first offending slice, its rows and
+    its ids.
+
+    Example:
+        >>> check_one_trajectory_per_slice(torch.tensor([1, 1, 1, 1, 6, 6, 6, 7]), 4)  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: slice 1 (rows 4-7 of the flat batch) spans trajectories [6, 6, 6, 7] (key 'episode'): ...
+    """
+    ids = trajectory
+    while ids.ndim > 1 and ids.shape[-1] == 1:
+        ids = ids.squeeze(-1)
+    if ids.ndim != 1 or ids.shape[0] % slice_len:
+        raise ValueError(f"the trajectory ids {key!r} of a flat batch must be [B * T] with T = slice_len = "
+                         f"{slice_len}, got shape {tuple(trajectory.shape)}")
+    ids = ids.reshape(-1, slice_len)
+    valid = torch.ones_like(ids, dtype=torch.bool) if mask is None else mask.reshape(ids.shape)
+    first = ids.gather(1, valid.to(torch.uint8).argmax(1, keepdim=True))  # the first valid row's id
+    bad = ((ids != first) & valid).any(1)
+    if bool(bad.any()):
+        b = int(bad.to(torch.uint8).argmax())
+        raise ValueError(
+            f"slice {b} (rows {b * slice_len}-{(b + 1) * slice_len - 1} of the flat batch) spans trajectories "
+            f"{ids[b].tolist()} (key {key!r}): the statistic's time slices would mix steps of different "
+            f"episodes. SliceSampler(strict_length=False) returns shorter slices for short episodes, and a "
+            f"flat batch cut every slice_len={slice_len} rows joins them. Sample with strict_length=True "
+            f"(the default), or pad_output=True (its mask leaves the padding out), or "
+            f"output_layout='batch_time' without slice_len.")
+
+
 class LambdaRegLoss(LossModule):
     """Lambda-Reg (AnisoWM) or SIGReg (``kappa=1``, LeWM) on embeddings read from a TensorDict.
 
@@ -88,14 +128,37 @@ class LambdaRegLoss(LossModule):
             ``strict_length=True``, the sampler's default), then sliced along ``time_dim``.
             ``None`` (default): the embeddings keep their shape, e.g. [B, T, D] from
             ``SliceSampler(..., output_layout="batch_time")``.
-        check_finite: raise ``ValueError`` on NaN / inf embeddings: ``None`` (default) checks only
-            CPU tensors (free there) and skips the check on accelerators, where it would be a host
-            sync per call: a NaN then makes ``loss_lambdareg`` NaN, which the
+        check_finite: raise ``ValueError`` on NaN / inf embeddings (valid rows only): ``None``
+            (default) checks only CPU tensors (free there) and skips the check on accelerators, where
+            it would be a host sync per call: a NaN then makes ``loss_lambdareg`` NaN, which the
             :class:`~aniso_rl.training.Trainer` reports as ``FloatingPointError`` at its next log step
             or checkpoint. ``True``: always check (one sync per call); ``False``: never.
+        warn_collapse: warn once when the embeddings sit at the collapse point (the statistic at its
+            point-mass value r_N(0) = 0.40205 N): see :class:`~aniso_rl.objectives.SIGReg`. ``None``
+            (default): on CPU tensors; ``True``: also on accelerators; ``False``: never.
         num_directions, num_knots, seed, process_group: see :class:`~aniso_rl.objectives.SIGReg`.
 
-    Keys (``set_keys``): ``embedding`` (default ``"embedding"``, nested keys allowed).
+    Keys (``set_keys``): ``embedding`` (default ``"embedding"``, nested keys allowed) and
+    ``trajectory`` (default ``"episode"``, SliceSampler's ``traj_key``; read only with ``slice_len``).
+
+    Padding (TorchRL's ``loss_mask_key``): rows whose mask is ``False`` are left out of the
+    statistic. The default key is ``("collector", "mask")``, what ``SliceSampler(pad_output=True)``
+    (and ``output_layout="batch_time"`` with ``strict_length=False``) writes, used only when present
+    in the input; ``"auto"`` adds TorchRL's ``"shifted_valid"``, a key names another bool entry,
+    ``None`` disables it. The mask has the embeddings' batch shape (a trailing singleton allowed) and
+    is sliced like them, so each time slice t has its own count N_t of valid rows: its statistic is
+    N_t sum_k w_k |ecf_t - cf|^2 over those rows alone, bit for bit what that slice would give
+    without its padding, whatever the padded rows hold (NaN included; they get zero gradient). With
+    ``process_group`` the counts are summed over the ranks. A slice needs 2 valid rows. A partial
+    mask is gathered slice by slice (a few host syncs per call on an accelerator); an all-``True``
+    mask gives the unmasked result bit for bit.
+
+    Episodes: with ``slice_len`` and a ``trajectory`` entry in the input, a slice whose (valid) rows
+    come from more than one trajectory raises ``ValueError`` naming it:
+    ``SliceSampler(strict_length=False)`` returns short slices for short episodes, and cutting its
+    flat batch every ``slice_len`` rows would join them across episodes (rows of episodes
+    [6, 6, 6, 7]). This reads the ids (one host sync per call on an accelerator; leave the key out
+    of the batch to skip it).
 
     Shapes: embedding [*batch, D] with ``time_dim`` among the batch dims ([B, T, D]: T slices of
     N = B), or [B * T, D] with ``slice_len=T``. Output: scalars.
@@ -144,17 +207,30 @@ class LambdaRegLoss(LossModule):
         >>> shaped = LambdaRegLoss(dim=32, num_directions=128)(batch.reshape(128, 4))
         >>> bool(flat["loss_lambdareg"] == shaped["loss_lambdareg"])
         True
+
+        Padding (``("collector", "mask")`` False) does not enter the statistic, whatever it holds:
+
+        >>> mask = torch.ones(512, dtype=torch.bool); mask[3:64:4] = False  # the 4th step of slices 0-15
+        >>> padded = batch.clone(); padded["embedding"][~mask] = float("nan")
+        >>> padded["collector", "mask"] = mask
+        >>> float(LambdaRegLoss(dim=32, num_directions=128, slice_len=4)(padded)["loss_lambdareg"]) > 0
+        True
     """
 
     @dataclass
     class _AcceptedKeys:
-        """Configurable keys: ``embedding`` (the latent z [*batch, D] to regularise)."""
+        """Configurable keys: ``embedding`` (the latent z [*batch, D] to regularise), ``trajectory``
+        (the trajectory ids of a flat SliceSampler batch, checked with ``slice_len``)."""
 
         embedding: NestedKey = keys.EMBEDDING
+        trajectory: NestedKey = keys.EPISODE
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
     _schedulable_buffers = frozenset({"coeff"})
+    # TorchRL's loss_mask_key: by default only the padding mask of SliceSampler(pad_output=True), not
+    # "auto"'s "shifted_valid" (a value-target flag: the embeddings of those rows are valid samples).
+    _loss_mask_key = SLICE_SAMPLER_MASK
 
     def __init__(
         self,
@@ -165,6 +241,7 @@ class LambdaRegLoss(LossModule):
         time_dim: int | None = -2,
         slice_len: int | None = None,
         check_finite: bool | None = None,
+        warn_collapse: bool | None = None,
         num_directions: int = 1024,
         num_knots: int = 17,
         seed: int | None = 0,
@@ -173,7 +250,7 @@ class LambdaRegLoss(LossModule):
         super().__init__()
         regularizer = LambdaReg(
             dim, kappa, num_directions=num_directions, num_knots=num_knots, seed=seed, process_group=process_group,
-            check_finite=check_finite,
+            check_finite=check_finite, warn_collapse=warn_collapse,
         )
         self._setup(regularizer, coeff, time_dim, slice_len)
 
@@ -210,6 +287,13 @@ class LambdaRegLoss(LossModule):
         self.slice_len = None if slice_len is None else as_int("slice_len", slice_len, low=1)
         self.register_buffer("coeff", torch.tensor(as_real("coeff", coeff, low=0.0)))  # < 0 rewards collapse
 
+    def __setattr__(self, name: str, value) -> None:
+        # ``loss.coeff = value`` (TorchRL's schedulable-buffer assignment) is validated like the constructor's
+        # argument: a negative lambda rewards collapse, NaN makes every loss NaN.
+        if name == "coeff" and "_buffers" in self.__dict__ and "coeff" in self._buffers:
+            value = as_real("coeff", value, low=0.0)
+        super().__setattr__(name, value)
+
     @property
     def in_keys(self):
         return [self.tensor_keys.embedding]
@@ -243,15 +327,40 @@ class LambdaRegLoss(LossModule):
         """
         return optimizer.register_step_post_hook(lambda *_: self.clip_())
 
+    def _valid_mask(self, tensordict: TensorDictBase, z: Tensor) -> Tensor | None:
+        """The AND of the ``loss_mask_key`` entries present in the input, [*batch] bool, or ``None``."""
+        mask = None
+        for key in self._loss_mask_keys():
+            m = tensordict.get(key, None)
+            if m is None:
+                continue
+            while m.ndim > z.ndim - 1 and m.shape[-1] == 1:  # TorchRL masks may carry a trailing singleton
+                m = m.squeeze(-1)
+            if m.dtype != torch.bool:
+                raise TypeError(f"LambdaRegLoss: the mask {key!r} must be bool, got {m.dtype}")
+            if m.shape != z.shape[:-1]:
+                raise ValueError(f"LambdaRegLoss: the mask {key!r} has shape {tuple(m.shape)}, the embeddings "
+                                 f"{tuple(z.shape)}: it must be their batch shape {tuple(z.shape[:-1])}")
+            mask = m if mask is None else mask & m
+        return mask
+
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         key = self.tensor_keys.embedding
         z = tensordict.get(key, None)
         if z is None:
             raise KeyError(f"LambdaRegLoss: key {key!r} not found in the input TensorDict")
+        mask = self._valid_mask(tensordict, z)
         if self.slice_len is not None:
             z = unflatten_slices(z, self.slice_len)
-        statistic = self.regularizer(slice_embeddings(z, self.time_dim))
+            mask = None if mask is None else mask.reshape(z.shape[:-1])
+            trajectory = tensordict.get(self.tensor_keys.trajectory, None)
+            if trajectory is not None:
+                check_one_trajectory_per_slice(trajectory, self.slice_len, mask, key=self.tensor_keys.trajectory)
+        z = slice_embeddings(z, self.time_dim)
+        if mask is not None:
+            mask = slice_embeddings(mask.unsqueeze(-1), self.time_dim).squeeze(-1)  # [T, N], as z
+        statistic = self.regularizer(z, mask=mask)
         out = {keys.LOSS_LAMBDAREG: self.coeff * statistic, keys.LAMBDAREG_STATISTIC: statistic.detach()}
         if self.target is not None:
             out.update(self.target.diagnostics())

@@ -14,8 +14,8 @@ Per docs/lewm.md "Loss", on a [B, T] TensorDict, through the world model's Tenso
 
 No stop-gradient, no EMA: the targets are the same encoder outputs. The regulariser term is a composed
 :class:`~aniso_rl.objectives.LambdaRegLoss` reading the embedding key the encoder writes: ``SIGReg``
-(LeWM; Lambda-Reg at kappa = 1), ``LambdaReg`` (AnisoWM) or ``None`` (ablation). The target logits of
-Lambda-Reg get gradient only from the regulariser term.
+(LeWM, the default; Lambda-Reg at kappa = 1), ``LambdaReg`` (AnisoWM) or ``None`` (the ablation, only
+when passed explicitly). The target logits of Lambda-Reg get gradient only from the regulariser term.
 """
 
 from __future__ import annotations
@@ -43,15 +43,29 @@ _LEGACY_PREFIXES = {"regularizer.": "lambdareg.regularizer."}
 _LEGACY_COEFF, _COEFF = "coeff", "lambdareg.coeff"
 
 
+class _LeWMRegularizer:
+    """The default ``regularizer`` of :class:`LeWMLoss`: LeWM's ``SIGReg()``, built per loss.
+
+    A sentinel, so that ``regularizer=None`` stays the explicit ablation."""
+
+    def __repr__(self) -> str:
+        return "SIGReg()"
+
+
+LEWM_REGULARIZER = _LeWMRegularizer()
+
+
 class LeWMLoss(LossModule):
     """LeWM / AnisoWM training loss on a batch of clips.
 
     Args:
         world_model: a :class:`~aniso_rl.modules.LeWorldModel` (its ``encoder``, ``action_encoder``
             and ``predictor`` TensorDictModules, ``set_keys`` / ``tensordict_keys`` and ``history``).
-        regularizer: ``SIGReg()`` (LeWM), ``LambdaReg(D, kappa)`` (AnisoWM) or ``None`` (ablation); it
-            becomes ``loss.lambdareg``, a :class:`~aniso_rl.objectives.LambdaRegLoss` over
-            [B, T, D] embeddings with ``time_dim=-2``.
+        regularizer: ``SIGReg(...)`` (LeWM), ``LambdaReg(D, kappa)`` (AnisoWM) or ``None`` (the
+            ablation: prediction only, which collapses); it becomes ``loss.lambdareg``, a
+            :class:`~aniso_rl.objectives.LambdaRegLoss` over [B, T, D] embeddings with
+            ``time_dim=-2``. Left out, it is LeWM's: a fresh ``SIGReg()`` (1024 directions, 17 knots on
+            [0, 3], seed 0) on the model's device; ``None`` must be passed explicitly.
         coeff: lambda (LeWM: 0.09), stored as ``loss.lambdareg.coeff`` (a schedulable buffer):
             ``loss.coeff = value`` (e.g. from a schedule each step) changes it in place.
         reduction: the reduction of the prediction term over its B x (T - 1) x D squared errors, as
@@ -80,7 +94,11 @@ class LeWMLoss(LossModule):
     decay 0, and ``loss.attach(optimizer)`` clips them into the kappa box after every step.
 
     Checkpoints written before the regulariser moved into ``loss.lambdareg`` (keys ``coeff`` and
-    ``regularizer.*``) load into this layout (``lambdareg.coeff``, ``lambdareg.regularizer.*``).
+    ``regularizer.*``) load into this layout (``lambdareg.coeff``, ``lambdareg.regularizer.*``). A
+    state_dict of another regulariser does not load (``load_state_dict`` raises ``RuntimeError``):
+    kappa, num_directions (the entries ``lambdareg.regularizer.target.kappa`` and
+    ``lambdareg.regularizer.num_directions``), D and the quadrature (num_knots, t_max) must match;
+    state dicts written before those two entries existed are checked for D and the quadrature only.
 
     Example:
         >>> from aniso_rl.modules import LeWorldModel, world_model_config
@@ -104,6 +122,11 @@ class LeWMLoss(LossModule):
         >>> loss.set_keys(pixels=("obs", "pixels"), embedding="z")
         >>> model.encoder.in_keys, model.encoder.out_keys, loss.lambdareg.tensor_keys.embedding
         ([('obs', 'pixels')], ['z'], 'z')
+
+        Without a regulariser argument the loss is LeWM's (SIGReg); the ablation is explicit:
+
+        >>> type(LeWMLoss(model).regularizer).__name__, LeWMLoss(model, None).regularizer is None
+        ('SIGReg', True)
     """
 
     @dataclass
@@ -121,9 +144,13 @@ class LeWMLoss(LossModule):
     tensor_keys: _AcceptedKeys
 
     def __init__(
-        self, world_model, regularizer: SIGReg | None = None, *, coeff: float = 0.09, reduction: str = "mean"
+        self, world_model, regularizer: SIGReg | None = LEWM_REGULARIZER, *, coeff: float = 0.09,
+        reduction: str = "mean",
     ):
         super().__init__()
+        if regularizer is LEWM_REGULARIZER:
+            params = next(iter(world_model.parameters()), None)
+            regularizer = SIGReg() if params is None else SIGReg().to(params.device)
         if regularizer is not None and not isinstance(regularizer, SIGReg):
             raise TypeError(f"regularizer must be SIGReg, LambdaReg or None, got {type(regularizer).__name__}")
         if reduction not in _REDUCTIONS:
@@ -173,6 +200,7 @@ class LeWMLoss(LossModule):
     @coeff.setter
     def coeff(self, value) -> None:
         if self.lambdareg is None:
+            value = as_real("coeff", value, low=0.0)  # as the constructor: < 0 rewards collapse
             self._coeff_without_regularizer = torch.as_tensor(value, dtype=torch.float32)
         else:
             self.lambdareg.coeff = value

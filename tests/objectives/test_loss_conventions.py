@@ -146,7 +146,8 @@ def _count_host_reads():
 
 
 def test_no_host_reads_per_step_without_the_finite_check():
-    loss = LambdaRegLoss(D, kappa=2.0, num_directions=16, check_finite=False)
+    # check_finite=False, warn_collapse=False: what the defaults do on an accelerator (both read CPU values)
+    loss = LambdaRegLoss(D, kappa=2.0, num_directions=16, check_finite=False, warn_collapse=False)
     td = TensorDict({"embedding": torch.randn(8, 4, D)}, [8, 4])
     loss(td)  # the first call reads the step buffer once (its host mirror)
     with _count_host_reads() as calls:
@@ -158,7 +159,7 @@ def test_no_host_reads_per_step_without_the_finite_check():
 
 def test_lewm_loss_step_reads_nothing_to_the_host():
     model = LeWorldModel(world_model_config("smoke"))
-    loss = LeWMLoss(model, LambdaReg(32, 2.0, num_directions=16, check_finite=False))
+    loss = LeWMLoss(model, LambdaReg(32, 2.0, num_directions=16, check_finite=False, warn_collapse=False))
     td = _clips()
     loss(td)
     with _count_host_reads() as calls:

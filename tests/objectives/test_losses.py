@@ -145,6 +145,25 @@ def test_lewm_loss_without_regulariser_and_with_sigreg():
     assert "target_condition_number" not in out.keys()
 
 
+def test_lewm_loss_defaults_to_lewm_sigreg_and_none_is_the_explicit_ablation():
+    import inspect
+
+    model = LeWorldModel(world_model_config("smoke")).eval()
+    loss = LeWMLoss(model)
+    reg = loss.regularizer
+    # LeWM's regulariser: SIGReg with 1024 directions, 17 knots on [0, 3], seed 0
+    assert type(reg) is SIGReg and reg.num_directions == 1024 and reg.seed == 0
+    assert reg.knots.numel() == 17 and float(reg.knots[-1]) == 3.0
+    td = _clips()
+    out = loss(td)
+    assert float(out["loss_lambdareg"]) > 0 and "target_condition_number" not in out.keys()
+    # the same as passing SIGReg() (same seeded directions at step 0): bit for bit
+    assert torch.equal(out["loss_lambdareg"], LeWMLoss(model, SIGReg())(td)["loss_lambdareg"])
+    assert LeWMLoss(model).regularizer is not reg  # a fresh one per loss: no shared step counter
+    assert LeWMLoss(model, None).lambdareg is None and LeWMLoss(model, regularizer=None).regularizer is None
+    assert repr(inspect.signature(LeWMLoss).parameters["regularizer"].default) == "SIGReg()"  # help() says so
+
+
 def test_lewm_loss_bad_input_and_keys():
     model = LeWorldModel(world_model_config("smoke"))
     loss = LeWMLoss(model, SIGReg(num_directions=16))

@@ -107,3 +107,58 @@ def test_bad_embeddings():
         reg(torch.randn(4, 1, 8))
     with pytest.raises(ValueError, match="D = 7"):
         reg(torch.randn(4, 16, 7))
+
+
+# ---- the collapse warning -----------------------------------------------------------------------------
+def test_point_mass_statistic_is_the_closed_form_r_n_of_zero():
+    from aniso_rl.objectives import expected_statistic, lewm_quadrature
+
+    q = lewm_quadrature(dtype=torch.float64)
+    per_sample = float((q.weights * (1 - torch.exp(-0.5 * q.knots**2)) ** 2).sum())
+    for n in (8, 64, 128):
+        # the same float64 sums in two groupings: 1e-15 relative
+        assert SIGReg().point_mass_statistic(n) == pytest.approx(n * per_sample, rel=1e-12)
+        assert SIGReg().point_mass_statistic(n) == pytest.approx(float(expected_statistic(0.0, n)), rel=1e-12)
+    assert SIGReg().point_mass_statistic(128) == pytest.approx(51.462, abs=1e-3)
+
+
+def _quiet(reg, z, **kwargs):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # any warning fails the test
+        return reg(z, step=0, **kwargs)
+
+
+def test_collapse_warns_once_at_the_point_mass_and_not_for_spread_batches():
+    gen = torch.Generator().manual_seed(0)
+    reg = SIGReg(num_directions=256)
+    _quiet(reg, torch.randn(4, 128, 32, generator=gen))  # the target: statistic ~1
+    # too spread (variance 16): the statistic is past r_N(0) as well, but this is no collapse
+    wide = _quiet(reg, 4 * torch.randn(4, 128, 32, generator=gen))
+    assert float(wide) >= 0.99 * reg.point_mass_statistic(128)
+    # offset from 0 with a std of 0.09 (variance 0.0081 > 0.0025): above r_N(0), still spread
+    offset = _quiet(reg, 0.7 + 0.09 * torch.randn(4, 128, 32, generator=gen))
+    assert float(offset) >= reg.point_mass_statistic(128)
+    # the report's embeddings: std 0.004 around 0
+    near = 0.004 * torch.randn(4, 128, 32, generator=gen)
+    with pytest.warns(RuntimeWarning, match=r"collapsed: the statistic 51.46 is at its value for a point mass, "
+                                            r"r_N\(0\) = 51.46 \(N = 128\).*MLPProjector"):
+        reg(near, step=0)
+    _quiet(reg, near)  # once per regulariser
+    # a point away from 0 (above r_N(0)) is a collapse too; LambdaReg warns on its standardised embeddings
+    with pytest.warns(RuntimeWarning, match="LambdaReg: the embeddings have collapsed"):
+        LambdaReg(32, kappa=2.0, num_directions=256)(torch.full((4, 128, 32), 0.7), step=0)
+    _quiet(SIGReg(num_directions=256, warn_collapse=False), near)
+
+
+def test_collapse_warning_uses_the_valid_counts_of_a_mask():
+    z = torch.zeros(2, 64, 16)
+    mask = torch.ones(2, 64, dtype=torch.bool)
+    mask[1, 32:] = False
+    z[~mask] = float("nan")
+    # the mean over slices of N_t r_1(0): N = (64 + 32) / 2 = 48
+    with pytest.warns(RuntimeWarning, match=r"r_N\(0\) = 19.3 \(N = 48\)"):
+        SIGReg(num_directions=64)(z, step=0, mask=mask)
+    with pytest.raises(TypeError, match="warn_collapse"):
+        SIGReg(warn_collapse="yes")

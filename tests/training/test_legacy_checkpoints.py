@@ -50,6 +50,8 @@ def _to_old_names(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     """A saved state_dict renamed to the former layout (for checkpoint files written by the trainer)."""
     out = {}
     for key, value in state.items():
+        if key.endswith(("regularizer.num_directions", "target.kappa")):
+            continue  # what defines the regulariser: entries the former layout did not write
         if key == "lambdareg.coeff":
             key = "coeff"
         elif key.startswith("lambdareg.regularizer."):
