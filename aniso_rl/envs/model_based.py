@@ -12,7 +12,7 @@ context frames) and appends the predicted latent. Stepping it H times from one r
 exactly ``world_model.rollout(z0, actions)`` (the same windows of at most ``h`` tokens).
 
 Reward: ``r_t = -w_t(H) * ||z_hat_{t+1} - z_g||^2`` with the cost's step weights
-(:class:`~aniso_rl.planners.costs.GoalCost`); with :class:`~aniso_rl.planners.costs.TerminalGoalCost`
+(:class:`~aniso_rl.goal_costs.GoalCost`); with :class:`~aniso_rl.goal_costs.TerminalGoalCost`
 that is ``-J`` at the H-th step and 0 before, so the H-step return of TorchRL's ``CEMPlanner`` /
 ``MPPIPlanner`` is exactly ``-J``, the objective :class:`~aniso_rl.planners.LatentCEMPlanner` minimises.
 (A per-step negative goal distance would optimise a different, cumulative objective.) The env never
@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
@@ -46,10 +46,8 @@ from torchrl.data import Composite, TensorSpec, Unbounded
 from torchrl.envs.model_based import ModelBasedEnvBase
 
 from .. import keys
+from ..goal_costs import GoalCost, TerminalGoalCost
 from ..keys import LATENT_ACTIONS, LATENT_EMBEDDINGS, LATENT_LENGTH, LATENT_STEP
-
-if TYPE_CHECKING:
-    from ..planners.costs import GoalCost
 
 __all__ = ["LatentWorldModelEnv", "eval_mode"]
 
@@ -129,8 +127,8 @@ class LatentWorldModelEnv(ModelBasedEnvBase):
         world_model: a :class:`~aniso_rl.modules.LeWorldModel` (or any module with ``rollout(embeddings
             [B, c, D], actions [B, H, A], context_actions=None) -> [B, H, D]``, ``latent_dim``,
             ``history`` and ``config.action_dim``). Steps run it in eval mode (restored afterwards).
-        cost: a :class:`~aniso_rl.planners.costs.GoalCost` (default
-            :class:`~aniso_rl.planners.costs.TerminalGoalCost`).
+        cost: a :class:`~aniso_rl.goal_costs.GoalCost` (default
+            :class:`~aniso_rl.goal_costs.TerminalGoalCost`).
         planning_horizon: H, the step whose prediction the terminal cost scores (reward at step H).
         action_spec: unbatched spec of one normalised action block ``[A]`` (e.g. the real env's
             ``action_spec_unbatched`` after :class:`~aniso_rl.envs.transforms.ActionBlockExpander`);
@@ -171,10 +169,6 @@ class LatentWorldModelEnv(ModelBasedEnvBase):
         if planning_horizon < 1:
             raise ValueError(f"planning_horizon must be >= 1, got {planning_horizon}")
         if cost is None:
-            # Imported here: aniso_rl.planners imports this module, so a module-level import of it would
-            # make `import aniso_rl.envs` circular.
-            from ..planners.costs import TerminalGoalCost
-
             cost = TerminalGoalCost()
         device = module_device(world_model) if device is None else torch.device(device)
         d, h, a = int(world_model.latent_dim), int(world_model.history), action_dim_of(world_model)

@@ -7,7 +7,7 @@ Hb = H / k action blocks, A action-block dim (k * a), D latent dim, h w image si
 * J_pred = ||z^_H - f(o_g)||^2 from the predictor rollout (the planner's cost): :func:`predicted_costs`.
 
 Both are the planner's own pieces, not copies: the distance and the terminal cost are
-:class:`~aniso_rl.planners.costs.GoalCost`'s, raw actions become model blocks through the planning env's
+:class:`~aniso_rl.goal_costs.GoalCost`'s, raw actions become model blocks through the planning env's
 :func:`~aniso_rl.envs.transforms.normalize_blocks`, and the model is switched to eval mode (and found on
 its device) by the planner's helpers. Every function needs only a world model with
 ``encode(pixels [.., 3, h, w]) -> [.., D]`` and ``rollout(embeddings [B, c, D], actions [B, N, Hb, A]) ->
@@ -25,7 +25,7 @@ from torch import Tensor, nn
 
 from ..envs.model_based import module_device
 from ..envs.transforms import normalize_blocks
-from ..planners.costs import GoalCost, TerminalGoalCost
+from ..goal_costs import GoalCost, TerminalGoalCost
 from ..planners.latent_reset import _eval_mode
 from ._model_input import default_preprocess
 from .ranking_cases import RankingCase

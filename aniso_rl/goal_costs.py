@@ -1,0 +1,103 @@
+"""Planning costs in latent space: swappable modules scoring predicted trajectories against a goal latent.
+
+They sit below both their users, :class:`~aniso_rl.envs.LatentWorldModelEnv` (which turns a cost into a
+reward) and the planners (which minimise it), and import neither; :mod:`aniso_rl.planners.costs` and
+:mod:`aniso_rl.planners` re-export them.
+
+Shape letters: B environments, N candidates, H horizon (action blocks), D latent dim.
+
+A cost is a per-step weighted goal distance ``J = sum_t w_t(H) * d(z_hat_t, z_g)`` with
+``t = 0 .. H-1`` indexing the predicted latents ``z_hat_1 .. z_hat_H``. Writing it per step is what lets
+:class:`~aniso_rl.envs.LatentWorldModelEnv` hand TorchRL's planners the *same* objective as a reward
+(``r_t = -w_t(H) * d(z_hat_{t+1}, z_g)``, so the return of an H-step rollout is exactly ``-J``).
+
+* :class:`TerminalGoalCost` (LeWM): ``J = ||z_hat_H - z_g||^2`` summed over the D dims.
+* :class:`CumulativeGoalCost`: ``J = sum_t gamma^(H-1-t) ||z_hat_{t+1} - z_g||^2`` (``gamma = 0`` is the
+  terminal cost; ``gamma = 1`` weighs every step equally), a denser alternative for long horizons.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import torch
+from torch import Tensor, nn
+
+__all__ = ["GoalCost", "TerminalGoalCost", "CumulativeGoalCost"]
+
+
+class GoalCost(nn.Module, metaclass=abc.ABCMeta):
+    """Base class: ``J = sum_t step_weights(t, H) * distance(z_hat_{t+1}, z_g)``.
+
+    Subclasses define :meth:`step_weights`; :meth:`distance` is the squared Euclidean distance summed
+    over the latent dims (LeWM's planning cost).
+    """
+
+    @staticmethod
+    def distance(z: Tensor, goal: Tensor) -> Tensor:
+        """Squared distance summed over the last dim: ``[..., D]`` x ``[..., D]`` -> ``[...]``."""
+        return (z - goal).pow(2).sum(-1)
+
+    @abc.abstractmethod
+    def step_weights(self, step: Tensor, horizon: int) -> Tensor:
+        """Weight of the prediction made at rollout step ``step`` (0-based, int tensor) in an H-step plan."""
+
+    def forward(self, predicted: Tensor, goal: Tensor) -> Tensor:
+        """Cost of each candidate trajectory.
+
+        Args:
+            predicted: predicted latents ``z_hat_1 .. z_hat_H``: ``[B, N, H, D]``.
+            goal: goal latents ``[B, D]``.
+
+        Returns:
+            ``[B, N]`` costs (lower is better).
+        """
+        horizon = predicted.shape[-2]
+        steps = torch.arange(horizon, device=predicted.device)
+        weights = self.step_weights(steps, horizon).to(predicted.dtype)  # [H]
+        dist = self.distance(predicted, goal[:, None, None, :])  # [B, N, H]
+        return (dist * weights).sum(-1)
+
+
+class TerminalGoalCost(GoalCost):
+    """LeWM's planning cost ``||z_hat_H - z_g||^2`` (sum over the D dims).
+
+    Example:
+        >>> cost = TerminalGoalCost()
+        >>> pred = torch.zeros(2, 4, 5, 3)  # B=2 envs, N=4 candidates, H=5, D=3
+        >>> cost(pred, torch.ones(2, 3)).shape
+        torch.Size([2, 4])
+        >>> float(cost(pred, torch.ones(2, 3))[0, 0])
+        3.0
+    """
+
+    def step_weights(self, step: Tensor, horizon: int) -> Tensor:
+        return (step == horizon - 1).float()
+
+    def forward(self, predicted: Tensor, goal: Tensor) -> Tensor:
+        # Only the terminal latent matters: skip the H-1 other distances (and the weights).
+        return self.distance(predicted[..., -1, :], goal[:, None, :])
+
+
+class CumulativeGoalCost(GoalCost):
+    """``sum_t gamma^(H-1-t) ||z_hat_{t+1} - z_g||^2``: every predicted step counts, the last one most.
+
+    Args:
+        gamma: geometric weight towards the start of the plan, in [0, 1] (0 = terminal only).
+
+    Example:
+        >>> cost = CumulativeGoalCost(gamma=0.5)
+        >>> float(cost(torch.zeros(1, 1, 3, 1), torch.ones(1, 1))[0, 0])  # 0.25 + 0.5 + 1
+        1.75
+    """
+
+    def __init__(self, gamma: float = 1.0):
+        super().__init__()
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must be in [0, 1], got {gamma}")
+        self.gamma = float(gamma)
+
+    def step_weights(self, step: Tensor, horizon: int) -> Tensor:
+        # 0 ** 0 = 1 keeps the terminal step at weight 1 when gamma = 0; steps past the plan weigh 0.
+        w = torch.pow(torch.full_like(step, self.gamma, dtype=torch.float32), (horizon - 1 - step).clamp_min(0).float())
+        return w * (step < horizon)
