@@ -1,4 +1,5 @@
-"""Planners: LeWM's latent CEM (a TorchRL MPC planner), its costs, its named budgets (those of the recipes'
+"""Planners: the latent MPC planner base (:mod:`aniso_rl.planners.mpc`, the extension point: a planner is its
+optimiser), LeWM's latent CEM (a TorchRL MPC planner), its costs, its named budgets (those of the recipes'
 presets, :mod:`aniso_rl.planners.budgets`), and the module that resets the latent env from pixels (to put
 before TorchRL's stock ``CEMPlanner`` / ``MPPIPlanner``).
 
@@ -11,9 +12,10 @@ from .budgets import CEM_BUDGETS, CEMBudget, cem_budget
 from .cem import LatentCEMPlanner
 from .costs import CumulativeGoalCost, GoalCost, TerminalGoalCost
 from .latent_reset import LatentStateFromPixels
+from .mpc import LatentMPCPlanner, PlanProblem
 
 __all__ = [
-    "LatentCEMPlanner",
+    "LatentMPCPlanner", "PlanProblem", "LatentCEMPlanner",
     "CEMBudget", "CEM_BUDGETS", "cem_budget",
     "GoalCost", "TerminalGoalCost", "CumulativeGoalCost",
     "LatentWorldModelEnv", "LatentStateFromPixels",
