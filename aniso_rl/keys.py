@@ -23,7 +23,8 @@ GOAL = "goal"
 PLANNER_MEAN = ("planner", "mean")
 PLANNER_STD = ("planner", "std")
 PLANNER_REMAINING = ("planner", "remaining")  # int64 [.., 1]: blocks of the plan left before replanning
-PLANNER_COST = ("planner", "cost")  # [.., 1]: best candidate cost of the last CEM iteration
+PLANNER_COST = ("planner", "cost")  # [.., 1]: the best cost of the last plan (per planner: its docstring)
+PLANNER_ELITES = ("planner", "elites")  # [.., E, H, A]: iCEM's kept elites, shifted into the next replan
 
 # LatentWorldModelEnv's state (aniso_rl.envs.model_based): the predictor window of h latents, A block dim.
 LATENT_EMBEDDINGS = ("latent", "embeddings")  # [.., h, D] window, right-aligned (zeros before)

@@ -1,5 +1,6 @@
 """Planners: the latent MPC planner base (:mod:`aniso_rl.planners.mpc`, the extension point: a planner is its
-optimiser), LeWM's latent CEM (a TorchRL MPC planner), its costs, its named budgets (those of the recipes'
+optimiser), LeWM's latent CEM (a TorchRL MPC planner), iCEM, MPPI, gradient descent and CEM + gradient on the
+same batched rollout, the costs, its named budgets (those of the recipes'
 presets, :mod:`aniso_rl.planners.budgets`), and the module that resets the latent env from pixels (to put
 before TorchRL's stock ``CEMPlanner`` / ``MPPIPlanner``).
 
@@ -10,12 +11,16 @@ before TorchRL's stock ``CEMPlanner`` / ``MPPIPlanner``).
 from ..envs.model_based import LatentWorldModelEnv
 from .budgets import CEM_BUDGETS, CEMBudget, cem_budget
 from .cem import LatentCEMPlanner
+from .gradient import LatentCEMGradPlanner, LatentGradientPlanner
+from .icem import LatentICEMPlanner, colored_noise
 from .costs import CumulativeGoalCost, GoalCost, TerminalGoalCost
 from .latent_reset import LatentStateFromPixels
 from .mpc import LatentMPCPlanner, PlanProblem
+from .mppi import LatentMPPIPlanner
 
 __all__ = [
     "LatentMPCPlanner", "PlanProblem", "LatentCEMPlanner",
+    "LatentICEMPlanner", "colored_noise", "LatentMPPIPlanner", "LatentGradientPlanner", "LatentCEMGradPlanner",
     "CEMBudget", "CEM_BUDGETS", "cem_budget",
     "GoalCost", "TerminalGoalCost", "CumulativeGoalCost",
     "LatentWorldModelEnv", "LatentStateFromPixels",

@@ -114,6 +114,12 @@ class LatentCEMPlanner(LatentMPCPlanner):
 
     def _optimise(self, problem: PlanProblem, mean: Tensor, std: Tensor, carry, fresh):
         """CEM: ``optim_steps`` x (sample N around the mean, one rollout, refit to the K best)."""
+        mean, std, best, _ = self._cem(problem, mean, std)
+        return mean, std, best, carry
+
+    def _cem(self, problem: PlanProblem, mean: Tensor, std: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """The CEM iterations: final mean and std ``[B, H, A]``, best cost ``[B]`` and elites ``[B, K, H, A]``
+        (best first) of the last iteration."""
         b, h, a, n, k = problem.batch, problem.horizon, problem.action_dim, self.num_candidates, self.top_k
         with torch.inference_mode():
             for _ in range(self.optim_steps):
@@ -127,4 +133,4 @@ class LatentCEMPlanner(LatentMPCPlanner):
                 elites = cand.gather(1, top_idx[:, :, None, None].expand(b, k, h, a))  # [B, K, H, A]
                 mean, std = elites.mean(1), elites.std(1)
             best = top_cost[:, 0]
-        return mean, std, best, carry
+        return mean, std, best, elites

@@ -176,7 +176,8 @@ class LatentMPCPlanner(MPCPlannerBase):
         resolve_precision(precision)  # validates the name
         self.precision = precision
         super().__init__(env=env, action_key=action_key)
-        self.planning_horizon, self.replan_every, self.init_std = int(planning_horizon), int(replan_every), float(init_std)
+        self.planning_horizon, self.replan_every = int(planning_horizon), int(replan_every)
+        self.init_std = float(init_std)
         self.clamp_candidates, self.seed = bool(clamp_candidates), int(seed)
         self.pixels_key, self.goal_pixels_key = pixels_key, goal_pixels_key
         self.embedding_key = env.embedding_key if embedding_key is None else embedding_key
