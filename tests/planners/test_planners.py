@@ -1,6 +1,7 @@
 """iCEM, MPPI, gradient and CEM + gradient planners: the contract CEM has (shapes, spec, determinism, one
 rollout call per iteration, actor in env.rollout and a Collector), their optima and their closed forms."""
 
+import copy
 from functools import partial
 
 import pytest
@@ -332,3 +333,37 @@ def test_a_non_finite_rollout_is_refused(linear_model, name):
         planner.plan(z0, goal)
     with pytest.raises(ValueError, match="goal must be"):
         planner.plan(z0, goal[:, :3])
+
+
+def test_the_rollout_is_differentiable_in_the_actions_on_its_fast_and_reference_kernels(smoke_model):
+    # the gradient planners run world_model.rollout with autograd on: its inference kernels (fused oneDNN
+    # linears, prepared modulations) must give the training kernels' gradient, and the true one
+    from aniso_rl.modules.onednn import reference_kernels
+
+    gen = torch.Generator().manual_seed(0)
+    with torch.inference_mode():
+        z = smoke_model.encode(torch.randn(2, 3, 32, 32, generator=gen))
+        g = smoke_model.encode(torch.randn(2, 3, 32, 32, generator=gen))
+    z, g = z.clone(), g.clone()
+    u = torch.randn(2, 4, 5, 10, generator=gen)
+
+    def grad(u):
+        u = u.clone().requires_grad_(True)
+        return torch.autograd.grad(TerminalGoalCost()(smoke_model.rollout(z[:, None], u), g).sum(), u)[0]
+
+    fast = grad(u)
+    with reference_kernels():
+        reference = grad(u)
+    # float32 rounding of two kernel orders, measured 7.5e-7 at gradients up to 0.98
+    assert torch.allclose(fast, reference, atol=1e-5)
+    direction = torch.randn(u.shape, generator=gen)
+    # the true directional derivative: a central difference of a float64 copy of the model (step 1e-3: rounding
+    # ~1e-13 x cost 1.1e3 / 2e-3 and truncation ~1e-6 x the third derivative, both far below float32's 1e-7)
+    model64 = copy.deepcopy(smoke_model).double()
+    z64, g64, u64, d64 = z.double(), g.double(), u.double(), direction.double()
+    with torch.no_grad():
+        cost = lambda x: TerminalGoalCost()(model64.rollout(z64[:, None], x), g64).sum()  # noqa: E731
+        finite = (cost(u64 + 1e-3 * d64) - cost(u64 - 1e-3 * d64)) / 2e-3
+    # measured 0.6512963 (float32 autograd) vs 0.6512982: 3.0e-6 relative
+    assert float((fast * direction).sum()) == pytest.approx(float(finite), rel=1e-4)
+    assert not any(p.grad is not None for p in smoke_model.parameters())
