@@ -11,8 +11,8 @@ Shape letters: B environments, R restarts, H planning horizon (action blocks), A
 
 The rollout runs with autograd on (``torch.enable_grad``, outside inference mode, even inside a caller's
 ``no_grad``): there the predictor takes its training kernels (its fused inference kernels apply only
-without autograd), measured equal to the inference kernels' gradient to 1.2e-6 at gradients ~1 on the
-smoke model. Gradients are taken with ``torch.autograd.grad`` w.r.t. the actions only: nothing is
+without autograd), measured equal to the training kernels' gradient to 7.5e-7 at gradients up to 1 on the
+smoke model (test_planners). Gradients are taken with ``torch.autograd.grad`` w.r.t. the actions only: nothing is
 accumulated in the world model's ``.grad``. Every step is ONE rollout call for the ``B x R`` sequences,
 plus one final evaluation: ``optim_steps + 1`` calls.
 """

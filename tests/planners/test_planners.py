@@ -237,6 +237,16 @@ def test_icem_carries_its_shifted_elites_into_the_next_replan(linear_model):
     first = model.seen[0]
     shifted = torch.cat([elites[:, :, 1:], torch.zeros(2, 3, 1, 2)], dim=2)
     assert torch.equal(first[1, n0:], shifted[1]) and not torch.equal(first[0, n0:], shifted[0])
+    # a partial replan (env 0 only, env 1 has blocks left) writes env 0's new elites and keeps env 1's
+    td = planner(td)
+    td["is_init"] = torch.tensor([[True], [False]])
+    td["planner", "remaining"] = torch.tensor([[0], [2]])
+    kept = td["planner", "elites"].clone()
+    model.seen.clear()
+    out = planner(td)
+    assert model.seen[0].shape[0] == 1  # one env planned
+    assert torch.equal(out["planner", "elites"][1], kept[1]) and not torch.equal(out["planner", "elites"][0], kept[0])
+    assert out["planner", "remaining"].tolist() == [[0], [1]]
 
 
 # ---- MPPI --------------------------------------------------------------------------------------------
