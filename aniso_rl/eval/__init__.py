@@ -2,7 +2,8 @@
 
 One concept per module:
 
-* planning: :mod:`.evaluate` (a checkpoint end to end), :mod:`.planning`, :mod:`.protocol` (pairs, CI);
+* planning: :mod:`.evaluate` (a checkpoint end to end), :mod:`.planning`, :mod:`.protocol` (pairs, CI),
+  :mod:`.decomposition` (the same search on the simulator, with the true or the latent cost, and on the model);
 * latent-cost ordering: :mod:`.ranking_cases` (candidates executed in the env), :mod:`.ranking_costs`
   (their J_enc / J_pred under a model), :mod:`.ranking_accuracy` (ordering accuracy, two checkpoints
   compared, paired bootstrap);
@@ -14,6 +15,7 @@ One concept per module:
 
 from ..training.model_file import load_world_model
 from .evaluate import CEMConfig, EvaluationConfig, evaluate_checkpoint, make_planner, random_policy_success
+from .decomposition import DECOMPOSITION_PLANNERS, decomposition_planner, planning_decomposition
 from .feature_spectra import (
     FeatureSpectrum,
     effective_rank,
@@ -77,6 +79,7 @@ __all__ = [
     "evaluate_checkpoint", "random_policy_success", "EvaluationConfig", "CEMConfig", "make_planner", "load_world_model", "RandomBlockPolicy",
     "teacher_forced_loss",
     "PairLabel", "evaluate_planning", "goal_states_for_pairs", "start_outcomes",
+    "DECOMPOSITION_PLANNERS", "decomposition_planner", "planning_decomposition",
     "write_episode_media", "EvalPairs", "sample_eval_pairs", "wilson_interval",
     # ranking
     "DIAGNOSTIC_HORIZONS", "MIN_CANDIDATES", "Candidate", "OrderingComparison", "RankingCase",

@@ -1,6 +1,7 @@
 """Planners: the latent MPC planner base (:mod:`aniso_rl.planners.mpc`, the extension point: a planner is its
 optimiser), LeWM's latent CEM (a TorchRL MPC planner), iCEM, MPPI, gradient descent and CEM + gradient on the
-same batched rollout, the costs, its named budgets (those of the recipes'
+same batched rollout, the costs, the simulator stand-in for the world model (:mod:`aniso_rl.planners.simulator`:
+search on the true env), its named budgets (those of the recipes'
 presets, :mod:`aniso_rl.planners.budgets`), and the module that resets the latent env from pixels (to put
 before TorchRL's stock ``CEMPlanner`` / ``MPPIPlanner``).
 
@@ -17,6 +18,7 @@ from .costs import CumulativeGoalCost, GoalCost, TerminalGoalCost
 from .latent_reset import LatentStateFromPixels
 from .mpc import LatentMPCPlanner, PlanProblem
 from .mppi import LatentMPPIPlanner
+from .simulator import SIMULATOR_MODES, SimulatorOutcomeCost, SimulatorRollout
 
 __all__ = [
     "LatentMPCPlanner", "PlanProblem", "LatentCEMPlanner",
@@ -24,4 +26,5 @@ __all__ = [
     "CEMBudget", "CEM_BUDGETS", "cem_budget",
     "GoalCost", "TerminalGoalCost", "CumulativeGoalCost",
     "LatentWorldModelEnv", "LatentStateFromPixels",
+    "SimulatorRollout", "SimulatorOutcomeCost", "SIMULATOR_MODES",
 ]

@@ -39,6 +39,10 @@ A planner with more state than its plan (iCEM's kept elites) names it in :meth:`
 declares it in the primer and the output spec, carries it between steps, hands the replanned rows' values
 to ``_optimise`` as ``carry`` (shifted by :meth:`_shift_carry`), with ``fresh`` [B] bool True where there is
 no previous plan (first call, ``is_init``), and stores what ``_optimise`` returns.
+
+A world model with a ``prepare_plan(tensordict)`` method is handed the flat rows of every TensorDict plan
+(all envs, or those replanning) before their latents are read: :class:`~aniso_rl.planners.simulator.SimulatorRollout`
+takes their simulator states from it.
 """
 
 from __future__ import annotations
@@ -367,6 +371,9 @@ class LatentMPCPlanner(MPCPlannerBase):
     def _latents(self, td: TensorDictBase) -> tuple[Tensor, Tensor]:
         """Current and goal latents ``[M, D]`` of a flat TensorDict (encoded from pixels if needed)."""
         model = self.world_model
+        prepare = getattr(model, "prepare_plan", None)
+        if callable(prepare):  # a model that needs more of the rows than their latents (SimulatorRollout: states)
+            prepare(td)
         z = td.get(self.embedding_key, None)
         g = td.get(self.goal_embedding_key, None)
         with self._eval_mode(), torch.inference_mode():

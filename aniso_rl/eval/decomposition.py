@@ -1,0 +1,155 @@
+"""Where planning fails: the same search with the simulator, the simulator plus the latent cost, or the model.
+
+Shape letters: P pairs, A action-block dim.
+
+Three planners that differ in one part each, run on the same evaluation pairs with the same CEM budget
+and seed (:data:`DECOMPOSITION_PLANNERS`, in this order):
+
+* ``"simulator_outcome"``: CEM on the true simulator scored with the env's own goal distance (a
+  :class:`~aniso_rl.planners.SimulatorRollout` in ``"outcome"`` mode with
+  :class:`~aniso_rl.planners.SimulatorOutcomeCost`): the ceiling of search + horizon + protocol;
+* ``"simulator_latent"``: CEM on the true simulator scored with the latent cost (each candidate's end
+  frame encoded by the model, ``||encode(end frame) - z_goal||^2``): the cost geometry alone;
+* ``"latent"``: today's planner, CEM on the model's latent rollout with the same cost.
+
+(i) -> (ii) isolates the learned cost, (ii) -> (iii) the learned dynamics. Each runs through
+:func:`~aniso_rl.eval.planning.evaluate_planning` (the same envs, pairs, budget and success test); the
+simulator planners read each env's full state from the planning env's ``"state"`` observation when they
+replan.
+
+Example (a trained ``model.pt`` and its dataset; a reduced budget on the slow simulators):
+    >>> from aniso_rl.data import load_dataset  # doctest: +SKIP
+    >>> from aniso_rl.eval import sample_eval_pairs, load_world_model  # doctest: +SKIP
+    >>> from aniso_rl.planners import CEM_BUDGETS  # doctest: +SKIP
+    >>> model, record = load_world_model("run/model.pt")  # doctest: +SKIP
+    >>> pairs = sample_eval_pairs(load_dataset("data/tworoom_64px"), 50, 25, seed=0)  # doctest: +SKIP
+    >>> out = planning_decomposition(model, pairs, env_name="tworoom", resolution=64,  # doctest: +SKIP
+    ...                              action_mean=record.action_mean, action_std=record.action_std,
+    ...                              frameskip=record.frameskip, cem=CEM_BUDGETS["cpu"], seed=0)
+    >>> {name: float(s.float().mean()) for name, s in out["success"].items()}  # doctest: +SKIP
+    {'simulator_outcome': ..., 'simulator_latent': ..., 'latent': ...}
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from torch import nn
+
+from ..planners import (CEMBudget, LatentCEMPlanner, SimulatorOutcomeCost, SimulatorRollout,
+                        TerminalGoalCost)
+from ..validation import as_int
+from .planning import evaluate_planning
+from .protocol import EvalPairs
+
+__all__ = ["DECOMPOSITION_PLANNERS", "decomposition_planner", "planning_decomposition"]
+
+DECOMPOSITION_PLANNERS = ("simulator_outcome", "simulator_latent", "latent")
+
+
+def decomposition_planner(
+    name: str,
+    world_model: nn.Module,
+    *,
+    env_name: str,
+    resolution: int,
+    action_mean,
+    action_std,
+    frameskip: int,
+    cem: CEMBudget,
+    seed: int = 0,
+) -> LatentCEMPlanner:
+    """The CEM planner ``name`` of :data:`DECOMPOSITION_PLANNERS` (same budget and seed for all three).
+
+    Example:
+        >>> from aniso_rl.modules import LeWorldModel, world_model_config
+        >>> from aniso_rl.planners import CEM_BUDGETS
+        >>> model = LeWorldModel(world_model_config("smoke", image_size=32)).eval()
+        >>> kw = dict(env_name="tworoom", resolution=32, action_mean=None, action_std=None, frameskip=5,
+        ...           cem=CEM_BUDGETS["smoke"])
+        >>> [type(decomposition_planner(n, model, **kw).world_model).__name__ for n in DECOMPOSITION_PLANNERS]
+        ['SimulatorRollout', 'SimulatorRollout', 'LeWorldModel']
+    """
+    if name not in DECOMPOSITION_PLANNERS:
+        raise ValueError(f"planner must be one of {DECOMPOSITION_PLANNERS}, got {name!r}")
+    if not isinstance(cem, CEMBudget):
+        raise TypeError(f"cem must be a CEMBudget (aniso_rl.planners.CEM_BUDGETS), got {type(cem).__name__}")
+    seed = as_int("seed", seed)
+    if name == "latent":
+        return LatentCEMPlanner.from_world_model(world_model, TerminalGoalCost(), **cem.as_kwargs(), seed=seed)
+    mode = "outcome" if name == "simulator_outcome" else "latent"
+    sim = SimulatorRollout(world_model, env_name, resolution=resolution, action_mean=action_mean,
+                           action_std=action_std, frameskip=frameskip, mode=mode)
+    cost = SimulatorOutcomeCost() if mode == "outcome" else TerminalGoalCost()
+    return LatentCEMPlanner.from_world_model(sim, cost, **cem.as_kwargs(), seed=seed)
+
+
+def planning_decomposition(
+    world_model: nn.Module,
+    pairs: EvalPairs,
+    *,
+    env_name: str,
+    resolution: int,
+    action_mean,
+    action_std,
+    frameskip: int = 5,
+    cem: CEMBudget,
+    seed: int = 0,
+    budget: int = 50,
+    planners: Sequence[str] = DECOMPOSITION_PLANNERS,
+    num_envs: int = 1,
+    parallel: bool = False,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Run the planners of :data:`DECOMPOSITION_PLANNERS` on the same ``pairs``, budget and seed.
+
+    Args:
+        world_model: a :class:`~aniso_rl.modules.LeWorldModel` (LeWM or AnisoWM) in eval mode.
+        pairs: from :func:`~aniso_rl.eval.protocol.sample_eval_pairs` (their ``start_state`` rows restore
+            the env; the simulator planners then restore every replan's state from the env's ``"state"``).
+        env_name, resolution, action_mean, action_std, frameskip: the dataset's env, render size, action
+            statistics and F (the model record's).
+        cem: the CEM budget of all three (a reduced one where the simulator is slow: Cube, Reacher).
+        seed: the planners' seed (each planner's generator starts from it, so the three draw the same
+            first candidates).
+        budget: raw env steps per episode (LeWM: 50).
+        planners: which of the three to run (default all, in order).
+        num_envs, parallel: :func:`~aniso_rl.eval.planning.evaluate_planning`'s (the simulator search runs
+            in this process, one candidate after another, whatever the number of envs).
+
+    Returns:
+        ``{"planners": [names], "start_rows": int64 [P], "goal_rows": int64 [P], "success": {name: bool [P]},
+        "first_success_step": {name: int64 [P]}, "min_outcome": {name: [P]}, "simulator_steps": {name: int},
+        "results": {name: evaluate_planning's dict}}``: pair i is the same pair in every array.
+    """
+    planners = list(planners)
+    unknown = [p for p in planners if p not in DECOMPOSITION_PLANNERS]
+    if unknown or not planners or len(set(planners)) != len(planners):
+        raise ValueError(f"planners must be distinct names of {DECOMPOSITION_PLANNERS}, got {planners}")
+    image_size = int(world_model.config.image_size)
+    out: dict[str, Any] = {"planners": planners, "start_rows": pairs.start_rows.clone(),
+                           "goal_rows": pairs.goal_rows.clone(), "success": {}, "first_success_step": {},
+                           "min_outcome": {}, "simulator_steps": {}, "results": {}}
+    for name in planners:
+        planner = decomposition_planner(name, world_model, env_name=env_name, resolution=resolution,
+                                        action_mean=action_mean, action_std=action_std, frameskip=frameskip,
+                                        cem=cem, seed=seed)
+        plans = max(1, budget // (frameskip * cem.replan_every))
+        try:
+            result = evaluate_planning(planner, pairs, env_name=env_name, resolution=resolution,
+                                       image_size=image_size, action_mean=action_mean, action_std=action_std,
+                                       frameskip=frameskip, budget=budget, num_envs=num_envs, parallel=parallel,
+                                       primer=planner.make_primer(), plans_per_episode=plans, progress=progress)
+        finally:
+            sim = planner.world_model
+            if isinstance(sim, SimulatorRollout):
+                sim.close()
+        out["results"][name] = result
+        out["success"][name] = result["success"].clone()
+        out["first_success_step"][name] = result["first_success_step"].clone()
+        out["min_outcome"][name] = result["min_outcome"].clone()
+        sim = planner.world_model
+        out["simulator_steps"][name] = int(sim.env_steps) if isinstance(sim, SimulatorRollout) else 0
+    return out
