@@ -79,3 +79,33 @@ def test_refusals(setup):
         planning_decomposition(model, pairs, **kw, planners=["oracle"])
     with pytest.raises(TypeError, match="CEMBudget"):
         planning_decomposition(model, pairs, **{**kw, "cem": {"num_candidates": 4}})
+
+
+def _far_pairs():
+    """Two TwoRoom pairs with the goal 50 and 72 px from the start in the same room (the success boundary is
+    16 px; 5 px per raw step at full action, 25 raw steps per plan): reachable, not solved by standing still."""
+    import gymnasium as gym
+
+    from aniso_rl.envs.factory import resolve_env_id
+    from aniso_rl.eval import EvalPairs
+
+    start = torch.tensor([[30.0, 150.0, 0.0, 0.0], [150.0, 100.0, 0.0, 0.0]], dtype=torch.float64)
+    goal = torch.tensor([[80.0, 150.0, 0.0, 0.0], [190.0, 160.0, 0.0, 0.0]], dtype=torch.float64)
+    env = gym.make(resolve_env_id("tworoom"), resolution=32).unwrapped
+    frames = lambda states: torch.stack([torch.from_numpy(env.set_state(s.numpy())["pixels"]) for s in states])
+    pairs = EvalPairs(start_rows=torch.tensor([0, 100]), goal_rows=torch.tensor([25, 125]), start_state=start,
+                      goal_full_state=goal, goal_pixels=frames(goal), start_pixels=frames(start),
+                      episodes=torch.tensor([0, 1]))
+    env.close()
+    return pairs
+
+
+def test_true_cost_search_solves_far_pairs(setup):
+    model, _, kw = setup
+    pairs = _far_pairs()
+    outcome, solved = start_outcomes("tworoom", pairs.start_state, pairs.goal_full_state)
+    assert outcome.tolist() == pytest.approx([50 / 16, 72.11102550927978 / 16]) and not solved.any()
+    # 24 x 3 candidates per plan leave the 72 px pair at 1.64 (26 px); 64 x 5 solve both
+    cem = CEMBudget(num_candidates=64, top_k=8, optim_steps=5, planning_horizon=5, replan_every=5)
+    out = planning_decomposition(model, pairs, **{**kw, "cem": cem}, planners=["simulator_outcome"])
+    assert out["success"]["simulator_outcome"].tolist() == [True, True]
