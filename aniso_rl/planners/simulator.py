@@ -33,10 +33,12 @@ per ``set_state``, i.e. ~3.4 ms per candidate at H = 5, F = 5; PushT 180 us per 
 is drawn) 220 / 520 us per step. The ``"cpu"`` CEM budget (300 candidates x 10 iterations) is 3000
 candidates per plan, ~10 s per plan on TwoRoom: reduce it on the slow envs.
 
-The restored state is the whole simulator state for every env (checked: a copy restored with
-``set_state(get_state())`` and stepped with the same 25 raw actions ends bit-identical to the original on
-TwoRoom, PushT, Reacher and Cube), so a search from the planning env's ``"state"`` observation plans
-for the very state the env is in.
+A search plans from the planning env's ``"state"`` observation, the env's full state: a copy restored
+with ``set_state(get_state())`` and stepped with the same 25 raw actions ends bit-identical to the
+original on TwoRoom, Reacher and Cube (one random trajectory each), and on PushT while the agent is away
+from the block; in contact PushT's ``set_state`` rebuilds the pymunk space (its contacts settle again),
+and the copy drifts by 0.03 - 0.07 world px over 25 raw steps of sustained pushing (5 pushes measured;
+the success boundary is 20 px). The search's model of PushT is that close to exact, not exact.
 
 Example:
     >>> from aniso_rl.modules import LeWorldModel, world_model_config

@@ -147,3 +147,47 @@ def test_refusals():
         SimulatorOutcomeCost()(torch.zeros(1, 2, 1, 32), torch.zeros(1, 32))
     with pytest.raises(ValueError, match="takes raw actions"):
         SimulatorRollout(_model(5), "tworoom", resolution=RES)  # a Cube-sized block on TwoRoom
+
+
+def _planning_env_continuation(env_name: str, start: np.ndarray, goal_state: np.ndarray, blocks: torch.Tensor):
+    """The planning env's "state" after block 0 (what a replanning planner reads) and its state after the
+    next blocks; the simulator runs those blocks from the former."""
+    from aniso_rl.envs import make_env
+    from aniso_rl.envs.transforms import make_planning_env
+
+    probe = gym.make(resolve_env_id(env_name), resolution=RES).unwrapped
+    goal_px = torch.from_numpy(probe.set_state(start)["pixels"])[None]
+    probe.close()
+    goals = {"pixels": goal_px, "goal_state": torch.as_tensor(goal_state)[None], "state": torch.as_tensor(start)[None]}
+    env = make_planning_env(make_env(env_name, resolution=RES), frameskip=5, image_size=RES, goals=goals)
+    td = env.reset()
+    td = env.step(td.set("action", blocks[0]))["next"]
+    mid = td["state"].numpy().copy()
+    for block in blocks[1:]:
+        td = env.step(td.set("action", block))["next"]
+    env.close()
+    return mid, td["state"].numpy()
+
+
+@pytest.mark.parametrize("env_name,start,bound", [
+    ("tworoom", [40.0, 60.0, 0.0, 0.0], 0.0),
+    # PushT with the agent pushing the block: set_state rebuilds the pymunk space (contacts settle again in
+    # its settling step), so a restored copy drifts from the original: 3e-14 px here, 0.03 - 0.07 world px
+    # over 25 raw steps of sustained pushing (5 random pushes measured); the success boundary is 20 px
+    ("pusht", [200.0, 256.0, 256.0, 256.0, 0.0, 0.0, 0.0], 0.5),
+])
+def test_the_planning_envs_state_observation_restores_the_simulator(env_name, start, bound):
+    """A replanning simulator search starts from the TensorDict's "state": running the remaining blocks
+    from it lands where the planning env itself goes (exactly on TwoRoom)."""
+    sim = SimulatorRollout(_model(2), env_name, resolution=RES, frameskip=5)
+    gen = torch.Generator().manual_seed(0)
+    blocks = (torch.tensor([0.3, 0.0]).repeat(5) + 0.2 * torch.randn(6, 10, generator=gen)).clamp(-1, 1)
+    start = np.array(start)
+    with_goal = gym.make(resolve_env_id(env_name), resolution=RES).unwrapped
+    goal_state = with_goal.goal_state_from_state(start)
+    with_goal.close()
+    mid, end = _planning_env_continuation(env_name, start, goal_state, blocks)
+    simulated = sim.run(mid, sim.raw_actions(blocks[1:]).reshape(-1, 2))
+    assert np.abs(simulated - end).max() <= bound
+    if env_name == "pusht":
+        assert not np.array_equal(mid[2:5], start[2:5])  # the block did move: the contact case was tested
