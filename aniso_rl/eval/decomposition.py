@@ -110,7 +110,7 @@ def planning_decomposition(
         pairs: from :func:`~aniso_rl.eval.protocol.sample_eval_pairs` (their ``start_state`` rows restore
             the env; the simulator planners then restore every replan's state from the env's ``"state"``).
         env_name, resolution, action_mean, action_std, frameskip: the dataset's env, render size, action
-            statistics and F (the model record's).
+            statistics ``[R]`` or ``[A]`` and F (the model record's; statistics None: 0 / 1, raw blocks).
         cem: the CEM budget of all three (a reduced one where the simulator is slow: Cube, Reacher).
         seed: the planners' seed (each planner's generator starts from it, so the three draw the same
             first candidates).
@@ -129,6 +129,11 @@ def planning_decomposition(
     if unknown or not planners or len(set(planners)) != len(planners):
         raise ValueError(f"planners must be distinct names of {DECOMPOSITION_PLANNERS}, got {planners}")
     image_size = int(world_model.config.image_size)
+    frameskip = as_int("frameskip", frameskip, low=1)
+    raw_dim = int(world_model.config.action_dim) // frameskip
+    # evaluate_planning's envs de-normalise with explicit statistics: None means raw blocks (0 / 1)
+    action_mean = torch.zeros(raw_dim) if action_mean is None else action_mean
+    action_std = torch.ones(raw_dim) if action_std is None else action_std
     out: dict[str, Any] = {"planners": planners, "start_rows": pairs.start_rows.clone(),
                            "goal_rows": pairs.goal_rows.clone(), "success": {}, "first_success_step": {},
                            "min_outcome": {}, "simulator_steps": {}, "results": {}}

@@ -17,7 +17,7 @@ from aniso_rl.planners import (LatentCEMPlanner, SimulatorOutcomeCost, Simulator
 
 RES = 32
 # env, raw action dim R (the smoke model's block is F x R, F = 5)
-ENVS = [("tworoom", 2), ("pusht", 2), ("reacher", 2)]
+ENVS = [("tworoom", 2), ("pusht", 2), ("reacher", 2), ("cube", 5)]
 
 
 def _model(raw_dim: int) -> LeWorldModel:
@@ -46,16 +46,18 @@ def _fresh_run(env_name: str, state, raw_actions):
 @pytest.mark.parametrize("env_name,raw_dim", ENVS)
 def test_candidate_equals_a_fresh_env_stepped_with_the_same_raw_actions(env_name, raw_dim):
     model = _model(raw_dim)
-    mean, std = torch.tensor([0.1, -0.2]), torch.tensor([0.5, 0.3])
+    mean = torch.linspace(-0.2, 0.1, raw_dim)
+    std = torch.linspace(0.3, 0.5, raw_dim)
     sim = SimulatorRollout(model, env_name, resolution=RES, action_mean=mean, action_std=std, frameskip=5)
     (s0, g0), (s1, g1) = _start(env_name, 0), _start(env_name, 1)
     sim.set_start(np.stack([s0, s1]), np.stack([g0, g1]))
-    cand = torch.randn(2, 3, 2, 10, generator=torch.Generator().manual_seed(0)).clamp(-2, 2)  # B 2, N 3, H 2
+    gen = torch.Generator().manual_seed(0)
+    cand = torch.randn(2, 3, 2, 5 * raw_dim, generator=gen).clamp(-2, 2)  # B 2, N 3, H 2
     pred = sim.rollout(torch.zeros(2, 1, model.latent_dim), cand)
     assert pred.shape == (2, 3, 1, 1) and sim.env_steps == 2 * 3 * 2 * 5
     for i, (s, g) in enumerate(((s0, g0), (s1, g1))):
         for j in range(3):
-            raw = (cand[i, j].view(10, 2) * std + mean).double().numpy()  # [H * F, R]: block b runs F raw steps
+            raw = (cand[i, j].view(10, raw_dim) * std + mean).double().numpy()  # [H * F, R]: block b runs F raw steps
             env = _fresh_run(env_name, s, raw)
             expected = env.compute_outcome(env.goal_state_from_state(env.get_state()), g)
             # float32 like the latents it stands in for: the outcome rounded once, nothing else
@@ -76,17 +78,18 @@ def test_a_candidate_end_state_is_bit_identical_to_a_fresh_env():
     assert np.array_equal(end, _fresh_run("tworoom", s, raw).get_state())
 
 
-def test_latent_mode_returns_the_encoded_end_frame_and_the_cost_is_its_goal_distance():
+@pytest.mark.parametrize("env_name", ["tworoom", "reacher"])  # Reacher's copy is built with pixels=False
+def test_latent_mode_returns_the_encoded_end_frame_and_the_cost_is_its_goal_distance(env_name):
     model = _model(2)
-    sim = SimulatorRollout(model, "tworoom", resolution=RES, frameskip=5, mode="latent")
-    s, _ = _start("tworoom", 2)
+    sim = SimulatorRollout(model, env_name, resolution=RES, frameskip=5, mode="latent")
+    s, _ = _start(env_name, 2)
     sim.set_start(s[None])  # no target needed: the goal is a latent
     cand = torch.randn(1, 2, 3, 10, generator=torch.Generator().manual_seed(1))
     pred = sim.rollout(torch.zeros(1, 1, model.latent_dim), cand)
     assert pred.shape == (1, 2, 1, model.latent_dim)
     goal = torch.randn(1, model.latent_dim, generator=torch.Generator().manual_seed(2))
     cost = TerminalGoalCost()(pred, goal)
-    frames = torch.stack([torch.from_numpy(_fresh_run("tworoom", s, cand[0, j].view(15, 2).double().numpy()).render())
+    frames = torch.stack([torch.from_numpy(_fresh_run(env_name, s, cand[0, j].view(15, 2).double().numpy()).render())
                           for j in range(2)])
     with torch.inference_mode():  # one batch of both frames, as the simulator encodes them (bit-equal results)
         z = model.encode(to_model_pixels(frames, size=RES))
