@@ -239,6 +239,9 @@ class SimulatorRollout(nn.Module):
         if self._start is None:
             raise RuntimeError("SimulatorRollout: no start states (set_start, or plan through a planner's "
                                "TensorDict API with the env's 'state')")
+        if actions.requires_grad:
+            raise TypeError("SimulatorRollout is not differentiable (the env steps numpy actions): plan on it with a "
+                            "sampling planner (LatentCEMPlanner, LatentICEMPlanner, LatentMPPIPlanner), not a gradient one")
         squeeze = actions.ndim == 3
         cand = actions.unsqueeze(1) if squeeze else actions
         if cand.ndim != 4:

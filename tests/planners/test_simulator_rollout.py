@@ -142,6 +142,8 @@ def test_refusals():
     with pytest.raises(ValueError, match="goal_state"):
         sim.set_start(np.zeros((1, 4)))
     sim.set_start(np.zeros((1, 4)), np.zeros((1, 2)))
+    with pytest.raises(TypeError, match="not differentiable"):
+        sim.rollout(torch.zeros(1, 1, 32), torch.zeros(1, 1, 2, 10, requires_grad=True))
     with pytest.raises(ValueError, match="rows of candidates"):
         sim.rollout(torch.zeros(2, 1, 32), torch.zeros(2, 1, 2, 10))
     with pytest.raises(KeyError, match="state"):
