@@ -26,8 +26,8 @@ Both score the end state only (LeWM's terminal cost), not the raw steps on the w
 
 Cost of one candidate: H x F env steps plus one ``set_state`` (and one render in ``"latent"`` mode); the
 candidates run one after another in one env copy per ``SimulatorRollout`` (the env is deterministic, and
-each candidate starts with ``set_state``, so one copy serves all rows). Measured on this project's 2-core
-CPU (64 px, one env, best of runs): TwoRoom 130 us per step (it draws its frame at every step) and 80 us
+each candidate starts with ``set_state``, so one copy serves all rows). Measured on a 2-core AMD EPYC (Zen 3, AVX2)
+(64 px, one env, best of runs): TwoRoom 130 us per step (it draws its frame at every step) and 80 us
 per ``set_state``, i.e. ~3.4 ms per candidate at H = 5, F = 5; PushT 180 us per step, 320 us per
 ``set_state`` (~4.8 ms per candidate); Reacher / Cube (built with ``pixels=False``: only the end frame
 is drawn) 220 / 520 us per step. The ``"cpu"`` CEM budget (300 candidates x 10 iterations) is 3000
