@@ -47,7 +47,8 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from aniso_rl.data.storage import load_dataset
-from aniso_rl.eval import final_scalar, paired_bootstrap_gap, spectrum_evolution_from_log, start_outcomes, target_spectrum
+from aniso_rl.eval import (check_planner_overrides, final_scalar, paired_bootstrap_gap, recorded_planner,
+                           spectrum_evolution_from_log, start_outcomes, target_spectrum)
 from aniso_rl.eval import plots, tables
 from aniso_rl.eval.comparison import compare_paired, success_by_difficulty
 from aniso_rl.eval.protocol import wilson_interval
@@ -156,7 +157,8 @@ def run_settings(record: dict) -> dict:
     """The training and evaluation settings of a run record that every run of its env must share (``None``:
     not recorded, agrees with any). Bookkeeping (logging and checkpoint intervals, the first process's
     ``preset.eval``) is left out; ``precision`` is the dtype it resolved to (``auto`` without a ``compute``
-    block: unknown)."""
+    block: unknown); ``planner`` is the planner with every option (an older record's ``cem`` budget: CEM
+    with it, the same value as a newer record's CEM of that budget)."""
     preset = record.get("preset") or {}
     train = {k: v for k, v in (preset.get("train") or {}).items() if k not in ("log_every", "checkpoint_every")}
     dtype = (record.get("compute") or {}).get("dtype") or {"fp32": "float32", "bf16": "bfloat16"}.get(preset.get("precision"))
@@ -165,7 +167,7 @@ def run_settings(record: dict) -> dict:
             "pair_seed": record.get("pair_seed"), "resolution": preset.get("resolution"),
             "episodes": (preset.get("data") or {}).get("episodes"), "model": preset.get("model"),
             "train": train or None, "precision": dtype,
-            "cem": {k: v for k, v in (record.get("cem") or {}).items() if k != "precision"} or None}
+            "planner": None if (planner := recorded_planner(record)) is None else planner.as_dict()}
 
 
 def harder_settings(record: dict) -> dict:
@@ -241,6 +243,7 @@ def check_invocation(cfg: DictConfig) -> None:
     check_booleans(cfg, ["aggregate_only", "diagnostics.ranking"])  # "no" is a true string
     check_kappas(cfg.kappas)
     check_overrides(cfg.train_overrides, "train_overrides")
+    check_planner_overrides(cfg.train_overrides)
     if cfg.readme and not Path(cfg.readme).is_file():
         raise FileNotFoundError(f"readme={cfg.readme}: no such file from {Path.cwd()} (compare.py rewrites its results "
                                 "block): run from the repository root, or pass readme=null")
@@ -336,7 +339,7 @@ def record_run(cfg: DictConfig, env: str, kappa: float, seed: int, run_dir: Path
         "eval_seconds": ev.get("seconds"), "seconds_per_plan": ev.get("seconds_per_plan"),
         "prediction_loss": final_scalar(metrics, "loss_prediction", last=10),
         "fit": result.get("prediction_loss"),  # eval-mode loss on training vs held-out clips (newer runs)
-        "cem": ev.get("config", {}).get("cem"),
+        "planner": _planner_block(ev.get("config", {})),  # the planner and its options, precision
         "compute": result.get("compute"),  # the machine and the dtype `auto` resolved to (newer runs)
         "preset": run_preset(run_dir),
         "train_overrides": [str(o) for o in cfg.train_overrides],  # what defines the run beside its preset
@@ -354,6 +357,26 @@ def record_run(cfg: DictConfig, env: str, kappa: float, seed: int, run_dir: Path
                                             "counts_above_mean": evo.counts_above_mean[keep].tolist(),
                                             "condition_numbers": evo.condition_numbers[keep].tolist()}}
     return record
+
+
+def _planner_block(config: dict) -> dict | None:
+    """An evaluation config's planner block; an evaluation written before planners had names: its CEM budget."""
+    if config.get("planner"):
+        return config["planner"]
+    return {"name": "cem", **config["cem"]} if config.get("cem") else None
+
+
+def evaluation_overrides(overrides) -> list[str]:
+    """The train overrides that set the evaluation's planner (``planner``, ``planner.*``, ``preset.planning.*``):
+    a re-evaluation of the run's checkpoint (the harder variant) plans with the run's planner.
+
+    Example:
+        >>> evaluation_overrides(["planner=icem", "preset.train.steps=6", "preset.planning.optim_steps=3"])
+        ['planner=icem', 'preset.planning.optim_steps=3']
+    """
+    keys = [(str(o), override_key(o)) for o in overrides]
+    return [o for o, k in keys if k.split(".")[0] == "planner" or k.startswith("preset.planning.")
+            or k == "preset.planning"]
 
 
 def dataset_identity(path: str | os.PathLike) -> dict:
@@ -423,7 +446,7 @@ def harder_variant(cfg: DictConfig, env: str, kappa: float, seed: int, runs: dic
         _python("evaluate.py", [
             *_common(cfg, env), f"checkpoint={Path(cfg.out_dir) / run_name(env, kappa, seed) / 'model.pt'}",
             f"data_dir={runs['data_dir']}", f"env.eval_offset={h.offset}", f"env.eval_budget={h.budget}",
-            f"out_dir={out}", "split_seed=null"])
+            f"out_dir={out}", "split_seed=null", *evaluation_overrides(cfg.train_overrides)])
     ev = json.loads((out / "evaluation.json").read_text())
     per_pair = sorted(ev["per_pair"], key=lambda r: r["pair"])
     return {"env": env, "variant": f"offset {h.offset}, budget {h.budget}", "offset": int(h.offset),

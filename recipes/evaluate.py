@@ -1,14 +1,18 @@
 """Evaluate planning of a trained checkpoint with the LeWM protocol (and a random policy on the same pairs).
 
     python recipes/evaluate.py checkpoint=outputs/.../model.pt data_dir=data/tworoom_64px_2000ep env=tworoom
+    python recipes/evaluate.py checkpoint=... data_dir=... env=tworoom planner=mppi planner.temperature=0.5
 
 50 start/goal pairs from held-out episodes (goal = the recorded frame 25 steps later), 50 env steps,
-success if the success test held at any step; CEM budget from the preset. Writes evaluation.json
-(success rate + Wilson 95 % interval, per-pair outcomes, seconds per plan), episodes.png / .mp4 and
-rollouts.pt into out_dir.
+success if the success test held at any step; the planner of the ``planner`` group (default ``cem``; ``icem``,
+``mppi``, ``grad``, ``cem_grad``: configs/planner/) on the preset's planning budget. Writes evaluation.json
+(success rate + Wilson 95 % interval, per-pair outcomes, seconds per plan, the planner and its options),
+episodes.png / .mp4 and rollouts.pt into out_dir.
 """
 
 from __future__ import annotations
+
+import sys
 
 import hydra
 from omegaconf import DictConfig
@@ -17,8 +21,9 @@ from aniso_rl.eval import EvaluationConfig, evaluate_checkpoint
 
 
 def evaluation_config(cfg: DictConfig) -> EvaluationConfig:
-    """The preset's protocol and CEM budget; the split is model.pt's unless ``split_seed`` is given."""
-    return EvaluationConfig.from_preset(cfg.preset, cfg.env, split_seed=cfg.split_seed,
+    """The preset's protocol and the ``planner`` group's planner; the split is model.pt's unless ``split_seed``
+    is given."""
+    return EvaluationConfig.from_preset(cfg.preset, cfg.env, planner=cfg.planner, split_seed=cfg.split_seed,
                                         random_baseline=bool(cfg.random_baseline))
 
 
@@ -35,4 +40,10 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    from aniso_rl.eval import check_planner_overrides
+
+    try:  # preset.cem.*: say where it went (hydra alone: "not in struct")
+        check_planner_overrides(sys.argv[1:])
+    except ValueError as e:
+        sys.exit(f"evaluate.py: {e}")
     main()

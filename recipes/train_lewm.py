@@ -4,6 +4,7 @@
     python recipes/train_lewm.py env=pusht preset=paper device=cuda kappa=1
     torchrun --nproc_per_node 2 recipes/train_lewm.py preset=paper device=cuda   # DDP
     python recipes/train_lewm.py -m preset=smoke preset.model.latent_dim=32,64   # a sweep: one run dir per job
+    python recipes/train_lewm.py planner=icem planner.optim_steps=20  # plan with iCEM (configs/planner/)
 
 Steps, top to bottom: collect the offline dataset if it is missing (scripted policy, both cores);
 build the clip replay buffer (episode-level train/val split); build the world model, the loss and
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -44,10 +46,11 @@ from aniso_rl.validation import as_int, check_booleans, check_device
 log = logging.getLogger("train_lewm")
 
 # Config keys that do not change what is trained: a resume may differ in these (out_dir: a run directory
-# moved elsewhere resumes there; preset.eval / preset.cem: the evaluation only).
+# moved elsewhere resumes there; preset.eval / preset.planning / planner: the evaluation only; preset.cem: the
+# planning budget's key in the configs of checkpoints written before the planner group, which resume).
 # data_seed only matters when a collection runs: a resumed run trains on the dataset it started on.
-RESUMABLE_CHANGES = ("evaluate", "preset.eval", "preset.cem", "out_dir", "workers", "logger", "allow_config_change",
-                     "verify_data", "data_seed", "require_data_seed", "fit_clips")
+RESUMABLE_CHANGES = ("evaluate", "preset.eval", "preset.planning", "planner", "preset.cem", "out_dir", "workers",
+                     "logger", "allow_config_change", "verify_data", "data_seed", "require_data_seed", "fit_clips")
 
 
 # The keys the default out_dir already names (env.name, preset.name, kappa, seed): a multirun job that
@@ -134,16 +137,20 @@ def check_data_seed(dataset, *, data_dir, data_seed: int, required: bool) -> Non
 BOOLEAN_OPTIONS = ("evaluate", "verify_data", "allow_config_change", "require_data_seed", "preset.eval.parallel")
 
 
-def check_evaluation_settings(cfg: DictConfig):
-    """The evaluation's settings (pairs, split, CEM budget, offset, budget), validated before training: a
-    bad one used to surface after the whole training run (hours at the paper preset). ``None`` when the
-    run does not evaluate."""
-    if not cfg.evaluate:
-        return None
+def evaluation_config(cfg: DictConfig):
+    """The evaluation's settings: the preset's protocol and the ``planner`` group's planner on this run's split
+    (its seed and validation fraction) and resolution."""
     from aniso_rl.eval import EvaluationConfig
 
-    return EvaluationConfig.from_preset(cfg.preset, cfg.env, split_seed=cfg.split_seed,
+    return EvaluationConfig.from_preset(cfg.preset, cfg.env, planner=cfg.planner, split_seed=cfg.split_seed,
                                         val_fraction=cfg.preset.train.val_fraction, resolution=cfg.preset.resolution)
+
+
+def check_evaluation_settings(cfg: DictConfig):
+    """The evaluation's settings (pairs, split, the planner and its options, offset, budget), validated before
+    training: a bad one used to surface after the whole training run (hours at the paper preset). ``None``
+    when the run does not evaluate."""
+    return evaluation_config(cfg) if cfg.evaluate else None
 
 
 def check_splits_before_training(dataset, cfg: DictConfig, evaluation) -> None:
@@ -288,12 +295,9 @@ def fit_losses(model, dataset, cfg: DictConfig, *, device) -> dict:
 
 
 def evaluate(cfg: DictConfig, model_path: str, dataset_path: str) -> dict:
-    from aniso_rl.eval import EvaluationConfig, evaluate_checkpoint
+    from aniso_rl.eval import evaluate_checkpoint
 
-    # The preset's protocol and CEM budget, on this run's split (its seed and validation fraction).
-    config = EvaluationConfig.from_preset(cfg.preset, cfg.env, split_seed=cfg.split_seed,
-                                          val_fraction=cfg.preset.train.val_fraction, resolution=cfg.preset.resolution)
-    return evaluate_checkpoint(model_path, dataset_path, config, env_name=cfg.env.name,
+    return evaluate_checkpoint(model_path, dataset_path, evaluation_config(cfg), env_name=cfg.env.name,
                                out_dir=Path(cfg.out_dir) / "eval", device=cfg.device)
 
 
@@ -334,4 +338,10 @@ def run(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    from aniso_rl.eval import check_planner_overrides
+
+    try:  # preset.cem.*: say where it went (hydra alone: "not in struct")
+        check_planner_overrides(sys.argv[1:])
+    except ValueError as e:
+        sys.exit(f"train_lewm.py: {e}")
     main()

@@ -13,7 +13,8 @@ One concept per module:
 """
 
 from ..training.model_file import load_world_model
-from .evaluate import CEMConfig, EvaluationConfig, evaluate_checkpoint, make_planner, random_policy_success
+from .evaluate import (CEMConfig, EvaluationConfig, check_planner_overrides, evaluate_checkpoint, make_planner,
+                       random_policy_success, recorded_planner)
 from .feature_spectra import (
     FeatureSpectrum,
     effective_rank,
@@ -74,7 +75,8 @@ from .target_spectra import (
 
 __all__ = [
     # planning evaluation
-    "evaluate_checkpoint", "random_policy_success", "EvaluationConfig", "CEMConfig", "make_planner", "load_world_model", "RandomBlockPolicy",
+    "evaluate_checkpoint", "random_policy_success", "EvaluationConfig", "CEMConfig", "make_planner",
+    "recorded_planner", "check_planner_overrides", "load_world_model", "RandomBlockPolicy",
     "teacher_forced_loss",
     "PairLabel", "evaluate_planning", "goal_states_for_pairs", "start_outcomes",
     "write_episode_media", "EvalPairs", "sample_eval_pairs", "wilson_interval",

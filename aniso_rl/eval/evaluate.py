@@ -1,14 +1,15 @@
 """Evaluate a trained checkpoint: LeWM's planning protocol, a random baseline, JSON + PNG + MP4.
 
 Used by ``recipes/train_lewm.py`` (after training) and ``recipes/evaluate.py`` (any checkpoint); both
-build the settings with :meth:`EvaluationConfig.from_preset` from their hydra config.
+build the settings with :meth:`EvaluationConfig.from_preset` from their hydra config (the preset and the
+``planner`` group); :meth:`EvaluationConfig.from_record` rebuilds them from an ``evaluation.json``.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import InitVar, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +18,7 @@ import torch
 from ..data import check_dataset_compatible
 from ..data.storage import load_dataset
 from ..envs.factory import resolve_env_id, short_env_name
-from ..planners import CEMBudget, LatentCEMPlanner
+from ..planners import CEMBudget, LatentMPCPlanner, PlannerConfig
 from ..precision import PRECISIONS
 from ..validation import as_bool
 from ..training.model_file import load_world_model
@@ -31,16 +32,57 @@ from .planning import (
 from .protocol import sample_eval_pairs
 from .tables import write_json
 
-__all__ = ["CEMConfig", "EvaluationConfig", "evaluate_checkpoint", "make_planner", "load_world_model"]
+__all__ = ["CEMConfig", "EvaluationConfig", "evaluate_checkpoint", "make_planner", "load_world_model",
+           "recorded_planner", "check_planner_overrides"]
 
 log = logging.getLogger(__name__)
 
 SPLITS = ("val", "train", "all")
 
 
-# The evaluation's planner budget is the library's named-budget type (a preset's ``cem:`` node; LeWM's paper
-# budget by default): one validated definition for the recipes, the evaluation records and library users.
+# A CEM budget is the library's named-budget type (``EvaluationConfig(cem=...)``, an older record's ``cem`` block):
+# one validated definition for the recipes, the evaluation records and library users.
 CEMConfig = CEMBudget
+
+# The preset's `cem:` section became the `planner` config group plus the preset's `planning:` budget. Hydra alone
+# answers an old override with "not in struct" and suggests a `+`, which then sets a key nothing reads.
+_CEM_MOVED = ("preset.cem is no setting: the planner is the `planner` config group (planner=cem|icem|mppi|grad|"
+              "cem_grad, its options planner.<option>, e.g. planner.optim_steps=30) on the preset's planning "
+              "budget (preset.planning.<field>)")
+
+
+def check_planner_overrides(overrides: Iterable[str]) -> None:
+    """Refuse command-line overrides of ``preset.cem`` (now ``planner.*`` / ``preset.planning.*``), naming them.
+
+    Example:
+        >>> check_planner_overrides(["planner=icem", "planner.optim_steps=5", "-m"])
+        >>> check_planner_overrides(["preset.cem.optim_steps=30"])
+        Traceback (most recent call last):
+        ...
+        ValueError: 'preset.cem.optim_steps=30': preset.cem is no setting: the planner is the `planner` config group (planner=cem|icem|mppi|grad|cem_grad, its options planner.<option>, e.g. planner.optim_steps=30) on the preset's planning budget (preset.planning.<field>)
+    """
+    for item in overrides:
+        key = str(item).split("=", 1)[0].lstrip("+~")
+        if key == "preset.cem" or key.startswith("preset.cem."):
+            raise ValueError(f"{str(item)!r}: {_CEM_MOVED}")
+
+
+def recorded_planner(record: Mapping[str, Any]) -> PlannerConfig | None:
+    """The planner a record names: its ``"planner"`` block (``{"name", **options, "precision"}``) or, in a record
+    written before planners had names, its ``"cem"`` block (CEM with that budget); ``None`` without either.
+
+    Example:
+        >>> recorded_planner({"cem": {"num_candidates": 16, "top_k": 4, "optim_steps": 2, "planning_horizon": 5,
+        ...                           "replan_every": 5, "precision": "fp32"}}).name
+        'cem'
+    """
+    block = record.get("planner")
+    if block:
+        return PlannerConfig.from_dict({k: v for k, v in block.items() if k != "precision"})
+    block = record.get("cem")
+    if block:
+        return PlannerConfig.from_budget(CEMBudget(**{k: v for k, v in block.items() if k != "precision"}))
+    return None
 
 
 @dataclass(frozen=True)
@@ -57,15 +99,23 @@ class EvaluationConfig:
         precision: the planner's ``"fp32"`` / ``"bf16"`` / ``"auto"``. random_baseline: also run a
             random policy on the same pairs. media_episodes: episodes drawn into episodes.png / .mp4.
         resolution: the env's render size; ``None``: the dataset's.
-        cem: the planner's budget.
+        planner: the planner (a :class:`~aniso_rl.planners.PlannerConfig`, or its ``{"name", **options}``
+            mapping); default LeWM's CEM at the paper budget (300 / 30 / 30, H 5, replan every 5).
+        cem: (init only) a CEM budget (``CEMConfig``): the planner becomes CEM with it, its other options
+            kept; refused beside a planner of another name. ``config.cem`` reads a CEM planner's budget
+            (``None`` for another planner).
 
     Example:
         >>> preset = {"precision": "fp32", "eval": {"num_pairs": 4, "num_envs": 2, "parallel": False,
-        ...           "split": "val", "seed": 0}, "cem": {"num_candidates": 16, "top_k": 4, "optim_steps": 2,
+        ...           "split": "val", "seed": 0}, "planning": {"num_candidates": 16, "top_k": 4, "optim_steps": 2,
         ...           "planning_horizon": 5, "replan_every": 5}}
         >>> config = EvaluationConfig.from_preset(preset, {"eval_offset": 25, "eval_budget": 50}, split_seed=3072)
-        >>> config.num_pairs, config.split_seed, config.cem.num_candidates
-        (4, 3072, 16)
+        >>> config.num_pairs, config.split_seed, config.planner.name, config.cem.num_candidates
+        (4, 3072, 'cem', 16)
+        >>> icem = EvaluationConfig.from_preset(preset, {"eval_offset": 25, "eval_budget": 50},
+        ...                                     planner={"name": "icem", "num_candidates": 16, "top_k": 4})
+        >>> icem.planner.name, icem.planner.options["optim_steps"], icem.cem
+        ('icem', 10, None)
     """
 
     num_pairs: int = 50
@@ -81,9 +131,10 @@ class EvaluationConfig:
     random_baseline: bool = True
     media_episodes: int = 3
     resolution: int | None = None
-    cem: CEMConfig = field(default_factory=CEMConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    cem: InitVar[CEMConfig | Mapping | None] = None
 
-    def __post_init__(self):
+    def __post_init__(self, cem):
         for name in ("num_pairs", "goal_offset", "budget", "num_envs"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -96,24 +147,45 @@ class EvaluationConfig:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         if self.val_fraction is not None and not 0.0 < self.val_fraction < 1.0:
             raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction!r}")
-        if not isinstance(self.cem, CEMConfig):
-            object.__setattr__(self, "cem", CEMConfig(**self.cem))
+        planner = self.planner if isinstance(self.planner, PlannerConfig) else PlannerConfig.from_dict(self.planner)
+        if cem is not None:
+            budget = cem if isinstance(cem, CEMConfig) else CEMConfig(**cem)
+            if planner.name != "cem":
+                raise ValueError(f"cem= is a CEM budget, but planner is {planner.name!r}: pass one of them")
+            planner = PlannerConfig("cem", {**planner.options, **budget.as_kwargs()})
+        object.__setattr__(self, "planner", planner)
 
     @classmethod
-    def from_preset(cls, preset: Mapping[str, Any], env: Mapping[str, Any], **overrides) -> EvaluationConfig:
-        """The recipes' evaluation settings: ``preset.eval`` (pairs, envs, split, seed), ``preset.cem``,
-        ``preset.precision`` and the env's ``eval_offset`` / ``eval_budget`` (hydra nodes or dicts);
-        ``overrides``: any other field (``split_seed=...``, ``random_baseline=...``)."""
+    def from_preset(cls, preset: Mapping[str, Any], env: Mapping[str, Any], planner: Mapping | PlannerConfig | None = None,
+                    **overrides) -> EvaluationConfig:
+        """The recipes' evaluation settings: ``preset.eval`` (pairs, envs, split, seed), ``preset.precision``,
+        the env's ``eval_offset`` / ``eval_budget`` and ``planner``, the recipe's ``planner`` node (hydra nodes or
+        dicts); ``planner=None``: CEM on the preset's ``planning`` budget (what the default ``planner=cem``
+        composes to). ``overrides``: any other field (``split_seed=...``, ``random_baseline=...``).
+
+        A preset with a ``cem`` section is refused, naming its replacement, and so is a ``planning`` field
+        other than the budget's (``num_candidates``, ``top_k``, ``optim_steps``, ``planning_horizon``,
+        ``replan_every``): nothing would read it."""
+        if "cem" in preset:
+            raise ValueError(_CEM_MOVED)
+        budget = dict(preset["planning"].items())
+        fields_ = [f.name for f in fields(CEMConfig)]
+        if unknown := [k for k in budget if k not in fields_]:
+            raise TypeError(f"preset.planning has no field {', '.join(map(repr, unknown))}: its fields are "
+                            f"{', '.join(fields_)} (a planner's own options: planner.<option>)")
+        if planner is None:
+            planner = PlannerConfig.from_budget(CEMConfig(**budget))
         e = preset["eval"]
         config = cls(num_pairs=e["num_pairs"], goal_offset=env["eval_offset"], budget=env["eval_budget"],
                      seed=e["seed"], split=e["split"], num_envs=e["num_envs"], parallel=e["parallel"],
-                     precision=preset["precision"], cem=CEMConfig(**preset["cem"]))
+                     precision=preset["precision"], planner=planner)
         return replace(config, **overrides)
 
     @classmethod
     def from_record(cls, record: Mapping[str, Any], **overrides) -> EvaluationConfig:
         """The settings an ``evaluation.json`` was written with (its ``"config"`` dict, or the whole JSON):
-        the same pairs (seed, split, split seed, offset), budget, planner and resolution.
+        the same pairs (seed, split, split seed, offset), budget, planner (:func:`recorded_planner`: a
+        ``planner`` block, or an older record's ``cem`` block) and resolution.
         ``overrides``: any other field (``parallel=False``, ``random_baseline=False``).
 
         Example:
@@ -122,25 +194,36 @@ class EvaluationConfig:
             ...           "cem": {"num_candidates": 16, "top_k": 4, "optim_steps": 2, "planning_horizon": 5,
             ...                   "replan_every": 5, "precision": "fp32"}}
             >>> config = EvaluationConfig.from_record(record, parallel=False)
-            >>> config.split_seed, config.resolution, config.cem.num_candidates, config.parallel
-            (3072, 64, 16, False)
+            >>> config.split_seed, config.resolution, config.planner.name, config.cem.num_candidates, config.parallel
+            (3072, 64, 'cem', 16, False)
         """
         c = record.get("config", record)
         missing = [k for k in ("num_pairs", "goal_offset", "budget", "seed", "split", "split_seed") if k not in c]
         if missing:
             raise KeyError(f"not an evaluation record's config: missing {missing}")
-        cem = dict(c.get("cem") or {})
-        precision = cem.pop("precision", "fp32")
+        planner = recorded_planner(c)
+        precision = (c.get("planner") or c.get("cem") or {}).get("precision", "fp32")
         config = cls(num_pairs=c["num_pairs"], goal_offset=c["goal_offset"], budget=c["budget"], seed=c["seed"],
                      split=c["split"], split_seed=c["split_seed"], val_fraction=c.get("val_fraction"),
                      num_envs=c.get("num_envs", 2), resolution=c.get("resolution"), precision=precision,
-                     **({"cem": CEMConfig(**cem)} if cem else {}))
+                     **({"planner": planner} if planner is not None else {}))
         return replace(config, **overrides)
 
 
-def make_planner(model: torch.nn.Module, config: EvaluationConfig) -> LatentCEMPlanner:
-    """The latent CEM planner of an evaluation: ``config.cem``'s budget, ``config.seed``, ``config.precision``."""
-    return LatentCEMPlanner.from_world_model(model, **asdict(config.cem), seed=config.seed, precision=config.precision)
+def _cem_budget(self: EvaluationConfig) -> CEMConfig | None:
+    """The CEM budget of a ``"cem"`` planner (``None`` for another planner)."""
+    if self.planner.name != "cem":
+        return None
+    return CEMConfig(**{f.name: self.planner.options[f.name] for f in fields(CEMConfig)})
+
+
+# Read-only, beside the init-only ``cem`` argument (a dataclass InitVar is no attribute).
+EvaluationConfig.cem = property(_cem_budget)
+
+
+def make_planner(model: torch.nn.Module, config: EvaluationConfig) -> LatentMPCPlanner:
+    """The planner of an evaluation: ``config.planner`` with ``config.seed`` and ``config.precision``."""
+    return config.planner.build(model, seed=config.seed, precision=config.precision)
 
 
 def _setup(model_path, dataset_path, config: EvaluationConfig, *, env_name: str, device):
@@ -216,7 +299,7 @@ def evaluate_checkpoint(
     model, record, pairs, common, (split_seed, val_fraction, resolution) = _setup(
         model_path, dataset_path, config, env_name=env_name, device=device)
     planner = make_planner(model, config)
-    plans = max(1, config.budget // (record.frameskip * config.cem.replan_every))
+    plans = max(1, config.budget // (record.frameskip * planner.replan_every))
     result = evaluate_planning(planner, pairs, primer=planner.make_primer(), plans_per_episode=plans, **common)
     summary = summarize(result, pairs)
     media = write_episode_media(result, pairs, out_dir, config.media_episodes, env_name=env_name)
@@ -226,7 +309,7 @@ def evaluate_checkpoint(
         "model_path": str(model_path), "dataset_path": str(dataset_path), "env": env_name,
         "num_pairs": config.num_pairs, "goal_offset": config.goal_offset, "budget": config.budget, "seed": config.seed,
         "split": config.split, "num_envs": config.num_envs,
-        "cem": {**asdict(config.cem), "precision": config.precision},
+        "planner": {**config.planner.as_dict(), "precision": config.precision},
         "resolution": resolution, "frameskip": record.frameskip, "kappa": record.kappa, "split_seed": split_seed,
         "val_fraction": val_fraction,
     }

@@ -1,7 +1,8 @@
 """Planners: the latent MPC planner base (:mod:`aniso_rl.planners.mpc`, the extension point: a planner is its
 optimiser), LeWM's latent CEM (a TorchRL MPC planner), iCEM, MPPI, gradient descent and CEM + gradient on the
-same batched rollout, the costs, its named budgets (those of the recipes'
-presets, :mod:`aniso_rl.planners.budgets`), and the module that resets the latent env from pixels (to put
+same batched rollout, the planners by name (:data:`PLANNERS`, :class:`PlannerConfig`,
+:func:`make_latent_planner`: :mod:`aniso_rl.planners.registry`), the costs, the named CEM budgets (those of the
+recipes' presets, :mod:`aniso_rl.planners.budgets`), and the module that resets the latent env from pixels (to put
 before TorchRL's stock ``CEMPlanner`` / ``MPPIPlanner``).
 
 ``LatentWorldModelEnv`` lives in :mod:`aniso_rl.envs.model_based` (beside TorchRL's
@@ -17,10 +18,12 @@ from .costs import CumulativeGoalCost, GoalCost, TerminalGoalCost
 from .latent_reset import LatentStateFromPixels
 from .mpc import LatentMPCPlanner, PlanProblem
 from .mppi import LatentMPPIPlanner
+from .registry import PLANNERS, PlannerConfig, make_latent_planner, planner_class, planner_options
 
 __all__ = [
     "LatentMPCPlanner", "PlanProblem", "LatentCEMPlanner",
     "LatentICEMPlanner", "colored_noise", "LatentMPPIPlanner", "LatentGradientPlanner", "LatentCEMGradPlanner",
+    "PLANNERS", "PlannerConfig", "make_latent_planner", "planner_class", "planner_options",
     "CEMBudget", "CEM_BUDGETS", "cem_budget",
     "GoalCost", "TerminalGoalCost", "CumulativeGoalCost",
     "LatentWorldModelEnv", "LatentStateFromPixels",

@@ -2,6 +2,7 @@
 defaults:
   - env: tworoom
   - preset: cpu
+  - planner: cem                       # the planner (configs/planner/<name>.yaml) on the preset's planning budget
   - optional tuned: ${env}_${preset}   # per-env settings of the preset (configs/tuned/)
   - _self_
 

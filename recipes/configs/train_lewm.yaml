@@ -4,6 +4,7 @@
 defaults:
   - env: tworoom
   - preset: cpu
+  - planner: cem                       # the planner (configs/planner/<name>.yaml) on the preset's planning budget
   - optional tuned: ${env}_${preset}   # per-env settings of a preset (configs/tuned/<env>_<preset>.yaml)
   - _self_
 

@@ -1,4 +1,5 @@
-"""The named CEM budgets of the library are exactly the recipes' (every preset x env config composed)."""
+"""The named CEM budgets of the library are exactly the recipes' (every preset x env config composed, with the
+default planner=cem)."""
 
 import dataclasses
 from pathlib import Path
@@ -6,8 +7,8 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from aniso_rl.eval import CEMConfig
-from aniso_rl.planners import CEM_BUDGETS, CEMBudget, LatentCEMPlanner, cem_budget
+from aniso_rl.eval import CEMConfig, EvaluationConfig
+from aniso_rl.planners import CEM_BUDGETS, CEMBudget, LatentCEMPlanner, PlannerConfig, cem_budget
 
 CONFIGS = Path(__file__).resolve().parents[2] / "recipes" / "configs"
 PRESETS = sorted(p.stem for p in (CONFIGS / "preset").glob("*.yaml"))
@@ -15,14 +16,32 @@ ENVS = sorted(p.stem for p in (CONFIGS / "env").glob("*.yaml"))
 
 
 @pytest.mark.parametrize("preset", PRESETS)
-def test_every_composed_recipe_config_plans_with_the_librarys_budget(recipes, preset):
+@pytest.mark.parametrize("recipe", ["train_lewm", "evaluate"])
+def test_every_composed_recipe_config_plans_with_the_librarys_budget(recipes, recipe, preset):
+    extra = ["checkpoint=m.pt", "data_dir=d"] if recipe == "evaluate" else []
     for env in ENVS:
-        cfg = recipes.compose("train_lewm", [f"env={env}", f"preset={preset}"])
-        assert CEMBudget(**cfg.preset.cem) == cem_budget(preset, env=env), (env, preset)
+        cfg = recipes.compose(recipe, [f"env={env}", f"preset={preset}", *extra])
+        budget = cem_budget(preset, env=env)
+        assert CEMBudget(**cfg.preset.planning) == budget, (env, preset)
+        # the default planner is CEM with exactly that budget and LeWM's other options
+        assert cfg.planner.name == "cem"
+        assert PlannerConfig.from_dict(cfg.planner) == PlannerConfig.from_budget(budget), (env, preset)
+        config = EvaluationConfig.from_preset(cfg.preset, cfg.env, planner=cfg.planner)
+        assert config.cem == budget and config.planner.options["keep_mean"] is True
+        assert config.planner.options["init_std"] == 1.0 and config.planner.options["clamp_candidates"] is True
+
+
+def test_the_presets_budgets_are_todays_numbers(recipes):
+    want = {"paper": (300, 30, 30, 5, 5), "cpu": (300, 30, 10, 5, 5), "smoke": (16, 4, 2, 5, 5)}
+    for preset, numbers in want.items():
+        b = CEMBudget(**recipes.compose("train_lewm", [f"preset={preset}"]).preset.planning)
+        assert (b.num_candidates, b.top_k, b.optim_steps, b.planning_horizon, b.replan_every) == numbers, preset
+    for env in ("pusht", "reacher", "cube"):  # their tuned files: the paper's 30 iterations
+        assert recipes.compose("train_lewm", [f"env={env}", "preset=cpu"]).planner.optim_steps == 30, env
 
 
 def test_every_library_budget_is_a_preset_or_a_tuned_file():
-    tuned = {p.stem for p in (CONFIGS / "tuned").glob("*.yaml") if "cem" in OmegaConf.load(p).get("preset", {})}
+    tuned = {p.stem for p in (CONFIGS / "tuned").glob("*.yaml") if "planning" in OmegaConf.load(p).get("preset", {})}
     assert set(CEM_BUDGETS) == set(PRESETS) | tuned
     for name in tuned:  # and a tuned budget differs from its preset's (else it needs no name)
         env, preset = name.rsplit("_", 1)

@@ -52,10 +52,11 @@ def test_smoke_train_checkpoint_evaluate(smoke_run, recipes):
     assert ev["num_pairs"] == 4 and len(ev["per_pair"]) == 4 and "random" in ev
     assert 0.0 <= ev["success_ci"][0] <= ev["success_rate"] <= ev["success_ci"][1] <= 1.0
     assert (out / "eval" / "episodes.png").stat().st_size > 0 and (out / "eval" / "episodes.mp4").stat().st_size > 0
-    # The evaluation ran on this run's split with the smoke preset's CEM budget.
+    # The evaluation ran on this run's split with the default planner, CEM on the smoke preset's budget.
     assert ev["config"]["split_seed"] == 3072 and ev["config"]["val_fraction"] == 0.2
     preset = recipes.compose("train_lewm", ["preset=smoke"]).preset
-    assert ev["config"]["cem"] == {**preset.cem, "precision": preset.precision}
+    assert ev["config"]["planner"] == {"name": "cem", **preset.planning, "keep_mean": True, "init_std": 1.0,
+                                       "clamp_candidates": True, "precision": preset.precision}
     # The model checkpoint is state_dict + config, loadable with weights_only=True.
     model, record = load_world_model(out / "model.pt")
     assert record.kappa == 2.0 and record.frameskip == 5 and record.env == "tworoom" and model.config.image_size == 32
@@ -164,7 +165,8 @@ def test_multirun_subdir_names_the_overrides_that_change_training(recipes):
     sub = mod.multirun_subdir
     # sorted; the keys that do not change training (a resume may differ in them) and their sub-keys dropped
     assert sub(["seed=1", "coeff=0.5", "preset.train.lr=0.01", "workers=4", "logger=none", "evaluate=false",
-                "preset.cem.samples=30", "fit_clips=0", "out_dir=/x"]) == "coeff=0.5,preset.train.lr=0.01"
+                "preset.planning.optim_steps=30", "planner=icem", "planner.top_k=8", "fit_clips=0",
+                "out_dir=/x"]) == "coeff=0.5,preset.train.lr=0.01"
     # distinct training overrides, distinct directories; a path value stays one directory level
     assert sub(["preset.model.latent_dim=32"]) != sub(["preset.model.latent_dim=64"])
     assert sub(["data_dir=/data/a", "+extra=1"]) == "+extra=1,data_dir=_data_a"

@@ -39,9 +39,10 @@ def test_a_moved_run_directory_resumes_and_another_split_seed_is_refused(smoke_d
     recipe.train(compose(_short(smoke_data, first, "preset.train.steps=2")))
     moved = tmp_path / "moved"
     shutil.move(first, moved)
-    # out_dir and the CEM budget do not change what is trained: the moved run resumes at its step 2.
+    # out_dir and the planner do not change what is trained: the moved run resumes at its step 2.
     with caplog.at_level(logging.INFO, logger="train_lewm"):
-        recipe.train(compose(_short(smoke_data, moved, "preset.train.steps=2", "preset.cem.optim_steps=1")))
+        recipe.train(compose(_short(smoke_data, moved, "preset.train.steps=2", "preset.planning.optim_steps=1",
+                                    "planner=mppi")))
     assert "resumed at step 2 / 2" in caplog.text and (moved / "model.pt").is_file()
     # The episode split does: the training clips would come from other episodes.
     with pytest.raises(ConfigMismatchError, match="split_seed: 3072 -> 0"):

@@ -194,11 +194,14 @@ def test_another_process_count_in_a_run_folder_is_refused_before_any_write(smoke
 
 @pytest.mark.parametrize("override, message", [
     ("preset.eval.num_pairs=0", "num_pairs must be an integer >= 1"),
-    ("preset.cem.top_k=1", "top_k"),
-    ("preset.cem.num_candidates=0", "num_candidates"),
-    ("preset.cem.planning_horizon=0", "planning_horizon"),
+    ("preset.planning.top_k=1", "top_k"),
+    ("preset.planning.num_candidates=0", "num_candidates"),
+    ("preset.planning.planning_horizon=0", "planning_horizon"),
     ("preset.eval.split=foo", "split must be one of"),
-    ("preset.cem.replan_every=9", "replan_every"),
+    ("preset.planning.replan_every=9", "replan_every"),
+    ("planner.top_k=1", "top_k"),
+    ("+planner.elites=3", "has no option 'elites'"),
+    ("planner.keep_mean=no", "keep_mean must be true or false"),
     ("env.eval_offset=0", "goal_offset must be an integer >= 1"),
     ("env.eval_budget=0", "budget must be an integer >= 1"),
     ("preset.eval.num_pairs=5000", "fewer than num_pairs=5000"),
@@ -213,4 +216,18 @@ def test_settings_that_would_fail_after_training_are_refused_before_it(smoke_dat
     out = tmp_path / "run"
     with pytest.raises((ValueError, TypeError), match=message):
         train_recipe().train(compose(_short(smoke_data, out, "evaluate=true", override)))
+    assert not (out / "checkpoint.pt").exists() and not (out / "model.pt").exists()
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["planner=icem", "preset.planning.num_candidates=6"], r"need 2 \* top_k <= num_candidates .*got top_k=4, num_candidates=6"),
+    (["planner=mppi", "planner.temperature=0"], "temperature must be > 0"),
+    (["planner=grad", "planner.lr=-1"], "lr must be > 0"),
+])
+def test_another_planners_bad_option_is_refused_before_training(smoke_data, tmp_path, overrides, message):
+    from .conftest import compose, train_recipe
+
+    out = tmp_path / "run"
+    with pytest.raises((ValueError, TypeError), match=message):
+        train_recipe().train(compose(_short(smoke_data, out, "evaluate=true", *overrides)))
     assert not (out / "checkpoint.pt").exists() and not (out / "model.pt").exists()

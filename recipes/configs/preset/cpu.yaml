@@ -48,8 +48,9 @@ eval:
   parallel: false         # ParallelEnv (TwoRoom, trained cpu model; 25 envs 0.84, 50 envs 0.54: docs/performance.md)
   split: val
   seed: 0
-# = aniso_rl.planners.CEM_BUDGETS["cpu"] (tests/planners/test_budgets.py checks they agree)
-cem:
+# The planning budget every planner of configs/planner/ takes its budget fields from (planner=cem: exactly
+# aniso_rl.planners.CEM_BUDGETS["cpu"]; tests/planners/test_budgets.py checks they agree)
+planning:
   num_candidates: 300
   top_k: 30
   optim_steps: 10

@@ -48,8 +48,9 @@ eval:
   parallel: true          # ParallelEnv workers (false: SerialEnv in this process)
   split: val              # held-out episodes; "train" = LeWM's behaviour
   seed: 0
-# = aniso_rl.planners.CEM_BUDGETS["paper"] (tests/planners/test_budgets.py checks they agree)
-cem:
+# The planning budget every planner of configs/planner/ takes its budget fields from (planner=cem: exactly
+# aniso_rl.planners.CEM_BUDGETS["paper"]; tests/planners/test_budgets.py checks they agree)
+planning:
   num_candidates: 300
   top_k: 30
   optim_steps: 30

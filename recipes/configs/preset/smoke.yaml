@@ -47,8 +47,9 @@ eval:
   split: val
   seed: 0
   fit_clips: 512          # train_lewm.py's fit measurement: 2 x 512 clips (the dataset holds ~700), not 2 x 4,096
-# = aniso_rl.planners.CEM_BUDGETS["smoke"] (tests/planners/test_budgets.py checks they agree)
-cem:
+# The planning budget every planner of configs/planner/ takes its budget fields from (planner=cem: exactly
+# aniso_rl.planners.CEM_BUDGETS["smoke"]; tests/planners/test_budgets.py checks they agree)
+planning:
   num_candidates: 16
   top_k: 4
   optim_steps: 2

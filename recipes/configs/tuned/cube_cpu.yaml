@@ -3,5 +3,5 @@
 preset:
   train:
     steps: 8000            # as PushT (2,000 steps planned 42 % Reacher, 36 % Cube on 50 pairs)
-  cem:                     # = aniso_rl.planners.CEM_BUDGETS["cube_cpu"] (tests/planners/test_budgets.py)
-    optim_steps: 30        # the paper's 30 CEM iterations (10: the cpu preset)
+  planning:                # planner=cem: aniso_rl.planners.CEM_BUDGETS["cube_cpu"] (tests/planners/test_budgets.py)
+    optim_steps: 30        # the paper's 30 iterations (10: the cpu preset)

@@ -3,5 +3,5 @@
 preset:
   train:
     steps: 8000            # 2,000 steps: 21 % of 100 held-out pairs, the prediction loss still falling
-  cem:                     # = aniso_rl.planners.CEM_BUDGETS["pusht_cpu"] (tests/planners/test_budgets.py)
-    optim_steps: 30        # the paper's 30 CEM iterations (10: the cpu preset)
+  planning:                # planner=cem: aniso_rl.planners.CEM_BUDGETS["pusht_cpu"] (tests/planners/test_budgets.py)
+    optim_steps: 30        # the paper's 30 iterations (10: the cpu preset)

@@ -5,5 +5,5 @@ preset:
                            # the success test (joints within 0.05 rad) is ~1 px of finger motion at 64 px
   train:
     steps: 4000            # at 96 px 4,000 steps fit better than 8,000 at 64 px (loss 0.024 vs 0.027) in ~34 min here
-  cem:                     # = aniso_rl.planners.CEM_BUDGETS["reacher_cpu"] (tests/planners/test_budgets.py)
-    optim_steps: 30        # the paper's 30 CEM iterations (10: the cpu preset)
+  planning:                # planner=cem: aniso_rl.planners.CEM_BUDGETS["reacher_cpu"] (tests/planners/test_budgets.py)
+    optim_steps: 30        # the paper's 30 iterations (10: the cpu preset)
