@@ -44,8 +44,8 @@ SPLITS = ("val", "train", "all")
 # one validated definition for the recipes, the evaluation records and library users.
 CEMConfig = CEMBudget
 
-# The preset's `cem:` section became the `planner` config group plus the preset's `planning:` budget. Hydra alone
-# answers an old override with "not in struct" and suggests a `+`, which then sets a key nothing reads.
+# `preset.cem` is refused with its replacement named: hydra alone answers an override of a key the config lacks
+# with "not in struct" and suggests a `+`, which would then set a key nothing reads.
 _CEM_MOVED = ("preset.cem is no setting: the planner is the `planner` config group (planner=cem|icem|mppi|grad|"
               "cem_grad, its options planner.<option>, e.g. planner.optim_steps=30) on the preset's planning "
               "budget (preset.planning.<field>)")

@@ -1,9 +1,10 @@
 """The latent CEM planner's named budgets: those of the presets (``paper``, ``cpu``, ``smoke``) and of the
 per-env tuned settings (``<env>_<preset>``), so a library user plans with the recipes' numbers by name.
 
-The recipes' yaml holds the same numbers (the ``cem:`` section of ``recipes/configs/preset/<preset>.yaml``,
-overridden per env by ``recipes/configs/tuned/<env>_<preset>.yaml``): the library never reads the yaml, and
-``tests/planners/test_budgets.py`` checks that every composed recipe config and this table agree exactly.
+The recipes' yaml holds the same numbers (the ``planning:`` section of ``recipes/configs/preset/<preset>.yaml``,
+overridden per env by ``recipes/configs/tuned/<env>_<preset>.yaml``, which the default ``planner=cem`` plans
+with): the library never reads the yaml, and ``tests/planners/test_budgets.py`` checks that every composed
+recipe config and this table agree exactly. Other planners by name: :mod:`aniso_rl.planners.registry`.
 
     name            N candidates  K elites  iterations  H blocks  replan every
     paper           300           30        30          5         5   (LeWM's planner)

@@ -134,6 +134,32 @@ def test_runs_of_one_env_on_other_training_settings_are_refused_naming_both(tmp_
         recipes.main("compare", _args(tmp_path, "aggregate_only=true"))
 
 
+def test_runs_of_one_env_with_other_planners_are_refused_and_an_older_cem_block_is_the_same_cem(
+        tmp_path, recipes, compare):
+    results = tmp_path / "results"
+    budget = {"num_candidates": 16, "top_k": 4, "optim_steps": 2, "planning_horizon": 5, "replan_every": 5}
+    cem = {"name": "cem", **budget, "keep_mean": True, "init_std": 1.0, "clamp_candidates": True, "precision": "fp32"}
+    # a record written before planners had names (its `cem` budget) and one of the same CEM: one comparison
+    _write(results, _run(kappa=1.0, cem={**budget, "precision": "fp32"}), _run(kappa=2.0, planner=cem))
+    recipes.main("compare", _args(tmp_path, "aggregate_only=true"))
+    assert compare.run_settings(_run(cem=budget))["planner"] == compare.run_settings(_run(planner=cem))["planner"]
+    # another planner (or another option of the same one) is another evaluation: refused, both files named
+    a, b = _write(results, _run(kappa=1.0, cem=budget), _run(kappa=2.0, planner={**cem, "name": "icem"}))
+    with pytest.raises(RuntimeError, match=re.escape(f"{a} and {b} differ in planner")):
+        recipes.main("compare", _args(tmp_path, "aggregate_only=true"))
+    _write(results, _run(kappa=2.0, planner={**cem, "keep_mean": False}))
+    with pytest.raises(RuntimeError, match="differ in planner .*keep_mean"):
+        recipes.main("compare", _args(tmp_path, "aggregate_only=true"))
+
+
+def test_the_harder_variant_plans_with_the_runs_planner_and_preset_cem_is_refused(tmp_path, recipes, compare):
+    assert compare.evaluation_overrides(["planner=mppi", "planner.temperature=0.5", "preset.planning.top_k=8",
+                                         "preset.train.steps=6", "+preset.planningx=1"]) == [
+        "planner=mppi", "planner.temperature=0.5", "preset.planning.top_k=8"]
+    with pytest.raises(ValueError, match="preset.cem is no setting"):
+        recipes.main("compare", _args(tmp_path, "train_overrides=['preset.cem.optim_steps=30']"))
+
+
 def test_one_summary_is_one_preset_pair_count_and_treatment_kappa(tmp_path, recipes, compare):
     results = tmp_path / "results"
     a, _ = _write(results, _run(kappa=1.0), _run(kappa=2.0))
