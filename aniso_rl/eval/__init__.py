@@ -14,7 +14,8 @@ One concept per module:
 """
 
 from ..training.model_file import load_world_model
-from .evaluate import CEMConfig, EvaluationConfig, evaluate_checkpoint, make_planner, random_policy_success
+from .evaluate import (CEMConfig, EvaluationConfig, check_planner_overrides, evaluate_checkpoint, make_planner,
+                       random_policy_success, recorded_planner)
 from .decomposition import DECOMPOSITION_PLANNERS, decomposition_planner, planning_decomposition
 from .feature_spectra import (
     FeatureSpectrum,
@@ -76,7 +77,8 @@ from .target_spectra import (
 
 __all__ = [
     # planning evaluation
-    "evaluate_checkpoint", "random_policy_success", "EvaluationConfig", "CEMConfig", "make_planner", "load_world_model", "RandomBlockPolicy",
+    "evaluate_checkpoint", "random_policy_success", "EvaluationConfig", "CEMConfig", "make_planner",
+    "recorded_planner", "check_planner_overrides", "load_world_model", "RandomBlockPolicy",
     "teacher_forced_loss",
     "PairLabel", "evaluate_planning", "goal_states_for_pairs", "start_outcomes",
     "DECOMPOSITION_PLANNERS", "decomposition_planner", "planning_decomposition",
