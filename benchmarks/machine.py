@@ -55,10 +55,27 @@ if hasattr(torch.ops.mkldnn, "_linear_pointwise"):
         return 2 * math.prod(x_shape[:-1]) * x_shape[-1] * w_shape[0]
 
 
+class _GlobalOnly:
+    """FlopCounterMode's module tracker, tracking nothing (every count goes to "Global", the total): the real
+    one hooks every module's backward, which ``torch.autograd.grad`` on a leaf (the gradient planners' Adam
+    steps) refuses inside the counter ("A leaf node was passed to _will_engine_execute_node")."""
+
+    parents = frozenset({"Global"})
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *args) -> None:
+        return None
+
+
 def count_flops(fn) -> int:
     """FLOPs of one call of ``fn`` (``torch.utils.flop_counter``: matmuls, convolutions and their
-    backward, attention, and the fused oneDNN Linear registered above; element-wise work is not counted)."""
-    with FlopCounterMode(display=False) as counter:
+    backward, attention, and the fused oneDNN Linear registered above; element-wise work is not counted).
+    The total only (no per-module table), so ``fn`` may call ``torch.autograd.grad``."""
+    counter = FlopCounterMode(display=False)
+    counter.mod_tracker = _GlobalOnly()
+    with counter:
         fn()
     return int(counter.get_total_flops())
 

@@ -1,0 +1,358 @@
+"""Success per unit compute: every planner at several budgets on the comparison's checkpoints, the same pairs.
+
+    python recipes/planner_sweep.py                                  # cpu preset, the four envs, kappas 1 and 2
+    python recipes/planner_sweep.py 'envs=[pusht]' 'kappas=[1]'      # a subset
+    python recipes/planner_sweep.py aggregate_only=true              # summary.md and the figures from results/
+
+One trained checkpoint per env and kappa (``checkpoint``: compare.py's ``seed`` run, by default
+``outputs/compare/<preset>/<env>_kappa<k>_seed3072/model.pt``; ``checkpoints``: explicit paths), evaluated
+with ``aniso_rl.eval.evaluate_checkpoint`` on compare.py's pairs (``num_pairs``, ``pair_seed``, the
+checkpoint's split) by every planner entry of ``planners`` at each of its budgets and every ``replan_every``
+(``H``: the whole plan, warm-started). The env's tuned CEM budget (``aniso_rl.planners.cem_budget``) at
+``replan_every = H`` is the baseline: it runs first, and every record holds the paired McNemar test and the
+paired difference against it.
+
+Each run's record ``results_dir/<env>_kappa<k>_<planner>_<budget>_replan<r>_<hash>.json`` (the readable
+name, then the first 8 hex digits of the SHA-256 of the exact settings: env, kappa, seed, checkpoint and
+dataset digests, planner options, precision, pairs, split and protocol) holds success with its Wilson 95 %
+interval, success on the pairs not solved at the start, seconds per plan, FLOPs per plan, the CPU, the
+comparison with the baseline and the per-pair outcomes. A record of the same settings is skipped on rerun;
+a record of other settings under the same readable name is refused (move it aside, or rename the entry).
+After the runs, ``summary.md`` and one figure per env (``<env>.png``: success vs seconds per plan, log x,
+both kappas) are rebuilt from the records alone.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import logging
+import re
+from pathlib import Path
+
+import hydra
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from aniso_rl.data.storage import load_dataset
+from aniso_rl.eval import EvaluationConfig, evaluate_checkpoint, load_world_model, wilson_interval
+from aniso_rl.eval import tables
+from aniso_rl.eval.comparison import mcnemar_exact
+from aniso_rl.planners import PlannerConfig, cem_budget
+from aniso_rl.planners.registry import planner_options
+from aniso_rl.training.model_file import dataset_identity
+from aniso_rl.validation import check_booleans
+
+log = logging.getLogger("planner_sweep")
+RECIPES = Path(__file__).parent
+BASELINE = "tuned"  # the budget label of the tuned CEM baseline
+
+
+def _load(name: str, path: Path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+compare = _load("compare_recipe", RECIPES / "compare.py")   # its pair record: which pairs are solved at the start
+machine = _load("benchmarks_machine", RECIPES.parent / "benchmarks" / "machine.py")  # count_flops, cpu_description
+
+
+# ---------------------------------------------------------------- the grid
+
+def budget_label(budget: dict) -> str:
+    """``optim_steps3`` for ``{"optim_steps": 3}``: each option and its value (readable, not one-to-one).
+
+    Example:
+        >>> budget_label({"optim_steps": 3, "num_restarts": 32})
+        'optim_steps3_num_restarts32'
+    """
+    return "_".join(re.sub(r"[^A-Za-z0-9._]+", "-", f"{k}{v}") for k, v in budget.items()) or "default"
+
+
+def run_label(env: str, kappa: float, planner: str, budget: str, replan_every: int) -> str:
+    """The readable name of a run (its record's name before the settings hash)."""
+    return f"{env}_kappa{kappa:g}_{planner}_{budget}_replan{replan_every}"
+
+
+def _replan(value, horizon: int) -> int:
+    if value == "H":
+        return horizon
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= horizon:
+        raise ValueError(f"replan_every entries must be integers in [1, H = {horizon}] or H, got {value!r}")
+    return value
+
+
+def grid(cfg: DictConfig, env: str) -> list[tuple[str, str, PlannerConfig]]:
+    """(planner name, budget label, planner) of every run of an env, the tuned CEM baseline first (validated:
+    a bad option is refused before any evaluation)."""
+    tuned = cem_budget(str(cfg.preset.name), env)
+    runs = [("cem", BASELINE, PlannerConfig.from_budget(tuned))]
+    seen = {runs[0][2]}
+    for name in cfg.run_planners:
+        if name not in cfg.planners:
+            raise ValueError(f"run_planners names {name!r}, which planners has no entry for: {list(cfg.planners)}")
+        entry = cfg.planners[name]
+        known = planner_options(name)
+        base = {k: v for k, v in tuned.as_kwargs().items() if k in known}
+        budgets = list(entry.get("budgets") or [])
+        if not budgets:
+            raise ValueError(f"planners.{name}: no budgets (a list of option mappings)")
+        for budget in budgets:
+            budget = dict(OmegaConf.to_container(budget) if OmegaConf.is_config(budget) else budget)
+            options = {**base, **dict(entry.get("options") or {}), **budget}
+            horizon = int(options["planning_horizon"])
+            for r in cfg.replan_every:
+                planner = PlannerConfig(name, {**options, "replan_every": _replan(r, horizon)})
+                if planner not in seen:  # e.g. CEM at the tuned budget: the baseline's run, not a second one
+                    seen.add(planner)
+                    runs.append((name, budget_label(budget), planner))
+    return runs
+
+
+# ---------------------------------------------------------------- inputs
+
+def checkpoint_path(cfg: DictConfig, env: str, kappa: float) -> Path:
+    """The env's checkpoint of ``kappa``: ``checkpoints[<env>_kappa<k>]``, else the ``checkpoint`` pattern;
+    a missing one is refused with the command that trains it."""
+    key = f"{env}_kappa{kappa:g}"
+    given = (cfg.checkpoints or {}).get(key)
+    path = Path(str(given) if given is not None else str(cfg.checkpoint).format(env=env, kappa=kappa, seed=int(cfg.seed)))
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{path}: no checkpoint of {env} kappa {kappa:g} seed {cfg.seed}. Train it with "
+            f"`python recipes/compare.py preset={cfg.preset.name} 'envs=[{env}]' 'seeds=[{cfg.seed}]'` (both kappas), "
+            f"or `python recipes/train_lewm.py env={env} preset={cfg.preset.name} kappa={kappa:g} seed={cfg.seed} "
+            f"split_seed=0 out_dir={path.parent}`, or pass checkpoints.{key}=<model.pt>")
+    return path
+
+
+def env_settings(cfg: DictConfig, env: str) -> tuple[DictConfig, DictConfig]:
+    """The env's config (configs/env/) and the preset with its tuned file (configs/tuned/<env>_<preset>.yaml)."""
+    env_cfg = OmegaConf.load(RECIPES / "configs" / "env" / f"{env}.yaml")
+    preset = cfg.preset
+    tuned = RECIPES / "configs" / "tuned" / f"{env}_{cfg.preset.name}.yaml"
+    if tuned.is_file():
+        preset = OmegaConf.merge(preset, OmegaConf.load(tuned).get("preset", {}))
+    return env_cfg, preset
+
+
+def data_dir(cfg: DictConfig, env: str, preset: DictConfig) -> Path:
+    if env in (cfg.data_dirs or {}):
+        return Path(str(cfg.data_dirs[env]))
+    return Path(f"data/{env}_{preset.resolution}px_{preset.data.episodes}ep")
+
+
+def file_digest(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def flops_per_plan(model, planner: PlannerConfig, precision: str) -> int:
+    """FLOPs of one plan for one env (``torch.utils.flop_counter``: the search from fixed latents; matmuls,
+    convolutions, attention and their backward; the observation's encoding and element-wise work not counted).
+    The same settings count the same FLOPs: the shapes, not the values, set them (counted on a second call)."""
+    built = planner.build(model, seed=0, precision=precision)
+    d = int(model.latent_dim)
+    g = torch.Generator().manual_seed(0)
+    z = torch.randn(1, d, generator=g)
+    goal = torch.randn(1, d, generator=g)
+    built.plan(z, goal)  # once outside the counter: a first call's one-off work (6,400 FLOPs on the smoke model)
+    return machine.count_flops(lambda: built.plan(z, goal))
+
+
+# ---------------------------------------------------------------- records
+
+RECORD_KEYS = ("env", "kappa", "label", "settings_sha256", "planner", "success", "success_rate", "success_ci",
+               "seconds_per_plan", "flops_per_plan", "num_pairs")
+
+
+def read_records(results: Path) -> list[tuple[Path, dict]]:
+    return [(p, compare.read_record(p, RECORD_KEYS)) for p in sorted(Path(results).glob("*.json"))]
+
+
+def settings_hash(settings: dict) -> str:
+    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
+
+
+def existing(results: Path, label: str, digest: str) -> dict | None:
+    """The stored record of this run (same label and settings), ``None`` if there is none; a record of the same
+    label and other settings is refused."""
+    for path in sorted(Path(results).glob(f"{label}_*.json")):
+        if not re.fullmatch(re.escape(label) + r"_[0-9a-f]{8}", path.stem):
+            continue  # another label that starts with this one
+        record = compare.read_record(path, RECORD_KEYS)
+        if record["settings_sha256"] != digest:
+            raise RuntimeError(
+                f"{path} records {label} with other settings ({record['settings_sha256'][:8]} vs {digest[:8]}: e.g. "
+                f"planner {record['planner']}): move it aside to rerun it, or give the changed grid entry other budgets")
+        return record
+    return None
+
+
+def unsolved_block(success: np.ndarray, solved: np.ndarray) -> dict:
+    keep = ~solved
+    hits = success[keep]
+    n = int(keep.sum())
+    return {"num_pairs": n, "success_rate": float(hits.mean()) if n else None,
+            "success_ci": list(wilson_interval(int(hits.sum()), n)) if n else None}
+
+
+def baseline_block(success: np.ndarray, baseline: dict, baseline_name: str) -> dict:
+    """The paired comparison with the baseline record: McNemar (only the baseline / only this run solved) and
+    the difference of rates (this run - baseline)."""
+    base = np.asarray(baseline["success"], dtype=bool)
+    only_a, only_b, p = mcnemar_exact(base, success)
+    return {"record": baseline_name, "only_baseline": only_a, "only_this": only_b, "mcnemar_p": p,
+            "difference": float(success.mean() - base.mean())}
+
+
+def sweep_env(cfg: DictConfig, env: str, kappa: float, cpu: dict) -> None:
+    results = Path(cfg.results_dir)
+    env_cfg, preset = env_settings(cfg, env)
+    ckpt = checkpoint_path(cfg, env, kappa)
+    data = data_dir(cfg, env, preset)
+    if not (data / "meta.json").is_file():
+        raise FileNotFoundError(f"{data}: no dataset (compare.py's runs collect it; or pass data_dirs.{env}=<dir>)")
+    dataset = dataset_identity(load_dataset(data, verify=False).meta)
+    checkpoint = {"path": str(ckpt), "sha256": file_digest(ckpt)}
+    model = None
+    baseline, baseline_name, solved = None, None, None
+    for planner_name, budget, planner in grid(cfg, env):
+        ev_cfg = EvaluationConfig.from_preset(
+            preset, env_cfg, planner=planner, split_seed=cfg.split_seed, random_baseline=False,
+            media_episodes=int(cfg.media_episodes), num_pairs=int(cfg.num_pairs), seed=int(cfg.pair_seed))
+        settings = {"env": env, "kappa": kappa, "seed": int(cfg.seed), "checkpoint_sha256": checkpoint["sha256"],
+                    "dataset": dataset, "planner": planner.as_dict(), "precision": ev_cfg.precision,
+                    "num_pairs": ev_cfg.num_pairs, "pair_seed": ev_cfg.seed, "split": ev_cfg.split,
+                    "split_seed": ev_cfg.split_seed, "goal_offset": ev_cfg.goal_offset, "budget": ev_cfg.budget,
+                    "num_envs": ev_cfg.num_envs}
+        digest = settings_hash(settings)
+        label = run_label(env, kappa, planner_name, budget, planner.options["replan_every"])
+        name = f"{label}_{digest[:8]}"
+        record = existing(results, label, digest)
+        if record is None:
+            out = Path(cfg.out_dir) / name
+            log.info("%s: evaluating", name)
+            ev = evaluate_checkpoint(ckpt, data, ev_cfg, env_name=env, out_dir=out, device=cfg.device)
+            per_pair = sorted(ev["per_pair"], key=lambda r: r["pair"])
+            success = np.array([bool(r["success"]) for r in per_pair])
+            if solved is None:  # the pairs are the same in every run of (env, kappa): compare.py's pair record
+                pairs = compare.pair_record(env, out / "evaluation.json", data)
+                solved = np.asarray(pairs["solved_at_start"], dtype=bool)
+            if model is None:
+                model, _ = load_world_model(ckpt, "cpu")
+            record = {
+                "env": env, "kappa": kappa, "seed": int(cfg.seed), "label": label, "settings_sha256": digest,
+                "settings": settings, "checkpoint": checkpoint, "dataset": {"path": str(data), **dataset},
+                "preset": str(cfg.preset.name), "planner": planner.as_dict(), "budget": budget,
+                "baseline": budget == BASELINE, "num_pairs": ev["num_pairs"], "split_seed": ev["config"]["split_seed"],
+                "success_rate": ev["success_rate"], "success_ci": list(ev["success_ci"]),
+                "unsolved_at_start": unsolved_block(success, solved),
+                "seconds_per_plan": ev["seconds_per_plan"],  # episode wall time / plans (env steps included)
+                "flops_per_plan": flops_per_plan(model, planner, ev_cfg.precision),
+                "cpu": cpu, "threads": torch.get_num_threads(),
+                "pairs": [[int(r["start_row"]), int(r["goal_row"])] for r in per_pair],
+                "solved_at_start": solved.astype(int).tolist(),
+                "success": success.astype(int).tolist(),
+                "first_success_step": [int(r["first_success_step"]) for r in per_pair],
+            }
+            if baseline is None and budget != BASELINE:
+                raise RuntimeError("the baseline record must come first")  # grid() puts it first
+            record["vs_baseline"] = baseline_block(success, baseline or record, baseline_name or name)
+            tables.write_json(record, results / f"{name}.json")
+        else:
+            log.info("%s: recorded, skipped", name)
+            if solved is None:
+                solved = np.asarray(record["solved_at_start"], dtype=bool)
+        if budget == BASELINE:
+            baseline, baseline_name = record, name
+
+
+# ---------------------------------------------------------------- aggregate
+
+def _pct(x) -> str:
+    return "" if x is None else f"{100 * x:.1f}"
+
+
+def _ci(rate, ci) -> str:
+    return "" if rate is None else f"{100 * rate:.1f} [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
+
+
+def summary_table(records: list[dict]) -> str:
+    rows = []
+    for r in sorted(records, key=lambda r: (r["env"], r["kappa"], not r["baseline"], r["planner"]["name"],
+                                            r["seconds_per_plan"])):
+        u, b = r["unsolved_at_start"], r["vs_baseline"]
+        rows.append([r["env"], f"{r['kappa']:g}", r["planner"]["name"], r["budget"], r["planner"]["replan_every"],
+                     _ci(r["success_rate"], r["success_ci"]), _ci(u["success_rate"], u["success_ci"]),
+                     f"{r['seconds_per_plan']:.3g}", f"{r['flops_per_plan']:.3g}",
+                     f"{100 * b['difference']:+.1f}", f"{b['only_baseline']} / {b['only_this']}", f"{b['mcnemar_p']:.3g}"])
+    headers = ["env", "kappa", "planner", "budget", "replan every", "success % [95 % CI]",
+               "not solved at start % [CI]", "s / plan", "FLOPs / plan", "vs tuned CEM (pp)",
+               "only CEM / only this", "McNemar p"]
+    cpus = sorted({r["cpu"]["model"] for r in records})
+    return ("# Planner sweep: success per unit compute\n\n"
+            f"Pairs per run: {sorted({r['num_pairs'] for r in records})}; CPU: {', '.join(cpus)}. The baseline of "
+            "each env and kappa is the tuned CEM budget at replan every H (budget `tuned`).\n\n"
+            + tables.markdown_table(headers, rows) + "\n")
+
+
+def plot_success_vs_time(records: list[dict], path, *, dpi: int = 120) -> Path:
+    """Success vs seconds per plan (log x) of one env: one marker per run (shape: planner, filled: replan
+    every H, hollow: every block), colour per kappa, the tuned-CEM baseline ringed."""
+    from aniso_rl.eval import plots
+
+    fig = plots._figure(6.0, 4.0)
+    ax = fig.add_subplot()
+    markers = dict(zip(["cem", "icem", "mppi", "grad", "cem_grad"], "osD^v"))
+    colours = {k: c for k, c in zip(sorted({r["kappa"] for r in records}), ["tab:blue", "tab:red", "tab:green"])}
+    seen = set()
+    for r in records:
+        name, k = r["planner"]["name"], r["kappa"]
+        whole = r["planner"]["replan_every"] == r["planner"]["planning_horizon"]
+        label = f"{name}, kappa {k:g}" if (name, k) not in seen else None
+        seen.add((name, k))
+        ax.plot([r["seconds_per_plan"]], [100 * r["success_rate"]], linestyle="none", marker=markers.get(name, "x"),
+                color=colours[k], markerfacecolor=colours[k] if whole else "none", label=label)
+        if r["baseline"]:
+            ax.plot([r["seconds_per_plan"]], [100 * r["success_rate"]], linestyle="none", marker="o", markersize=14,
+                    markerfacecolor="none", color="black")
+    ax.set_xscale("log")
+    ax.set_xlabel("seconds per plan (log)")
+    ax.set_ylabel("success (%)")
+    ax.set_title(f"{records[0]['env']}: filled replan every H, hollow every block; ringed: tuned CEM")
+    ax.legend(fontsize=7)
+    return plots._save(fig, path, dpi)
+
+
+def aggregate(cfg: DictConfig) -> None:
+    results = Path(cfg.results_dir)
+    records = [r for _, r in read_records(results)]
+    if not records:
+        log.warning("%s: no records to aggregate", results)
+        return
+    tables.write_markdown(summary_table(records), results / "summary.md")
+    for env in sorted({r["env"] for r in records}):
+        plot_success_vs_time([r for r in records if r["env"] == env], results / f"{env}.png")
+
+
+@hydra.main(config_path="configs", config_name="planner_sweep", version_base=None)
+def main(cfg: DictConfig) -> None:
+    check_booleans(cfg, ["aggregate_only"])  # "no" is a true string
+    if not cfg.aggregate_only:
+        for env in cfg.envs:  # refuse a bad grid or a missing checkpoint before the first evaluation
+            grid(cfg, env)
+            for kappa in cfg.kappas:
+                checkpoint_path(cfg, env, float(kappa))
+        cpu = machine.cpu_description()
+        for env in cfg.envs:
+            for kappa in cfg.kappas:
+                sweep_env(cfg, env, float(kappa), cpu)
+    aggregate(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,118 @@
+"""recipes/planner_sweep.py end to end on the smoke checkpoint: records, the baseline, resuming, refusals, figures."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+# 2 planners x 2 tiny budgets at replan_every 1, plus the tuned (smoke) CEM baseline at H: 5 evaluations of 4 pairs
+GRID = ["run_planners=[cem, grad]", "planners.cem.budgets=[{optim_steps: 1}, {optim_steps: 2}]",
+        "planners.grad.options.num_restarts=2", "planners.grad.budgets=[{optim_steps: 1}, {optim_steps: 2}]",
+        "replan_every=[1]"]
+
+
+def overrides(smoke_data, smoke_checkpoint, tmp_path, grid=GRID):
+    return ["preset=smoke", "envs=[tworoom]", "kappas=[2]", f"+checkpoints.tworoom_kappa2={smoke_checkpoint}",
+            f"+data_dirs.tworoom={smoke_data}", "num_pairs=4", f"results_dir={tmp_path / 'results'}",
+            f"out_dir={tmp_path / 'out'}", *grid]
+
+
+@pytest.fixture(scope="module")
+def swept(recipes, smoke_data, smoke_checkpoint, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("planner_sweep")
+    args = overrides(smoke_data, smoke_checkpoint, tmp)
+    recipes.main("planner_sweep", args)
+    records = {p.name: json.loads(p.read_text()) for p in sorted((tmp / "results").glob("*.json"))}
+    return tmp, args, records
+
+
+def test_records(swept, smoke_checkpoint):
+    tmp, _, records = swept
+    labels = sorted(r["label"] for r in records.values())
+    assert labels == ["tworoom_kappa2_cem_optim_steps1_replan1", "tworoom_kappa2_cem_optim_steps2_replan1",
+                      "tworoom_kappa2_cem_tuned_replan5", "tworoom_kappa2_grad_optim_steps1_replan1",
+                      "tworoom_kappa2_grad_optim_steps2_replan1"]
+    for name, r in records.items():
+        assert name == f"{r['label']}_{r['settings_sha256'][:8]}.json"
+        assert (r["env"], r["kappa"], r["seed"], r["num_pairs"], r["preset"]) == ("tworoom", 2.0, 3072, 4, "smoke")
+        assert r["checkpoint"]["path"] == str(smoke_checkpoint) and len(r["checkpoint"]["sha256"]) == 64
+        assert r["dataset"]["content"] and r["dataset"]["seed"] == 3072
+        assert len(r["success"]) == len(r["pairs"]) == len(r["solved_at_start"]) == 4
+        assert r["success_rate"] == sum(r["success"]) / 4
+        lo, hi = r["success_ci"]
+        assert 0 <= lo <= r["success_rate"] <= hi <= 1
+        u = r["unsolved_at_start"]
+        assert u["num_pairs"] == 4 - sum(r["solved_at_start"])
+        if u["num_pairs"]:
+            kept = [s for s, solved in zip(r["success"], r["solved_at_start"]) if not solved]
+            assert u["success_rate"] == sum(kept) / len(kept)
+        assert r["seconds_per_plan"] > 0 and r["flops_per_plan"] > 0 and r["cpu"]["model"]
+        b = r["vs_baseline"]
+        base = [x for x in records.values() if x["baseline"]][0]
+        only_base = sum(x and not y for x, y in zip(base["success"], r["success"]))
+        only_this = sum(y and not x for x, y in zip(base["success"], r["success"]))
+        assert (b["only_baseline"], b["only_this"]) == (only_base, only_this)
+        assert b["difference"] == pytest.approx(r["success_rate"] - base["success_rate"])
+    pairs = {json.dumps(r["pairs"]) for r in records.values()}
+    assert len(pairs) == 1  # every run planned the same pairs
+
+
+def test_baseline(swept):
+    _, _, records = swept
+    (base,) = [r for r in records.values() if r["baseline"]]
+    assert base["planner"]["name"] == "cem" and base["planner"]["replan_every"] == base["planner"]["planning_horizon"]
+    assert (base["planner"]["num_candidates"], base["planner"]["optim_steps"]) == (16, 2)  # CEM_BUDGETS["smoke"]
+    b = base["vs_baseline"]
+    assert (b["only_baseline"], b["only_this"], b["mcnemar_p"], b["difference"]) == (0, 0, 1.0, 0.0)
+
+
+def test_flops(swept, recipes, smoke_checkpoint):
+    from aniso_rl.eval import load_world_model
+    from aniso_rl.planners import PlannerConfig
+
+    _, _, records = swept
+    by = {r["label"]: r["flops_per_plan"] for r in records.values()}
+    # one CEM iteration of 16 candidates costs half of two (the rollouts' matmuls); Adam steps likewise add up
+    assert by["tworoom_kappa2_cem_optim_steps2_replan1"] == 2 * by["tworoom_kappa2_cem_optim_steps1_replan1"]
+    assert by["tworoom_kappa2_grad_optim_steps2_replan1"] > by["tworoom_kappa2_grad_optim_steps1_replan1"]
+    model, _ = load_world_model(smoke_checkpoint)
+    for r in records.values():  # equal settings, equal FLOPs: counted again from the record's planner
+        again = recipes.module("planner_sweep").flops_per_plan(model, PlannerConfig.from_dict(r["planner"]), "fp32")
+        assert again == r["flops_per_plan"]
+
+
+def test_rerun_skips_and_changed_entry_refused(swept, recipes, smoke_data, smoke_checkpoint):
+    tmp, args, records = swept
+    paths = sorted((tmp / "results").glob("*.json"))
+    before = {p: p.stat().st_mtime_ns for p in paths}
+    evaluations = sorted((tmp / "out").iterdir())
+    recipes.main("planner_sweep", args)
+    assert {p: p.stat().st_mtime_ns for p in sorted((tmp / "results").glob("*.json"))} == before
+    assert sorted((tmp / "out").iterdir()) == evaluations  # no evaluation ran
+    changed = ["run_planners=[cem]", "+planners.cem.options.top_k=3", "planners.cem.budgets=[{optim_steps: 1}]",
+               "replan_every=[1]"]
+    with pytest.raises(RuntimeError, match="cem_optim_steps1_replan1 with other settings"):
+        recipes.main("planner_sweep", overrides(smoke_data, smoke_checkpoint, tmp, changed))
+
+
+def test_summary_and_figure(swept, recipes):
+    tmp, args, records = swept
+    summary = (tmp / "results" / "summary.md").read_text()
+    assert summary.count("| tworoom |") == len(records)
+    png = tmp / "results" / "tworoom.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    png.unlink()
+    recipes.main("planner_sweep", [*args, "aggregate_only=true"])
+    assert png.is_file()
+
+
+def test_refusals(recipes, smoke_data, smoke_checkpoint, tmp_path):
+    with pytest.raises(TypeError, match="aggregate_only='no'"):
+        recipes.main("planner_sweep", [*overrides(smoke_data, smoke_checkpoint, tmp_path), "aggregate_only=no"])
+    missing = [a for a in overrides(smoke_data, smoke_checkpoint, tmp_path) if not a.startswith("+checkpoints.")]
+    with pytest.raises(FileNotFoundError, match="recipes/compare.py preset=smoke 'envs=\\[tworoom\\]'"):
+        recipes.main("planner_sweep", missing)
+    with pytest.raises(ValueError, match="replan_every entries"):
+        recipes.main("planner_sweep", [*overrides(smoke_data, smoke_checkpoint, tmp_path), "replan_every=[9]"])
+    assert not (tmp_path / "results").exists() or not list((tmp_path / "results").glob("*.json"))
