@@ -116,3 +116,10 @@ def test_refusals(recipes, smoke_data, smoke_checkpoint, tmp_path):
     with pytest.raises(ValueError, match="replan_every entries"):
         recipes.main("planner_sweep", [*overrides(smoke_data, smoke_checkpoint, tmp_path), "replan_every=[9]"])
     assert not (tmp_path / "results").exists() or not list((tmp_path / "results").glob("*.json"))
+
+
+def test_docstring_examples(recipes):
+    import doctest
+
+    result = doctest.testmod(recipes.module("planner_sweep"), report=False)
+    assert result.failed == 0 and result.attempted >= 1
