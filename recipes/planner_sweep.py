@@ -209,8 +209,10 @@ def baseline_block(success: np.ndarray, baseline: dict, baseline_name: str) -> d
             "difference": float(success.mean() - base.mean())}
 
 
-def sweep_env(cfg: DictConfig, env: str, kappa: float, cpu: dict) -> None:
-    results = Path(cfg.results_dir)
+def planned_runs(cfg: DictConfig, env: str, kappa: float) -> dict:
+    """Every run of an env and kappa with its settings, digest, record name and stored record (``None``: to run),
+    the baseline first; a stored record of the same label and other settings is refused here, before any
+    evaluation."""
     env_cfg, preset = env_settings(cfg, env)
     ckpt = checkpoint_path(cfg, env, kappa)
     data = data_dir(cfg, env, preset)
@@ -218,8 +220,7 @@ def sweep_env(cfg: DictConfig, env: str, kappa: float, cpu: dict) -> None:
         raise FileNotFoundError(f"{data}: no dataset (compare.py's runs collect it; or pass data_dirs.{env}=<dir>)")
     dataset = dataset_identity(load_dataset(data, verify=False).meta)
     checkpoint = {"path": str(ckpt), "sha256": file_digest(ckpt)}
-    model = None
-    baseline, baseline_name, solved = None, None, None
+    runs = []
     for planner_name, budget, planner in grid(cfg, env):
         ev_cfg = EvaluationConfig.from_preset(
             preset, env_cfg, planner=planner, split_seed=cfg.split_seed, random_baseline=False,
@@ -231,8 +232,22 @@ def sweep_env(cfg: DictConfig, env: str, kappa: float, cpu: dict) -> None:
                     "num_envs": ev_cfg.num_envs}
         digest = settings_hash(settings)
         label = run_label(env, kappa, planner_name, budget, planner.options["replan_every"])
-        name = f"{label}_{digest[:8]}"
-        record = existing(results, label, digest)
+        runs.append({"label": label, "name": f"{label}_{digest[:8]}", "digest": digest, "settings": settings,
+                     "budget": budget, "planner": planner, "config": ev_cfg,
+                     "stored": existing(Path(cfg.results_dir), label, digest)})
+    return {"env": env, "kappa": kappa, "checkpoint": checkpoint, "data": data, "dataset": dataset, "runs": runs}
+
+
+def sweep_env(cfg: DictConfig, plan: dict, cpu: dict) -> None:
+    """The runs of ``plan`` (:func:`planned_runs`) without a stored record, each written as it finishes."""
+    results = Path(cfg.results_dir)
+    env, kappa, checkpoint, data = plan["env"], plan["kappa"], plan["checkpoint"], plan["data"]
+    ckpt = Path(checkpoint["path"])
+    model = None
+    baseline, baseline_name, solved = None, None, None
+    for run in plan["runs"]:
+        name, label, budget, planner, ev_cfg = run["name"], run["label"], run["budget"], run["planner"], run["config"]
+        record = run["stored"]
         if record is None:
             out = Path(cfg.out_dir) / name
             log.info("%s: evaluating", name)
@@ -245,8 +260,8 @@ def sweep_env(cfg: DictConfig, env: str, kappa: float, cpu: dict) -> None:
             if model is None:
                 model, _ = load_world_model(ckpt, "cpu")
             record = {
-                "env": env, "kappa": kappa, "seed": int(cfg.seed), "label": label, "settings_sha256": digest,
-                "settings": settings, "checkpoint": checkpoint, "dataset": {"path": str(data), **dataset},
+                "env": env, "kappa": kappa, "seed": int(cfg.seed), "label": label, "settings_sha256": run["digest"],
+                "settings": run["settings"], "checkpoint": checkpoint, "dataset": {"path": str(data), **plan["dataset"]},
                 "preset": str(cfg.preset.name), "planner": planner.as_dict(), "budget": budget,
                 "baseline": budget == BASELINE, "num_pairs": ev["num_pairs"], "split_seed": ev["config"]["split_seed"],
                 "success_rate": ev["success_rate"], "success_ci": list(ev["success_ci"]),
@@ -343,14 +358,15 @@ def aggregate(cfg: DictConfig) -> None:
 def main(cfg: DictConfig) -> None:
     check_booleans(cfg, ["aggregate_only"])  # "no" is a true string
     if not cfg.aggregate_only:
-        for env in cfg.envs:  # refuse a bad grid or a missing checkpoint before the first evaluation
+        for env in cfg.envs:  # a bad grid or a missing checkpoint: refused before any checkpoint is read
             grid(cfg, env)
             for kappa in cfg.kappas:
                 checkpoint_path(cfg, env, float(kappa))
+        # every run's settings and stored record: a record of other settings is refused before the first evaluation
+        plans = [planned_runs(cfg, env, float(kappa)) for env in cfg.envs for kappa in cfg.kappas]
         cpu = machine.cpu_description()
-        for env in cfg.envs:
-            for kappa in cfg.kappas:
-                sweep_env(cfg, env, float(kappa), cpu)
+        for plan in plans:
+            sweep_env(cfg, plan, cpu)
     aggregate(cfg)
 
 

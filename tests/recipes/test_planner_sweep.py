@@ -90,10 +90,11 @@ def test_rerun_skips_and_changed_entry_refused(swept, recipes, smoke_data, smoke
     recipes.main("planner_sweep", args)
     assert {p: p.stat().st_mtime_ns for p in sorted((tmp / "results").glob("*.json"))} == before
     assert sorted((tmp / "out").iterdir()) == evaluations  # no evaluation ran
-    changed = ["run_planners=[cem]", "+planners.cem.options.top_k=3", "planners.cem.budgets=[{optim_steps: 1}]",
+    changed = ["run_planners=[cem]", "+planners.cem.options.top_k=3", "planners.cem.budgets=[{optim_steps: 3}, {optim_steps: 1}]",
                "replan_every=[1]"]
     with pytest.raises(RuntimeError, match="cem_optim_steps1_replan1 with other settings"):
         recipes.main("planner_sweep", overrides(smoke_data, smoke_checkpoint, tmp, changed))
+    assert sorted((tmp / "out").iterdir()) == evaluations  # refused before optim_steps 3 (no record) ran
 
 
 def test_summary_and_figure(swept, recipes):
