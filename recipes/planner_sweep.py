@@ -126,7 +126,7 @@ def checkpoint_path(cfg: DictConfig, env: str, kappa: float) -> Path:
             f"{path}: no checkpoint of {env} kappa {kappa:g} seed {cfg.seed}. Train it with "
             f"`python recipes/compare.py preset={cfg.preset.name} 'envs=[{env}]' 'seeds=[{cfg.seed}]'` (both kappas), "
             f"or `python recipes/train_lewm.py env={env} preset={cfg.preset.name} kappa={kappa:g} seed={cfg.seed} "
-            f"split_seed=0 out_dir={path.parent}`, or pass checkpoints.{key}=<model.pt>")
+            f"split_seed=0 out_dir={path.parent}`, or pass +checkpoints.{key}=<model.pt>")
     return path
 
 
@@ -150,23 +150,35 @@ def file_digest(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def flops_per_plan(model, planner: PlannerConfig, precision: str) -> int:
-    """FLOPs of one plan for one env (``torch.utils.flop_counter``: the search from fixed latents; matmuls,
-    convolutions, attention and their backward; the observation's encoding and element-wise work not counted).
-    The same settings count the same FLOPs: the shapes, not the values, set them (counted on a second call)."""
+def plan_cost(model, planner: PlannerConfig, precision: str, repeats: int = 3) -> tuple[int, float]:
+    """FLOPs and wall seconds of one plan for one env (B = 1), the search from fixed latents.
+
+    FLOPs: ``torch.utils.flop_counter`` (matmuls, convolutions, attention and their backward; the observation's
+    encoding and element-wise work not counted), on a second call: the first does one-off work (6,400 more
+    FLOPs on the smoke model). The same settings count the same FLOPs: the shapes, not the values, set them.
+    Seconds: the median of ``repeats`` timed calls (the search alone; the evaluation's ``seconds_per_plan``
+    also holds its env steps and rendering, spread over its plans)."""
+    import time
+
     built = planner.build(model, seed=0, precision=precision)
     d = int(model.latent_dim)
     g = torch.Generator().manual_seed(0)
     z = torch.randn(1, d, generator=g)
     goal = torch.randn(1, d, generator=g)
-    built.plan(z, goal)  # once outside the counter: a first call's one-off work (6,400 FLOPs on the smoke model)
-    return machine.count_flops(lambda: built.plan(z, goal))
+    built.plan(z, goal)
+    flops = machine.count_flops(lambda: built.plan(z, goal))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        built.plan(z, goal)
+        times.append(time.perf_counter() - t0)
+    return flops, float(np.median(times))
 
 
 # ---------------------------------------------------------------- records
 
 RECORD_KEYS = ("env", "kappa", "label", "settings_sha256", "planner", "success", "success_rate", "success_ci",
-               "seconds_per_plan", "flops_per_plan", "num_pairs")
+               "seconds_per_plan", "search_seconds", "flops_per_plan", "num_pairs")
 
 
 def read_records(results: Path) -> list[tuple[Path, dict]]:
@@ -259,6 +271,7 @@ def sweep_env(cfg: DictConfig, plan: dict, cpu: dict) -> None:
                 solved = np.asarray(pairs["solved_at_start"], dtype=bool)
             if model is None:
                 model, _ = load_world_model(ckpt, "cpu")
+            flops, search_seconds = plan_cost(model, planner, ev_cfg.precision)
             record = {
                 "env": env, "kappa": kappa, "seed": int(cfg.seed), "label": label, "settings_sha256": run["digest"],
                 "settings": run["settings"], "checkpoint": checkpoint, "dataset": {"path": str(data), **plan["dataset"]},
@@ -267,7 +280,7 @@ def sweep_env(cfg: DictConfig, plan: dict, cpu: dict) -> None:
                 "success_rate": ev["success_rate"], "success_ci": list(ev["success_ci"]),
                 "unsolved_at_start": unsolved_block(success, solved),
                 "seconds_per_plan": ev["seconds_per_plan"],  # episode wall time / plans (env steps included)
-                "flops_per_plan": flops_per_plan(model, planner, ev_cfg.precision),
+                "search_seconds": search_seconds, "flops_per_plan": flops,
                 "cpu": cpu, "threads": torch.get_num_threads(),
                 "pairs": [[int(r["start_row"]), int(r["goal_row"])] for r in per_pair],
                 "solved_at_start": solved.astype(int).tolist(),
@@ -299,14 +312,14 @@ def _ci(rate, ci) -> str:
 def summary_table(records: list[dict]) -> str:
     rows = []
     for r in sorted(records, key=lambda r: (r["env"], r["kappa"], not r["baseline"], r["planner"]["name"],
-                                            r["seconds_per_plan"])):
+                                            r["search_seconds"])):
         u, b = r["unsolved_at_start"], r["vs_baseline"]
         rows.append([r["env"], f"{r['kappa']:g}", r["planner"]["name"], r["budget"], r["planner"]["replan_every"],
                      _ci(r["success_rate"], r["success_ci"]), _ci(u["success_rate"], u["success_ci"]),
-                     f"{r['seconds_per_plan']:.3g}", f"{r['flops_per_plan']:.3g}",
+                     f"{r['search_seconds']:.3g}", f"{r['seconds_per_plan']:.3g}", f"{r['flops_per_plan']:.3g}",
                      f"{100 * b['difference']:+.1f}", f"{b['only_baseline']} / {b['only_this']}", f"{b['mcnemar_p']:.3g}"])
     headers = ["env", "kappa", "planner", "budget", "replan every", "success % [95 % CI]",
-               "not solved at start % [CI]", "s / plan", "FLOPs / plan", "vs tuned CEM (pp)",
+               "not solved at start % [CI]", "s / search", "s / plan (episodes)", "FLOPs / plan", "vs tuned CEM (pp)",
                "only CEM / only this", "McNemar p"]
     cpus = sorted({r["cpu"]["model"] for r in records})
     return ("# Planner sweep: success per unit compute\n\n"
@@ -316,7 +329,7 @@ def summary_table(records: list[dict]) -> str:
 
 
 def plot_success_vs_time(records: list[dict], path, *, dpi: int = 120) -> Path:
-    """Success vs seconds per plan (log x) of one env: one marker per run (shape: planner, filled: replan
+    """Success vs seconds per plan (the search, ``search_seconds``; log x) of one env: one marker per run (shape: planner, filled: replan
     every H, hollow: every block), colour per kappa, the tuned-CEM baseline ringed."""
     from aniso_rl.eval import plots
 
@@ -330,15 +343,16 @@ def plot_success_vs_time(records: list[dict], path, *, dpi: int = 120) -> Path:
         whole = r["planner"]["replan_every"] == r["planner"]["planning_horizon"]
         label = f"{name}, kappa {k:g}" if (name, k) not in seen else None
         seen.add((name, k))
-        ax.plot([r["seconds_per_plan"]], [100 * r["success_rate"]], linestyle="none", marker=markers.get(name, "x"),
+        ax.plot([r["search_seconds"]], [100 * r["success_rate"]], linestyle="none", marker=markers.get(name, "x"),
                 color=colours[k], markerfacecolor=colours[k] if whole else "none", label=label)
         if r["baseline"]:
-            ax.plot([r["seconds_per_plan"]], [100 * r["success_rate"]], linestyle="none", marker="o", markersize=14,
+            ax.plot([r["search_seconds"]], [100 * r["success_rate"]], linestyle="none", marker="o", markersize=14,
                     markerfacecolor="none", color="black")
     ax.set_xscale("log")
-    ax.set_xlabel("seconds per plan (log)")
+    ax.set_xlabel("seconds per plan (the search, one env; log)")
     ax.set_ylabel("success (%)")
-    ax.set_title(f"{records[0]['env']}: filled replan every H, hollow every block; ringed: tuned CEM")
+    ax.set_ylim(-2, 102)
+    ax.set_title(f"{records[0]['env']}: filled replan every H, hollow every block, ringed the tuned CEM", fontsize=9)
     ax.legend(fontsize=7)
     return plots._save(fig, path, dpi)
 

@@ -47,7 +47,7 @@ def test_records(swept, smoke_checkpoint):
         if u["num_pairs"]:
             kept = [s for s, solved in zip(r["success"], r["solved_at_start"]) if not solved]
             assert u["success_rate"] == sum(kept) / len(kept)
-        assert r["seconds_per_plan"] > 0 and r["flops_per_plan"] > 0 and r["cpu"]["model"]
+        assert r["seconds_per_plan"] > 0 and r["search_seconds"] > 0 and r["flops_per_plan"] > 0 and r["cpu"]["model"]
         b = r["vs_baseline"]
         base = [x for x in records.values() if x["baseline"]][0]
         only_base = sum(x and not y for x, y in zip(base["success"], r["success"]))
@@ -78,7 +78,7 @@ def test_flops(swept, recipes, smoke_checkpoint):
     assert by["tworoom_kappa2_grad_optim_steps2_replan1"] > by["tworoom_kappa2_grad_optim_steps1_replan1"]
     model, _ = load_world_model(smoke_checkpoint)
     for r in records.values():  # equal settings, equal FLOPs: counted again from the record's planner
-        again = recipes.module("planner_sweep").flops_per_plan(model, PlannerConfig.from_dict(r["planner"]), "fp32")
+        again, _ = recipes.module("planner_sweep").plan_cost(model, PlannerConfig.from_dict(r["planner"]), "fp32", 1)
         assert again == r["flops_per_plan"]
 
 
