@@ -124,3 +124,17 @@ def test_docstring_examples(recipes):
 
     result = doctest.testmod(recipes.module("planner_sweep"), report=False)
     assert result.failed == 0 and result.attempted >= 1
+
+
+def test_default_grid(recipes):
+    """The cpu grid of PushT: the tuned CEM (300 x 30, H 5, replan every 5) first, each planner at 3 budgets and
+    replan_every 1 and H; CEM at 30 iterations and H is the baseline itself, not a second run."""
+    sweep = recipes.module("planner_sweep")
+    runs = sweep.grid(recipes.compose("planner_sweep"), "pusht")
+    assert runs[0][:2] == ("cem", "tuned") and runs[0][2].options["optim_steps"] == 30
+    assert len(runs) == 1 + 5 * 3 * 2 - 1
+    assert len({planner for _, _, planner in runs}) == len(runs)
+    assert ("cem", "optim_steps30") not in [(n, b) for n, b, p in runs if p.options["replan_every"] == 5]
+    assert {p.options["replan_every"] for _, _, p in runs} == {1, 5}
+    grad = [p for n, _, p in runs if n == "grad"]
+    assert {p.options["num_restarts"] for p in grad} == {32}
