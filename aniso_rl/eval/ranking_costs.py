@@ -26,7 +26,7 @@ from torch import Tensor, nn
 from ..envs.model_based import module_device
 from ..envs.transforms import normalize_blocks
 from ..goal_costs import GoalCost, TerminalGoalCost
-from ..planners.latent_reset import _eval_mode
+from ..envs.model_based import eval_mode
 from ._model_input import default_preprocess
 from .ranking_cases import RankingCase
 
@@ -79,7 +79,7 @@ def _device(model, device) -> torch.device:
 def _evaluating(model):
     """The planner's eval-mode switch (dropout off, BatchNorm on running statistics; the previous mode
     restored), for a module; nothing for a plain object."""
-    return _eval_mode(model) if isinstance(model, nn.Module) else contextlib.nullcontext()
+    return eval_mode(model) if isinstance(model, nn.Module) else contextlib.nullcontext()
 
 
 def _encode(model, pixels, preprocess, device, batch_size) -> Tensor:

@@ -33,8 +33,6 @@ from ..keys import LATENT_ACTIONS, LATENT_EMBEDDINGS, LATENT_LENGTH, LATENT_STEP
 
 __all__ = ["LatentStateFromPixels"]
 
-_eval_mode = eval_mode  # the name aniso_rl.eval.ranking_costs imports
-
 
 class _EncodeAndReset(nn.Module):
     """Pixels of the frame and of the goal ``[*B, 3, S, S]`` -> the latent env's reset state (a tuple)."""
