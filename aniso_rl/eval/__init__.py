@@ -14,9 +14,9 @@ One concept per module:
 """
 
 from ..training.model_file import load_world_model
-from .evaluate import (CEMConfig, EvaluationConfig, check_planner_overrides, evaluate_checkpoint, make_planner,
-                       random_policy_success, recorded_planner)
-from .decomposition import DECOMPOSITION_PLANNERS, decomposition_planner, planning_decomposition
+from .evaluate import (CEMConfig, EvaluationConfig, EvaluationSetup, check_planner_overrides, evaluate_checkpoint,
+                       evaluation_setup, make_planner, random_policy_success, recorded_planner)
+from .decomposition import DECOMPOSITION_PLANNERS, decompose_checkpoint, decomposition_planner, planning_decomposition
 from .feature_spectra import (
     FeatureSpectrum,
     effective_rank,
@@ -77,11 +77,12 @@ from .target_spectra import (
 
 __all__ = [
     # planning evaluation
-    "evaluate_checkpoint", "random_policy_success", "EvaluationConfig", "CEMConfig", "make_planner",
+    "evaluate_checkpoint", "random_policy_success", "EvaluationConfig", "EvaluationSetup", "evaluation_setup",
+    "CEMConfig", "make_planner",
     "recorded_planner", "check_planner_overrides", "load_world_model", "RandomBlockPolicy",
     "teacher_forced_loss",
     "PairLabel", "evaluate_planning", "goal_states_for_pairs", "start_outcomes",
-    "DECOMPOSITION_PLANNERS", "decomposition_planner", "planning_decomposition",
+    "DECOMPOSITION_PLANNERS", "decompose_checkpoint", "decomposition_planner", "planning_decomposition",
     "write_episode_media", "EvalPairs", "sample_eval_pairs", "wilson_interval",
     # ranking
     "DIAGNOSTIC_HORIZONS", "MIN_CANDIDATES", "Candidate", "OrderingComparison", "RankingCase",

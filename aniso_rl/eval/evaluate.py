@@ -11,7 +11,7 @@ import logging
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import InitVar, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 
@@ -29,11 +29,11 @@ from .planning import (
     summarize,
     write_episode_media,
 )
-from .protocol import sample_eval_pairs
+from .protocol import EvalPairs, sample_eval_pairs
 from .tables import write_json
 
-__all__ = ["CEMConfig", "EvaluationConfig", "evaluate_checkpoint", "make_planner", "load_world_model",
-           "recorded_planner", "check_planner_overrides"]
+__all__ = ["CEMConfig", "EvaluationConfig", "EvaluationSetup", "evaluate_checkpoint", "evaluation_setup", "make_planner",
+           "load_world_model", "recorded_planner", "check_planner_overrides"]
 
 log = logging.getLogger(__name__)
 
@@ -226,13 +226,32 @@ def make_planner(model: torch.nn.Module, config: EvaluationConfig) -> LatentMPCP
     return config.planner.build(model, seed=config.seed, precision=config.precision)
 
 
-def _setup(model_path, dataset_path, config: EvaluationConfig, *, env_name: str, device):
-    """The model, its record, the evaluation pairs and the env arguments every policy of an evaluation shares."""
+class EvaluationSetup(NamedTuple):
+    """What every policy of an evaluation shares (:func:`evaluation_setup`).
+
+    ``common``: the env arguments of :func:`~aniso_rl.eval.planning.evaluate_planning` (env name,
+    resolution, image size, action statistics, frameskip, budget, envs, device).
+    """
+
+    model: torch.nn.Module
+    record: Any
+    pairs: EvalPairs
+    common: dict
+    split_seed: int
+    val_fraction: float
+    resolution: int
+
+
+def evaluation_setup(model_path, dataset_path, config: EvaluationConfig, *, env_name: str,
+                     device: str | torch.device = "cpu") -> EvaluationSetup:
+    """The model, its record, the evaluation pairs and the env arguments every policy of an evaluation shares.
+
+    Refuses a model of another env or resolution than the dataset's, and a split other than the one the
+    model was trained with on its own dataset (the "held-out" pairs would come from training episodes).
+    """
     dataset = load_dataset(dataset_path)
     resolution = int(config.resolution or dataset.meta.get("resolution", 0))
     check_dataset_compatible(dataset, env_name=resolve_env_id(env_name), resolution=resolution)
-    # Refuses a model of another env / resolution, and a split other than the training one on its own
-    # dataset (the "held-out" pairs would come from training episodes).
     model, record = load_world_model(model_path, device, env=short_env_name(resolve_env_id(env_name)),
                                      resolution=resolution, dataset_meta=dataset.meta, split_seed=config.split_seed,
                                      val_fraction=config.val_fraction)
@@ -243,7 +262,7 @@ def _setup(model_path, dataset_path, config: EvaluationConfig, *, env_name: str,
     common = dict(env_name=env_name, resolution=resolution, image_size=model.config.image_size,
                   action_mean=record.action_mean, action_std=record.action_std, frameskip=record.frameskip,
                   budget=config.budget, num_envs=config.num_envs, parallel=config.parallel, device=device)
-    return model, record, pairs, common, (split_seed, val_fraction, resolution)
+    return EvaluationSetup(model, record, pairs, common, split_seed, val_fraction, resolution)
 
 
 def random_policy_success(
@@ -268,7 +287,8 @@ def random_policy_success(
     seeds = [int(s) for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct integers (at least one), got {seeds}")
-    _, _, pairs, common, _ = _setup(model_path, dataset_path, config, env_name=env_name, device=device)
+    setup = evaluation_setup(model_path, dataset_path, config, env_name=env_name, device=device)
+    pairs, common = setup.pairs, setup.common
     success = []
     for seed in seeds:
         rnd = evaluate_planning(RandomBlockPolicy(seed=seed), pairs, **common, progress=False)
@@ -296,7 +316,7 @@ def evaluate_checkpoint(
     """
     config = EvaluationConfig() if config is None else config
     out_dir = Path(out_dir)
-    model, record, pairs, common, (split_seed, val_fraction, resolution) = _setup(
+    model, record, pairs, common, split_seed, val_fraction, resolution = evaluation_setup(
         model_path, dataset_path, config, env_name=env_name, device=device)
     planner = make_planner(model, config)
     plans = max(1, config.budget // (record.frameskip * planner.replan_every))

@@ -10,6 +10,7 @@ default to held-out validation episodes (``split="val"``) and keep ``split="trai
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import torch
@@ -45,6 +46,23 @@ class EvalPairs:
 
     def __len__(self) -> int:
         return int(self.start_rows.numel())
+
+    def subset(self, index) -> "EvalPairs":
+        """The pairs at ``index`` (int64 [P'] positions into these P pairs, in that order).
+
+        Example:
+            >>> import torch
+            >>> n = torch.arange(4)
+            >>> pairs = EvalPairs(n, n + 25, n[:, None].double(), n[:, None].double(),
+            ...                   torch.zeros(4, 8, 8, 3, dtype=torch.uint8), torch.zeros(4, 8, 8, 3, dtype=torch.uint8), n)
+            >>> pairs.subset(torch.tensor([3, 1])).goal_rows.tolist()
+            [28, 26]
+        """
+        index = torch.as_tensor(index, dtype=torch.int64).flatten()
+        p = len(self)
+        if index.numel() and not bool(((index >= 0) & (index < p)).all()):
+            raise IndexError(f"pair positions must lie in [0, {p}), got {index.tolist()}")
+        return EvalPairs(**{f.name: getattr(self, f.name)[index] for f in dataclasses.fields(self)})
 
 
 def sample_eval_pairs(

@@ -109,3 +109,26 @@ def test_true_cost_search_solves_far_pairs(setup):
     cem = CEMBudget(num_candidates=64, top_k=8, optim_steps=5, planning_horizon=5, replan_every=5)
     out = planning_decomposition(model, pairs, **{**kw, "cem": cem}, planners=["simulator_outcome"])
     assert out["success"]["simulator_outcome"].tolist() == [True, True]
+
+
+def test_the_env_distance_search_does_not_use_the_model(setup, decomposition):
+    """(i) scores candidates with the simulator's own goal distance: another model (untrained, other weights)
+    plans exactly the same actions, so one (i) run serves both kappas."""
+    from aniso_rl.modules import LeWorldModel
+
+    model, pairs, kw = setup
+    torch.manual_seed(123)
+    other = LeWorldModel(model.config).eval()
+    assert not torch.equal(next(other.parameters()), next(model.parameters()))
+    again = planning_decomposition(other, pairs, **kw, planners=["simulator_outcome"])
+    assert torch.equal(again["results"]["simulator_outcome"]["raw_actions"],
+                       decomposition["results"]["simulator_outcome"]["raw_actions"])
+
+
+def test_pairs_subset(setup):
+    _, pairs, _ = setup
+    sub = pairs.subset(torch.tensor([2, 0]))
+    assert torch.equal(sub.start_rows, pairs.start_rows[[2, 0]]) and torch.equal(sub.goal_pixels, pairs.goal_pixels[[2, 0]])
+    assert len(sub) == 2
+    with pytest.raises(IndexError, match="pair positions"):
+        pairs.subset(torch.tensor([4]))
