@@ -18,6 +18,11 @@ predictor) and ``cpu`` (the cpu predictor with the ``cem:`` budget of recipes/co
 benchmarks/results/planner.json and prints a table.
 
     python benchmarks/bench_planner.py [--threads 2] [--presets paper cpu] [--repeats 1] [--quick]
+
+``--compare NAME:OPTION=VALUE,...`` (repeatable) also times other planners of ``aniso_rl.planners.PLANNERS``
+against our fp32 CEM at each preset's budget (the listed options on top of it, e.g. ``cem:optim_steps=6`` or
+``icem:optim_steps=3``): whole plans, alternated with the CEM's plans (order swapped every round), the ratio of
+median seconds per plan and the FLOPs of each (``compare`` in the JSON).
 """
 
 from __future__ import annotations
@@ -123,6 +128,56 @@ def bench_preset(preset: str, repeats: int, envs: int, quick: bool, bf16: bool =
     }
 
 
+def parse_planner(text: str) -> tuple[str, dict]:
+    """``"icem:optim_steps=3,noise_beta=2.5"`` -> ``("icem", {"optim_steps": 3, "noise_beta": 2.5})`` (values as YAML)."""
+    import yaml
+
+    name, _, rest = text.partition(":")
+    options = {}
+    for item in filter(None, rest.split(",")):
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            raise ValueError(f"--compare {text!r}: options are key=value pairs separated by commas")
+        options[key.strip()] = yaml.safe_load(value)
+    return name.strip(), options
+
+
+def bench_against_cem(preset: str, planners: list[tuple[str, dict]], repeats: int, envs: int, quick: bool) -> dict:
+    """Seconds and FLOPs per plan of each planner in ``planners`` (its options on top of ``preset``'s CEM budget)
+    and of the fp32 CEM at that budget, whole plans alternated in the same run; ratios to the CEM's median."""
+    from aniso_rl.planners import PlannerConfig, planner_options
+
+    budget = cem_budget(preset)
+    if quick:
+        budget["optim_steps"] = 2
+    model = _model(preset)
+    gen = torch.Generator().manual_seed(1)
+    z0 = torch.randn(envs, model.latent_dim, generator=gen)
+    goal = torch.randn(envs, model.latent_dim, generator=gen)
+    configs = {"cem": PlannerConfig.from_budget(budget)}
+    for name, options in planners:
+        known = planner_options(name)
+        config = PlannerConfig(name, {**{k: v for k, v in budget.items() if k in known}, **options})
+        configs[f"{name}:" + ",".join(f"{k}={v}" for k, v in options.items())] = config
+    built = {label: c.build(model, seed=0) for label, c in configs.items()}
+    runs = {label: (lambda p=p: p.plan(z0, goal)) for label, p in built.items()}
+    flops = {label: count_flops(fn) for label, fn in runs.items()}
+    for fn in runs.values():  # warm-up
+        fn()
+    times = {label: [] for label in runs}
+    order = list(runs.items())
+    for i in range(repeats):
+        for label, fn in order if i % 2 == 0 else order[::-1]:
+            t0 = time.perf_counter()
+            fn()
+            times[label].append(time.perf_counter() - t0)
+    med = {label: statistics.median(v) for label, v in times.items()}
+    return {"budget": budget, "envs": envs, "planners": {label: c.as_dict() for label, c in configs.items()},
+            "seconds_per_plan": times, "median_seconds_per_plan": med,
+            "ratio_to_cem": {label: med[label] / med["cem"] for label in med},
+            "flops_per_plan": flops, "flops_ratio_to_cem": {label: flops[label] / flops["cem"] for label in flops}}
+
+
 def ranking_agreement(model, z0, goal, budget, top_k: int) -> dict:
     """Spearman rho and top-k overlap of bf16 vs fp32 terminal costs of the same candidates (random weights:
     the hardest case, costs nearly equal; trained checkpoints: docs/performance.md)."""
@@ -148,6 +203,9 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="2 CEM iterations only (smoke run)")
     parser.add_argument("--emulated-bf16", action="store_true",
                         help="time the bf16 planner even without bf16 matrix hardware (hours: the emulation)")
+    parser.add_argument("--compare", action="append", default=[], metavar="NAME:OPTION=VALUE,...",
+                        help="also time this planner against our fp32 CEM (whole plans, same run); repeatable")
+    parser.add_argument("--compare-only", action="store_true", help="only the --compare timings (not the kernels')")
     parser.add_argument("--out", type=Path, default=None,
                         help="default: results/planner.json, or planner_no_bf16_hardware.json without bf16 hardware")
     args = parser.parse_args()
@@ -157,10 +215,16 @@ def main() -> None:
     if skipped:
         print(f"bf16 planner left out: {skipped}")
     out = args.out or RESULTS / ("planner.json" if skipped is None else "planner_no_bf16_hardware.json")
-    results = {}
+    compare = [parse_planner(t) for t in args.compare]
+    if args.compare_only and not compare:
+        parser.error("--compare-only needs at least one --compare")
+    results, compared = {}, {}
     for preset in args.presets:
         repeats = args.repeats or (1 if preset == "paper" else 3)
-        results[preset] = bench_preset(preset, repeats, args.envs, args.quick, bf16=skipped is None)
+        if not args.compare_only:
+            results[preset] = bench_preset(preset, repeats, args.envs, args.quick, bf16=skipped is None)
+        if compare:
+            compared[preset] = bench_against_cem(preset, compare, max(3, repeats), args.envs, args.quick)
     machine_end = machine_record(args.threads)
     # the less loaded of the two peak measurements: do not flatter the fractions
     peak = {k: max(machine["matmul_peak_gflops"][k], machine_end["matmul_peak_gflops"][k]) for k in ("fp32", "bf16")}
@@ -172,12 +236,19 @@ def main() -> None:
             r["fraction_of_matmul_peak"]["ours_bf16_of_bf16"] = gf["ours_bf16"] / peak["bf16"]
     report = {"machine": machine, "machine_end": machine_end, "matmul_peak_gflops": peak, "quick": args.quick,
               "bf16_skipped": skipped,
-              "presets": results,
+              "presets": results, "compare": compared,
               "target": {"bf16_speedup_vs_reference_paper": 5.0, "fraction_of_bf16_peak": 0.35}}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2))
 
     print_machine(machine)
+    for preset, c in compared.items():
+        for label, ratio in c["ratio_to_cem"].items():
+            print(f"{preset:<7} {label:<40} {c['median_seconds_per_plan'][label]:>9.3f} s/plan  {ratio:>6.3f}x of CEM "
+                  f"({c['flops_ratio_to_cem'][label]:.3f}x its FLOPs)")
+    if not results:
+        print(f"wrote {out}")
+        return
     print(f"{'preset':<7} {'budget':<11} " + " ".join(f"{n + ' s/plan':>21}" for n in results[args.presets[0]]["median_seconds_per_plan"])
           + (f" {'bf16 speedup':>12} {'% bf16 peak':>11} {'rank rho/top-k':>15}" if skipped is None
              else f" {'% fp32 peak':>11}"))

@@ -21,6 +21,11 @@ def load_preset(name: str) -> DictConfig:
 
 
 def cem_budget(name: str) -> dict[str, int]:
-    """The preset's ``cem:`` section (``planning_horizon``, ``optim_steps``, ``num_candidates``, ``top_k``,
-    ``replan_every``): keyword arguments of ``LatentCEMPlanner``."""
-    return {k: int(v) for k, v in OmegaConf.to_container(load_preset(name).cem, resolve=True).items()}
+    """The preset's named CEM budget (``aniso_rl.planners.CEM_BUDGETS[name]``: ``planning_horizon``,
+    ``optim_steps``, ``num_candidates``, ``top_k``, ``replan_every``; equal to the preset's ``planning:``
+    section, checked by the test suite): keyword arguments of ``LatentCEMPlanner``."""
+    from aniso_rl.planners import CEM_BUDGETS
+
+    if name not in CEM_BUDGETS:
+        raise ValueError(f"no CEM budget named {name!r}; named budgets: {sorted(CEM_BUDGETS)}")
+    return CEM_BUDGETS[name].as_kwargs()
