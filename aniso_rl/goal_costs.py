@@ -14,16 +14,20 @@ A cost is a per-step weighted goal distance ``J = sum_t w_t(H) * d(z_hat_t, z_g)
 * :class:`TerminalGoalCost` (LeWM): ``J = ||z_hat_H - z_g||^2`` summed over the D dims.
 * :class:`CumulativeGoalCost`: ``J = sum_t gamma^(H-1-t) ||z_hat_{t+1} - z_g||^2`` (``gamma = 0`` is the
   terminal cost; ``gamma = 1`` weighs every step equally), a denser alternative for long horizons.
+
+:data:`GOAL_COSTS` names them (``"terminal"``, ``"cumulative"``) for the evaluation's and the recipes'
+``cost`` setting; :func:`make_goal_cost` builds one by name.
 """
 
 from __future__ import annotations
 
 import abc
+from types import MappingProxyType
 
 import torch
 from torch import Tensor, nn
 
-__all__ = ["GoalCost", "TerminalGoalCost", "CumulativeGoalCost"]
+__all__ = ["GoalCost", "TerminalGoalCost", "CumulativeGoalCost", "GOAL_COSTS", "make_goal_cost"]
 
 
 class GoalCost(nn.Module, metaclass=abc.ABCMeta):
@@ -101,3 +105,35 @@ class CumulativeGoalCost(GoalCost):
         # 0 ** 0 = 1 keeps the terminal step at weight 1 when gamma = 0; steps past the plan weigh 0.
         w = torch.pow(torch.full_like(step, self.gamma, dtype=torch.float32), (horizon - 1 - step).clamp_min(0).float())
         return w * (step < horizon)
+
+
+# Read-only: a name means one cost everywhere (evaluation records store the name).
+GOAL_COSTS: MappingProxyType[str, type[GoalCost]] = MappingProxyType({
+    "terminal": TerminalGoalCost,
+    "cumulative": CumulativeGoalCost,
+})
+
+
+def make_goal_cost(name: str = "terminal", gamma: float | None = None) -> GoalCost:
+    """The goal cost ``name`` of :data:`GOAL_COSTS`; ``gamma``: :class:`CumulativeGoalCost`'s (default 1: every
+    step weighs the same), refused for the terminal cost (it has no such option).
+
+    Example:
+        >>> type(make_goal_cost("cumulative", gamma=0.5)).__name__, make_goal_cost("cumulative").gamma
+        ('CumulativeGoalCost', 1.0)
+        >>> make_goal_cost("terminal", gamma=0.5)
+        Traceback (most recent call last):
+        ...
+        ValueError: the terminal cost has no gamma (only 'cumulative' does)
+    """
+    if not isinstance(name, str) or name not in GOAL_COSTS:
+        raise ValueError(f"unknown goal cost {name!r}; goal costs: {list(GOAL_COSTS)}")
+    if name == "terminal":
+        if gamma is not None:
+            raise ValueError("the terminal cost has no gamma (only 'cumulative' does)")
+        return TerminalGoalCost()
+    if gamma is None:
+        return CumulativeGoalCost()
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)):
+        raise TypeError(f"gamma must be a number in [0, 1], got {gamma!r}")
+    return CumulativeGoalCost(float(gamma))

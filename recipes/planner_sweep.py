@@ -38,9 +38,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from aniso_rl.data.storage import load_dataset
 from aniso_rl.eval import EvaluationConfig, evaluate_checkpoint, load_world_model, wilson_interval
+from aniso_rl.eval.evaluate import cost_record
 from aniso_rl.eval import tables
 from aniso_rl.eval.comparison import mcnemar_exact
-from aniso_rl.planners import PlannerConfig, cem_budget
+from aniso_rl.planners import PlannerConfig, cem_budget, make_goal_cost
 from aniso_rl.planners.registry import planner_options
 from aniso_rl.training.model_file import dataset_identity
 from aniso_rl.validation import check_booleans
@@ -91,7 +92,8 @@ def grid(cfg: DictConfig, env: str) -> list[tuple[str, str, PlannerConfig]]:
     a bad option is refused before any evaluation)."""
     tuned = cem_budget(str(cfg.preset.name), env)
     runs = [("cem", BASELINE, PlannerConfig.from_budget(tuned))]
-    seen = {runs[0][2]}
+    # the baseline plans with LeWM's terminal cost: with another `cost`, the tuned CEM budget is a run of its own
+    seen = {runs[0][2]} if str(cfg.cost) == "terminal" else set()
     for name in cfg.run_planners:
         if name not in cfg.planners:
             raise ValueError(f"run_planners names {name!r}, which planners has no entry for: {list(cfg.planners)}")
@@ -150,7 +152,7 @@ def file_digest(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def plan_cost(model, planner: PlannerConfig, precision: str, repeats: int = 3) -> tuple[int, float]:
+def plan_cost(model, planner: PlannerConfig, precision: str, repeats: int = 3, cost=None) -> tuple[int, float]:
     """FLOPs and wall seconds of one plan for one env (B = 1), the search from fixed latents.
 
     FLOPs: ``torch.utils.flop_counter`` (matmuls, convolutions, attention and their backward; the observation's
@@ -160,7 +162,7 @@ def plan_cost(model, planner: PlannerConfig, precision: str, repeats: int = 3) -
     also holds its env steps and rendering, spread over its plans)."""
     import time
 
-    built = planner.build(model, seed=0, precision=precision)
+    built = planner.build(model, cost, seed=0, precision=precision)
     d = int(model.latent_dim)
     g = torch.Generator().manual_seed(0)
     z = torch.randn(1, d, generator=g)
@@ -234,16 +236,21 @@ def planned_runs(cfg: DictConfig, env: str, kappa: float) -> dict:
     checkpoint = {"path": str(ckpt), "sha256": file_digest(ckpt)}
     runs = []
     for planner_name, budget, planner in grid(cfg, env):
+        cost = {"cost": "terminal"} if budget == BASELINE else {
+            "cost": str(cfg.cost), "cost_gamma": None if cfg.cost_gamma is None else float(cfg.cost_gamma)}
         ev_cfg = EvaluationConfig.from_preset(
             preset, env_cfg, planner=planner, split_seed=cfg.split_seed, random_baseline=False,
-            media_episodes=int(cfg.media_episodes), num_pairs=int(cfg.num_pairs), seed=int(cfg.pair_seed))
+            media_episodes=int(cfg.media_episodes), num_pairs=int(cfg.num_pairs), seed=int(cfg.pair_seed), **cost)
         settings = {"env": env, "kappa": kappa, "seed": int(cfg.seed), "checkpoint_sha256": checkpoint["sha256"],
                     "dataset": dataset, "planner": planner.as_dict(), "precision": ev_cfg.precision,
                     "num_pairs": ev_cfg.num_pairs, "pair_seed": ev_cfg.seed, "split": ev_cfg.split,
                     "split_seed": ev_cfg.split_seed, "goal_offset": ev_cfg.goal_offset, "budget": ev_cfg.budget,
                     "num_envs": ev_cfg.num_envs}
-        digest = settings_hash(settings)
         label = run_label(env, kappa, planner_name, budget, planner.options["replan_every"])
+        if ev_cfg.cost != "terminal":  # LeWM's cost is not named: the records of terminal-cost runs keep their hash
+            settings["cost"] = cost_record(ev_cfg)
+            label += "_cost-" + "-".join(f"{k}{v:g}" if k == "gamma" else str(v) for k, v in settings["cost"].items())
+        digest = settings_hash(settings)
         runs.append({"label": label, "name": f"{label}_{digest[:8]}", "digest": digest, "settings": settings,
                      "budget": budget, "planner": planner, "config": ev_cfg,
                      "stored": existing(Path(cfg.results_dir), label, digest)})
@@ -271,11 +278,12 @@ def sweep_env(cfg: DictConfig, plan: dict, cpu: dict) -> None:
                 solved = np.asarray(pairs["solved_at_start"], dtype=bool)
             if model is None:
                 model, _ = load_world_model(ckpt, "cpu")
-            flops, search_seconds = plan_cost(model, planner, ev_cfg.precision)
+            flops, search_seconds = plan_cost(model, planner, ev_cfg.precision,
+                                              cost=make_goal_cost(ev_cfg.cost, ev_cfg.cost_gamma))
             record = {
                 "env": env, "kappa": kappa, "seed": int(cfg.seed), "label": label, "settings_sha256": run["digest"],
                 "settings": run["settings"], "checkpoint": checkpoint, "dataset": {"path": str(data), **plan["dataset"]},
-                "preset": str(cfg.preset.name), "planner": planner.as_dict(), "budget": budget,
+                "preset": str(cfg.preset.name), "planner": planner.as_dict(), "cost": cost_record(ev_cfg), "budget": budget,
                 "baseline": budget == BASELINE, "num_pairs": ev["num_pairs"], "split_seed": ev["config"]["split_seed"],
                 "success_rate": ev["success_rate"], "success_ci": list(ev["success_ci"]),
                 "unsolved_at_start": unsolved_block(success, solved),
@@ -314,7 +322,9 @@ def summary_table(records: list[dict]) -> str:
     for r in sorted(records, key=lambda r: (r["env"], r["kappa"], not r["baseline"], r["planner"]["name"],
                                             r["search_seconds"])):
         u, b = r["unsolved_at_start"], r["vs_baseline"]
-        rows.append([r["env"], f"{r['kappa']:g}", r["planner"]["name"], r["budget"], r["planner"]["replan_every"],
+        cost = r.get("cost") or {"name": "terminal"}
+        budget = r["budget"] if cost["name"] == "terminal" else f"{r['budget']}, {cost['name']} cost"
+        rows.append([r["env"], f"{r['kappa']:g}", r["planner"]["name"], budget, r["planner"]["replan_every"],
                      _ci(r["success_rate"], r["success_ci"]), _ci(u["success_rate"], u["success_ci"]),
                      f"{r['search_seconds']:.3g}", f"{r['seconds_per_plan']:.3g}", f"{r['flops_per_plan']:.3g}",
                      f"{100 * b['difference']:+.1f}", f"{b['only_baseline']} / {b['only_this']}", f"{b['mcnemar_p']:.3g}"])

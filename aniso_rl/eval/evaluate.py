@@ -18,7 +18,7 @@ import torch
 from ..data import check_dataset_compatible
 from ..data.storage import load_dataset
 from ..envs.factory import resolve_env_id, short_env_name
-from ..planners import CEMBudget, LatentMPCPlanner, PlannerConfig
+from ..planners import CEMBudget, LatentMPCPlanner, PlannerConfig, make_goal_cost
 from ..precision import PRECISIONS
 from ..validation import as_bool
 from ..training.model_file import load_world_model
@@ -101,6 +101,10 @@ class EvaluationConfig:
         resolution: the env's render size; ``None``: the dataset's.
         planner: the planner (a :class:`~aniso_rl.planners.PlannerConfig`, or its ``{"name", **options}``
             mapping); default LeWM's CEM at the paper budget (300 / 30 / 30, H 5, replan every 5).
+        cost: the planner's goal cost, a name of :data:`~aniso_rl.planners.GOAL_COSTS`: ``"terminal"``
+            (LeWM: the last predicted latent only) or ``"cumulative"`` (every step of the horizon,
+            weights ``cost_gamma^(H-1-t)``). cost_gamma: the cumulative cost's gamma (``None``: 1, every
+            step alike; refused for the terminal cost).
         cem: (init only) a CEM budget (``CEMConfig``): the planner becomes CEM with it, its other options
             kept; refused beside a planner of another name. ``config.cem`` reads a CEM planner's budget
             (``None`` for another planner).
@@ -132,6 +136,8 @@ class EvaluationConfig:
     media_episodes: int = 3
     resolution: int | None = None
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+    cost: str = "terminal"
+    cost_gamma: float | None = None
     cem: InitVar[CEMConfig | Mapping | None] = None
 
     def __post_init__(self, cem):
@@ -147,6 +153,7 @@ class EvaluationConfig:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         if self.val_fraction is not None and not 0.0 < self.val_fraction < 1.0:
             raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction!r}")
+        make_goal_cost(self.cost, self.cost_gamma)  # an unknown cost or a gamma it does not take: refused here
         planner = self.planner if isinstance(self.planner, PlannerConfig) else PlannerConfig.from_dict(self.planner)
         if cem is not None:
             budget = cem if isinstance(cem, CEMConfig) else CEMConfig(**cem)
@@ -203,9 +210,11 @@ class EvaluationConfig:
             raise KeyError(f"not an evaluation record's config: missing {missing}")
         planner = recorded_planner(c)
         precision = (c.get("planner") or c.get("cem") or {}).get("precision", "fp32")
+        cost = c.get("cost") or {"name": "terminal"}  # records without one planned with LeWM's terminal cost
         config = cls(num_pairs=c["num_pairs"], goal_offset=c["goal_offset"], budget=c["budget"], seed=c["seed"],
                      split=c["split"], split_seed=c["split_seed"], val_fraction=c.get("val_fraction"),
                      num_envs=c.get("num_envs", 2), resolution=c.get("resolution"), precision=precision,
+                     cost=cost["name"], cost_gamma=cost.get("gamma"),
                      **({"planner": planner} if planner is not None else {}))
         return replace(config, **overrides)
 
@@ -222,8 +231,18 @@ EvaluationConfig.cem = property(_cem_budget)
 
 
 def make_planner(model: torch.nn.Module, config: EvaluationConfig) -> LatentMPCPlanner:
-    """The planner of an evaluation: ``config.planner`` with ``config.seed`` and ``config.precision``."""
-    return config.planner.build(model, seed=config.seed, precision=config.precision)
+    """The planner of an evaluation: ``config.planner`` with ``config.seed``, ``config.precision`` and the goal
+    cost ``config.cost``."""
+    return config.planner.build(model, make_goal_cost(config.cost, config.cost_gamma), seed=config.seed,
+                                precision=config.precision)
+
+
+def cost_record(config: EvaluationConfig) -> dict[str, Any]:
+    """``{"name": ..., "gamma": ...}``: the goal cost an evaluation record names (gamma only for the cumulative
+    cost, resolved: 1 when not given)."""
+    if config.cost == "terminal":
+        return {"name": "terminal"}
+    return {"name": config.cost, "gamma": make_goal_cost(config.cost, config.cost_gamma).gamma}
 
 
 class EvaluationSetup(NamedTuple):
@@ -329,7 +348,7 @@ def evaluate_checkpoint(
         "model_path": str(model_path), "dataset_path": str(dataset_path), "env": env_name,
         "num_pairs": config.num_pairs, "goal_offset": config.goal_offset, "budget": config.budget, "seed": config.seed,
         "split": config.split, "num_envs": config.num_envs,
-        "planner": {**config.planner.as_dict(), "precision": config.precision},
+        "planner": {**config.planner.as_dict(), "precision": config.precision}, "cost": cost_record(config),
         "resolution": resolution, "frameskip": record.frameskip, "kappa": record.kappa, "split_seed": split_seed,
         "val_fraction": val_fraction,
     }

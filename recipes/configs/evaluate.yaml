@@ -11,6 +11,8 @@ data_dir: ???         # the dataset the pairs are drawn from (the training datas
 split_seed: null      # null: the training run's split (recorded in model.pt); another value is refused on that dataset
 device: cpu
 random_baseline: true
+cost: terminal        # the planner's goal cost: terminal (LeWM: the last predicted latent) | cumulative (every step)
+cost_gamma: null      # cumulative: weight gamma^(H-1-t) of step t (null: 1, every step alike)
 out_dir: outputs/evaluate/${env.name}_${preset.name}
 
 hydra:

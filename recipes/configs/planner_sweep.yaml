@@ -38,6 +38,8 @@ planners:
     options: {grad_steps: 10, grad_restarts: 4}
     budgets: [{optim_steps: 3}, {optim_steps: 10}, {optim_steps: 25}]
 replan_every: [1, H]
+cost: terminal           # every run's goal cost: terminal (LeWM) | cumulative; a record names it when not terminal
+cost_gamma: null         # cumulative: weight gamma^(H-1-t) of step t (null: 1)
 media_episodes: 0        # episodes.png / .mp4 per evaluation (0: none; the sweep needs the outcomes only)
 results_dir: results/planners                      # one JSON record per run, summary.md, <env>.png (committed)
 out_dir: outputs/planner_sweep/${preset.name}       # the evaluation folders (not committed)

@@ -138,3 +138,21 @@ def test_default_grid(recipes):
     assert {p.options["replan_every"] for _, _, p in runs} == {1, 5}
     grad = [p for n, _, p in runs if n == "grad"]
     assert {p.options["num_restarts"] for p in grad} == {32}
+
+
+def test_another_cost_runs_beside_the_terminal_cost_baseline(swept, recipes, smoke_data, smoke_checkpoint):
+    """cost=cumulative: every run but the baseline plans with it (so the tuned CEM budget is a run of its own),
+    named in its label and settings; the stored terminal-cost records keep their names and hashes."""
+    tmp, _, records = swept
+    before = {p: p.stat().st_mtime_ns for p in sorted((tmp / "results").glob("*.json"))}
+    grid = ["run_planners=[cem]", "planners.cem.budgets=[{optim_steps: 2}]", "replan_every=[5]", "cost=cumulative"]
+    recipes.main("planner_sweep", overrides(smoke_data, smoke_checkpoint, tmp, grid))
+    after = sorted((tmp / "results").glob("*.json"))
+    assert all(p.stat().st_mtime_ns == before[p] for p in before)  # the baseline was not rerun
+    (new,) = [p for p in after if p not in before]
+    r = json.loads(new.read_text())
+    assert r["label"] == "tworoom_kappa2_cem_optim_steps2_replan5_cost-cumulative-gamma1"
+    assert r["cost"] == r["settings"]["cost"] == {"name": "cumulative", "gamma": 1.0}
+    assert r["planner"] == [x for x in records.values() if x["baseline"]][0]["planner"]  # the tuned budget itself
+    assert r["vs_baseline"]["record"].startswith("tworoom_kappa2_cem_tuned_replan5_")
+    assert all("cost" not in x["settings"] for x in records.values())
