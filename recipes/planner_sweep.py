@@ -183,8 +183,11 @@ RECORD_KEYS = ("env", "kappa", "label", "settings_sha256", "planner", "success",
                "seconds_per_plan", "search_seconds", "flops_per_plan", "num_pairs")
 
 
+POOLED = "pooled.json"  # the aggregate's pooled comparisons, beside the records (not a record)
+
+
 def read_records(results: Path) -> list[tuple[Path, dict]]:
-    return [(p, compare.read_record(p, RECORD_KEYS)) for p in sorted(Path(results).glob("*.json"))]
+    return [(p, compare.read_record(p, RECORD_KEYS)) for p in sorted(Path(results).glob("*.json")) if p.name != POOLED]
 
 
 def settings_hash(settings: dict) -> str:
@@ -338,6 +341,81 @@ def summary_table(records: list[dict]) -> str:
             + tables.markdown_table(headers, rows) + "\n")
 
 
+NONINFERIORITY_MARGIN = 0.03  # a setting is non-inferior to the tuned CEM if the lower 95 % bound of its paired
+                              # difference over both kappas' episodes is above -3 points
+
+
+def setting_key(r: dict) -> tuple:
+    """What a run is apart from its kappa: env, planner, budget label, replan_every and cost."""
+    cost = r.get("cost") or {"name": "terminal"}
+    return (r["env"], r["planner"]["name"], r["budget"], int(r["planner"]["replan_every"]),
+            tuple(sorted(cost.items())))
+
+
+def pooled_rows(records: list[dict], *, num_samples: int = 10_000) -> list[dict]:
+    """Each setting against the tuned CEM over the episodes of every kappa it ran (pooled: kappa k's pairs, then
+    the next kappa's), paired: the difference of success rates with a paired-bootstrap 95 % interval over the
+    pooled episodes, the same on the pairs not solved at the start, and the ratios of plan time
+    (``search_seconds``) and FLOPs to the baseline's (mean over kappas). ``non_inferior``: the interval's lower
+    bound above -:data:`NONINFERIORITY_MARGIN`."""
+    from aniso_rl.eval.comparison import paired_bootstrap_difference
+
+    base = {(r["env"], r["kappa"]): r for r in records if r["baseline"]}
+    groups: dict[tuple, list[dict]] = {}
+    for r in records:
+        if not r["baseline"] and (r["env"], r["kappa"]) in base:
+            groups.setdefault(setting_key(r), []).append(r)
+    rows = []
+    for key, runs in sorted(groups.items(), key=lambda kv: str(kv[0])):
+        runs = sorted(runs, key=lambda r: r["kappa"])
+        bases = [base[(r["env"], r["kappa"])] for r in runs]
+        for r, b in zip(runs, bases):
+            if r["pairs"] != b["pairs"]:
+                raise RuntimeError(f"{r['label']} planned other pairs than its baseline {b['label']}")
+        this = np.concatenate([np.asarray(r["success"], bool) for r in runs])
+        that = np.concatenate([np.asarray(b["success"], bool) for b in bases])
+        open_ = ~np.concatenate([np.asarray(b["solved_at_start"], bool) for b in bases])
+        lo, hi = paired_bootstrap_difference(that, this, num_samples=num_samples)
+        ulo, uhi = paired_bootstrap_difference(that[open_], this[open_], num_samples=num_samples)
+        rows.append({
+            "env": key[0], "planner": key[1], "budget": key[2], "replan_every": key[3], "cost": dict(key[4]),
+            "kappas": [r["kappa"] for r in runs], "episodes": int(this.size),
+            "success_rate": float(this.mean()), "baseline_success_rate": float(that.mean()),
+            "difference": float(this.mean() - that.mean()), "difference_ci": [lo, hi],
+            "unsolved_episodes": int(open_.sum()), "unsolved_success_rate": float(this[open_].mean()),
+            "unsolved_baseline_success_rate": float(that[open_].mean()),
+            "unsolved_difference": float(this[open_].mean() - that[open_].mean()), "unsolved_difference_ci": [ulo, uhi],
+            "time_ratio": float(np.mean([r["search_seconds"] / b["search_seconds"] for r, b in zip(runs, bases)])),
+            "flops_ratio": float(np.mean([r["flops_per_plan"] / b["flops_per_plan"] for r, b in zip(runs, bases)])),
+            "non_inferior": bool(lo > -NONINFERIORITY_MARGIN),
+        })
+    return rows
+
+
+def pooled_table(rows: list[dict]) -> str:
+    table = []
+    for r in rows:
+        cost = "" if r["cost"]["name"] == "terminal" else f", {r['cost']['name']} cost"
+        lo, hi = r["difference_ci"]
+        ulo, uhi = r["unsolved_difference_ci"]
+        table.append([r["env"], r["planner"], f"{r['budget']}{cost}", r["replan_every"],
+                      ", ".join(f"{k:g}" for k in r["kappas"]), r["episodes"],
+                      f"{100 * r['success_rate']:.1f} vs {100 * r['baseline_success_rate']:.1f}",
+                      f"{100 * r['difference']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]",
+                      "yes" if r["non_inferior"] else "no",
+                      f"{100 * r['unsolved_success_rate']:.1f} vs {100 * r['unsolved_baseline_success_rate']:.1f}",
+                      f"{100 * r['unsolved_difference']:+.1f} [{100 * ulo:+.1f}, {100 * uhi:+.1f}]",
+                      f"{r['time_ratio']:.3f}", f"{r['flops_ratio']:.3f}"])
+    headers = ["env", "planner", "budget", "replan every", "kappas", "episodes", "success % (vs tuned CEM)",
+               "difference pp [95 % CI]", "non-inferior (-3 pp)", "not solved at start %", "difference pp [CI]",
+               "plan time / CEM's", "FLOPs / CEM's"]
+    return ("\n## Pooled over kappas: each setting against the tuned CEM on the same episodes\n\n"
+            "Paired bootstrap over the pooled episodes (10,000 draws); non-inferior: the interval's lower bound above "
+            f"-{100 * NONINFERIORITY_MARGIN:.0f} points. Plan time: the search's seconds per plan over the baseline's "
+            "(mean over kappas; a setting that replans every block plans H times as often per episode).\n\n"
+            + tables.markdown_table(headers, table) + "\n")
+
+
 def plot_success_vs_time(records: list[dict], path, *, dpi: int = 120) -> Path:
     """Success vs seconds per plan (the search, ``search_seconds``; log x) of one env: one marker per run (shape: planner, filled: replan
     every H, hollow: every block), colour per kappa, the tuned-CEM baseline ringed."""
@@ -373,7 +451,9 @@ def aggregate(cfg: DictConfig) -> None:
     if not records:
         log.warning("%s: no records to aggregate", results)
         return
-    tables.write_markdown(summary_table(records), results / "summary.md")
+    rows = pooled_rows(records)
+    tables.write_markdown(summary_table(records) + (pooled_table(rows) if rows else ""), results / "summary.md")
+    tables.write_json({"margin": NONINFERIORITY_MARGIN, "rows": rows}, results / POOLED)
     for env in sorted({r["env"] for r in records}):
         plot_success_vs_time([r for r in records if r["env"] == env], results / f"{env}.png")
 

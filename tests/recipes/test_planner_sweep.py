@@ -23,7 +23,7 @@ def swept(recipes, smoke_data, smoke_checkpoint, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("planner_sweep")
     args = overrides(smoke_data, smoke_checkpoint, tmp)
     recipes.main("planner_sweep", args)
-    records = {p.name: json.loads(p.read_text()) for p in sorted((tmp / "results").glob("*.json"))}
+    records = {p.name: json.loads(p.read_text()) for p in sorted((tmp / "results").glob("*.json")) if p.name != "pooled.json"}
     return tmp, args, records
 
 
@@ -84,11 +84,11 @@ def test_flops(swept, recipes, smoke_checkpoint):
 
 def test_rerun_skips_and_changed_entry_refused(swept, recipes, smoke_data, smoke_checkpoint):
     tmp, args, records = swept
-    paths = sorted((tmp / "results").glob("*.json"))
+    paths = sorted(p for p in (tmp / "results").glob("*.json") if p.name != "pooled.json")
     before = {p: p.stat().st_mtime_ns for p in paths}
     evaluations = sorted((tmp / "out").iterdir())
     recipes.main("planner_sweep", args)
-    assert {p: p.stat().st_mtime_ns for p in sorted((tmp / "results").glob("*.json"))} == before
+    assert {p: p.stat().st_mtime_ns for p in paths} == before
     assert sorted((tmp / "out").iterdir()) == evaluations  # no evaluation ran
     changed = ["run_planners=[cem]", "+planners.cem.options.top_k=3", "planners.cem.budgets=[{optim_steps: 3}, {optim_steps: 1}]",
                "replan_every=[1]"]
@@ -99,8 +99,11 @@ def test_rerun_skips_and_changed_entry_refused(swept, recipes, smoke_data, smoke
 
 def test_summary_and_figure(swept, recipes):
     tmp, args, records = swept
-    summary = (tmp / "results" / "summary.md").read_text()
+    summary, pooled = (tmp / "results" / "summary.md").read_text().split("## Pooled over kappas")
     assert summary.count("| tworoom |") == len(records)
+    assert pooled.count("| tworoom |") == len(records) - 1  # every setting but the baseline, against it
+    rows = json.loads((tmp / "results" / "pooled.json").read_text())["rows"]
+    assert len(rows) == len(records) - 1 and all(r["episodes"] == 4 for r in rows)
     png = tmp / "results" / "tworoom.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     png.unlink()
@@ -144,10 +147,10 @@ def test_another_cost_runs_beside_the_terminal_cost_baseline(swept, recipes, smo
     """cost=cumulative: every run but the baseline plans with it (so the tuned CEM budget is a run of its own),
     named in its label and settings; the stored terminal-cost records keep their names and hashes."""
     tmp, _, records = swept
-    before = {p: p.stat().st_mtime_ns for p in sorted((tmp / "results").glob("*.json"))}
+    before = {p: p.stat().st_mtime_ns for p in sorted((tmp / "results").glob("*.json")) if p.name != "pooled.json"}
     grid = ["run_planners=[cem]", "planners.cem.budgets=[{optim_steps: 2}]", "replan_every=[5]", "cost=cumulative"]
     recipes.main("planner_sweep", overrides(smoke_data, smoke_checkpoint, tmp, grid))
-    after = sorted((tmp / "results").glob("*.json"))
+    after = sorted(p for p in (tmp / "results").glob("*.json") if p.name != "pooled.json")
     assert all(p.stat().st_mtime_ns == before[p] for p in before)  # the baseline was not rerun
     (new,) = [p for p in after if p not in before]
     r = json.loads(new.read_text())
@@ -156,3 +159,26 @@ def test_another_cost_runs_beside_the_terminal_cost_baseline(swept, recipes, smo
     assert r["planner"] == [x for x in records.values() if x["baseline"]][0]["planner"]  # the tuned budget itself
     assert r["vs_baseline"]["record"].startswith("tworoom_kappa2_cem_tuned_replan5_")
     assert all("cost" not in x["settings"] for x in records.values())
+
+
+def test_pooled_rows_pair_each_setting_with_its_baseline(recipes):
+    """Two kappas pooled: the difference over the 2 x P episodes, its interval, the not-solved pairs alone, and the
+    time ratio, from records alone."""
+    sweep = recipes.module("planner_sweep")
+
+    def record(kappa, budget, success, seconds):
+        return {"env": "pusht", "kappa": kappa, "baseline": budget == "tuned", "budget": budget, "label": f"{kappa}{budget}",
+                "planner": {"name": "cem", "replan_every": 5}, "pairs": [[0, 25], [1, 26], [2, 27], [3, 28]],
+                "success": success, "solved_at_start": [1, 0, 0, 0], "search_seconds": seconds, "flops_per_plan": seconds}
+
+    records = [record(1.0, "tuned", [1, 1, 0, 0], 10.0), record(2.0, "tuned", [1, 0, 1, 0], 10.0),
+               record(1.0, "optim_steps3", [1, 1, 1, 0], 1.0), record(2.0, "optim_steps3", [1, 0, 1, 1], 2.0)]
+    (row,) = sweep.pooled_rows(records, num_samples=2000)
+    assert (row["episodes"], row["kappas"], row["unsolved_episodes"]) == (8, [1.0, 2.0], 6)
+    assert row["difference"] == pytest.approx(2 / 8) and row["unsolved_difference"] == pytest.approx(2 / 6)
+    lo, hi = row["difference_ci"]
+    assert 0 <= lo <= row["difference"] <= hi <= 1  # only gains (2 episodes, none lost): no draw below 0
+    assert row["time_ratio"] == pytest.approx(0.15) and row["non_inferior"]
+    records[2]["pairs"] = records[2]["pairs"][::-1]
+    with pytest.raises(RuntimeError, match="other pairs than its baseline"):
+        sweep.pooled_rows(records)
