@@ -13,7 +13,7 @@ import subprocess
 import time
 
 import torch
-from torch.utils.flop_counter import FlopCounterMode, register_flop_formula
+from torch.utils.flop_counter import FlopCounterMode, flop_registry, register_flop_formula
 
 from aniso_rl.precision import cpu_has_bf16_matmul
 
@@ -47,9 +47,11 @@ def matmul_peak_gflops(dtype: torch.dtype = torch.float32, n: int = 2048, repeat
     return 2 * n**3 / best / 1e9
 
 
-if hasattr(torch.ops.mkldnn, "_linear_pointwise"):
+if hasattr(torch.ops.mkldnn, "_linear_pointwise") and torch.ops.mkldnn._linear_pointwise not in flop_registry:
     # The fused oneDNN Linear (+ GELU / SiLU) of the inference fast paths is not an aten matmul: without this
-    # formula the counter skips it and the fraction of the peak reads low (it did before: 1.36 vs 1.73 TFLOP).
+    # formula the counter skips it and the fraction of the peak reads low (1.36 vs 1.73 TFLOP on a paper plan).
+    # Registered once per process: this file may be loaded under two module names (a benchmark's `machine`,
+    # a recipe's `benchmarks_machine`), and the registry refuses a second formula for the same op.
     @register_flop_formula(torch.ops.mkldnn._linear_pointwise)
     def _fused_linear_flops(x_shape, w_shape, *args, out_shape=None, **kwargs) -> int:
         return 2 * math.prod(x_shape[:-1]) * x_shape[-1] * w_shape[0]

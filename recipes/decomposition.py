@@ -205,24 +205,45 @@ def _step(s: dict | None) -> str:
     return "" if s is None else f"{100 * s['loss']:+.1f} ({s['only_first']} / {s['only_second']}, p {s['mcnemar_p']:.2g})"
 
 
-def summary_table(records: list[dict]) -> str:
+def tuned_baselines(sweep_dir) -> dict[tuple[str, float], dict]:
+    """The planner sweep's tuned-CEM baseline records (``<env>_kappa<k>_cem_tuned_replan<H>_<hash>.json``), by
+    (env, kappa): today's latent planner at its full budget, beside (iii) at the decomposition's."""
+    out = {}
+    for path in sorted(Path(sweep_dir).glob("*_cem_tuned_replan*_*.json")):
+        r = sweep.compare.read_record(path, sweep.RECORD_KEYS)
+        if r.get("baseline"):
+            out[(r["env"], float(r["kappa"]))] = r
+    return out
+
+
+def summary_table(records: list[dict], tuned: dict | None = None) -> str:
+    """The decomposition table; ``tuned``: :func:`tuned_baselines` (a column of today's planner at its full
+    budget, on the same pairs where they agree)."""
+    tuned = tuned or {}
     rows = decomposition_rows(records)
     table = []
     for row in rows:
         p = row["parts"]
+        t = tuned.get((row["env"], row["kappa"]))
+        any_part = next((p[n] for n in DECOMPOSITION_PLANNERS if p[n] is not None), None)
+        if t is not None and any_part is not None and t["pairs"] != any_part["pairs"]:
+            t = None  # another checkpoint's split or other pairs: not comparable
         table.append([row["env"], f"{row['kappa']:g}", *(_cell(p[n]) for n in DECOMPOSITION_PLANNERS),
                       *(_cell(p[n], "unsolved_at_start") for n in DECOMPOSITION_PLANNERS),
-                      _step(row["steps"].get("cost")), _step(row["steps"].get("dynamics"))])
+                      _step(row["steps"].get("cost")), _step(row["steps"].get("dynamics")),
+                      "" if t is None else f"{_cell(t)}; {_cell(t, 'unsolved_at_start')}"])
     headers = ["env", "kappa", "(i) sim + env distance %", "(ii) sim + latent cost %", "(iii) latent rollout %",
                "(i) not solved at start %", "(ii) not solved at start %", "(iii) not solved at start %",
-               "cost: (i) - (ii) pp (only i / only ii, McNemar)", "dynamics: (ii) - (iii) pp (only ii / only iii, McNemar)"]
+               "cost: (i) - (ii) pp (only i / only ii, McNemar)", "dynamics: (ii) - (iii) pp (only ii / only iii, McNemar)",
+               "tuned latent CEM %; not solved at start %"]
     budgets = sorted({", ".join(f"{k} {v}" for k, v in r["cem"].items()) for r in records})
     cpus = sorted({r["cpu"]["model"] for r in records})
     spp = {r["label"]: r["seconds_per_plan"] for r in records}
     times = "; ".join(f"{k} {v:.2f}" for k, v in sorted(spp.items()))
     return ("# Where planning fails: simulator vs latent cost vs latent rollout\n\n"
             f"Pairs per run: {sorted({r['num_pairs'] for r in records})}; CEM: {'; '.join(budgets)}; CPU: {', '.join(cpus)}. "
-            "Success % with Wilson 95 % intervals; (i) does not use the model (one run per env, both kappas' rows).\n\n"
+            "Success % with Wilson 95 % intervals; (i) does not use the model (one run per env, both kappas' rows). "
+            "The last column: the planner sweep's tuned latent CEM (its full budget) on the same pairs.\n\n"
             + tables.markdown_table(headers, table)
             + f"\n\nSeconds per plan (the episode's wall time over its plans, simulator steps included): {times}\n")
 
@@ -265,7 +286,7 @@ def aggregate(cfg: DictConfig) -> None:
     if not records:
         log.warning("%s: no records to aggregate", results)
         return
-    tables.write_markdown(summary_table(records), results / "summary.md")
+    tables.write_markdown(summary_table(records, tuned_baselines(cfg.sweep_dir)), results / "summary.md")
     if decomposition_rows(records):
         plot_decomposition(records, results / "decomposition.png")
 

@@ -22,6 +22,7 @@ budgets: {}
 planner_seed: 0
 chunk_pairs: 20         # pairs per resumable chunk (each chunk a fresh planner with planner_seed)
 workers: 2              # processes planning chunks side by side (one torch thread each)
+sweep_dir: results/planners  # the planner sweep's records: its tuned-CEM baselines are the summary's last column
 results_dir: results/planners/decomposition   # one JSON record per (env, kappa, planner), summary.md, decomposition.png
 out_dir: outputs/decomposition/${preset.name} # the chunk files (not committed)
 aggregate_only: false   # true: only rebuild summary.md and the figure from results_dir

@@ -13,7 +13,8 @@ BUDGET = ["budget.num_candidates=8", "budget.top_k=2", "budget.optim_steps=2"]
 def overrides(smoke_data, smoke_checkpoint, tmp_path, *extra):
     return ["preset=smoke", "envs=[tworoom]", "kappas=[2]", f"+checkpoints.tworoom_kappa2={smoke_checkpoint}",
             f"+data_dirs.tworoom={smoke_data}", "num_pairs=4", "chunk_pairs=2", "workers=1",
-            f"results_dir={tmp_path / 'results'}", f"out_dir={tmp_path / 'out'}", *BUDGET, *extra]
+            f"results_dir={tmp_path / 'results'}", f"out_dir={tmp_path / 'out'}", f"sweep_dir={tmp_path / 'sweep'}",
+            *BUDGET, *extra]
 
 
 @pytest.fixture(scope="module")
@@ -94,6 +95,25 @@ def test_summary_and_figure(decomposed, recipes):
     a = row["parts"]["simulator_outcome"]["success"]
     b = row["parts"]["simulator_latent"]["success"]
     assert row["steps"]["cost"]["loss"] == pytest.approx((sum(a) - sum(b)) / 4)
+
+
+def test_the_sweeps_tuned_cem_is_the_last_column_on_the_same_pairs(decomposed, recipes):
+    tmp, args, records = decomposed
+    (latent,) = [r for r in records.values() if r["planner"] == "latent"]
+    tuned = {"env": "tworoom", "kappa": 2.0, "label": "tworoom_kappa2_cem_tuned_replan5", "settings_sha256": "0" * 64,
+             "planner": {"name": "cem"}, "success": [1, 1, 1, 0], "success_rate": 0.75, "success_ci": [0.3, 0.95],
+             "seconds_per_plan": 1.0, "search_seconds": 1.0, "flops_per_plan": 1, "num_pairs": 4, "baseline": True,
+             "pairs": latent["pairs"], "unsolved_at_start": {"num_pairs": 2, "success_rate": 0.5, "success_ci": [0.1, 0.9]}}
+    (tmp / "sweep").mkdir(exist_ok=True)
+    (tmp / "sweep" / "tworoom_kappa2_cem_tuned_replan5_00000000.json").write_text(json.dumps(tuned))
+    recipes.main("decomposition", [*args, "aggregate_only=true"])
+    row = [line for line in (tmp / "results" / "summary.md").read_text().splitlines() if line.startswith("| tworoom | 2 |")]
+    assert row[0].rstrip(" |").endswith("75.0 [30.0, 95.0]; 50.0 [10.0, 90.0]")
+    tuned["pairs"] = tuned["pairs"][::-1]  # other pairs: not comparable, left out
+    (tmp / "sweep" / "tworoom_kappa2_cem_tuned_replan5_00000000.json").write_text(json.dumps(tuned))
+    recipes.main("decomposition", [*args, "aggregate_only=true"])
+    row = [line for line in (tmp / "results" / "summary.md").read_text().splitlines() if line.startswith("| tworoom | 2 |")]
+    assert "75.0 [30.0" not in row[0]
 
 
 def test_refusals(decomposed, recipes, smoke_data, smoke_checkpoint, tmp_path):
