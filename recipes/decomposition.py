@@ -275,7 +275,7 @@ def plot_decomposition(records: list[dict], path, *, dpi: int = 120):
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 105)
     ax.legend(fontsize=6, ncols=2, loc="upper right")
-    ax.set_title("the same CEM search: on the simulator (env distance, latent cost) and on the latent rollout",
+    ax.set_title("one CEM search: simulator (env distance, latent cost) vs latent rollout",
                  fontsize=8)
     return plots._save(fig, path, dpi)
 
