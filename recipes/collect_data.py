@@ -28,6 +28,13 @@ from aniso_rl.validation import check_booleans
 log = logging.getLogger("collect_data")
 
 
+def pixel_bytes(ds) -> int:
+    """Bytes the frames take on disk (the compressed file, or the raw column)."""
+    if ds.frames is not None:
+        return (ds.frames.folder / "pixels.zst").stat().st_size
+    return ds.pixels.numel()
+
+
 def summary(ds) -> dict:
     """Episode count, frames, episode lengths and the fraction of episodes that reach success."""
     ids, _, lengths = ds.episode_bounds()
@@ -37,6 +44,8 @@ def summary(ds) -> dict:
         "resolution": ds.meta["resolution"],
         "episodes": ds.num_episodes,
         "frames": ds.num_frames,
+        "pixel_storage": ds.pixel_storage.codec,
+        "pixel_bytes_per_frame": round(pixel_bytes(ds) / max(ds.num_frames, 1), 1),
         "episode_length_mean": float(lengths.float().mean()),
         "episode_length_min": int(lengths.min()),
         "episode_length_max": int(lengths.max()),
@@ -77,6 +86,7 @@ def main(cfg: DictConfig) -> None:
         backend=cfg.backend,
         env_kwargs=env_kwargs,
         verify=False,  # below, timed and reported
+        pixel_storage=cfg.pixel_storage,
     )
     verified = None
     if cfg.verify:

@@ -50,7 +50,8 @@ log = logging.getLogger("train_lewm")
 # planning budget's key in the configs of checkpoints written before the planner group, which resume).
 # data_seed only matters when a collection runs: a resumed run trains on the dataset it started on.
 RESUMABLE_CHANGES = ("evaluate", "preset.eval", "preset.planning", "planner", "preset.cem", "out_dir", "workers",
-                     "logger", "allow_config_change", "verify_data", "data_seed", "require_data_seed", "fit_clips")
+                     "logger", "allow_config_change", "verify_data", "data_seed", "require_data_seed", "fit_clips",
+                     "pixel_storage")
 
 
 # The keys the default out_dir already names (env.name, preset.name, kappa, seed): a multirun job that
@@ -115,7 +116,8 @@ def collect_if_missing(cfg: DictConfig, ctx) -> Path:
                  cfg.preset.resolution, data_dir)
         collect_dataset(cfg.env.name, data_dir, episodes=cfg.preset.data.episodes,
                         resolution=cfg.preset.resolution, workers=cfg.workers, seed=cfg.data_seed,
-                        backend="gymnasium", env_kwargs=reference_env_kwargs(cfg.env.name))
+                        backend="gymnasium", env_kwargs=reference_env_kwargs(cfg.env.name),
+                        pixel_storage=cfg.get("pixel_storage"))
     ctx.barrier()
     return data_dir
 

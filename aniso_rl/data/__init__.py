@@ -1,4 +1,5 @@
-"""Offline datasets: TensorDict memmap storage, scripted collection, clip replay, LeWM HDF5 import."""
+"""Offline datasets: TensorDict memmap storage with zstd-compressed frames, scripted collection, clip replay,
+LeWM HDF5 import."""
 
 # MUJOCO_GL (read by mujoco, which `import torchrl.envs` imports) is defaulted by aniso_envs, which
 # aniso_rl/__init__.py imports before this package runs.
@@ -12,6 +13,7 @@ from aniso_rl.data.collection import (
     reference_env_kwargs,
 )
 from aniso_rl.data.compatibility import DatasetMismatchError, canonical_env_name, check_dataset_compatible
+from aniso_rl.data.frames import CompressedFrames, PixelStorage
 from aniso_rl.data.hdf5_import import import_lewm_hdf5
 from aniso_rl.data.replay import (
     ClipReplayBuffer,
@@ -41,6 +43,8 @@ __all__ = [
     "make_clip_replay_buffer",
     "split_episodes",
     "import_lewm_hdf5",
+    "CompressedFrames",
+    "PixelStorage",
     "DatasetMismatchError",
     "canonical_env_name",
     "check_dataset_compatible",

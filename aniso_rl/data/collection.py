@@ -37,7 +37,10 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from aniso_rl.data.lifeline import die_with_parent, make_lifeline
-from aniso_rl.data.storage import OfflineDataset, finalize_dataset, load_dataset, prepare_dataset_dir, write_shard
+from aniso_rl.data.frames import PixelStorage
+from aniso_rl.data.storage import (
+    OfflineDataset, finalize_dataset, load_dataset, plan_storage_entry, prepare_dataset_dir, write_shard,
+)
 from aniso_rl.data.validation import check_int, check_resolution
 from aniso_rl.envs.factory import make_env, resolve_env_id, short_env_name
 from aniso_rl.folder_lock import FolderLock
@@ -224,6 +227,7 @@ class _Config:
     max_steps: int | None
     backend: str = "torchrl"
     env_kwargs: dict = field(default_factory=dict)
+    pixel_storage: PixelStorage | None = None
 
 
 @dataclass
@@ -267,7 +271,7 @@ class _ShardRunner:
             rows = self.collect(self.env, self.factory, self.cfg.policy_env_name, e, self.cfg.seed, self.limit)
             parts.append(rows)
             on_episode(rows.shape[0])
-        write_shard(self.cfg.out_dir, shard.index, torch.cat(parts))
+        write_shard(self.cfg.out_dir, shard.index, torch.cat(parts), pixel_storage=self.cfg.pixel_storage)
 
     def close(self) -> None:
         self.env.close()
@@ -309,6 +313,7 @@ def collect_dataset(
     env_kwargs: dict[str, Any] | None = None,
     backend: str = "torchrl",
     verify: bool = True,
+    pixel_storage: PixelStorage | str | None = None,
 ) -> OfflineDataset:
     """Collect ``episodes`` scripted episodes of ``env_name`` into a dataset directory at ``out_dir``.
 
@@ -336,6 +341,9 @@ def collect_dataset(
             3-7x faster on cheap envs); both write the same rows, so a run may resume with the other.
         verify: when the dataset is already complete, check its checksums on load
             (:func:`~aniso_rl.data.storage.verify_dataset`); a fresh dataset was just hashed.
+        pixel_storage: how frames are stored: ``None`` / ``"zstd"`` (compressed chunks, frames.py),
+            ``"raw"`` (a uint8 memmap), or a :class:`~aniso_rl.data.frames.PixelStorage`. A complete
+            dataset on disk is used in whatever storage it has.
 
     Returns:
         the loaded :class:`~aniso_rl.data.storage.OfflineDataset`.
@@ -365,6 +373,7 @@ def collect_dataset(
                                    (("progress", progress), ("overwrite", overwrite), ("verify", verify)))
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    pixel_storage = PixelStorage.parse(pixel_storage)
     env_id = resolve_env_id(env_name)
     _, policy_name = _resolve_policy_factory(policy)
     if episodes_per_shard is None:
@@ -380,6 +389,7 @@ def collect_dataset(
         "policy": policy_name,
         "max_steps": max_steps,
         "env_kwargs": env_kwargs,
+        **plan_storage_entry(pixel_storage),
     }
     # One collection per folder (two would interleave shards and race on finalize): refused at once,
     # naming the holder's pid; the kernel drops the lock if this process dies.
@@ -387,11 +397,13 @@ def collect_dataset(
         return _collect_locked(out_dir, plan, overwrite=overwrite, verify=verify, episodes=episodes,
                                episodes_per_shard=episodes_per_shard, env_id=env_id, resolution=resolution,
                                seed=seed, policy=policy, policy_name=policy_name, max_steps=max_steps,
-                               backend=backend, env_kwargs=env_kwargs, workers=workers, progress=progress)
+                               backend=backend, env_kwargs=env_kwargs, workers=workers, progress=progress,
+                               pixel_storage=pixel_storage)
 
 
 def _collect_locked(out_dir, plan, *, overwrite, verify, episodes, episodes_per_shard, env_id, resolution, seed,
-                    policy, policy_name, max_steps, backend, env_kwargs, workers, progress) -> OfflineDataset:
+                    policy, policy_name, max_steps, backend, env_kwargs, workers, progress,
+                    pixel_storage) -> OfflineDataset:
     done = prepare_dataset_dir(out_dir, plan, overwrite=overwrite)
     if done is None:
         logger.info("%s is already complete", out_dir)
@@ -412,6 +424,7 @@ def _collect_locked(out_dir, plan, *, overwrite, verify, episodes, episodes_per_
         max_steps=max_steps,
         backend=backend,
         env_kwargs=env_kwargs,
+        pixel_storage=pixel_storage,
     )
     from tqdm.auto import tqdm
 

@@ -22,7 +22,10 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from aniso_rl.data.storage import OfflineDataset, finalize_dataset, load_dataset, prepare_dataset_dir, write_shard
+from aniso_rl.data.frames import PixelStorage
+from aniso_rl.data.storage import (
+    OfflineDataset, finalize_dataset, load_dataset, plan_storage_entry, prepare_dataset_dir, write_shard,
+)
 from aniso_rl.data.validation import check_int, check_resolution
 from aniso_rl.envs.pixels import resize_uint8_pixels
 
@@ -79,6 +82,7 @@ def import_lewm_hdf5(
     columns: list[str] | None = None,
     overwrite: bool = False,
     progress: bool = True,
+    pixel_storage: PixelStorage | str | None = None,
 ) -> OfflineDataset:
     """Convert a reference HDF5 dataset into a dataset directory at ``out_dir`` (see storage.py).
 
@@ -94,6 +98,7 @@ def import_lewm_hdf5(
             ``"action"`` are required.
         overwrite: replace an existing dataset written with different arguments.
         progress: tqdm bar over rows.
+        pixel_storage: how frames are stored (``None``: zstd chunks, as every new dataset; ``"raw"``).
 
     Episode ids are the episodes' ranks in row order (their index in ``ep_len`` for files written in
     order, as the reference writer does); ``"step"`` counts rows inside each episode. Actions are stored
@@ -107,6 +112,7 @@ def import_lewm_hdf5(
         >>> ds = import_lewm_hdf5("pusht_expert.h5", "data/pusht_ref_64", resolution=64)  # doctest: +SKIP
     """
     h5py = _import_h5py()
+    storage = PixelStorage.parse(pixel_storage)
     h5_path = Path(h5_path)
     if not h5_path.is_file():
         raise FileNotFoundError(f"no HDF5 file at {h5_path}")
@@ -159,6 +165,7 @@ def import_lewm_hdf5(
         "chunk_rows": int(chunk_rows),
         "resolution": resolution,
         "columns": selected,
+        **plan_storage_entry(storage),
     }
     done = prepare_dataset_dir(out_dir, plan, overwrite=overwrite)
     if done is None:
@@ -178,7 +185,7 @@ def import_lewm_hdf5(
                     bar.update(n)
                     continue
                 rows = _read_group(f, selected, offsets[group], lengths[group], rank[group], chw, resolution)
-                write_shard(out_dir, index, rows)
+                write_shard(out_dir, index, rows, pixel_storage=storage)
                 bar.update(n)
     finally:
         bar.close()

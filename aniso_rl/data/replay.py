@@ -214,8 +214,9 @@ class ClipTransform(Transform):
         frameskip: ``k``.
         action_mean, action_std: ``[A]`` dataset statistics (std is floored at 1e-6 so a constant
             action dimension maps to 0 instead of inf).
-        pixel_source: uint8 ``[N, H, W, 3]`` (the dataset memmap) to gather kept frames from, using
-            ``row_offsets``; ``None`` reads ``"pixels"`` from the sampled rows instead.
+        pixel_source: uint8 ``[N, H, W, 3]`` to gather kept frames from, using ``row_offsets``: the
+            dataset's ``pixels`` (a memmap, or :class:`~aniso_rl.data.frames.CompressedFrames`, which
+            decodes only the kept frames); ``None`` reads ``"pixels"`` from the sampled rows instead.
         row_offsets: int64 ``[max_episode + 1]``: first row of each episode id in ``pixel_source``.
         resolution: output image side (``None``: as stored).
         device: output device (pixels are converted there: a uint8 copy is 4x smaller).
@@ -271,7 +272,7 @@ class ClipTransform(Transform):
             rows = self.row_offsets[kept.get("episode")] + kept.get("step")
             # index_select, not pixels[rows]: advanced indexing of uint8 [N, H, W, 3] is ~30x slower here
             # (34 ms vs 1 ms for 512 frames at 64 px)
-            flat = torch.index_select(self.pixel_source, 0, rows.reshape(-1))
+            flat = self.pixel_source.index_select(0, rows.reshape(-1))  # a memmap or CompressedFrames
             pixels = flat.reshape(B, T, *self.pixel_source.shape[1:])
         else:
             pixels = kept.get("pixels")
@@ -389,6 +390,7 @@ def make_clip_replay_buffer(
     weighting: Literal["clip", "episode"] = "clip",
     seed: int | None = None,
     prefetch: int | None = None,
+    decode_threads: int = 1,
 ) -> ClipReplayBuffer:
     """A replay buffer of training clips over a dataset (no copy: the storage maps the dataset files).
 
@@ -408,7 +410,11 @@ def make_clip_replay_buffer(
         weighting: ``"clip"`` (uniform over clips, as the reference) or ``"episode"``.
         seed: seeds the sampler's generator (``None``: torch's global RNG). Checkpoint it with
             :meth:`ClipReplayBuffer.get_rng_state` for an exact resume.
-        prefetch: number of batches sampled ahead in background threads (``None``: off).
+        prefetch: number of batches sampled ahead in background threads (``None``: off). They overlap the
+            decoding of compressed frames with the training step (zstd releases the GIL), at the cost of
+            an exact resume (:meth:`ClipReplayBuffer.get_rng_state` refuses).
+        decode_threads: threads that decode a batch's compressed frames (a dataset stored raw ignores
+            it). docs/data.md has the measured frames per second.
 
     Raises:
         TypeError, ValueError: a non-integer or < 1 ``num_frames`` / ``frameskip`` / ``batch_size``, an
@@ -427,6 +433,7 @@ def make_clip_replay_buffer(
     resolution = check_int("resolution", resolution, 1, allow_none=True)
     seed = check_int("seed", seed, allow_none=True)
     prefetch = check_int("prefetch", prefetch, 0, allow_none=True)
+    decode_threads = check_int("decode_threads", decode_threads, 1)
     if not isinstance(dataset, OfflineDataset):
         dataset = load_dataset(dataset)
     ids, offsets, lengths = dataset.episode_bounds()
@@ -461,7 +468,7 @@ def make_clip_replay_buffer(
         frameskip,
         dataset.action_mean,
         dataset.action_std,
-        pixel_source=rows["pixels"],
+        pixel_source=dataset.pixels if dataset.frames is None else dataset.frames.with_threads(decode_threads),
         row_offsets=row_offsets,
         resolution=resolution,
         device=device,

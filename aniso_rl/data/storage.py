@@ -69,7 +69,11 @@ import torch
 from tensordict import TensorDict
 
 from aniso_rl.data.checksums import ALGORITHM, column_file, column_name, file_digest, meta_digests
-from aniso_rl.data.memmap_io import empty_memmap
+from aniso_rl.data.frames import (
+    FRAME_FILES, FRAMES_DIR, RAW, CompressedFrames, PixelStorage, concat_frames, encode_frames, frames_nbytes,
+    save_frames,
+)
+from aniso_rl.data.memmap_io import empty_memmap, ensure_free_space, memmap_nbytes
 from aniso_rl.files import atomic_write_text
 from aniso_rl.folder_lock import LOCK_FILE
 
@@ -88,16 +92,20 @@ __all__ = [
     "finished_shards",
     "finalize_dataset",
     "action_statistics",
+    "plan_storage_entry",
+    "pixel_storage_of",
 ]
 
 # 1: rows + meta.json with columns. 2: + "checksums" (a SHA-256 per column file) and state/proprio dims.
 # 3: + checksums["meta"] (a SHA-256 per meta.json field: action statistics, seed, counts...).
-FORMAT_VERSION = 3
+# 4: + "pixel_storage" (raw, or zstd chunks in frames/: frames.py) and checksums["frames"].
+FORMAT_VERSION = 4
 COMPLETE = "COMPLETE"
 META = "meta.json"
 ROWS = "rows"
 SHARDS = "_shards"
 PLAN = "plan.json"
+SHARD_STORAGE = "storage.json"
 
 
 class IncompleteDatasetError(RuntimeError):
@@ -126,7 +134,7 @@ class OfflineDataset:
 
     Examples:
         >>> ds = load_dataset("data/tworoom_64")  # doctest: +SKIP
-        >>> ds.rows["pixels"].shape, ds.num_episodes  # doctest: +SKIP
+        >>> ds.pixels.shape, ds.num_episodes  # doctest: +SKIP
         (torch.Size([N, 64, 64, 3]), E)
     """
 
@@ -134,6 +142,21 @@ class OfflineDataset:
     rows: TensorDict
     meta: dict[str, Any]
     _bounds: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = field(default=None, repr=False)
+    frames: CompressedFrames | None = field(default=None, repr=False)
+
+    @property
+    def pixel_storage(self) -> PixelStorage:
+        """How the frames are stored (``meta.json`` ``"pixel_storage"``; raw before format 4)."""
+        return pixel_storage_of(self.meta)
+
+    @property
+    def pixels(self) -> torch.Tensor | CompressedFrames:
+        """uint8 ``[N, H, W, 3]``: the memmapped column (raw) or a :class:`CompressedFrames` reader.
+
+        Both take ``pixels[rows]`` (int, slice, LongTensor) and ``pixels.index_select(0, rows)``;
+        read frames through this property, not ``rows["pixels"]`` (absent when compressed).
+        """
+        return self.frames if self.frames is not None else self.rows["pixels"]
 
     def __len__(self) -> int:
         return self.rows.shape[0]
@@ -164,15 +187,34 @@ class OfflineDataset:
             self._bounds = (ids.long(), offsets.long(), counts.long())
         return self._bounds
 
+    def read(self, start: int | None = None, stop: int | None = None) -> TensorDict:
+        """Rows ``[start:stop]`` with every column, pixels decoded when compressed (a copy, in memory).
+
+        Examples:
+            >>> load_dataset("data/tworoom_64").read(0, 10)["pixels"].shape  # doctest: +SKIP
+            torch.Size([10, 64, 64, 3])
+        """
+        rows = self.rows[start:stop].clone()
+        if self.frames is not None:
+            rows.set("pixels", self.frames[start:stop])
+        return rows
+
     def episode(self, episode_id: int) -> TensorDict:
-        """The rows ``[L + 1]`` of one episode (a copy)."""
+        """The rows ``[L + 1]`` of one episode (a copy, pixels included)."""
         ids, offsets, lengths = self.episode_bounds()
         where = (ids == int(episode_id)).nonzero()
         if where.numel() == 0:
             raise KeyError(f"episode {episode_id} is not in {self.path}")
         i = int(where[0, 0])
         start = int(offsets[i])
-        return self.rows[start : start + int(lengths[i])].clone()
+        return self.read(start, start + int(lengths[i]))
+
+
+def pixel_storage_of(meta: dict[str, Any]) -> PixelStorage:
+    """The :class:`PixelStorage` a ``meta.json`` records (none before format 4: raw)."""
+    record = meta.get("pixel_storage")
+    return PixelStorage.from_json(None if record is None else
+                                  {k: v for k, v in record.items() if k in ("codec", "level", "chunk_frames")})
 
 
 def is_complete(path: str | os.PathLike) -> bool:
@@ -221,6 +263,7 @@ def load_dataset(path: str | os.PathLike, verify: bool = True) -> OfflineDataset
         raise CorruptDatasetError(f"{path / META} holds a JSON {type(meta).__name__}, not the object (field: value) "
                                   "of a dataset's meta.json")
     _check_column_files(path, meta)  # before load_memmap: a missing file would silently drop the column
+    frames = _open_frames(path, meta)
     try:
         rows = TensorDict.load_memmap(path / ROWS, mode="r")
     except (OSError, ValueError, KeyError, RuntimeError) as err:
@@ -233,7 +276,44 @@ def load_dataset(path: str | os.PathLike, verify: bool = True) -> OfflineDataset
     bounds = _check_meta_values(path, meta, rows)
     if verify:
         _verify_checksums(path, meta)
-    return OfflineDataset(path=path, rows=rows, meta=meta, _bounds=bounds)
+    return OfflineDataset(path=path, rows=rows, meta=meta, _bounds=bounds, frames=frames)
+
+
+def _row_columns(meta: dict[str, Any]) -> dict[str, Any]:
+    """The columns stored as memmaps in ``rows/`` (all but a compressed ``"pixels"``)."""
+    columns = meta["columns"]
+    if pixel_storage_of(meta).compressed:
+        return {name: info for name, info in columns.items() if name != "pixels"}
+    return columns
+
+
+def _open_frames(path: Path, meta: dict[str, Any]) -> CompressedFrames | None:
+    """The compressed pixels' reader, after checking its files against ``meta.json`` (None when raw)."""
+    try:
+        storage = pixel_storage_of(meta)
+    except (ValueError, TypeError) as err:
+        raise CorruptDatasetError(f"{path}: {META} 'pixel_storage' is {_short(meta.get('pixel_storage'))}: {err}") from err
+    if not storage.compressed:
+        return None
+    info = meta["columns"].get("pixels")
+    folder = path / FRAMES_DIR
+    missing = [name for name in FRAME_FILES if not (folder / name).is_file()]
+    if info is None or missing:
+        raise CorruptDatasetError(f"{path} is marked complete but its compressed frames are damaged: "
+                                  + (f"{FRAMES_DIR}/{missing[0]} is missing" if missing else f"{META} lists no pixels column"))
+    recorded = meta["pixel_storage"].get("bytes")
+    size = (folder / FRAME_FILES[0]).stat().st_size
+    try:
+        end = frames_nbytes(folder)
+        if size != end or (recorded is not None and size != recorded):
+            raise ValueError(f"{FRAMES_DIR}/ holds {size} bytes, its index ends at {end} bytes and {META} records "
+                             f"{recorded} bytes")
+        frames = CompressedFrames(folder, tuple(info["shape"]))
+    except (OSError, ValueError, IndexError) as err:
+        raise CorruptDatasetError(f"{path}: its compressed frames are damaged: {err}") from err
+    if len(frames) != meta.get("num_frames"):
+        raise CorruptDatasetError(f"{path}: {FRAMES_DIR}/ holds {len(frames)} frames, {META} says {meta.get('num_frames')}")
+    return frames
 
 
 def verify_dataset(dataset: OfflineDataset | str | os.PathLike) -> list[str]:
@@ -269,7 +349,10 @@ def _verify_checksums(path: Path, meta: dict[str, Any]) -> list[str]:
     algorithm = sums.get("algorithm", ALGORITHM)
     _verify_meta(path, meta, sums.get("meta"), algorithm)
     start, changed, total = time.perf_counter(), [], 0
+    compressed = pixel_storage_of(meta).compressed
     for name, expected in sums["columns"].items():
+        if compressed and name == "pixels":
+            continue  # the digest of the decoded frames: the frames' files are verified below, far cheaper
         file = column_file(path / ROWS, name)
         if not file.is_file():
             changed.append(f"{name!r} ({file.relative_to(path)} is missing)")
@@ -279,6 +362,15 @@ def _verify_checksums(path: Path, meta: dict[str, Any]) -> list[str]:
         if found != expected:
             where = file.relative_to(path)
             changed.append(f"{name!r} ({where}: {algorithm} {found[:12]}..., recorded {expected[:12]}...)")
+    for name, expected in sums.get("frames", {}).items():
+        file = path / FRAMES_DIR / name
+        if not file.is_file():
+            changed.append(f"'pixels' ({FRAMES_DIR}/{name} is missing)")
+            continue
+        total += file.stat().st_size
+        found = file_digest(file, algorithm)
+        if found != expected:
+            changed.append(f"'pixels' ({FRAMES_DIR}/{name}: {algorithm} {found[:12]}..., recorded {expected[:12]}...)")
     seconds = time.perf_counter() - start
     logger.info("verified %s: %d columns, %.1f MB in %.2f s", path, len(sums["columns"]), total / 1e6, seconds)
     if changed:
@@ -287,7 +379,7 @@ def _verify_checksums(path: Path, meta: dict[str, Any]) -> list[str]:
             "since the dataset was written (checksum mismatch); restore the files or recollect the dataset "
             "(overwrite=True)"
         )
-    return list(sums["columns"])
+    return sorted(set(sums["columns"]) | ({"pixels"} if sums.get("frames") else set()))
 
 
 def _verify_meta(path: Path, meta: dict[str, Any], recorded: dict[str, str] | None, algorithm: str) -> None:
@@ -383,6 +475,9 @@ def _check_column_files(path: Path, meta: dict[str, Any]) -> None:
         raise CorruptDatasetError(f"{path}: rows have shape {tuple(stored)} but {META} says {num_frames} frames")
     problems = []
     for name, info in columns.items():
+        if name == "pixels" and isinstance(meta.get("pixel_storage"), dict) \
+                and meta["pixel_storage"].get("codec") not in (None, "raw"):
+            continue  # compressed: frames/ (_open_frames)
         if not isinstance(info, dict) or not isinstance(info.get("shape"), list):
             raise CorruptDatasetError(f"{path}: {META} column {name!r} is {_short(info)}, not "
                                       "{'dtype': ..., 'shape': [...]}")
@@ -403,7 +498,7 @@ def _check_columns(path: Path, meta: dict[str, Any], rows: TensorDict) -> None:
     """The loaded columns are exactly ``meta["columns"]``, with the recorded dtypes and row shapes."""
     loaded = {column_name(k): v for k, v in rows.items(include_nested=True, leaves_only=True)}
     problems = []
-    for name, info in meta["columns"].items():
+    for name, info in _row_columns(meta).items():
         value = loaded.get(name)
         if value is None:
             problems.append(f"column {name!r} is listed in {META} but not in {ROWS}/")
@@ -413,7 +508,7 @@ def _check_columns(path: Path, meta: dict[str, Any], rows: TensorDict) -> None:
             problems.append(
                 f"column {name!r} is {dtype} {shape}, {META} says {info.get('dtype')} {info.get('shape')}"
             )
-    extra = sorted(set(loaded) - set(meta["columns"]))
+    extra = sorted(set(loaded) - set(_row_columns(meta)))
     if extra:
         problems.append(f"{ROWS}/ holds columns {extra} that {META} does not list")
     if problems:
@@ -439,7 +534,9 @@ def prepare_dataset_dir(
     shards = path / SHARDS
     if path.exists() and any(child.name != LOCK_FILE for child in path.iterdir()):
         old_plan = _read_plan(path)
-        if overwrite or old_plan is None or old_plan != plan:
+        # a complete dataset is used in the storage it has (a raw one from before compression existed too)
+        same = old_plan is not None and (old_plan == plan or (is_complete(path) and _drop_storage(old_plan) == _drop_storage(plan)))
+        if overwrite or not same:
             if not _looks_like_dataset(path):
                 # never delete a directory we did not write (e.g. a mistyped out_dir=$HOME)
                 raise FileExistsError(f"{path} is not empty and is not a dataset directory")
@@ -468,6 +565,16 @@ def prepare_dataset_dir(
     return done
 
 
+def plan_storage_entry(storage: PixelStorage) -> dict[str, Any]:
+    """The plan's record of the pixel storage: ``{}`` for raw (a raw plan is the plan of the datasets
+    before compression existed, so their partial collections still resume), else ``{"pixel_storage": ...}``."""
+    return {"pixel_storage": storage.to_json()} if storage.compressed else {}
+
+
+def _drop_storage(plan: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in plan.items() if k != "pixel_storage"}
+
+
 def _read_plan(path: Path) -> dict[str, Any] | None:
     for candidate in (path / SHARDS / PLAN, path / META):
         if candidate.is_file():
@@ -482,7 +589,7 @@ def _read_plan(path: Path) -> dict[str, Any] | None:
 
 
 def _looks_like_dataset(path: Path) -> bool:
-    return any((path / name).exists() for name in (SHARDS, COMPLETE, META, ROWS, ROWS + ".tmp"))
+    return any((path / name).exists() for name in (SHARDS, COMPLETE, META, ROWS, ROWS + ".tmp", FRAMES_DIR))
 
 
 def _plan_diff(old: dict | None, new: dict) -> str:
@@ -515,20 +622,35 @@ def finished_shards(path: str | os.PathLike) -> set[int]:
     return {int(p.name.split("_")[1]) for p in shards.glob("shard_?????") if p.is_dir()}
 
 
-def write_shard(path: str | os.PathLike, index: int, rows: TensorDict) -> None:
+def write_shard(path: str | os.PathLike, index: int, rows: TensorDict,
+                pixel_storage: PixelStorage | str | None = None) -> None:
     """Write shard ``index`` (a TensorDict ``[n]`` of rows) of the dataset at ``path``, atomically.
 
+    ``pixel_storage``: how the ``"pixels"`` column is stored (``None``: zstd, :data:`~aniso_rl.data.frames.ZSTD`;
+    ``"raw"``: a memmap); every shard of a dataset must use the same (:func:`finalize_dataset` checks).
     Safe to call from worker processes: each shard has its own directory. A full disk raises ``OSError``
     (ENOSPC, with the sizes) before any row is written (memmap_io.py), and leaves no ``shard_k``.
     """
     if rows.batch_dims != 1:
         raise ValueError(f"a shard must be a TensorDict with one batch dim, got {rows.batch_size}")
+    storage = PixelStorage.parse(pixel_storage)
     final = _shard_dir(Path(path), index)
     tmp = final.with_name(final.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
+    compressed = storage.compressed and "pixels" in rows.keys()
+    if compressed:
+        # compressed in memory first, so the free-space check below knows the bytes to be written
+        frame_shape = [int(x) for x in rows.get("pixels").shape[1:]]
+        blobs, frame_index = encode_frames(rows.get("pixels"), rows.get("episode"), storage)
+        ensure_free_space(final.parent, int(frame_index[-1, 1]) + memmap_nbytes(rows.exclude("pixels")),
+                          f"shard {index} of {path}")
+        rows = rows.exclude("pixels")
     out = empty_memmap(rows, tmp)  # blocks reserved: writing through mmap can no longer SIGBUS
     out.update_(rows)
     del out
+    if compressed:
+        save_frames(tmp / FRAMES_DIR, blobs, frame_index)
+        atomic_write_text(tmp / FRAMES_DIR / SHARD_STORAGE, json.dumps({**storage.to_json(), "shape": frame_shape}))
     os.replace(tmp, final)  # why: a directory rename is atomic, so `final` exists only when complete
 
 
@@ -561,6 +683,23 @@ def action_statistics(action: torch.Tensor, chunk_rows: int = 1 << 16) -> tuple[
     return mean.tolist(), var.sqrt().tolist(), count
 
 
+def _shard_storage(path: Path, num_shards: int) -> tuple[PixelStorage, list[int] | None]:
+    """The pixel storage every shard was written with and the frame shape (``frames/storage.json``;
+    none: raw, ``(RAW, None)``)."""
+    found = set()
+    for i in range(num_shards):
+        record = _shard_dir(path, i) / FRAMES_DIR / SHARD_STORAGE
+        found.add(json.dumps(json.loads(record.read_text()), sort_keys=True) if record.is_file() else None)
+    if len(found) > 1:
+        raise ValueError(f"{path}: its shards store their pixels differently ({sorted(map(str, found))}): "
+                         "rerun the collection with overwrite=True")
+    record = found.pop()
+    if record is None:
+        return RAW, None
+    record = json.loads(record)
+    return PixelStorage.from_json({k: v for k, v in record.items() if k != "shape"}), record["shape"]
+
+
 def finalize_dataset(
     path: str | os.PathLike, num_shards: int, meta: dict[str, Any], plan: dict[str, Any] | None = None
 ) -> OfflineDataset:
@@ -587,9 +726,15 @@ def finalize_dataset(
     total = sum(s.shape[0] for s in shards)
     if total == 0:
         raise ValueError(f"{path}: the dataset would have no rows")
+    storage, frame_shape = _shard_storage(path, num_shards)
     tmp, final = path / (ROWS + ".tmp"), path / ROWS
-    for stale in (tmp, final):
+    frames_tmp, frames_final = path / (FRAMES_DIR + ".tmp"), path / FRAMES_DIR
+    for stale in (tmp, final, frames_tmp, frames_final):
         shutil.rmtree(stale, ignore_errors=True)
+    if storage.compressed:
+        parts = [_shard_dir(path, i) / FRAMES_DIR for i in range(num_shards)]
+        ensure_free_space(path, sum(frames_nbytes(p) for p in parts), f"the frames of {path}")
+        concat_frames(parts, frames_tmp)
     out = empty_memmap(shards[0][0].expand(total), tmp)  # free-space check + reserved blocks
     try:
         start = 0
@@ -614,11 +759,23 @@ def finalize_dataset(
         }
         del out, shards, episode
         # hash the files as written (read back, in the page cache): verify_dataset re-reads the same bytes
-        checksums = {name: file_digest(column_file(tmp, name)) for name in columns}
+        checksums = {"algorithm": ALGORITHM, "columns": {name: file_digest(column_file(tmp, name)) for name in columns}}
+        pixel_record = storage.to_json()
+        if storage.compressed:
+            frames = CompressedFrames(frames_tmp, frame_shape)
+            columns["pixels"] = {"dtype": "uint8", "shape": list(frame_shape)}
+            checksums["frames"] = {name: file_digest(frames_tmp / name) for name in FRAME_FILES}
+            # the SHA-256 the raw pixel column would have: a dataset's identity (model_file.dataset_identity)
+            # is then the same whichever storage it was collected in
+            checksums["columns"]["pixels"] = frames.raw_digest(ALGORITHM)
+            pixel_record.update(bytes=frames_nbytes(frames_tmp), num_chunks=frames.num_chunks)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(frames_tmp, ignore_errors=True)
         raise
     os.replace(tmp, final)
+    if storage.compressed:
+        os.replace(frames_tmp, frames_final)
 
     full_meta = dict(meta)
     full_meta.update(
@@ -630,7 +787,8 @@ def finalize_dataset(
         action_mean=mean,
         action_std=std,
         columns=columns,
-        checksums={"algorithm": ALGORITHM, "columns": checksums},
+        pixel_storage=pixel_record,
+        checksums=checksums,
         created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     )
     for name in ("state", "proprio", "goal_state"):  # cheap from the schema; check_dataset_compatible

@@ -127,8 +127,8 @@ def sample_eval_pairs(
         goal_rows=goal_rows,
         start_state=rows["state"][start_rows].clone(),
         goal_full_state=rows["state"][goal_rows].clone(),
-        goal_pixels=rows["pixels"][goal_rows].clone(),
-        start_pixels=rows["pixels"][start_rows].clone(),
+        goal_pixels=dataset.pixels[goal_rows].clone(),
+        start_pixels=dataset.pixels[start_rows].clone(),
         episodes=episodes,
     )
 

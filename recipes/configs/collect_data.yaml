@@ -16,6 +16,7 @@ backend: gymnasium
 # extra env constructor arguments; null = the reference data protocol of the env
 # (aniso_rl.data.reference_env_kwargs: TwoRoom episodes end on success). {} = the env's own defaults.
 env_kwargs: null
+pixel_storage: null   # null = zstd: lossless zstd chunks (2-16 % of raw, docs/data.md) | raw: a uint8 memmap
 overwrite: false      # replace a dataset written with other arguments
 verify: true          # check the column files against their recorded SHA-256 (~1 s per 1.4 GB)
 progress: true

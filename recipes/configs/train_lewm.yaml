@@ -18,6 +18,7 @@ workers: 2            # data-collection processes
 data_seed: 3072       # seed of the episodes collected when data_dir holds no dataset: independent of `seed`, so every
                       # training seed of an env trains on the same data (an existing dataset is used as it is)
 require_data_seed: false  # true: refuse (before training) a dataset on disk collected with another seed
+pixel_storage: null   # frames of a dataset this run collects: null = zstd (lossless chunks) | raw (docs/data.md)
 data_dir: data/${env.name}_${preset.resolution}px_${preset.data.episodes}ep
 out_dir: outputs/train_lewm/${env.name}_${preset.name}_kappa${kappa}_seed${seed}
 evaluate: true

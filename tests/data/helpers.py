@@ -48,13 +48,13 @@ def synthetic_rows(lengths, first_episode=0, side=8, action_dim=2, seed=0) -> Te
     return torch.cat(parts)
 
 
-def write_dataset(path, shards_lengths, meta=None):
+def write_dataset(path, shards_lengths, meta=None, pixel_storage=None):
     """Write a complete dataset from synthetic shards (a list of lists of episode lengths)."""
     from aniso_rl.data.storage import finalize_dataset, prepare_dataset_dir, write_shard
 
     prepare_dataset_dir(path, {"kind": "synthetic", "shards": shards_lengths})
     ep = 0
     for i, lengths in enumerate(shards_lengths):
-        write_shard(path, i, synthetic_rows(lengths, first_episode=ep, seed=i))
+        write_shard(path, i, synthetic_rows(lengths, first_episode=ep, seed=i), pixel_storage=pixel_storage)
         ep += len(lengths)
     return finalize_dataset(path, len(shards_lengths), meta or {"env_name": "synthetic"})

@@ -57,11 +57,11 @@ def test_recipe_verify_flag_checks_an_existing_dataset(tmp_path, capsys):
         return capsys.readouterr().out
 
     assert _recipe_line(run(), "checksums_verified")[:2] == ["8", "columns"]  # verify: true by default
-    pixels = out / "rows" / "pixels.memmap"
+    pixels = out / "frames" / "pixels.zst" if (out / "frames").is_dir() else out / "rows" / "pixels.memmap"
     data = bytearray(pixels.read_bytes())
     data[len(data) // 2] ^= 0xFF  # one flipped byte in an existing, complete dataset
     pixels.write_bytes(bytes(data))
-    with pytest.raises(CorruptDatasetError, match="column 'pixels'"):
+    with pytest.raises(CorruptDatasetError, match="'pixels'"):
         run("verify=true")
     assert "checksums_verified" not in run("verify=false")  # structurally intact: loads when not verified
 

@@ -24,7 +24,7 @@ from .helpers import rows_equal
 
 
 def test_rows_follow_the_reference_layout(fake_dataset):
-    rows, meta = fake_dataset.rows, fake_dataset.meta
+    rows, meta = fake_dataset.read(), fake_dataset.meta
     ids, offsets, lengths = fake_dataset.episode_bounds()
     assert ids.tolist() == list(range(12)) and fake_dataset.num_episodes == 12
     assert len(set(lengths.tolist())) > 1  # early success: lengths vary, as they will in TwoRoom
@@ -158,7 +158,7 @@ def test_real_env_collection_end_to_end(tmp_path, name):
     # no skip guard: a broken aniso_envs must fail here, not pass silently
     ds = collect_dataset(name, tmp_path / name, episodes=2, resolution=32, max_steps=10, progress=False)
 
-    rows = ds.rows
+    rows = ds.read()
     env = gym.make(aniso_envs.ENV_IDS[name], resolution=32).unwrapped
     assert ds.meta["env_id"] == aniso_envs.ENV_IDS[name] and ds.meta["policy"] == "aniso_envs.policies:make_policy"
     assert rows["pixels"].shape[1:] == (32, 32, 3) and rows["pixels"].dtype == torch.uint8
@@ -185,7 +185,7 @@ def test_the_resolution_changes_only_the_pixels(tmp_path, env_name):
     kwargs = dict(episodes=2, seed=3072, max_steps=12, progress=False, backend="gymnasium")
     low = collect_dataset(env_name, tmp_path / "16", resolution=16, **kwargs)
     high = collect_dataset(env_name, tmp_path / "24", resolution=24, **kwargs)
-    assert low.rows["pixels"].shape[-3:] == (16, 16, 3) and high.rows["pixels"].shape[-3:] == (24, 24, 3)
+    assert low.pixels.shape[-3:] == (16, 16, 3) and high.pixels.shape[-3:] == (24, 24, 3)
     assert rows_equal(low.rows.exclude("pixels"), high.rows.exclude("pixels"))
     assert not torch.equal(low.rows["state"], collect_dataset(env_name, tmp_path / "s1", resolution=16,
                                                               **{**kwargs, "seed": 1}).rows["state"])

@@ -24,7 +24,7 @@ def test_meta_records_env_resolution_and_dims(tworoom):
     env = gym.make("aniso_envs/TwoRoom-v0", resolution=16).unwrapped
     meta = tworoom.meta
     assert meta["env_id"] == "aniso_envs/TwoRoom-v0" and meta["env_name"] == "tworoom"
-    assert meta["resolution"] == 16 and meta["format_version"] == 3
+    assert meta["resolution"] == 16 and meta["format_version"] == 4
     assert meta["action_dim"] == env.action_space.shape[0]
     assert meta["state_dim"] == env.state_dim and meta["goal_state_dim"] == env.goal_state_dim
     assert meta["proprio_dim"] == tworoom.rows["proprio"].shape[1]

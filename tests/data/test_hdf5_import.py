@@ -43,7 +43,7 @@ def _write_reference(path, chw=False, side=24, ep_len=EP_LEN):
 def test_round_trip(tmp_path):
     cols, offsets = _write_reference(tmp_path / "ref.h5")
     ds = import_lewm_hdf5(tmp_path / "ref.h5", tmp_path / "ds", chunk_rows=7, env_name="pusht", progress=False)
-    rows = ds.rows
+    rows = ds.read()
     assert ds.num_frames == EP_LEN.sum() and ds.num_episodes == len(EP_LEN)
     assert np.array_equal(rows["pixels"].numpy(), cols["pixels"])
     a = rows["action"].numpy()
@@ -81,8 +81,8 @@ def test_chw_pixels_and_resize_on_import(tmp_path):
     cols, _ = _write_reference(tmp_path / "ref.h5", chw=True)
     ds = import_lewm_hdf5(tmp_path / "ref.h5", tmp_path / "ds", chunk_rows=5, resolution=16, progress=False)
     hwc = torch.from_numpy(cols["pixels"]).permute(0, 2, 3, 1)
-    assert ds.rows["pixels"].shape == (EP_LEN.sum(), 16, 16, 3)
-    assert torch.equal(ds.rows["pixels"], resize_uint8_pixels(hwc, 16))
+    assert ds.pixels[:].shape == (EP_LEN.sum(), 16, 16, 3)
+    assert torch.equal(ds.pixels[:], resize_uint8_pixels(hwc, 16))
     assert ds.meta["resolution"] == 16 and ds.meta["source_resolution"] == 24
 
 
@@ -92,11 +92,11 @@ def test_interrupted_import_resumes(tmp_path, monkeypatch):
     calls = {"n": 0}
     original = hdf5_import.write_shard
 
-    def crash_on_third(path, index, rows):
+    def crash_on_third(path, index, rows, **kwargs):
         calls["n"] += 1
         if calls["n"] == 3:
             raise KeyboardInterrupt
-        original(path, index, rows)
+        original(path, index, rows, **kwargs)
 
     monkeypatch.setattr(hdf5_import, "write_shard", crash_on_third)
     with pytest.raises(KeyboardInterrupt):
@@ -106,7 +106,7 @@ def test_interrupted_import_resumes(tmp_path, monkeypatch):
     calls["n"] = -100  # no more crashes
     ds = import_lewm_hdf5(tmp_path / "ref.h5", tmp_path / "ds", chunk_rows=7, progress=False)
     assert calls["n"] == -100 + len(hdf5_import._episode_groups(np.cumsum(EP_LEN) - EP_LEN, EP_LEN, 7)) - 2
-    assert torch.equal(ds.rows["pixels"], fresh.rows["pixels"])
+    assert torch.equal(ds.pixels[:], fresh.pixels[:])
     assert torch.equal(ds.rows["episode"], fresh.rows["episode"])
 
 

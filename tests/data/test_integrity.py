@@ -15,9 +15,17 @@ from .helpers import rows_equal, synthetic_rows, write_dataset
 COLUMNS = ["pixels", "action", "state", "proprio", "goal_state", "episode", "step"]
 
 
-@pytest.fixture()
-def dataset(tmp_path):
-    return write_dataset(tmp_path / "ds", [[5, 7], [3]], meta={"env_name": "synthetic", "seed": 3, "resolution": 8})
+@pytest.fixture(params=["zstd", "raw"])
+def dataset(tmp_path, request):
+    return write_dataset(tmp_path / "ds", [[5, 7], [3]], meta={"env_name": "synthetic", "seed": 3, "resolution": 8},
+                         pixel_storage=request.param)
+
+
+def _file(ds, column):
+    """The file holding ``column`` and its name in the error messages."""
+    if column == "pixels" and ds.pixel_storage.compressed:
+        return ds.path / "frames" / "pixels.zst", "frames/pixels.zst"
+    return ds.path / "rows" / f"{column}.memmap", f"rows/{column}.memmap"
 
 
 def _meta(ds):
@@ -38,17 +46,22 @@ def _flip_byte(file, offset):
 
 def test_checksums_round_trip(dataset):
     meta = _meta(dataset)
-    assert meta["format_version"] == 3 and meta["checksums"]["algorithm"] == "sha256"
+    assert meta["format_version"] == 4 and meta["checksums"]["algorithm"] == "sha256"
     assert sorted(meta["checksums"]["columns"]) == sorted(COLUMNS)
+    if dataset.pixel_storage.compressed:  # the frames' files, hashed as written
+        for name, digest in meta["checksums"]["frames"].items():
+            assert hashlib.sha256((dataset.path / "frames" / name).read_bytes()).hexdigest() == digest
+        assert sorted(meta["checksums"]["frames"]) == ["index.npy", "pixels.zst"]
     # one digest per meta.json field but the checksums: the SHA-256 of the value's canonical JSON
     assert sorted(meta["checksums"]["meta"]) == sorted(set(meta) - {"checksums"})
     std = json.dumps(meta["action_std"], sort_keys=True, separators=(",", ":")).encode()
     assert meta["checksums"]["meta"]["action_std"] == hashlib.sha256(std).hexdigest()
-    for name, digest in meta["checksums"]["columns"].items():  # the hash of the file's bytes, as written
-        assert hashlib.sha256((dataset.path / "rows" / f"{name}.memmap").read_bytes()).hexdigest() == digest
+    for name, digest in meta["checksums"]["columns"].items():  # the hash of the raw bytes, in either storage
+        column = torch.as_tensor(dataset.pixels[:] if name == "pixels" else dataset.rows[name]).contiguous()
+        assert hashlib.sha256(column.numpy().tobytes()).hexdigest() == digest
     assert sorted(verify_dataset(dataset.path)) == sorted(COLUMNS)
     expected = torch.cat([synthetic_rows([5, 7], seed=0), synthetic_rows([3], first_episode=2, seed=1)])
-    assert rows_equal(load_dataset(dataset.path, verify=True).rows, expected)
+    assert rows_equal(load_dataset(dataset.path, verify=True).read(), expected)
 
 
 def test_deleted_column_file_names_the_column(dataset):
@@ -60,11 +73,13 @@ def test_deleted_column_file_names_the_column(dataset):
 
 
 def test_truncated_column_file_names_the_column_and_sizes(dataset):
-    file = dataset.path / "rows" / "pixels.memmap"
+    file, _ = _file(dataset, "pixels")
     size = file.stat().st_size
     with open(file, "r+b") as fh:
         fh.truncate(size - 64)
     match = rf"column 'pixels': rows/pixels.memmap has {size - 64} bytes, .* needs {size}"
+    if dataset.pixel_storage.compressed:
+        match = rf"frames/ holds {size - 64} bytes, its index ends at {size} bytes"
     with pytest.raises(CorruptDatasetError, match=match):
         load_dataset(dataset.path, verify=False)
 
@@ -89,11 +104,12 @@ def test_meta_that_disagrees_with_the_columns(dataset):
 
 @pytest.mark.parametrize("column", ["pixels", "action"])
 def test_overwritten_bytes_are_detected(dataset, column):
-    file = dataset.path / "rows" / f"{column}.memmap"
+    file, where = _file(dataset, column)
     _flip_byte(file, file.stat().st_size // 2)
     loaded = load_dataset(dataset.path, verify=False)  # structurally intact: loads without verification
     assert loaded.num_frames == 15
-    match = rf"column '{column}' \(rows/{column}.memmap: sha256 .*changed since the dataset was written"
+    prefix = "" if where.startswith("frames") else "column "
+    match = rf"{prefix}'{column}' \({where}: sha256 .*changed since the dataset was written"
     with pytest.raises(CorruptDatasetError, match=match):
         verify_dataset(dataset.path)
     with pytest.raises(CorruptDatasetError, match=match):
@@ -102,8 +118,8 @@ def test_overwritten_bytes_are_detected(dataset, column):
 
 def test_every_changed_column_is_listed(dataset):
     for column in ("pixels", "step"):
-        _flip_byte(dataset.path / "rows" / f"{column}.memmap", 3)
-    with pytest.raises(CorruptDatasetError, match=r"columns 'pixels' .*, 'step' "):
+        _flip_byte(_file(dataset, column)[0], 3)
+    with pytest.raises(CorruptDatasetError, match=r"columns .*'pixels' .*'step' |columns 'step' .*'pixels' "):
         verify_dataset(dataset)
 
 

@@ -46,7 +46,7 @@ def test_clips_match_the_raw_rows(synthetic):
     assert torch.equal(batch["state"], ds.rows["state"][rows])
     # pixels were gathered from the right rows (channel 0 encodes the step, channel 1 the episode)
     raw = from_model_pixels(batch["pixels"])
-    assert torch.equal(raw, ds.rows["pixels"][rows])
+    assert torch.equal(raw, ds.pixels[:][rows])
     assert (raw[..., 0].flatten(2) == (step % 256).unsqueeze(-1).to(torch.uint8)).all()
     # action blocks: z-scored raw actions of rows t .. t+K-1 of every kept frame t, NaN -> 0
     valid = ds.rows["action"][ds.rows["action"].isfinite().all(-1)].double()

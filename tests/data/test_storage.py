@@ -36,7 +36,7 @@ def test_round_trip_and_meta(tmp_path):
     ds = write_dataset(tmp_path / "ds", shards, meta={"env_name": "synthetic", "resolution": 8})
     firsts = [sum(map(len, shards[:i])) for i in range(len(shards))]
     expected = torch.cat([synthetic_rows(lens, first_episode=f, seed=i) for i, (lens, f) in enumerate(zip(shards, firsts))])
-    assert rows_equal(ds.rows, expected)
+    assert rows_equal(ds.read(), expected)
     assert ds.num_frames == 30 and ds.num_episodes == 6
     meta = json.loads((tmp_path / "ds" / "meta.json").read_text())
     assert meta["num_frames"] == 30 and meta["num_episodes"] == 6 and meta["resolution"] == 8
@@ -52,12 +52,12 @@ def test_round_trip_and_meta(tmp_path):
 
 
 def test_loaded_rows_are_copy_on_write(tmp_path):
-    ds = write_dataset(tmp_path / "ds", [[4, 4]])
+    ds = write_dataset(tmp_path / "ds", [[4, 4]], pixel_storage="raw")  # compressed frames are read-only
     ds.rows["pixels"][0] = 0
     ds.rows["action"][1] = 123.0
     again = load_dataset(tmp_path / "ds")
     assert again.rows["action"][1, 0] != 123.0
-    assert rows_equal(again.rows, synthetic_rows([4, 4]))
+    assert rows_equal(again.read(), synthetic_rows([4, 4]))
 
 
 def test_missing_dataset_raises(tmp_path):

@@ -29,7 +29,7 @@ def test_pairs_are_25_steps_apart_in_the_same_held_out_episode(tworoom_dataset):
     assert torch.equal(ds.rows["episode"][pairs.goal_rows], ds.rows["episode"][pairs.start_rows])
     assert torch.equal(ds.rows["step"][pairs.goal_rows] - ds.rows["step"][pairs.start_rows], torch.full((10,), 25))
     # The goal image is the recorded frame, the goal state its row's state.
-    assert torch.equal(pairs.goal_pixels, ds.rows["pixels"][pairs.goal_rows])
+    assert torch.equal(pairs.goal_pixels, ds.pixels[:][pairs.goal_rows])
     assert torch.equal(pairs.goal_full_state, ds.rows["state"][pairs.goal_rows])
     _, val = split_episodes(ds.episode_bounds()[0], 0.25, 0)
     assert bool(torch.isin(pairs.episodes, val).all())

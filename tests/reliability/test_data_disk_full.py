@@ -43,7 +43,7 @@ def _partial(path: Path, side: int = 8) -> list:
     prepare_dataset_dir(path, {"kind": "synthetic"})
     parts = [synthetic_rows([6, 5], side=side, seed=0), synthetic_rows([7], first_episode=2, side=side, seed=1)]
     for i, rows in enumerate(parts):
-        write_shard(path, i, rows)
+        write_shard(path, i, rows, pixel_storage="raw")  # the memmap path (compressed frames: test_frames.py)
     return parts
 
 
@@ -59,7 +59,7 @@ def test_finalize_checks_free_space_first_and_keeps_the_shards(tmp_path, monkeyp
     assert finished_shards(path) == {0, 1}  # nothing lost: once space is freed, finalize again
     monkeypatch.undo()
     ds = finalize_dataset(path, 2, {})
-    assert rows_equal(ds.rows, torch.cat(parts))
+    assert rows_equal(ds.read(), torch.cat(parts))
 
 
 def test_write_shard_checks_free_space(tmp_path, monkeypatch):
@@ -110,8 +110,8 @@ CHILD = textwrap.dedent(
     from aniso_rl.data.storage import finalize_dataset, prepare_dataset_dir, write_shard
     path = os.path.join(sys.argv[1], "ds")
     prepare_dataset_dir(path, {"kind": "synthetic"})
-    write_shard(path, 0, synthetic_rows([20, 20], side=64, seed=0))   # 40 rows x 12.3 kB
-    write_shard(path, 1, synthetic_rows([9], first_episode=2, side=64, seed=1))
+    write_shard(path, 0, synthetic_rows([20, 20], side=64, seed=0), pixel_storage="raw")   # 40 rows x 12.3 kB
+    write_shard(path, 1, synthetic_rows([9], first_episode=2, side=64, seed=1), pixel_storage="raw")
     if os.environ.get("FAKE_FREE") == "1":
         real = shutil.disk_usage
         shutil.disk_usage = lambda p: type(real(p))(1 << 40, 0, 1 << 40)
