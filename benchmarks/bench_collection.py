@@ -69,8 +69,11 @@ def collection_fps(name: str, out: Path, episodes: int, workers: int, backend: s
 
     shutil.rmtree(out, ignore_errors=True)
     start = time.perf_counter()
+    # raw frames: the stock-storage comparison of replay_times reads "pixels" from the rows (compressed
+    # storage: benchmarks/bench_frames.py)
     ds = collect_dataset(
-        name, out, episodes=episodes, resolution=resolution, workers=workers, backend=backend, progress=False
+        name, out, episodes=episodes, resolution=resolution, workers=workers, backend=backend, progress=False,
+        pixel_storage="raw",
     )
     wall = time.perf_counter() - start
     startup = ds.meta["collection"]["startup_seconds"] or 0.0
