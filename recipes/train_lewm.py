@@ -41,7 +41,7 @@ from aniso_rl.folder_lock import FolderLock
 from aniso_rl.precision import describe_compute, resolve_precision
 from aniso_rl.training.checkpoints import check_process_count, checkpoint_path
 from aniso_rl.training.model_file import dataset_identity
-from aniso_rl.validation import as_int, check_booleans, check_device
+from aniso_rl.validation import as_bool, as_int, check_booleans, check_device
 
 log = logging.getLogger("train_lewm")
 
@@ -51,7 +51,7 @@ log = logging.getLogger("train_lewm")
 # data_seed only matters when a collection runs: a resumed run trains on the dataset it started on.
 RESUMABLE_CHANGES = ("evaluate", "preset.eval", "preset.planning", "planner", "preset.cem", "out_dir", "workers",
                      "logger", "allow_config_change", "verify_data", "data_seed", "require_data_seed", "fit_clips",
-                     "pixel_storage")
+                     "pixel_storage", "decode_threads", "sample_ahead")
 
 
 # The keys the default out_dir already names (env.name, preset.name, kappa, seed): a multirun job that
@@ -210,9 +210,12 @@ def train(cfg: DictConfig) -> dict:
     check_splits_before_training(dataset, cfg, evaluation)
     # Every rank samples the same global batch of B clips (same seed) and trains on its B / W shard, so
     # a W-process run sees exactly the clips of a one-process run (tests/reliability/test_ddp_recipe.py).
+    sample_ahead = device.type == "cuda" if str(cfg.sample_ahead) == "auto" else as_bool("sample_ahead", cfg.sample_ahead)
     replay = make_clip_replay_buffer(dataset, num_frames=t.num_frames, frameskip=frameskip,
                                      batch_size=t.batch_size, split="train", val_fraction=t.val_fraction,
-                                     split_seed=cfg.split_seed, device=device, seed=cfg.seed + 1)
+                                     split_seed=cfg.split_seed, device=device, seed=cfg.seed + 1,
+                                     decode_threads=as_int("decode_threads", cfg.decode_threads, low=1),
+                                     sample_ahead=sample_ahead)
     shard = t.batch_size // world
     sample = replay.sample if world == 1 else (lambda: replay.sample()[rank * shard:(rank + 1) * shard])
     steps, horizon = training_steps(num_clips=replay.num_clips, batch_size=t.batch_size, epochs=t.epochs,

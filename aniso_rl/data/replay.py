@@ -37,6 +37,7 @@ from __future__ import annotations
 import inspect
 import os
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Literal
 
 import torch
@@ -293,7 +294,8 @@ class ClipReplayBuffer(TensorDictReplayBuffer):
 
     RNG_STATE_VERSION = 1
 
-    def __init__(self, *, num_frames: int, frameskip: int, clip_batch_size: int, **kwargs) -> None:
+    def __init__(self, *, num_frames: int, frameskip: int, clip_batch_size: int, sample_ahead: bool = False,
+                 **kwargs) -> None:
         self.num_frames = check_int("num_frames", num_frames, 1)
         self.frameskip = check_int("frameskip", frameskip, 1)
         self.clip_batch_size = check_int("batch_size", clip_batch_size, 1)
@@ -301,6 +303,11 @@ class ClipReplayBuffer(TensorDictReplayBuffer):
         # installs it lazily and under private names
         self._sample_generator: torch.Generator | None = kwargs.get("generator")
         self._prefetching = bool(kwargs.get("prefetch"))
+        if sample_ahead and (self._sample_generator is None or self._prefetching):
+            raise ValueError("sample_ahead needs a seeded buffer (seed=) and no prefetch: its batch order and "
+                             "resume state come from the buffer's own generator")
+        self._ahead = None  # (future of the next default batch, generator state before it was drawn)
+        self._ahead_pool = ThreadPoolExecutor(1, thread_name_prefix="clips") if sample_ahead else None
         super().__init__(batch_size=self.clip_batch_size * self.num_frames * self.frameskip, **kwargs)
         # sample(n) with another clip count is intended here: silence torchrl's one-time conflict warning
         self._warned_batch_size_conflict = True
@@ -311,6 +318,23 @@ class ClipReplayBuffer(TensorDictReplayBuffer):
         With ``prefetch`` only the default batch size can be sampled (a TorchRL restriction).
         """
         clips = self.clip_batch_size if batch_size is None else check_int("batch_size", batch_size, 1)
+        if self._ahead_pool is not None:
+            if clips != self.clip_batch_size or kwargs:
+                raise ValueError(f"a sample_ahead buffer samples only its own batch size ({self.clip_batch_size} "
+                                 f"clips), got {clips}{' and ' + str(sorted(kwargs)) if kwargs else ''}")
+            if self._ahead is None:
+                state = self._sample_generator.get_state()  # before the worker starts drawing
+                self._ahead = (self._ahead_pool.submit(self._sample_now, clips), state)
+            data, info = self._ahead[0].result()
+            # the generator now stands after this batch's draws: the state an exact resume restores
+            # (get_rng_state) while the next batch is drawn ahead
+            state = self._sample_generator.get_state()
+            self._ahead = (self._ahead_pool.submit(self._sample_now, clips), state)
+            return (data, info) if return_info else data
+        data, info = self._sample_now(clips, **kwargs)
+        return (data, info) if return_info else data
+
+    def _sample_now(self, clips: int, **kwargs):
         slice_len = self.num_frames * self.frameskip
         rows = None if clips == self.clip_batch_size else clips * slice_len  # None: the prefetchable default
         data, info = ReplayBuffer.sample(self, rows, return_info=True, **kwargs)
@@ -319,7 +343,7 @@ class ClipReplayBuffer(TensorDictReplayBuffer):
             index = index[0]
         if isinstance(index, torch.Tensor):
             data.set("index", index.reshape(clips, slice_len)[:, :: self.frameskip].to(data.device))
-        return (data, info) if return_info else data
+        return data, info
 
     @property
     def num_clips(self) -> int:
@@ -353,6 +377,8 @@ class ClipReplayBuffer(TensorDictReplayBuffer):
             )
         if self._sample_generator is None:
             return {"version": self.RNG_STATE_VERSION, "global_generator": torch.get_rng_state()}
+        if self._ahead is not None:  # the batch drawn ahead is not returned yet: the state before it
+            return {"version": self.RNG_STATE_VERSION, "generator": self._ahead[1].clone()}
         return {"version": self.RNG_STATE_VERSION, "generator": self._sample_generator.get_state()}
 
     def set_rng_state(self, state: dict[str, torch.Tensor | int]) -> None:
@@ -372,6 +398,9 @@ class ClipReplayBuffer(TensorDictReplayBuffer):
                 f"with {key!r}, got {have}: build it with the same seed= as the one that was saved"
             )
         if key == "generator":
+            if self._ahead is not None:  # a batch drawn ahead from the old state: drop it
+                self._ahead[0].result()
+                self._ahead = None
             self._sample_generator.set_state(state[key].cpu())
         else:
             torch.set_rng_state(state[key].cpu())
@@ -391,6 +420,7 @@ def make_clip_replay_buffer(
     seed: int | None = None,
     prefetch: int | None = None,
     decode_threads: int = 1,
+    sample_ahead: bool = False,
 ) -> ClipReplayBuffer:
     """A replay buffer of training clips over a dataset (no copy: the storage maps the dataset files).
 
@@ -415,6 +445,10 @@ def make_clip_replay_buffer(
             an exact resume (:meth:`ClipReplayBuffer.get_rng_state` refuses).
         decode_threads: threads that decode a batch's compressed frames (a dataset stored raw ignores
             it). docs/data.md has the measured frames per second.
+        sample_ahead: draw and decode the next batch in a background thread while the caller trains on
+            this one, keeping the exact batch order and resume of a plain buffer (needs ``seed``; only
+            the default ``batch_size`` can then be sampled). The training loop waits only when decoding
+            takes longer than its step.
 
     Raises:
         TypeError, ValueError: a non-integer or < 1 ``num_frames`` / ``frameskip`` / ``batch_size``, an
@@ -483,4 +517,5 @@ def make_clip_replay_buffer(
         transform=transform,
         generator=generator,
         prefetch=prefetch,
+        sample_ahead=bool(sample_ahead),
     )

@@ -19,6 +19,8 @@ data_seed: 3072       # seed of the episodes collected when data_dir holds no da
                       # training seed of an env trains on the same data (an existing dataset is used as it is)
 require_data_seed: false  # true: refuse (before training) a dataset on disk collected with another seed
 pixel_storage: null   # frames of a dataset this run collects: null = zstd (lossless chunks) | raw (docs/data.md)
+decode_threads: 1     # threads decoding a batch's compressed frames (more on a GPU machine's spare cores)
+sample_ahead: auto    # draw + decode the next batch while this one trains (same batches, exact resume): auto = on CUDA
 data_dir: data/${env.name}_${preset.resolution}px_${preset.data.episodes}ep
 out_dir: outputs/train_lewm/${env.name}_${preset.name}_kappa${kappa}_seed${seed}
 evaluate: true

@@ -87,3 +87,28 @@ def test_prefetching_buffer_cannot_promise_an_exact_resume(synthetic):
     rb = _build(synthetic, seed=0, prefetch=2)
     with pytest.raises(RuntimeError, match="exact resume needs prefetch=None"):
         rb.get_rng_state()
+
+
+def test_sampling_ahead_gives_the_same_batches_and_resume_state(fake_dataset):
+    """The next batch drawn in a background thread: the same batches in the same order, and a state
+    saved mid-stream resumes (in either kind of buffer) exactly where the plain buffer would."""
+    from aniso_rl.data import make_clip_replay_buffer
+
+    kwargs = dict(num_frames=3, frameskip=2, batch_size=8, seed=11)
+    plain = make_clip_replay_buffer(fake_dataset, **kwargs)
+    ahead = make_clip_replay_buffer(fake_dataset, sample_ahead=True, **kwargs)
+    for _ in range(3):
+        a, b = plain.sample(), ahead.sample()
+        assert torch.equal(a["pixels"], b["pixels"]) and torch.equal(a["index"], b["index"])
+    state = ahead.get_rng_state()
+    assert torch.equal(state["generator"], plain.get_rng_state()["generator"])
+    expected = [plain.sample()["index"] for _ in range(2)]
+    for buffer in (make_clip_replay_buffer(fake_dataset, sample_ahead=True, **kwargs),
+                   make_clip_replay_buffer(fake_dataset, **kwargs), ahead):
+        buffer.sample()
+        buffer.set_rng_state(state)
+        assert all(torch.equal(buffer.sample()["index"], e) for e in expected)
+    with pytest.raises(ValueError, match="samples only its own batch size"):
+        ahead.sample(4)
+    with pytest.raises(ValueError, match="needs a seeded buffer"):
+        make_clip_replay_buffer(fake_dataset, num_frames=3, frameskip=2, batch_size=8, sample_ahead=True)
