@@ -159,20 +159,28 @@ def plan_cost(model, planner: PlannerConfig, precision: str, repeats: int = 3, c
     encoding and element-wise work not counted), on a second call: the first does one-off work (6,400 more
     FLOPs on the smoke model). The same settings count the same FLOPs: the shapes, not the values, set them.
     Seconds: the median of ``repeats`` timed calls (the search alone; the evaluation's ``seconds_per_plan``
-    also holds its env steps and rendering, spread over its plans)."""
+    also holds its env steps and rendering, spread over its plans), on the model's device (on a GPU the
+    queued kernels are waited for before the clock is read)."""
     import time
+
+    from aniso_rl.envs.model_based import module_device
 
     built = planner.build(model, cost, seed=0, precision=precision)
     d = int(model.latent_dim)
+    device = module_device(model)
     g = torch.Generator().manual_seed(0)
-    z = torch.randn(1, d, generator=g)
-    goal = torch.randn(1, d, generator=g)
+    z = torch.randn(1, d, generator=g).to(device)
+    goal = torch.randn(1, d, generator=g).to(device)
     built.plan(z, goal)
     flops = machine.count_flops(lambda: built.plan(z, goal))
     times = []
     for _ in range(repeats):
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
         t0 = time.perf_counter()
         built.plan(z, goal)
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
         times.append(time.perf_counter() - t0)
     return flops, float(np.median(times))
 
@@ -280,7 +288,7 @@ def sweep_env(cfg: DictConfig, plan: dict, cpu: dict) -> None:
                 pairs = compare.pair_record(env, out / "evaluation.json", data)
                 solved = np.asarray(pairs["solved_at_start"], dtype=bool)
             if model is None:
-                model, _ = load_world_model(ckpt, "cpu")
+                model, _ = load_world_model(ckpt, cfg.device)  # search_seconds: where the evaluation planned
             flops, search_seconds = plan_cost(model, planner, ev_cfg.precision,
                                               cost=make_goal_cost(ev_cfg.cost, ev_cfg.cost_gamma))
             record = {

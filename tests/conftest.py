@@ -17,12 +17,13 @@ def _seed_torch():
 
 
 def pytest_collection_modifyitems(config, items):
-    if torch.cuda.is_available():
-        return
-    skip_gpu = pytest.mark.skip(reason="needs CUDA")
+    # Tests marked `cuda` (tests/cuda/) run where torch sees a CUDA GPU and are skipped elsewhere
+    # (CUDA_VISIBLE_DEVICES= hides every GPU).
+    skip_cuda = pytest.mark.skipif(not torch.cuda.is_available(),
+                                   reason="needs a CUDA GPU (torch.cuda.is_available() is False)")
     for item in items:
-        if "gpu" in item.keywords:
-            item.add_marker(skip_gpu)
+        if item.get_closest_marker("cuda") is not None:
+            item.add_marker(skip_cuda)
 
 
 # ---- the recipes in this process, and one smoke dataset and checkpoint per test run ------------------

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import importlib
+import json
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -37,3 +40,41 @@ def test_compare_option_parsing(bench):
     assert bench_planner.parse_planner("cem") == ("cem", {})
     with pytest.raises(ValueError, match="key=value"):
         bench_planner.parse_planner("cem:optim_steps")
+
+
+@pytest.fixture(scope="module")
+def gpu_check():
+    sys.path.insert(0, str(BENCHMARKS))
+    try:
+        yield importlib.import_module("gpu_check")
+    finally:
+        sys.path.remove(str(BENCHMARKS))
+
+
+def test_gpu_check_refuses_to_run_without_cuda(gpu_check, monkeypatch):
+    monkeypatch.setattr(gpu_check.torch.cuda, "is_available", lambda: False)  # as CUDA_VISIBLE_DEVICES= does
+    for argv in ([], ["--device-only"], ["--device", "cuda:0", "--quick"]):
+        with pytest.raises(SystemExit, match="no CUDA GPU visible to torch") as exc:
+            gpu_check.main(argv)
+        assert exc.value.code != 0
+
+
+def test_gpu_check_sh_fails_at_once_without_a_gpu():
+    env = {**os.environ, "CUDA_VISIBLE_DEVICES": "", "PYTHON": sys.executable, "OMP_NUM_THREADS": "1"}
+    run = subprocess.run(["bash", str(BENCHMARKS / "gpu_check.sh")], capture_output=True, text=True, timeout=120, env=env,
+                         check=False)
+    assert run.returncode == 1
+    assert "no CUDA GPU visible to torch" in run.stderr and "== pytest" not in run.stdout  # stopped before the tests
+
+
+def test_gpu_check_code_path_on_the_cpu(gpu_check, tmp_path):
+    """``--device cpu --quick``: the paper architecture at smoke sizes, through the same JSON writing."""
+    out = tmp_path / "gpu.json"
+    gpu_check.main(["--device", "cpu", "--steps", "2", "--quick", "--plans", "1", "--out", str(out)])
+    report = json.loads(out.read_text())
+    assert report["device"]["type"] == "cpu" and report["device"]["torch"] == gpu_check.torch.__version__
+    train, plan = report["train"], report["plan"]
+    assert (train["image_size"], train["encoder"], train["steps"], train["images_per_step"]) == (224, "vit patch 14", 2, 8)
+    assert train["images_per_second"] > 0 and train["peak_memory_gib"] is None
+    assert plan["budget"] == {"planning_horizon": 5, **gpu_check.QUICK_PLAN}
+    assert plan["fp32"]["cost_dtype"] == "float32" and len(plan["fp32"]["seconds_per_plan"]) == 1

@@ -310,7 +310,7 @@ def random_policy_success(
     pairs, common = setup.pairs, setup.common
     success = []
     for seed in seeds:
-        rnd = evaluate_planning(RandomBlockPolicy(seed=seed), pairs, **common, progress=False)
+        rnd = evaluate_planning(RandomBlockPolicy(seed=seed), pairs, **{**common, "device": "cpu"}, progress=False)
         success.append([bool(x) for x in rnd["success"]])
     rows = [[int(a), int(b)] for a, b in zip(pairs.start_rows.tolist(), pairs.goal_rows.tolist())]
     return {"seeds": seeds, "pairs": rows, "success": success}
@@ -354,7 +354,9 @@ def evaluate_checkpoint(
     }
     if config.random_baseline:
         random_policy = RandomBlockPolicy(seed=config.seed)  # the block spec: set by the collector from the env
-        rnd = evaluate_planning(random_policy, pairs, **common)
+        # On the CPU whatever the planner's device: the policy draws from its own CPU RNG stream (and
+        # has no model to run), so its episodes are those of a CPU evaluation.
+        rnd = evaluate_planning(random_policy, pairs, **{**common, "device": "cpu"})
         summary["random"] = summarize(rnd, pairs)
         summary["random"].pop("per_pair")
         summary["random"]["per_pair_success"] = [bool(s) for s in rnd["success"]]

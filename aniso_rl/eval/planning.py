@@ -34,6 +34,7 @@ from tqdm.auto import tqdm
 
 from .. import keys
 from ..envs.factory import make_env, resolve_env_id
+from ..envs.model_based import module_device
 from ..envs.transforms import make_planning_env
 from .protocol import EvalPairs, wilson_interval
 
@@ -214,7 +215,7 @@ def evaluate_planning(
     parallel: bool = True,
     primer=None,
     plans_per_episode: int | None = None,
-    device: str | torch.device = "cpu",
+    device: str | torch.device | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Run ``policy`` on every pair for ``budget`` raw steps; returns per-pair results and rollouts.
@@ -231,6 +232,10 @@ def evaluate_planning(
             else ``SerialEnv``).
         primer: the planner's ``make_primer()`` (carries its plan state between steps).
         plans_per_episode: for the seconds-per-plan figure (default 1).
+        device: where the policy runs (a planner: its world model's device); ``None``: the device of the
+            policy's first parameter (the CPU for a policy without any, e.g. :class:`RandomBlockPolicy`).
+            The envs always step on the CPU and the episodes are stored there: on a GPU the collector
+            moves each step's observations to the policy and its action blocks back.
 
     Returns:
         dict with ``success`` bool [P], ``first_success_step`` [P] (raw steps, -1 if never),
@@ -253,10 +258,15 @@ def evaluate_planning(
     # One batch = one episode of every env (E x blocks frames): a progress bar over episode rounds. Rounds
     # continue until every pair has been run (a batched env may reset once more than the collector, which
     # moves its cycle on by one pair: two spare rounds); a pair run twice keeps its first episode.
+    policy_device = torch.device(device) if device is not None else (
+        module_device(policy) if isinstance(policy, nn.Module) else torch.device("cpu"))
     t0 = time.perf_counter()
     max_rounds = math.ceil(p / num_envs) + 2
+    # env_device: the simulators and the pixel transforms are CPU code (a GPU env_device would have the
+    # collector cast the batched env, its workers and its goal frames to the GPU).
     collector = Collector(batched, policy, frames_per_batch=num_envs * blocks,
-                          total_frames=num_envs * blocks * max_rounds, device=device)
+                          total_frames=num_envs * blocks * max_rounds, policy_device=policy_device,
+                          env_device="cpu", storing_device="cpu")
     episodes: list[TensorDictBase | None] = [None] * p
     bar = tqdm(total=p, desc=f"evaluate {env_name}", disable=not progress, dynamic_ncols=True)
     try:

@@ -49,8 +49,16 @@ class ActionEncoder(nn.Module):
         its oneDNN epilogue, the second Linear with its bias in the epilogue. Equal to :meth:`forward` to
         float rounding; ``forward`` itself where the fused kernels do not apply (autograd, autocast,
         :func:`~aniso_rl.modules.onednn.reference_kernels`). Measured [15000, 10] -> 256 + SiLU, fp32:
-        1.16 ms fused vs 9.0 ms as Linear then SiLU."""
+        1.16 ms fused vs 9.0 ms as Linear then SiLU.
+
+        On an accelerator the Conv1d runs as the matmul it is: torch lets cuDNN convolutions compute
+        float32 in TF32 by default (``torch.backends.cudnn.allow_tf32``, 10 mantissa bits), float32 matmuls
+        not (``torch.backends.cuda.matmul.allow_tf32``), so the planner's fp32 candidates stay fp32."""
         first, _, last = self.mlp
+        if actions.device.type != "cpu":
+            if actions.ndim < 2 or actions.shape[-1] != self.action_dim:
+                raise ValueError(f"actions must be [..., T, {self.action_dim}], got {tuple(actions.shape)}")
+            return self.mlp(torch.nn.functional.linear(actions, self.conv.weight[:, :, 0], self.conv.bias))
         if not fused_linear_applies(actions, first.weight, (torch.float32, torch.bfloat16)):
             return self(actions)
         if actions.ndim < 2 or actions.shape[-1] != self.action_dim:

@@ -92,7 +92,13 @@ def sample_directions(
 
     Normalised Gaussian columns are uniform on the sphere. Pass ``seed`` (e.g. the global step, as in
     Algorithm 1) for directions that are reproducible and identical on every DDP rank; or an explicit
-    ``generator``; with neither, the global RNG is used (LeWM's unseeded behaviour).
+    ``generator``; with neither, the global RNG of ``device`` is used (LeWM's unseeded behaviour).
+
+    Devices: seeded directions are drawn from a CPU generator and copied to ``device`` (pinned, queued
+    without a host sync on CUDA), so a seed gives the same directions, bit for bit, on every device: a GPU
+    run optimises the objective of a CPU run, and a checkpoint resumes on another device with the same
+    directions (a CUDA generator draws another stream from the same seed). An explicit ``generator``
+    draws on its own device, the result is then copied to ``device``.
 
     Example:
         >>> A = sample_directions(192, 1024, seed=0)
@@ -101,11 +107,19 @@ def sample_directions(
     """
     if seed is not None and generator is not None:
         raise ValueError("pass either seed or generator, not both")
+    target = None if device is None else torch.device(device)
     if seed is not None:
-        generator = torch.Generator(device=device if device is not None else "cpu")
-        generator.manual_seed(int(seed))
-    a = torch.randn(dim, num_directions, generator=generator, dtype=dtype, device=device)
-    return a / a.norm(p=2, dim=0, keepdim=True)
+        generator = torch.Generator().manual_seed(int(seed))
+    draw_on = target if generator is None else generator.device
+    a = torch.randn(dim, num_directions, generator=generator, dtype=dtype, device=draw_on)
+    a = a / a.norm(p=2, dim=0, keepdim=True)
+    if target is None or a.device == target:
+        return a
+    if a.device.type == "cpu" and target.type == "cuda":
+        # From pinned memory the copy is queued behind the step's kernels; from pageable memory the
+        # driver may wait for them (one host sync per training step).
+        return a.pin_memory().to(target, non_blocking=True)
+    return a.to(target)
 
 
 def _all_reduce_sum(x: Tensor, process_group) -> Tensor:

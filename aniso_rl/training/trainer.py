@@ -218,7 +218,10 @@ class Trainer:
         remove_stale_temporaries(self.checkpoint_path)
         if not self.checkpoint_path.is_file():
             return False
-        state = load_checkpoint(self.checkpoint_path, map_location=self.device)
+        # Loaded on the CPU: the RNG states must be CPU byte tensors (torch.set_rng_state and the CUDA
+        # generators refuse device tensors), and load_state_dict copies every parameter and optimiser
+        # state onto its parameter's device.
+        state = load_checkpoint(self.checkpoint_path, map_location="cpu")
         diff = config_diff(state.get("config", {}), self.config, self.config_ignore)
         if diff:
             msg = (f"{self.checkpoint_path} was written by a run with another configuration:\n  "
