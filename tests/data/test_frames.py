@@ -93,7 +93,7 @@ def test_a_complete_raw_dataset_is_used_as_it_is_by_a_compressed_collection(both
     raw, _ = both_formats
     name = f"{fake_env.__name__}:{fake_env.FAKE_ENV_ID}"
     again = collect_dataset(name, raw.path, episodes=12, resolution=16, workers=1, seed=0,
-                            policy=fake_env.make_fake_policy, progress=False)  # the default: zstd
+                            policy=fake_env.make_fake_policy, progress=False, pixel_storage="zstd")
     assert again.pixel_storage.codec == "raw" and rows_equal(again.read(), raw.read())
 
 
@@ -112,7 +112,7 @@ def test_a_full_disk_at_finalize_is_an_oserror_and_keeps_the_shards(tmp_path, mo
     prepare_dataset_dir(path, {"kind": "synthetic"})
     parts = [synthetic_rows([6, 5], seed=0), synthetic_rows([7], first_episode=2, seed=1)]
     for i, rows in enumerate(parts):
-        write_shard(path, i, rows)
+        write_shard(path, i, rows, pixel_storage="zstd")
     real = shutil.disk_usage
     monkeypatch.setattr(shutil, "disk_usage", lambda p: type(real(p))(1 << 30, 0, 1000))
     with pytest.raises(OSError, match="not enough free disk space for the frames of") as info:
@@ -124,7 +124,7 @@ def test_a_full_disk_at_finalize_is_an_oserror_and_keeps_the_shards(tmp_path, mo
 
 
 def test_a_changed_frame_index_is_detected(tmp_path):
-    ds = write_dataset(tmp_path / "ds", [[5, 7], [3]])
+    ds = write_dataset(tmp_path / "ds", [[5, 7], [3]], pixel_storage="zstd")
     index = np.load(ds.path / "frames" / "index.npy")
     index[3, 1] += 1  # a chunk boundary moved by one byte: decodes garbage or fails
     np.save(ds.path / "frames" / "index.npy", index)
@@ -135,8 +135,9 @@ def test_a_changed_frame_index_is_detected(tmp_path):
         load_dataset(ds.path, verify=False)
 
 
-def test_the_hdf5_import_writes_compressed_frames(tmp_path):
+def test_the_hdf5_import_writes_compressed_frames(tmp_path, monkeypatch):
     h5py = pytest.importorskip("h5py")
+    monkeypatch.delenv("ANISO_RL_PIXEL_STORAGE", raising=False)  # the library's own default
     from aniso_rl.data import import_lewm_hdf5
 
     rows = synthetic_rows([4, 6], side=8, seed=5)
