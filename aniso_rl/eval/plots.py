@@ -12,6 +12,7 @@ Figures (paper):
     :func:`plot_feature_spectra`      Fig. ``feature_spectrum`` (normalised feature eigenvalues)
     :func:`plot_local_cost_geometry`  Figs. ``cost-main`` / ``cost-additional``
     :func:`plot_success_vs_kappa`     Fig. ``kappa_sweep`` (+ realised condition number vs bound)
+    :func:`plot_kappa_sweep`          one env's sweep: success with intervals beside the J_pred gap
     :func:`plot_prediction_vs_success` Fig. ``prediction_planning``
     :func:`plot_toy_separation`       Fig. ``toy`` (the 2-D prediction-planning separation)
 
@@ -53,6 +54,7 @@ __all__ = [
     "plot_feature_spectra",
     "plot_local_cost_geometry",
     "plot_success_vs_kappa",
+    "plot_kappa_sweep",
     "plot_prediction_vs_success",
     "plot_toy_separation",
     "toy_separation_figure",
@@ -327,6 +329,76 @@ def plot_success_vs_kappa(kappas: Sequence[float], success: Sequence[float], pat
         ax.set_xlabel("anisotropy bound kappa")
         ax.set_ylabel("realised target condition number")
         ax.legend(fontsize=7)
+    return _save(fig, path, dpi)
+
+
+def plot_kappa_sweep(kappas: Sequence[float], success: Sequence[float], success_ci: Sequence[Sequence[float]], path, *,
+                     baseline: float, baseline_ci: Sequence[float] | None = None,
+                     gap_kappas: Sequence[float] = (), gaps: Sequence[float] = (),
+                     gap_ci: Sequence[Sequence[float]] = (), paper_kappas: Sequence[float] | None = None,
+                     paper_success: Sequence[float] | None = None, paper_pairs: int | None = None,
+                     gap_label: str = r"$J_{\mathrm{pred}}$ gap vs kappa = 1", gap_note: str = "", title: str = "",
+                     dpi: int = 120) -> Path:
+    """One env's kappa sweep (``recipes/kappa_sweep.py``). Left: success (%) vs kappa (log x) with its
+    intervals, the kappa = 1 run as a horizontal line with its interval as a band, and the paper's sweep as a
+    second series (with ``paper_pairs``: Wilson intervals of that many pairs). Right: an ordering gap (the
+    run's accuracy minus kappa 1's on the same cases) vs kappa with its intervals, or ``gap_note`` where there
+    is none.
+
+    Args:
+        kappas, success, success_ci: [R] the runs (kappa != 1), success in [0, 1], (low, high) intervals.
+        baseline, baseline_ci: kappa 1's success and interval, in [0, 1].
+        gap_kappas, gaps, gap_ci: [G] the runs with a gap (kappa 1 itself is 0 by definition).
+        paper_kappas, paper_success: the paper's sweep, success in [0, 1].
+    """
+    k = np.asarray(kappas, dtype=np.float64)
+    s = np.asarray(success, dtype=np.float64)
+    if k.shape != s.shape or len(success_ci) != k.size:
+        raise ValueError(f"kappas {k.shape}, success {s.shape} and success_ci ({len(success_ci)}) must agree")
+    if len(gap_kappas) != len(gaps) or len(gaps) != len(gap_ci):
+        raise ValueError("gap_kappas, gaps and gap_ci must have one entry per run")
+    fig = _figure(9.2, 3.4)
+    ax, gx = fig.subplots(1, 2)
+    shown = [1.0, *k.tolist(), *(float(v) for v in (paper_kappas or []))]
+    lo_k, hi_k = min(shown) / 1.25, max(shown) * 1.25
+    ax.axhline(100 * baseline, color="tab:blue", lw=1.2, label="kappa = 1 (LeWM)")
+    if baseline_ci is not None:
+        ax.axhspan(100 * baseline_ci[0], 100 * baseline_ci[1], color="tab:blue", alpha=0.12, lw=0)
+    if k.size:
+        ci = np.asarray(success_ci, dtype=np.float64).reshape(-1, 2)
+        order = np.argsort(k)
+        ax.errorbar(k[order], 100 * s[order], yerr=100 * np.abs(ci[order].T - s[order]), fmt="o-", color="tab:red",
+                    ms=5, lw=1.2, capsize=3, label="AnisoWM (this repo)", zorder=3)
+    if paper_kappas is not None and paper_success is not None:
+        pk, ps = np.asarray(paper_kappas, dtype=np.float64), np.asarray(paper_success, dtype=np.float64)
+        yerr = None
+        if paper_pairs:
+            from .protocol import wilson_interval
+
+            bounds = np.array([wilson_interval(round(p * paper_pairs), int(paper_pairs)) for p in ps])
+            yerr = 100 * np.abs(bounds.T - ps)
+        label = "paper" + (f" ({paper_pairs} pairs, single runs)" if paper_pairs else "")
+        ax.errorbar(pk * 1.04, 100 * ps, yerr=yerr, fmt="s--", color="0.45", ms=4, lw=1.0, capsize=2, label=label)
+    for a in (ax, gx):
+        a.set_xscale("log", base=2)
+        a.set_xlim(lo_k, hi_k)
+        _kappa_ticks(a, sorted(set(shown)))
+        a.set_xlabel("anisotropy bound kappa")
+    ax.set_ylabel("planning success (%)")
+    ax.set_title(title or "success vs kappa", fontsize=9)
+    ax.legend(fontsize=7)
+    gx.axhline(0.0, color="tab:blue", lw=1.0)
+    if len(gaps):
+        gk, g = np.asarray(gap_kappas, dtype=np.float64), np.asarray(gaps, dtype=np.float64)
+        gci = np.asarray(gap_ci, dtype=np.float64).reshape(-1, 2)
+        order = np.argsort(gk)
+        gx.errorbar(gk[order], g[order], yerr=np.abs(gci[order].T - g[order]), fmt="o-", color="tab:red", ms=5,
+                    lw=1.2, capsize=3)
+    else:
+        gx.text(0.5, 0.5, gap_note or "no gap measured", transform=gx.transAxes, ha="center", va="center",
+                fontsize=8, wrap=True)
+    gx.set_ylabel(gap_label)
+    gx.set_title("ordering accuracy gap (same cases)", fontsize=9)
     return _save(fig, path, dpi)
 
 
