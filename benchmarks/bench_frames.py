@@ -9,8 +9,8 @@ Parts (each writes its entry of benchmarks/results/frames.json, with the machine
 
 * ``sizes``: per env and resolution, ``--episodes`` episodes collected as the paper preset collects them
   (the env's reference data protocol and episode limit; the library's default zstd storage), then the
-  bytes per frame of raw (H * W * 3) and of each candidate codec: zstd levels over chunks of 1 / 4 / 16
-  frames of one episode, lz4 (when installed), PNG and WebP lossless (opencv). zstd-3 / 1 frame is the
+  bytes per frame of raw (H * W * 3) and of each candidate codec: zstd levels 1 and 3 over chunks of 1 / 4 / 16
+  frames of one episode, zstd 9 and 19 per frame, lz4 (when installed), PNG and WebP lossless (opencv). zstd-3 / 1 frame is the
   collected dataset's own file; the other codecs are measured on every frame (zstd, lz4) or on every
   ``--image-stride``-th frame of every episode (PNG, WebP: their encoders take ~0.5-5 ms per frame).
   The extrapolation to the paper preset's 10,000 episodes uses the measured frames per episode.
@@ -75,7 +75,8 @@ def codec_sizes(ds, image_stride: int) -> dict:
     """Bytes per frame of each candidate codec over the dataset's episodes (see the module doc)."""
     import cv2
 
-    candidates = {f"zstd-{lvl}/{chunk}": (_zstd(lvl), chunk, 1) for lvl in (1, 3, 9) for chunk in (1, 4, 16)}
+    candidates = {f"zstd-{lvl}/{chunk}": (_zstd(lvl), chunk, 1) for lvl in (1, 3) for chunk in (1, 4, 16)}
+    candidates["zstd-9/1"] = (_zstd(9), 1, 1)
     candidates["zstd-19/1"] = (_zstd(19), 1, image_stride)  # ~30x slower to encode than level 3
     if _lz4() is not None:
         candidates["lz4/1"] = (_lz4(), 1, 1)
@@ -227,6 +228,45 @@ def training(args, root: Path) -> dict:
     return out
 
 
+def report(result: dict) -> str:
+    """Markdown tables of a frames.json (docs/data.md)."""
+    lines = []
+    sizes = result.get("sizes")
+    if sizes:
+        cpu = result.get("sizes_machine", result["machine"])["cpu"]["model"]
+        names = list(next(iter(sizes.values()))["codecs"])
+        lines += [f"Bytes per frame as a percentage of raw (`H * W * 3`), {next(iter(sizes.values()))['episodes']} "
+                  f"episodes per env collected as the paper preset collects them ({cpu}); `zstd-L/C`: zstd level L "
+                  "over chunks of C frames of one episode; **stored**: the default, the dataset's own file.", "",
+                  "| env | px | frames | raw B/frame | **stored** | " + " | ".join(names) + " | 10,000 episodes raw / stored |",
+                  "|---|---|---|---|---|" + "---|" * len(names) + "---|"]
+        for key, e in sizes.items():
+            env, res = key.rsplit("_", 1)
+            cells = [f"{100 * e['codecs'][n]['fraction']:.1f}" for n in names]
+            lines.append(f"| {env} | {res} | {e['frames']} | {e['raw_bytes_per_frame']} | **{100 * e['stored_fraction']:.1f}** | "
+                         + " | ".join(cells) + f" | {e['paper_dataset_gb']['raw']:.1f} GB / {e['paper_dataset_gb']['stored']:.1f} GB |")
+        lines.append("")
+    sampling = result.get("sampling")
+    if sampling:
+        cpu = result.get("sampling_machine", result["machine"])
+        lines += [f"Clip sampling, frames per second (PushT, clips of 4 frames 5 rows apart; {cpu['cpu']['model']}, "
+                  f"{cpu['threads']} torch threads; median over alternated batches):", "",
+                  "| px | batch (clips) | raw | zstd, 1 decode thread | zstd, 2 decode threads |", "|---|---|---|---|---|"]
+        for res, e in sampling.items():
+            lines.append(f"| {res} | {e['raw']['batch']} | {e['raw']['frames_per_second']:,.0f} | "
+                         f"{e['zstd_1thread']['frames_per_second']:,.0f} | {e['zstd_2threads']['frames_per_second']:,.0f} |")
+        lines.append("")
+    training = result.get("training")
+    if training:
+        cpu = result.get("training_machine", result["machine"])
+        lo, hi = training["ratio_ci95"]
+        lines += [f"cpu-preset training on TwoRoom {training['resolution']} px (batch {training['batch']}, {cpu['cpu']['model']}, "
+                  f"{cpu['threads']} threads; {training['blocks']} alternated blocks of {training['block_steps']} steps): "
+                  f"raw {training['steps_per_second']['raw']:.2f} steps/s, zstd {training['steps_per_second']['zstd']:.2f} "
+                  f"steps/s, ratio {training['ratio_zstd_over_raw']:.3f} [{lo:.3f}, {hi:.3f}] (95 % bootstrap over blocks).", ""]
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--parts", nargs="+", default=["sizes", "sampling", "training"],
@@ -243,7 +283,11 @@ def main() -> None:
     parser.add_argument("--keep-data", action="store_true", help="keep the 224 px datasets of the sizes part")
     parser.add_argument("--quick", action="store_true", help="a smoke run: 3 episodes, 16 px, 2 blocks")
     parser.add_argument("--out", type=Path, default=RESULTS / "frames.json")
+    parser.add_argument("--report", action="store_true", help="print the Markdown tables of --out and exit")
     args = parser.parse_args()
+    if args.report:
+        print(report(json.loads(args.out.read_text())))
+        return
     if args.quick:
         args.episodes, args.resolutions, args.image_stride, args.sampling_batches = 3, [16], 1, 2
     threads = torch.get_num_threads()
