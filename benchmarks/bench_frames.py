@@ -16,7 +16,7 @@ Parts (each writes its entry of benchmarks/results/frames.json, with the machine
   The extrapolation to the paper preset's 10,000 episodes uses the measured frames per episode.
 * ``sampling``: frames per second of ``make_clip_replay_buffer(...).sample()`` (clips of 4 frames,
   frameskip 5, batch 64 at 64 px / 32 at 224 px) from a raw and from a compressed copy of the same
-  episodes, with 1 and 2 decode threads, alternated batch by batch.
+  PushT episodes (200; 100 at 224 px), with 1 and 2 decode threads, alternated batch by batch.
 * ``training``: cpu-preset training steps per second (sample + forward + backward + AdamW, the Trainer's
   work per step) on TwoRoom 64 px stored raw vs compressed, alternated in blocks of ``--block-steps``
   steps; the ratio with a bootstrap interval over the blocks.
@@ -138,7 +138,7 @@ def _raw_copy(ds, path: Path):
 def sampling(args, root: Path) -> dict:
     out = {}
     for res in args.resolutions:
-        episodes = 40 if args.quick else 200
+        episodes = 40 if args.quick else (200 if res <= 96 else 100)  # 100 at 224 px: 4.5 GB raw, in the page cache
         packed = collect_dataset("pusht", root / f"sampling_{res}", episodes=episodes, resolution=res, workers=2,
                                  seed=0, backend="gymnasium", env_kwargs=reference_env_kwargs("pusht"),
                                  max_steps=60 if args.quick else None, progress=False)
