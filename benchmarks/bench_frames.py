@@ -14,7 +14,9 @@ Parts (each writes its entry of benchmarks/results/frames.json, with the machine
   collected dataset's own file; the other codecs are measured on every frame (zstd, lz4) or on every
   ``--image-stride``-th frame of every episode (PNG, WebP: their encoders take ~0.5-5 ms per frame).
   The extrapolation to the paper preset's 10,000 episodes uses the measured frames per episode.
-* ``sampling``: frames per second of ``make_clip_replay_buffer(...).sample()`` (clips of 4 frames,
+* ``sampling``: frames per second of the uint8 clip frames (``dataset.pixels.index_select``, what the
+  storage costs; on a GPU run the float conversion happens on the GPU) and of a whole
+  ``make_clip_replay_buffer(...).sample()`` on the CPU (clips of 4 frames,
   frameskip 5, batch 64 at 64 px / 32 at 224 px) from a raw and from a compressed copy of the same
   PushT episodes (200; 100 at 224 px), with 1 and 2 decode threads, alternated batch by batch.
 * ``training``: cpu-preset training steps per second (sample + forward + backward + AdamW, the Trainer's
@@ -144,24 +146,39 @@ def sampling(args, root: Path) -> dict:
                                  max_steps=60 if args.quick else None, progress=False)
         raw = _raw_copy(packed, root / f"sampling_{res}_raw")
         batch = 64 if res <= 96 else 32
+        sources = {"raw": raw.pixels, "zstd_1thread": packed.frames, "zstd_2threads": packed.frames.with_threads(2)}
         buffers = {"raw": make_clip_replay_buffer(raw, batch_size=batch, seed=0, split="all"),
                    "zstd_1thread": make_clip_replay_buffer(packed, batch_size=batch, seed=0, split="all"),
                    "zstd_2threads": make_clip_replay_buffer(packed, batch_size=batch, seed=0, split="all",
                                                             decode_threads=2)}
+        gen = torch.Generator().manual_seed(0)
+
+        def clip_rows() -> torch.Tensor:  # batch clips of 4 frames 5 rows apart, as ClipTransform gathers
+            starts = torch.randint(0, packed.num_frames - 16, (batch, 1), generator=gen)
+            return (starts + torch.arange(0, 20, 5)).reshape(-1)
+
+        gather = {name: [] for name in sources}
         times = {name: [] for name in buffers}
-        for rb in buffers.values():  # warm-up: page cache, thread pools
+        for name in buffers:  # warm-up: page cache, thread pools
             for _ in range(3):
-                rb.sample()
+                buffers[name].sample()
+                sources[name].index_select(0, clip_rows())
         for _ in range(args.sampling_batches):
+            rows = clip_rows()
             for name, rb in buffers.items():
+                t0 = time.perf_counter()
+                sources[name].index_select(0, rows)
+                gather[name].append(time.perf_counter() - t0)
                 t0 = time.perf_counter()
                 rb.sample()
                 times[name].append(time.perf_counter() - t0)
         frames = batch * 4
-        out[str(res)] = {name: {"frames_per_second": frames / float(np.median(t)), "batch": batch,
-                                "batches": len(t)} for name, t in times.items()}
-        print(f"sampling {res:3d} px, {batch} clips of 4 frames: " + ", ".join(
-            f"{n} {v['frames_per_second']:8.0f} frames/s" for n, v in out[str(res)].items()), flush=True)
+        out[str(res)] = {name: {"frames_per_second": frames / float(np.median(t)),
+                                "uint8_frames_per_second": frames / float(np.median(gather[name])),
+                                "batch": batch, "batches": len(t)} for name, t in times.items()}
+        print(f"sampling {res:3d} px, {batch} clips of 4 frames (uint8 gather / full CPU sample): " + ", ".join(
+            f"{n} {v['uint8_frames_per_second']:8.0f} / {v['frames_per_second']:6.0f} frames/s"
+            for n, v in out[str(res)].items()), flush=True)
         for path in (packed.path, raw.path):
             shutil.rmtree(path, ignore_errors=True)
     return out
@@ -251,10 +268,13 @@ def report(result: dict) -> str:
         cpu = result.get("sampling_machine", result["machine"])
         lines += [f"Clip sampling, frames per second (PushT, clips of 4 frames 5 rows apart; {cpu['cpu']['model']}, "
                   f"{cpu['threads']} torch threads; median over alternated batches):", "",
-                  "| px | batch (clips) | raw | zstd, 1 decode thread | zstd, 2 decode threads |", "|---|---|---|---|---|"]
+                  "| px | batch (clips) | what | raw | zstd, 1 decode thread | zstd, 2 decode threads |",
+                  "|---|---|---|---|---|---|"]
         for res, e in sampling.items():
-            lines.append(f"| {res} | {e['raw']['batch']} | {e['raw']['frames_per_second']:,.0f} | "
-                         f"{e['zstd_1thread']['frames_per_second']:,.0f} | {e['zstd_2threads']['frames_per_second']:,.0f} |")
+            for what, key in (("uint8 clip frames", "uint8_frames_per_second"),
+                              ("whole sample (CPU, float model pixels)", "frames_per_second")):
+                lines.append(f"| {res} | {e['raw']['batch']} | {what} | {e['raw'][key]:,.0f} | "
+                             f"{e['zstd_1thread'][key]:,.0f} | {e['zstd_2threads'][key]:,.0f} |")
         lines.append("")
     training = result.get("training")
     if training:
