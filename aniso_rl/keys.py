@@ -15,7 +15,6 @@ EPISODE = "episode"  # trajectory id (SliceSampler traj_key)
 STEP = "step"
 EMBEDDING = "embedding"  # encoder latent z [.., D]
 ACTION_EMBEDDING = "action_embedding"
-NEXT_EMBEDDING = ("next", "embedding")
 PREDICTED_EMBEDDING = ("next", "predicted_embedding")
 GOAL_PIXELS = ("goal", "pixels")
 GOAL_EMBEDDING = ("goal", "embedding")
@@ -52,7 +51,7 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 # LambdaRegLoss and LeWMLoss: at kappa = 1 Lambda-Reg is SIGReg, so a LeWM run's loss_lambdareg and
 # lambdareg_statistic are SIGReg's term and statistic.
 LAMBDAREG_STATISTIC = "lambdareg_statistic"  # the statistic before the coeff (mean over time slices)
-LEGACY_REGULARIZER_STATISTIC = "regularizer_statistic"  # LeWMLoss's name for it before: old metrics.csv
+LEGACY_REGULARIZER_STATISTIC = "regularizer_statistic"  # the column of lambdareg_statistic in older metrics.csv files
 TARGET_CONDITION_NUMBER = "target_condition_number"  # max v / min v of the learned target (<= kappa)
 TARGET_VARIANCE_MIN = "target_variance_min"
 TARGET_VARIANCE_MAX = "target_variance_max"

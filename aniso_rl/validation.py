@@ -1,7 +1,10 @@
-"""Argument checks shared by the library: real scalars (Python, NumPy or 0-d tensors) and integers.
+"""Argument checks shared by the library: real scalars (Python, NumPy or 0-d tensors), integers, booleans,
+devices, finite tensors and image sides.
 
-Why a helper: ``kappa=np.float32(2.0)`` or ``torch.tensor(2.)`` are legitimate numbers a user passes,
-while ``True``, ``"2"``, ``nan`` or ``2.5`` episodes are mistakes that used to pass or fail far away.
+Each check runs at the call, before any work, and its message names the argument: ``kappa=np.float32(2.0)``
+or ``torch.tensor(2.)`` are numbers and pass, while ``True``, ``"2"``, ``nan``, ``2.5`` episodes,
+``max_steps=-1`` or ``resolution=0`` are refused there instead of yielding an untrainable dataset or an
+error deep inside a library (``range() arg 3 must not be zero``, ``ZeroDivisionError``).
 """
 
 from __future__ import annotations
@@ -9,12 +12,14 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 import torch
+from aniso_envs.base import MIN_RESOLUTION
 
-__all__ = ["as_real", "as_int", "as_bool", "check_booleans", "check_device", "non_finite_tensors",
-           "check_finite_tensors"]
+__all__ = ["MIN_RESOLUTION", "as_real", "as_int", "as_bool", "check_int", "check_resolution", "check_booleans",
+           "check_device", "non_finite_tensors", "check_finite_tensors"]
 
 # How many offending tensors a refusal names: a corrupted file can hold hundreds; the count says the rest.
 _MAX_NAMED = 10
@@ -66,12 +71,49 @@ def as_int(name: str, value, *, low: int | None = None) -> int:
     return out
 
 
+def check_int(name: str, value: Any, minimum: int | None = None, *, allow_none: bool = False) -> int | None:
+    """:func:`as_int` with ``low=minimum``, and ``None`` passed through when ``allow_none``.
+
+    Raises:
+        TypeError: not an integer (e.g. ``episodes=2.5``; ``2.0`` is refused too: a float count is a bug).
+        ValueError: below ``minimum``.
+
+    Examples:
+        >>> check_int("episodes", 3, 1), check_int("max_steps", None, 1, allow_none=True)
+        (3, None)
+        >>> check_int("episodes", 2.5, 1)
+        Traceback (most recent call last):
+        ...
+        TypeError: episodes must be an integer, got 2.5 (float)
+    """
+    if value is None and allow_none:
+        return None
+    return as_int(name, value, low=minimum)
+
+
+def check_resolution(name: str, value: Any, *, allow_none: bool = False) -> int | None:
+    """An image side for a stored dataset: an integer >= :data:`MIN_RESOLUTION` (16 px, the smallest side
+    the environments render at: ``aniso_envs.base.MIN_RESOLUTION``, defined there since ``aniso_envs``
+    knows nothing of this library).
+
+    Examples:
+        >>> check_resolution("resolution", 3)
+        Traceback (most recent call last):
+        ...
+        ValueError: resolution must be >= 16 pixels (MIN_RESOLUTION), got 3
+    """
+    value = check_int(name, value, allow_none=allow_none)
+    if value is not None and value < MIN_RESOLUTION:
+        raise ValueError(f"{name} must be >= {MIN_RESOLUTION} pixels (MIN_RESOLUTION), got {value}")
+    return value
+
+
 def as_bool(name: str, value) -> bool:
     """``value`` if it is a real boolean (Python or NumPy ``bool``), else a ``TypeError`` naming ``name``.
 
-    Strings are refused, ``"false"`` and ``"no"`` included: ``bool("no")`` is True, so a string passed for
-    a flag used to mean "yes" (``overwrite=no`` deleted a dataset). Hydra parses ``true`` / ``false`` on
-    the command line as booleans; ``0`` / ``1`` are refused too (a flag is not a count).
+    Strings are refused, ``"false"`` and ``"no"`` included: ``bool("no")`` is True, so a string flag would
+    mean "yes" (``overwrite=no`` would delete a dataset). Hydra parses ``true`` / ``false`` on the command
+    line as booleans; ``0`` / ``1`` are refused too (a flag is not a count).
 
     Example:
         >>> as_bool("overwrite", False)

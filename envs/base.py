@@ -43,7 +43,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-MIN_RESOLUTION = 16  # below 16 px the 64-px layouts lose whole features (TwoRoom's 4-px border -> 0.3 px)
+# The smallest image side, for the envs and for aniso_rl's datasets (aniso_rl.validation re-exports it):
+# below 16 px the 64-px layouts lose whole features (TwoRoom's 4-px border -> 0.3 px), and a ViT with the
+# paper's 14 px patches needs one whole patch.
+MIN_RESOLUTION = 16
 RENDER_MODES = (None, "rgb_array")
 
 
@@ -62,7 +65,7 @@ def check_resolution(resolution: Any, owner: str) -> int:
 
 def check_flag(value: Any, name: str, owner: str) -> bool:
     """A real boolean (Python or NumPy), else a ``TypeError``: ``bool("false")`` is True, so a string flag
-    (``gym.make(..., terminate_on_success="false")``) used to mean the opposite of what it says."""
+    (``gym.make(..., terminate_on_success="false")``) would mean the opposite of what it says."""
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
     raise TypeError(f"{owner}: {name} must be True or False, got {value!r} ({type(value).__name__})")

@@ -163,7 +163,7 @@ def plan_cost(model, planner: PlannerConfig, precision: str, repeats: int = 3, c
     queued kernels are waited for before the clock is read)."""
     import time
 
-    from aniso_rl.envs.model_based import module_device
+    from aniso_rl.modules import module_device
 
     built = planner.build(model, cost, seed=0, precision=precision)
     d = int(model.latent_dim)

@@ -9,6 +9,7 @@ from aniso_rl.data.collection import (
     collect_dataset,
     collect_episode,
     collect_episode_gym,
+    episode_rows,
     episode_seeds,
     reference_env_kwargs,
 )
@@ -34,7 +35,7 @@ from aniso_rl.data.storage import (
     verify_dataset,
     write_shard,
 )
-from aniso_rl.data.validation import MIN_RESOLUTION
+from aniso_rl.validation import MIN_RESOLUTION
 
 __all__ = [
     "ClipReplayBuffer",
@@ -59,6 +60,7 @@ __all__ = [
     "collect_dataset",
     "collect_episode",
     "collect_episode_gym",
+    "episode_rows",
     "episode_seeds",
     "reference_env_kwargs",
     "finalize_dataset",

@@ -6,7 +6,8 @@ shards of ``episodes_per_shard``; worker processes take shards from a queue and 
 atomically (:func:`aniso_rl.data.storage.write_shard`); the parent finalises the dataset once every
 shard exists (see storage.py for the layout and the crash/resume guarantees).
 
-Backends (same rows, byte for byte; tests/data/test_collection.py checks it):
+Backends (same rows, byte for byte; tests/data/test_collection.py checks it): both build an episode's
+rows with one function, :func:`episode_rows`; they differ only in how the env is stepped.
 
 * ``"torchrl"`` (default): an episode is one ``env.rollout`` of a :class:`ScriptedPolicyModule` in the
   TorchRL env of :func:`aniso_rl.envs.make_env`, from ``env.reset(seed=...)``. ``env.rollout`` rather
@@ -35,16 +36,16 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torch import Tensor
 
 from aniso_rl.data.lifeline import die_with_parent, make_lifeline
 from aniso_rl.data.frames import PixelStorage
 from aniso_rl.data.storage import (
     OfflineDataset, finalize_dataset, load_dataset, plan_storage_entry, prepare_dataset_dir, write_shard,
 )
-from aniso_rl.data.validation import check_int, check_resolution
 from aniso_rl.envs.factory import make_env, resolve_env_id, short_env_name
 from aniso_rl.folder_lock import FolderLock
-from aniso_rl.validation import as_bool
+from aniso_rl.validation import as_bool, check_int, check_resolution
 
 logger = logging.getLogger(__name__)
 
@@ -55,6 +56,7 @@ __all__ = [
     "reference_env_kwargs",
     "collect_episode",
     "collect_episode_gym",
+    "episode_rows",
     "DEFAULT_POLICY",
 ]
 
@@ -152,13 +154,44 @@ def _resolve_policy_factory(policy: str | Callable) -> tuple[Callable, str]:
     return factory, policy
 
 
+def episode_rows(observations: TensorDictBase, actions: Tensor, episode: int) -> TensorDict:
+    """An episode's rows ``[L + 1]`` in the storage layout (storage.py), both backends' one row builder.
+
+    Args:
+        observations: ``[L + 1]`` rows of ``o_0 .. o_L`` (the keys of ``ROW_KEYS`` it has; ``pixels``
+            required), ``is_success`` the success flag of each observation.
+        actions: ``[L, A]``, ``a_t`` taken from ``o_t``.
+        episode: the episode index written in every row.
+
+    Returns:
+        Row ``t < L`` holds ``o_t`` and ``a_t``; row ``L`` holds the final observation and a NaN action;
+        ``episode`` and ``step`` (int64) columns.
+
+    Examples:
+        >>> obs = TensorDict({"pixels": torch.zeros(3, 4, 4, 3, dtype=torch.uint8),
+        ...                   "is_success": torch.tensor([False, False, True])}, [3])
+        >>> rows = episode_rows(obs, torch.ones(2, 2), episode=5)
+        >>> rows["action"][:, 0].tolist(), rows["step"].tolist(), rows["episode"].tolist()
+        ([1.0, 1.0, nan], [0, 1, 2], [5, 5, 5])
+    """
+    if "pixels" not in observations.keys():
+        raise KeyError(f"the env's observations have no 'pixels' entry (got {list(observations.keys())})")
+    n = observations.shape[0]
+    if actions.shape[0] != n - 1:
+        raise ValueError(f"{n} observations need {n - 1} actions, got {actions.shape[0]}")
+    rows = TensorDict({k: observations.get(k) for k in ROW_KEYS if k in observations.keys()}, batch_size=[n])
+    nan_action = torch.full((1, *actions.shape[1:]), float("nan"))
+    rows.set("action", torch.cat([actions.float(), nan_action]))
+    rows.set("episode", torch.full((n,), int(episode), dtype=torch.int64))
+    rows.set("step", torch.arange(n, dtype=torch.int64))
+    return rows
+
+
 def collect_episode(
     env, policy_factory: Callable, policy_env_name: str, episode: int, seed: int, max_steps: int
 ) -> TensorDict:
-    """Run one seeded episode; returns its rows ``[L + 1]`` in the storage layout (storage.py).
-
-    Row ``t < L`` holds ``o_t`` and ``a_t``; row ``L`` holds the final observation and a NaN action.
-    """
+    """Run one seeded episode in a TorchRL env (the ``"torchrl"`` backend: one ``env.rollout``); returns
+    its rows ``[L + 1]`` (:func:`episode_rows`)."""
     env_seed, policy_seed = episode_seeds(seed, episode)
     td = env.reset(seed=env_seed)
     gym_env = env.base_env._env  # the gymnasium env: scripted policies take its action_space
@@ -167,21 +200,15 @@ def collect_episode(
     module.reset(td)
     traj = env.rollout(max_steps, module, auto_reset=False, tensordict=td, break_when_any_done=True)
     keys = [k for k in ROW_KEYS if k in traj.keys()]
-    if "pixels" not in keys:
-        raise KeyError(f"the env's observations have no 'pixels' entry (got {list(traj.keys())})")
-    length = traj.shape[0]
-    rows = torch.cat([traj.select(*keys), traj[-1]["next"].select(*keys).unsqueeze(0)])
-    nan_action = torch.full((1, *action_shape), float("nan"))
-    rows.set("action", torch.cat([traj["action"].float(), nan_action]))
-    rows.set("episode", torch.full((length + 1,), int(episode), dtype=torch.int64))
-    rows.set("step", torch.arange(length + 1, dtype=torch.int64))
-    return rows
+    observations = torch.cat([traj.select(*keys), traj[-1]["next"].select(*keys).unsqueeze(0)])
+    return episode_rows(observations, traj["action"], episode)
 
 
 def collect_episode_gym(
     env, policy_factory: Callable, policy_env_name: str, episode: int, seed: int, max_steps: int
 ) -> TensorDict:
-    """:func:`collect_episode` on a plain gymnasium env (the ``"gymnasium"`` backend); same rows."""
+    """:func:`collect_episode` stepped directly on a gymnasium env (the ``"gymnasium"`` backend); the
+    same rows (:func:`episode_rows`)."""
     env_seed, policy_seed = episode_seeds(seed, episode)
     obs, info = env.reset(seed=env_seed)
     policy = policy_factory(policy_env_name, env.action_space, policy_seed)
@@ -201,16 +228,12 @@ def collect_episode_gym(
             break
     frames.append({k: np.asarray(obs[k]) for k in OBS_KEYS if k in obs})
     successes.append(bool(info.get("is_success", False)))
-    actions.append(np.full(action_shape, np.nan, dtype=np.float32))
     if "pixels" not in frames[0]:
         raise KeyError(f"the env's observations have no 'pixels' entry (got {list(obs)})")
-    n = len(frames)
-    rows = TensorDict({k: torch.from_numpy(np.stack([f[k] for f in frames])) for k in frames[0]}, batch_size=[n])
-    rows.set("is_success", torch.tensor(successes))
-    rows.set("action", torch.from_numpy(np.stack(actions)))
-    rows.set("episode", torch.full((n,), int(episode), dtype=torch.int64))
-    rows.set("step", torch.arange(n, dtype=torch.int64))
-    return rows
+    observations = TensorDict({k: torch.from_numpy(np.stack([f[k] for f in frames])) for k in frames[0]},
+                              batch_size=[len(frames)])
+    observations.set("is_success", torch.tensor(successes))
+    return episode_rows(observations, torch.from_numpy(np.stack(actions)), episode)
 
 
 BACKENDS = ("torchrl", "gymnasium")
@@ -366,7 +389,7 @@ def collect_dataset(
     workers = check_int("workers", workers, 1)
     seed = check_int("seed", seed, 0)
     resolution = check_resolution("resolution", resolution)
-    # max_steps=-1 gave episodes of 2 frames and no action, marked COMPLETE
+    # max_steps < 1 would give episodes of 2 frames and no action, marked COMPLETE
     max_steps = check_int("max_steps", max_steps, 1, allow_none=True)
     episodes_per_shard = check_int("episodes_per_shard", episodes_per_shard, 1, allow_none=True)
     progress, overwrite, verify = (as_bool(name, value) for name, value in
@@ -469,7 +492,7 @@ def _collect_locked(out_dir, plan, *, overwrite, verify, episodes, episodes_per_
             "seconds_this_run": elapsed,
             "frames_this_run": frames,
             "frames_per_second": frames / elapsed if elapsed > 0 else None,
-            # worker start-up (spawn + imports) until the first episode arrives: ~5-10 s per run
+            # worker start-up (spawn + imports) until the first episode arrives
             "startup_seconds": None if first_episode_at is None else first_episode_at - start,
             "resumed_episodes": done_episodes,
         },
@@ -480,8 +503,8 @@ def _collect_locked(out_dir, plan, *, overwrite, verify, episodes, episodes_per_
 def _mp_context():
     """forkserver (spawn where it does not exist): never a plain fork of this process, whose torch /
     OpenMP / EGL state can deadlock a child. The fork server imports this module once and forks the
-    workers from it: importing torch + tensordict + torchrl costs ~5-10 s per process here, which
-    spawn would pay once per worker."""
+    workers from it: importing torch + tensordict + torchrl takes seconds per process, which spawn would
+    pay once per worker."""
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload([__name__])

@@ -26,8 +26,8 @@ from aniso_rl.data.frames import PixelStorage
 from aniso_rl.data.storage import (
     OfflineDataset, finalize_dataset, load_dataset, plan_storage_entry, prepare_dataset_dir, write_shard,
 )
-from aniso_rl.data.validation import check_int, check_resolution
 from aniso_rl.envs.pixels import resize_uint8_pixels
+from aniso_rl.validation import check_int, check_resolution
 
 logger = logging.getLogger(__name__)
 

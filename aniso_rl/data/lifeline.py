@@ -2,8 +2,9 @@
 
 Why: collection workers are forked by multiprocessing's fork server, so their parent is the fork server,
 not the process the user runs; and the fork server lives as long as any of its children does (each
-child holds the write end of its "alive" pipe). ``kill -9`` of ``collect_data.py`` therefore left both
-the workers and the fork server running, collecting and then blocking forever on a queue nobody reads.
+child holds the write end of its "alive" pipe). Without these mechanisms ``kill -9`` of
+``collect_data.py`` would leave both the workers and the fork server running, collecting and then
+blocking forever on a queue nobody reads.
 
 Two mechanisms, both armed by :func:`die_with_parent` at the worker's start:
 
@@ -53,7 +54,7 @@ def die_with_parent(reader) -> None:
                 reader.recv_bytes()  # the parent never sends: this returns only at EOF (EOFError)
         except (EOFError, OSError):
             pass
-        # os._exit: no atexit / queue-feeder joins, which are what hung the orphaned workers before
+        # os._exit: no atexit handlers or queue-feeder joins, which block an orphaned worker forever
         os._exit(EXIT_PARENT_GONE)
 
     threading.Thread(target=watch, name="lifeline", daemon=True).start()

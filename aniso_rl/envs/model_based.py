@@ -34,8 +34,6 @@ frame and the goal and writes this env's reset state), e.g. as the policy of a `
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator
 from typing import Any
 
 import torch
@@ -48,40 +46,10 @@ from torchrl.envs.model_based import ModelBasedEnvBase
 from .. import keys
 from ..goal_costs import GoalCost, TerminalGoalCost
 from ..keys import LATENT_ACTIONS, LATENT_EMBEDDINGS, LATENT_LENGTH, LATENT_STEP
+from ..modules.utils import eval_mode, module_device
 
-__all__ = ["LatentWorldModelEnv", "eval_mode"]
-
-
-@contextlib.contextmanager
-def eval_mode(module: nn.Module) -> Iterator[nn.Module]:
-    """Run ``module`` (and its children) in eval mode inside the block, restoring its mode afterwards.
-
-    Restores the modes exactly, also where children were in another mode than their parent (each
-    module's ``training`` flag is saved, not only the root's).
-
-    Example:
-        >>> net = nn.Sequential(nn.Linear(4, 8), nn.BatchNorm1d(8)).train()
-        >>> with eval_mode(net):
-        ...     out = net(torch.randn(1, 4))  # one row: a train-mode BatchNorm would raise
-        >>> net.training, net[1].training
-        (True, True)
-    """
-    modes = [(m, m.training) for m in module.modules()]
-    module.eval()
-    try:
-        yield module
-    finally:
-        for m, training in modes:
-            m.training = training
-
-
-def module_device(module: nn.Module) -> torch.device:
-    """Device of a module's first parameter or buffer (CPU for a module with neither)."""
-    for t in module.parameters():
-        return t.device
-    for t in module.buffers():
-        return t.device
-    return torch.device("cpu")
+# eval_mode and module_device live in aniso_rl.modules.utils; re-exported here for the code importing them from here.
+__all__ = ["LatentWorldModelEnv", "eval_mode", "module_device"]
 
 
 def action_dim_of(world_model: nn.Module) -> int:

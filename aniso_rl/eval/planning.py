@@ -34,8 +34,8 @@ from tqdm.auto import tqdm
 
 from .. import keys
 from ..envs.factory import make_env, resolve_env_id
-from ..envs.model_based import module_device
 from ..envs.transforms import make_planning_env
+from ..modules.utils import module_device
 from .protocol import EvalPairs, wilson_interval
 
 __all__ = ["RandomBlockPolicy", "PairLabel", "evaluate_planning", "goal_states_for_pairs", "start_outcomes",

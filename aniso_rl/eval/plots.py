@@ -487,8 +487,8 @@ def toy_separation_figure(system: ToySystem, rows: Sequence[Mapping], runs: Mapp
     ax.plot(*_level_set(sigma_inv, ref, goal, circle), "--", color="tab:red", lw=1.2, label=r"$\Sigma^{-1}$ reference cost")
     ax.plot(*task.tolist(), "o", color="tab:green", ms=8, label="task optimum")
     ax.plot(*ref.tolist(), "s", color="tab:red", ms=8, mfc="none", label=r"$\Sigma^{-1}$ optimum")
-    # Every learned quantity of panel (a) at the one sigma of its title (the Lambda-Reg choices were drawn at
-    # the highest noise under a lowest-noise title).
+    # Every learned quantity of panel (a) at the one sigma of its title (drawn at another noise, the
+    # Lambda-Reg choices would not match the title).
     sig = [r for k, r in runs.items() if k.startswith("sigreg/") and r["noise_std"] == noise0]
     if sig:
         metric = torch.tensor([r["metric"] for r in sig], dtype=torch.float64).mean(0)

@@ -13,10 +13,11 @@ from __future__ import annotations
 from typing import Callable
 
 import torch
-import torch.nn.functional as F
 from tensordict import TensorDictBase
 
+from ..modules.utils import eval_mode
 from ..modules.world_model import LeWorldModel
+from ..objectives.lewm import prediction_loss
 
 __all__ = ["teacher_forced_loss"]
 
@@ -24,9 +25,10 @@ __all__ = ["teacher_forced_loss"]
 @torch.no_grad()
 def teacher_forced_loss(world_model: LeWorldModel, sample: Callable[[], TensorDictBase], *, num_batches: int,
                         pixels_key: str = "pixels", action_key: str = "action") -> float:
-    """Mean over ``num_batches`` sampled clip batches of LeWM's prediction loss (eq. of the LeWM loss: MSE
-    between ``pred_proj(predictor(z_{1..T-1}, a_{1..T-1}))`` and ``z_{2..T}``), the model in eval mode
-    (no dropout, BatchNorm running statistics), in fp32. The model's train / eval mode is restored.
+    """Mean over ``num_batches`` sampled clip batches of LeWM's prediction loss
+    (:func:`aniso_rl.objectives.prediction_loss`, ``LeWMLoss``'s ``loss_prediction``: the MSE between
+    ``pred_proj(predictor(z_{1..T-1}, a_{1..T-1}))`` and ``z_{2..T}``), the model in eval mode (no dropout,
+    BatchNorm running statistics), in fp32. Each module's train / eval mode is restored (:func:`~aniso_rl.modules.eval_mode`).
 
     Args:
         world_model: a :class:`~aniso_rl.modules.LeWorldModel`.
@@ -49,24 +51,11 @@ def teacher_forced_loss(world_model: LeWorldModel, sample: Callable[[], TensorDi
     """
     if int(num_batches) < 1:
         raise ValueError(f"num_batches must be >= 1, got {num_batches}")
-    was_training = world_model.training
-    world_model.eval()
-    try:
-        total = 0.0
+    total = 0.0
+    with eval_mode(world_model):
         for _ in range(int(num_batches)):
             td = sample()
-            pixels, actions = td.get(pixels_key), td.get(action_key)
-            if pixels.ndim != 5 or actions.ndim != 3 or pixels.shape[:2] != actions.shape[:2]:
-                raise ValueError(f"expected {pixels_key!r} [B, T, 3, H, W] and {action_key!r} [B, T, A] with the "
-                                 f"same B, T; got {tuple(pixels.shape)} and {tuple(actions.shape)}")
-            ctx = pixels.shape[1] - 1
-            if not 1 <= ctx <= world_model.history:
-                raise ValueError(f"clips of T = {ctx + 1} frames need 2 <= T <= history + 1 = {world_model.history + 1}")
-            z = world_model.encode(pixels.float())
-            # the last row of an episode has a NaN action (the reference's convention); LeWMLoss zeroes it
-            a = world_model.encode_actions(torch.nan_to_num(actions.float(), nan=0.0))
-            pred = world_model.predict(z[:, :ctx], a[:, :ctx])
-            total += float(F.mse_loss(pred.float(), z[:, 1:].float()))
-        return total / int(num_batches)
-    finally:
-        world_model.train(was_training)
+            # fp32 inputs; the model's own keys, so that its modules read and write where they do in training
+            loss, _ = prediction_loss(world_model, td.get(pixels_key).float(), td.get(action_key).float())
+            total += float(loss)
+    return total / int(num_batches)

@@ -107,7 +107,7 @@ def sample_eval_pairs(
         raise ValueError(f"no episode of split {split!r} has more than {goal_offset} steps")
     candidates = torch.cat(starts)
     if candidates.numel() < num_pairs:
-        # Drawing with replacement would repeat pairs (200 from the smoke split's candidates gave 85
+        # Drawing with replacement would repeat pairs (200 draws from the smoke split's candidates give 85
         # distinct ones) while the rate and its Wilson interval count every draw as independent.
         n = candidates.numel()
         raise ValueError(
@@ -138,7 +138,7 @@ def wilson_interval(successes: int, trials: int, confidence_level: float = 0.95)
 
     SciPy's ``binomtest(k, n).proportion_ci(method="wilson")`` (no continuity correction); it agrees
     with the closed form to 4e-16 for every k <= n <= 200 (``tests/eval/test_protocol_stats.py``) and
-    returns exactly 0 at k = 0 and 1 at k = n (the closed form's cancellation left ~1e-17 there).
+    returns exactly 0 at k = 0 and 1 at k = n (where the closed form's cancellation leaves ~1e-17).
 
     Example:
         >>> lo, hi = wilson_interval(45, 50)

@@ -23,10 +23,9 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from ..envs.model_based import module_device
 from ..envs.transforms import normalize_blocks
 from ..goal_costs import GoalCost, TerminalGoalCost
-from ..envs.model_based import eval_mode
+from ..modules.utils import eval_mode, module_device
 from ._model_input import default_preprocess
 from .ranking_cases import RankingCase
 
@@ -70,7 +69,7 @@ def action_blocks(actions, frameskip: int, mean=None, std=None) -> Tensor:
 
 
 def _device(model, device) -> torch.device:
-    """``device`` if given, else the module's (:func:`~aniso_rl.envs.model_based.module_device`), else the CPU."""
+    """``device`` if given, else the module's (:func:`~aniso_rl.modules.module_device`), else the CPU."""
     if device is not None:
         return torch.device(device)
     return module_device(model) if isinstance(model, nn.Module) else torch.device("cpu")

@@ -209,8 +209,9 @@ class MLPProjector(nn.Module):
         where the fused kernels do not apply (training mode, autograd, autocast, :func:`reference_kernels`).
 
         Why: ``pred_proj`` runs in fp32 on every candidate's predicted token (3,000 rows for 10 envs),
-        where BatchNorm and GELU were two more passes over the 512-wide hidden activations: 31 ms of a
-        ~200 ms CEM iteration (cpu predictor, 10 envs, bf16 blocks)."""
+        where BatchNorm and GELU as separate ops are two more passes over the 512-wide hidden activations:
+        31 ms of a ~200 ms CEM iteration (cpu predictor, 10 envs, bf16 blocks, on 2 cores of an Intel Xeon,
+        Sapphire Rapids)."""
         first, norm, _, last = self.net
         if self.training or not fused_linear_applies(x, first.weight, (torch.float32, torch.bfloat16)):
             return self(x)

@@ -32,12 +32,13 @@ KVCache = list[tuple[Tensor, Tensor]]  # per block: keys, values [B, heads, p, d
 
 # bf16 windows up to this many keys take the matmul attention path at inference (exact to float
 # tolerance): torch 2.13's CPU flash-attention kernel in bf16 is ~2x slower than in fp32 at 300
-# candidates x 16 heads x 3 tokens. Measured per CEM iteration of the paper predictor (2 threads, AMX):
-# bf16 0.218 -> 0.168 s with this path; in fp32 it brings nothing (0.336 vs 0.328 s), so fp32 keeps SDPA.
+# candidates x 16 heads x 3 tokens. Measured per CEM iteration of the paper predictor on 2 threads of an
+# Intel Xeon (Sapphire Rapids, AMX): bf16 0.218 -> 0.168 s with this path; in fp32 it brings nothing
+# (0.336 vs 0.328 s), so fp32 keeps SDPA.
 SHORT_WINDOW = 8
 # The fused oneDNN Linear layers (onednn.py) in both dtypes. fp32, one CEM iteration interleaved against
-# MKL addmm + separate GELU: 10 envs x 300 candidates (cpu predictor) 0.312-0.315 vs 0.365-0.389 s, paper
-# predictor 0.317-0.323 vs 0.323-0.341 s (an earlier measurement, fused GELU only: 0.334 vs 0.350 s).
+# MKL addmm + separate GELU (same CPU): 10 envs x 300 candidates (cpu predictor) 0.312-0.315 vs
+# 0.365-0.389 s, paper predictor 0.317-0.323 vs 0.323-0.341 s.
 _INFERENCE_DTYPES = (torch.float32, torch.bfloat16)
 _LOW_PRECISION = (torch.bfloat16, torch.float16)
 
@@ -220,7 +221,8 @@ class AdaLNBlock(nn.Module):
             scale1_a, scale1_m = scale_a + 1, scale_m + 1
         # Inference: the same terms in fewer passes over the activations, which are memory-bound at the
         # planner's 3,000 x 3 x 128 tokens (one elementwise pass ~160 us in bf16 on 2 threads):
-        # modulate x (1 + s) + b and the gated residual x + g y are one addcmul each (3 and 2 passes before).
+        # modulate x (1 + s) + b and the gated residual x + g y are one addcmul each (instead of 3 and 2
+        # elementwise passes).
         y, kv = self.attn(torch.addcmul(shift_a, self.norm1(x), scale1_a), past, last_only=last_only)
         if last_only:  # only the last token goes on: the attention made its keys / values from all n
             x, gate_a, shift_m, scale1_m, gate_m = (t[..., -1:, :] for t in (x, gate_a, shift_m, scale1_m, gate_m))

@@ -20,7 +20,7 @@ the window grows; it equals recomputing every window from scratch (``use_cache=F
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict
 
 import torch
 from tensordict.nn import TensorDictModule
@@ -30,63 +30,12 @@ from torch import Tensor, nn
 from .. import keys
 from ..validation import check_finite_tensors
 from .action_encoders import ActionEncoder
+from .config import PRESETS, WorldModelConfig, world_model_config
 from .encoders import CNNEncoder, MLPProjector, ViTEncoder
+from .lewm_layout import load_world_model_from_lewm
 from .predictors import ARPredictor, KVCache, PreparedModulation, fast_paths_enabled
 
 __all__ = ["WorldModelConfig", "PRESETS", "world_model_config", "LeWorldModel", "PixelEncoder", "LatentPredictor"]
-
-
-@dataclass(frozen=True)
-class WorldModelConfig:
-    """Architecture hyper-parameters (the defaults are LeWM's paper configuration, ~18.0 M parameters)."""
-
-    image_size: int = 224
-    encoder: str = "vit"  # "vit" or "cnn"
-    patch_size: int = 14
-    encoder_dim: int = 192
-    encoder_depth: int = 12
-    encoder_heads: int = 3
-    encoder_mlp_dim: int = 768
-    cnn_width: int = 32
-    cnn_depth: int = 4
-    latent_dim: int = 192
-    projector_hidden: int = 2048
-    predictor_depth: int = 6
-    predictor_heads: int = 16
-    predictor_dim_head: int = 64
-    predictor_mlp_dim: int = 2048
-    dropout: float = 0.1
-    history: int = 3
-    action_dim: int = 10  # block size: frameskip 5 x 2-D actions (25 for Cube)
-    action_hidden: int = 768
-    action_conv_dim: int = 10
-
-    def __post_init__(self):
-        if self.encoder not in ("vit", "cnn"):
-            raise ValueError(f"encoder must be 'vit' or 'cnn', got {self.encoder!r}")
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, int) and value <= 0:
-                raise ValueError(f"{f.name} must be positive, got {value}")
-        if not 0.0 <= self.dropout < 1.0:
-            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
-
-
-PRESETS: dict[str, WorldModelConfig] = {
-    # LeWM exactly: ViT-Tiny/14 at 224 px, 6 x 16-head predictor with MLP 2048.
-    "paper": WorldModelConfig(),
-    # What trains in minutes on 2 CPU cores: a width-16 CNN at 64 px trains at ~800 images/s here.
-    "cpu": WorldModelConfig(
-        image_size=64, encoder="cnn", cnn_width=16, cnn_depth=4, latent_dim=128, projector_hidden=512,
-        predictor_depth=3, predictor_heads=4, predictor_dim_head=32, predictor_mlp_dim=512, action_hidden=256,
-    ),
-    # Seconds per step: CI smoke runs.
-    "smoke": WorldModelConfig(
-        image_size=32, encoder="cnn", cnn_width=8, cnn_depth=3, latent_dim=32, projector_hidden=64,
-        predictor_depth=1, predictor_heads=2, predictor_dim_head=16, predictor_mlp_dim=64, action_hidden=32,
-        dropout=0.0,
-    ),
-}
 
 
 def _time_window(modulation: Tensor | PreparedModulation, start: int, stop: int | None = None):
@@ -94,13 +43,6 @@ def _time_window(modulation: Tensor | PreparedModulation, start: int, stop: int 
     if isinstance(modulation, PreparedModulation):
         return modulation.window(start, stop)
     return modulation[:, start:stop]
-
-
-def world_model_config(preset: str = "paper", **overrides) -> WorldModelConfig:
-    """A preset's configuration with ``overrides`` (e.g. ``action_dim=25`` for Cube)."""
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
-    return replace(PRESETS[preset], **overrides)
 
 
 class PixelEncoder(nn.Module):
@@ -379,7 +321,5 @@ class LeWorldModel(nn.Module):
         """A model (in ``eval()`` mode) holding a LeWM checkpoint's weights: ``weights.pt`` of LeWM's
         reference code or of stable-worldmodel (or its Lightning checkpoint). ``config``: a
         :class:`WorldModelConfig`, the run's ``config.json`` mapping, or ``None`` (read from the shapes).
-        See :mod:`aniso_rl.modules.lewm_checkpoint`."""
-        from .lewm_checkpoint import load_lewm_world_model
-
-        return load_lewm_world_model(state_dict, config, prefix=prefix, **kwargs)
+        See :mod:`aniso_rl.modules.lewm_checkpoint` (``load_lewm_world_model`` is this for ``LeWorldModel``)."""
+        return load_world_model_from_lewm(cls, state_dict, config, prefix=prefix, **kwargs)

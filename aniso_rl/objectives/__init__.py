@@ -11,7 +11,7 @@ from .functional import (
     sample_directions,
 )
 from .lambdareg import LambdaRegLoss, check_one_trajectory_per_slice, slice_embeddings, unflatten_slices
-from .lewm import LeWMLoss
+from .lewm import LeWMLoss, prediction_loss
 from .regularizers import GaussianTarget, LambdaReg, SIGReg
 
 __all__ = [
@@ -25,6 +25,7 @@ __all__ = [
     "sample_directions",
     "LambdaRegLoss",
     "LeWMLoss",
+    "prediction_loss",
     "check_one_trajectory_per_slice",
     "slice_embeddings",
     "unflatten_slices",

@@ -32,6 +32,7 @@ from torch import Tensor
 
 __all__ = [
     "Quadrature",
+    "all_reduce_sum",
     "lewm_quadrature",
     "sample_directions",
     "epps_pulley_statistic",
@@ -122,10 +123,14 @@ def sample_directions(
     return a.to(target)
 
 
-def _all_reduce_sum(x: Tensor, process_group) -> Tensor:
-    # The autograd-aware all-reduce: its backward all-reduces (sums) the incoming gradients, so each
-    # rank's local samples get W x dL/dz and DDP's gradient averaging (/W) yields the gradient of the
-    # single-device objective on the global batch.
+def all_reduce_sum(x: Tensor, process_group) -> Tensor:
+    """The sum of ``x`` over the ranks of ``process_group`` (``None``: the default group), differentiable.
+
+    The autograd-aware all-reduce: its backward all-reduces (sums) the incoming gradients, so each rank's
+    local samples get W x dL/dz and DDP's gradient averaging (/W) yields the gradient of the
+    single-device objective on the global batch. Used by the regularisers' statistic and by
+    :class:`~aniso_rl.training.distributed.GlobalBatchNorm1d`.
+    """
     import warnings
 
     import torch.distributed.nn.functional as dist_fn
@@ -312,7 +317,7 @@ def _statistic_and_counts(
     if process_group is not None:
         group = None if process_group == "world" else process_group
         # Sum the characteristic-function sums and the counts: unequal local batches stay exact.
-        packed = _all_reduce_sum(torch.stack([cos_sum, sin_sum]), group)
+        packed = all_reduce_sum(torch.stack([cos_sum, sin_sum]), group)
         cos_sum, sin_sum = packed[0], packed[1]
         n = torch.tensor(counts, device=z.device)
         import torch.distributed as dist

@@ -35,10 +35,10 @@ from ..validation import as_real
 from .lambdareg import LambdaRegLoss
 from .regularizers import SIGReg
 
-__all__ = ["LeWMLoss"]
+__all__ = ["LeWMLoss", "prediction_loss"]
 
 _REDUCTIONS = ("mean", "sum", "none")
-# The checkpoint layout before the regulariser moved into a LambdaRegLoss: old name -> new name.
+# Older checkpoints hold the regulariser on the loss itself: their prefix -> this layout's.
 _LEGACY_PREFIXES = {"regularizer.": "lambdareg.regularizer."}
 _LEGACY_COEFF, _COEFF = "coeff", "lambdareg.coeff"
 
@@ -226,7 +226,7 @@ class LeWMLoss(LossModule):
     # ---- checkpoints -------------------------------------------------------------------------------
     def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys,
                               error_msgs):
-        # Checkpoints of the former layout (coeff and regularizer.* on the loss itself) load into
+        # Checkpoints in the older layout (coeff and regularizer.* on the loss itself) load into
         # lambdareg.*; this runs before the children load, which then see the new names.
         for old, new in _LEGACY_PREFIXES.items():
             for key in [k for k in state_dict if k.startswith(prefix + old)]:
@@ -248,24 +248,9 @@ class LeWMLoss(LossModule):
         actions = tensordict.get(k.action, None)
         if pixels is None or actions is None:
             raise KeyError(f"LeWMLoss needs keys {k.pixels!r} and {k.action!r}")
-        if pixels.ndim != 5 or actions.ndim != 3 or pixels.shape[:2] != actions.shape[:2]:
-            raise ValueError(f"expected pixels [B, T, 3, H, W] and actions [B, T, A] with the same B, T; got "
-                             f"{tuple(pixels.shape)} and {tuple(actions.shape)}")
-        t = pixels.shape[1]
-        ctx = t - 1
-        if not 1 <= ctx <= self.world_model.history:
-            raise ValueError(f"clips of T = {t} frames need 2 <= T <= history + 1 = {self.world_model.history + 1}")
-        # A [B, T] TensorDict of its own: the modules write into it, not into the caller's batch, and
-        # NaN actions (the last row of every episode in the reference data) are replaced by 0 there.
-        td = TensorDict(batch_size=pixels.shape[:2])
-        td.set(k.pixels, pixels)
-        td.set(k.action, torch.nan_to_num(actions, nan=0.0))
-        self.world_model.encoder(td)  # embedding [B, T, D]
-        self.world_model.action_encoder(td)  # action_embedding [B, T, D]
-        context = td[:, :ctx]  # frames 1 .. T-1 and their action blocks predict frames 2 .. T
-        self.world_model.predictor(context)  # predicted_embedding [B, T-1, D]
-        z, pred = td.get(k.embedding), context.get(k.predicted_embedding)
-        loss_pred = F.mse_loss(pred.float(), z[:, 1:].float(), reduction=self.reduction)
+        loss_pred, td = prediction_loss(self.world_model, pixels, actions, reduction=self.reduction,
+                                        tensordict_keys=self._module_keys())
+        z = td.get(k.embedding)
         out = TensorDict({keys.LOSS_PREDICTION: loss_pred,
                           keys.EMBEDDING_STD: z.detach().float().std(0).mean(0).mean()}, batch_size=[])
         if self.lambdareg is None:
@@ -274,3 +259,54 @@ class LeWMLoss(LossModule):
         else:
             out.update(self.lambdareg(td))  # reads the embedding key the encoder wrote
         return out
+
+    def _module_keys(self) -> dict[str, NestedKey]:
+        k = self.tensor_keys
+        return {"pixels": k.pixels, "action": k.action, "embedding": k.embedding,
+                "action_embedding": k.action_embedding, "predicted_embedding": k.predicted_embedding}
+
+
+def prediction_loss(world_model, pixels: Tensor, actions: Tensor, *, reduction: str = "mean",
+                    tensordict_keys: dict[str, NestedKey] | None = None) -> tuple[Tensor, TensorDictBase]:
+    """LeWM's teacher-forced prediction term, through the world model's TensorDictModules: the MSE between
+    ``pred_proj(predictor(z_{1..T-1}, a_{1..T-1}))`` and ``z_{2..T}`` (``loss_prediction`` of
+    :class:`LeWMLoss`, which calls it; so does :func:`aniso_rl.eval.teacher_forced_loss`).
+
+    Args:
+        world_model: a :class:`~aniso_rl.modules.LeWorldModel`, used in the mode it is in.
+        pixels: float ``[B, T, 3, H, W]``; actions: ``[B, T, A]`` z-scored blocks, NaN (an episode's last
+            row, whose block is unused) read as 0; 2 <= T <= ``world_model.history + 1``.
+        reduction: ``"mean"``, ``"sum"`` or ``"none"`` (the squared errors ``[B, T - 1, D]``), in fp32.
+        tensordict_keys: the keys the modules read and write (the names of
+            ``world_model.tensordict_keys()``; ``None``: the model's own).
+
+    Returns:
+        ``(loss, td)``: the loss and the ``[B, T]`` TensorDict the modules wrote into (its embedding key
+        holds ``z`` ``[B, T, D]``); the inputs are not modified.
+
+    Example:
+        >>> from aniso_rl.modules import LeWorldModel, world_model_config
+        >>> model = LeWorldModel(world_model_config("smoke", action_dim=2))
+        >>> loss, td = prediction_loss(model, torch.randn(3, 4, 3, 32, 32), torch.randn(3, 4, 2))
+        >>> loss.shape, td["embedding"].shape
+        (torch.Size([]), torch.Size([3, 4, 32]))
+    """
+    k = world_model.tensordict_keys() if tensordict_keys is None else tensordict_keys
+    if pixels.ndim != 5 or actions.ndim != 3 or pixels.shape[:2] != actions.shape[:2]:
+        raise ValueError(f"expected {k['pixels']!r} [B, T, 3, H, W] and {k['action']!r} [B, T, A] with the same "
+                         f"B, T; got {tuple(pixels.shape)} and {tuple(actions.shape)}")
+    t = pixels.shape[1]
+    ctx = t - 1
+    if not 1 <= ctx <= world_model.history:
+        raise ValueError(f"clips of T = {t} frames need 2 <= T <= history + 1 = {world_model.history + 1}")
+    # A [B, T] TensorDict of its own: the modules write into it, not into the caller's batch, and
+    # NaN actions (the last row of every episode in the reference data) are replaced by 0 there.
+    td = TensorDict(batch_size=pixels.shape[:2])
+    td.set(k["pixels"], pixels)
+    td.set(k["action"], torch.nan_to_num(actions, nan=0.0))
+    world_model.encoder(td)  # embedding [B, T, D]
+    world_model.action_encoder(td)  # action_embedding [B, T, D]
+    context = td[:, :ctx]  # frames 1 .. T-1 and their action blocks predict frames 2 .. T
+    world_model.predictor(context)  # predicted_embedding [B, T-1, D]
+    z, pred = td.get(k["embedding"]), context.get(k["predicted_embedding"])
+    return F.mse_loss(pred.float(), z[:, 1:].float(), reduction=reduction), td

@@ -16,8 +16,8 @@ What defines a regulariser travels with its state_dict: ``num_directions`` (SIGR
 (GaussianTarget) are written as entries next to the buffers, and loading a state_dict whose
 ``num_directions``, ``kappa``, D (the logits' shape) or quadrature (``num_knots``, ``t_max``: the
 ``knots`` / ``weights`` buffers) differ raises (``load_state_dict``'s RuntimeError, with or without
-``strict``). State dicts written before these entries existed lack them and load as before; their
-quadrature and D are still checked.
+``strict``). State dicts without these entries (older files) load; their quadrature and D are still
+checked.
 """
 
 from __future__ import annotations
@@ -116,7 +116,7 @@ class GaussianTarget(nn.Module):
 
     def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys,
                               error_msgs):
-        saved = state_dict.pop(prefix + "kappa", None)  # absent in state_dicts written before it existed
+        saved = state_dict.pop(prefix + "kappa", None)  # absent in older state_dicts
         if saved is not None and float(saved) != self.kappa:
             error_msgs.append(f"{prefix}kappa: the state_dict's target has kappa = {float(saved):g}, this one "
                               f"kappa = {self.kappa:g} (build the regulariser with the checkpoint's kappa)")
@@ -309,7 +309,7 @@ class SIGReg(nn.Module):
 
     def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys,
                               error_msgs):
-        saved = state_dict.pop(prefix + "num_directions", None)  # absent before it was written
+        saved = state_dict.pop(prefix + "num_directions", None)  # absent in older state_dicts
         if saved is not None and int(saved) != self.num_directions:
             error_msgs.append(f"{prefix}num_directions: the state_dict's regulariser has num_directions = "
                               f"{int(saved)}, this one {self.num_directions} (build it with the checkpoint's)")

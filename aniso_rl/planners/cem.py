@@ -101,7 +101,7 @@ class LatentCEMPlanner(LatentMPCPlanner):
         keep_mean: bool = True,
         **kwargs,
     ):
-        # integers only: planning_horizon=2.5 or num_candidates=2.5 used to be truncated without a word
+        # integers only: planning_horizon=2.5 or num_candidates=2.5 is refused, not truncated
         optim_steps = as_int("optim_steps", optim_steps, low=1)
         num_candidates = as_int("num_candidates", num_candidates, low=2)
         top_k = as_int("top_k", top_k)

@@ -28,8 +28,9 @@ from tensordict.nn import TensorDictModule
 from torch import Tensor, nn
 
 from .. import keys
-from ..envs.model_based import LatentWorldModelEnv, eval_mode
+from ..envs.model_based import LatentWorldModelEnv
 from ..keys import LATENT_ACTIONS, LATENT_EMBEDDINGS, LATENT_LENGTH, LATENT_STEP
+from ..modules.utils import eval_mode
 
 __all__ = ["LatentStateFromPixels"]
 

@@ -57,8 +57,9 @@ from torchrl.envs import TensorDictPrimer
 from torchrl.modules.planners import MPCPlannerBase
 
 from .. import keys
-from ..envs.model_based import LatentWorldModelEnv, eval_mode
+from ..envs.model_based import LatentWorldModelEnv
 from ..goal_costs import GoalCost
+from ..modules.utils import eval_mode
 from ..precision import resolve_precision
 from ..validation import as_int, as_real
 
@@ -176,7 +177,7 @@ class LatentMPCPlanner(MPCPlannerBase):
         replan_every = planning_horizon if replan_every is None else as_int("replan_every", replan_every)
         if not 1 <= replan_every <= planning_horizon:
             raise ValueError(f"replan_every must be in [1, {planning_horizon}], got {replan_every}")
-        init_std = as_real("init_std", init_std, low=0.0, low_inclusive=False)  # nan passed `<= 0` before
+        init_std = as_real("init_std", init_std, low=0.0, low_inclusive=False)  # NaN is refused: `nan <= 0` is False
         resolve_precision(precision)  # validates the name
         self.precision = precision
         super().__init__(env=env, action_key=action_key)
@@ -300,10 +301,6 @@ class LatentMPCPlanner(MPCPlannerBase):
         self._generator = None
 
     # ---- tensor API -----------------------------------------------------------------------------------
-    def _eval_mode(self):
-        """BatchNorm projectors must use running statistics while planning (modes restored afterwards)."""
-        return eval_mode(self.world_model)
-
     def plan(
         self,
         embeddings: Tensor,
@@ -333,7 +330,7 @@ class LatentMPCPlanner(MPCPlannerBase):
                            self.action_dim)
         if embeddings.ndim == 2:
             embeddings = embeddings.unsqueeze(1)
-        # One host sync per plan (not per iteration): NaN frames used to yield plausible-looking actions.
+        # One host sync per plan (not per iteration): NaN frames would yield plausible-looking actions.
         if not bool(torch.isfinite(embeddings).all() & torch.isfinite(goal).all()):
             raise ValueError(f"{name}: the current or goal latent is NaN / inf (non-finite pixels, or a "
                              "model with non-finite weights): refusing to plan from it")
@@ -354,7 +351,7 @@ class LatentMPCPlanner(MPCPlannerBase):
         extra = {} if compute == torch.float32 else {"compute_dtype": compute}
         problem = PlanProblem(embeddings, goal, context_actions, h, a, low, high, self.generator(device),
                               self.world_model, self.cost, extra)
-        with self._eval_mode():
+        with eval_mode(self.world_model):  # BatchNorm projectors on running statistics
             mean, std, best, carry = self._optimise(problem, mean, std, carry, fresh)
         # The second host sync per plan: finite latents can still roll out to NaN (a NaN weight in the
         # predictor, an overflow), and topk ranks NaN costs as if they were numbers: finite-looking actions.
@@ -376,7 +373,7 @@ class LatentMPCPlanner(MPCPlannerBase):
             prepare(td)
         z = td.get(self.embedding_key, None)
         g = td.get(self.goal_embedding_key, None)
-        with self._eval_mode(), torch.inference_mode():
+        with eval_mode(self.world_model), torch.inference_mode():
             if z is None:
                 z = model.encode(_required(td, self.pixels_key, "frame", type(self).__name__))
             if g is None:

@@ -28,7 +28,7 @@ import torch
 import torch.distributed as dist
 from torch import Tensor, nn
 
-from ..objectives.functional import _all_reduce_sum  # autograd all-reduce: backward sums the gradients
+from ..objectives.functional import all_reduce_sum  # autograd all-reduce: backward sums the gradients
 
 __all__ = ["DistributedContext", "setup_distributed", "die_with_launcher", "GlobalBatchNorm1d",
            "convert_global_batchnorm", "wrap_distributed"]
@@ -121,9 +121,9 @@ class GlobalBatchNorm1d(nn.BatchNorm1d):
         shape = [1, -1] + [1] * (x.dim() - 2)
         xf = x.float()
         local_n = torch.tensor([float(x.numel() // x.shape[1])], device=x.device)
-        packed = _all_reduce_sum(torch.cat([local_n, xf.sum(dims)]), self.process_group)
+        packed = all_reduce_sum(torch.cat([local_n, xf.sum(dims)]), self.process_group)
         n, mean = packed[0], packed[1:] / packed[0]
-        sq = _all_reduce_sum(((xf - mean.view(shape)) ** 2).sum(dims), self.process_group)
+        sq = all_reduce_sum(((xf - mean.view(shape)) ** 2).sum(dims), self.process_group)
         var = sq / n
         y = (xf - mean.view(shape)) * torch.rsqrt(var.view(shape) + self.eps)
         if self.affine:

@@ -21,7 +21,7 @@ def flat_parameters(module: nn.Module) -> torch.Tensor:
 
 
 def randomise(model: nn.Module, scale: float = 0.15, seed: int = 0) -> nn.Module:
-    """Every matrix of ``model`` drawn from N(0, scale^2) on the CPU, in eval mode (tests/planners/conftest.py's:
+    """Every matrix of ``model`` drawn from N(0, scale^2) on the CPU, in eval mode (tests/conftest.py's:
     AdaLN-zero makes a fresh predictor ignore the actions, and the ranking would compare ties)."""
     gen = torch.Generator().manual_seed(seed)
     with torch.no_grad():

@@ -34,8 +34,23 @@ def test_equals_the_losss_prediction_term_in_eval_mode(model):
     model.eval()
     with torch.no_grad():
         expected = sum(float(loss(b)["loss_prediction"]) for b in batches) / 3
-    assert value == pytest.approx(expected, rel=1e-5)
+    assert value == expected  # one implementation: the same numbers, not only close ones
     assert torch.isfinite(torch.tensor(value))
+
+
+def test_the_shared_term_is_the_losss_under_renamed_keys(model):
+    from aniso_rl.objectives import prediction_loss
+
+    batch = _batches(1)[0]
+    loss = LeWMLoss(model, None, reduction="none")
+    loss.set_keys(pixels="obs", embedding="z")
+    renamed = TensorDict({"obs": batch["pixels"], "action": batch["action"]}, [6, 4])
+    model.eval()
+    with torch.no_grad():
+        expected = loss(renamed)["loss_prediction"]
+        value, td = prediction_loss(model, batch["pixels"], batch["action"], reduction="none")
+    assert torch.equal(value, expected) and value.shape == (6, 3, 32)
+    assert "z" in td.keys() and "action" in batch.keys() and torch.isnan(batch["action"][:, -1]).all()
 
 
 def test_restores_the_mode_and_is_deterministic(model):

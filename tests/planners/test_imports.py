@@ -11,7 +11,7 @@ def _run(code: str) -> str:
 
 
 def test_the_latent_env_imports_without_the_planners():
-    # before, model_based imported aniso_rl.planners.costs lazily (a module-level import was circular)
+    # the latent env takes its costs from aniso_rl.goal_costs, below both (tests/test_architecture.py: the layers)
     code = ("import sys, aniso_rl.envs.model_based as m; "
             "print(m.TerminalGoalCost.__module__, any(k.startswith('aniso_rl.planners') for k in sys.modules))")
     assert _run(code) == "aniso_rl.goal_costs False"
