@@ -350,27 +350,20 @@ def _verify_checksums(path: Path, meta: dict[str, Any]) -> list[str]:
     _verify_meta(path, meta, sums.get("meta"), algorithm)
     start, changed, total = time.perf_counter(), [], 0
     compressed = pixel_storage_of(meta).compressed
-    for name, expected in sums["columns"].items():
-        if compressed and name == "pixels":
-            continue  # the digest of the decoded frames: the frames' files are verified below, far cheaper
-        file = column_file(path / ROWS, name)
+    # (column, file, recorded digest): the memmap columns, then a compressed pixels' frame files (their
+    # "pixels" column digest is of the decoded frames: the frame files are far cheaper to check)
+    files = [(name, column_file(path / ROWS, name), expected) for name, expected in sums["columns"].items()
+             if not (compressed and name == "pixels")]
+    files += [("pixels", path / FRAMES_DIR / name, expected) for name, expected in sums.get("frames", {}).items()]
+    for name, file, expected in files:
+        where = file.relative_to(path)
         if not file.is_file():
-            changed.append(f"{name!r} ({file.relative_to(path)} is missing)")
+            changed.append(f"{name!r} ({where} is missing)")
             continue
         total += file.stat().st_size
         found = file_digest(file, algorithm)
         if found != expected:
-            where = file.relative_to(path)
             changed.append(f"{name!r} ({where}: {algorithm} {found[:12]}..., recorded {expected[:12]}...)")
-    for name, expected in sums.get("frames", {}).items():
-        file = path / FRAMES_DIR / name
-        if not file.is_file():
-            changed.append(f"'pixels' ({FRAMES_DIR}/{name} is missing)")
-            continue
-        total += file.stat().st_size
-        found = file_digest(file, algorithm)
-        if found != expected:
-            changed.append(f"'pixels' ({FRAMES_DIR}/{name}: {algorithm} {found[:12]}..., recorded {expected[:12]}...)")
     seconds = time.perf_counter() - start
     logger.info("verified %s: %d columns, %.1f MB in %.2f s", path, len(sums["columns"]), total / 1e6, seconds)
     if changed:
