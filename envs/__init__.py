@@ -20,34 +20,21 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from gymnasium.envs.registration import register, registry  # noqa: E402
 
-ENV_IDS = {
-    "tworoom": "aniso_envs/TwoRoom-v0",
-    "pusht": "aniso_envs/PushT-v0",
-    "reacher": "aniso_envs/Reacher-v0",
-    "cube": "aniso_envs/Cube-v0",
-    "pointmaze": "aniso_envs/PointMaze-UMaze-v0",
-    "pointmaze_medium": "aniso_envs/PointMaze-Medium-v0",
-}
+from .spec import ENV_SPECS, EnvSpec, env_spec  # noqa: E402  (standard library only)
 
-# id -> (entry point, max episode steps, constructor kwargs); PointMaze keeps gymnasium-robotics'
-# limits (PointMaze_UMaze-v3: 300, PointMaze_Medium-v3: 600)
-_SPECS = {
-    "aniso_envs/TwoRoom-v0": ("aniso_envs.tworoom:TwoRoomEnv", 100, {}),
-    "aniso_envs/PushT-v0": ("aniso_envs.pusht:PushTEnv", 300, {}),
-    "aniso_envs/Reacher-v0": ("aniso_envs.reacher:ReacherEnv", 200, {}),
-    "aniso_envs/Cube-v0": ("aniso_envs.cube:CubeEnv", 200, {}),
-    "aniso_envs/PointMaze-UMaze-v0": ("aniso_envs.pointmaze:PointMazeEnv", 300, {"maze": "umaze"}),
-    "aniso_envs/PointMaze-Medium-v0": ("aniso_envs.pointmaze:PointMazeEnv", 600, {"maze": "medium"}),
-}
+#: short name -> gymnasium id (read from :data:`aniso_envs.spec.ENV_SPECS`)
+ENV_IDS: dict[str, str] = {name: spec.env_id for name, spec in ENV_SPECS.items()}
 
 
 def register_envs() -> None:
-    """Register every aniso_envs id with gymnasium (idempotent)."""
-    for env_id, (entry, steps, kwargs) in _SPECS.items():
-        if env_id not in registry:
-            register(id=env_id, entry_point=entry, max_episode_steps=steps, kwargs=dict(kwargs))
+    """Register every aniso_envs id with gymnasium (idempotent): entry point, time limit and constructor
+    kwargs of each :class:`~aniso_envs.spec.EnvSpec`."""
+    for spec in ENV_SPECS.values():
+        if spec.env_id not in registry:
+            register(id=spec.env_id, entry_point=spec.entry_point, max_episode_steps=spec.max_episode_steps,
+                     kwargs=dict(spec.env_kwargs))
 
 
 register_envs()
 
-__all__ = ["ENV_IDS", "register_envs"]
+__all__ = ["ENV_IDS", "ENV_SPECS", "EnvSpec", "env_spec", "register_envs"]

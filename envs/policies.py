@@ -38,6 +38,7 @@ from gymnasium import spaces
 
 from . import pusht as _pusht
 from . import tworoom as _tworoom
+from .spec import ENV_SPECS, find_env_spec
 
 __all__ = ["TwoRoomExpertPolicy", "PushTPushingPolicy", "make_policy"]
 
@@ -288,29 +289,11 @@ def make_policy(env_name: str, action_space: spaces.Box, seed: int | None = None
         action_space: the env's action space.
         seed: seed of the policy's own generator.
         **kwargs: forwarded to the policy class.
+
+    The class is the env's :attr:`~aniso_envs.spec.EnvSpec.policy` (imported on first use: mujoco and
+    gymnasium-robotics only when needed), built with its ``policy_kwargs`` (PointMaze: the maze).
     """
-    key = env_name.lower().split("/")[-1].split("-v")[0]
-    if key == "tworoom":
-        return TwoRoomExpertPolicy(action_space, seed=seed, **kwargs)
-    if key == "pusht":
-        return PushTPushingPolicy(action_space, seed=seed, **kwargs)
-    if key == "reacher":
-        from ._mujoco_policies import ReacherRandomPolicy  # lazy: mujoco only when needed
-
-        return ReacherRandomPolicy(action_space, seed=seed, **kwargs)
-    if key == "cube":
-        from ._mujoco_policies import CubeOraclePolicy
-
-        return CubeOraclePolicy(action_space, seed=seed, **kwargs)
-    maze = _MAZE_KEYS.get(key.replace("-", "_"))
-    if maze is not None:
-        from ._maze_policy import MazeWaypointPolicy  # lazy: gymnasium-robotics only when needed
-
-        return MazeWaypointPolicy(action_space, seed=seed, maze=maze, **kwargs)
-    raise ValueError(
-        f"make_policy: unknown env {env_name!r}; expected tworoom, pusht, reacher, cube, pointmaze or pointmaze_medium"
-    )
-
-
-# short names and registered-id stems of the PointMaze envs -> their maze
-_MAZE_KEYS = {"pointmaze": "umaze", "pointmaze_umaze": "umaze", "pointmaze_medium": "medium"}
+    spec = find_env_spec(env_name)
+    if spec is None:
+        raise ValueError(f"make_policy: unknown env {env_name!r}; expected {', '.join(ENV_SPECS)} (or their ids)")
+    return spec.make_policy(action_space, seed=seed, **kwargs)

@@ -22,6 +22,7 @@ import torch
 from omegaconf import DictConfig
 
 import aniso_envs  # noqa: F401
+from aniso_envs.spec import ENV_SPECS, find_env_spec
 from aniso_rl.data import load_dataset
 from aniso_rl.envs.factory import resolve_env_id
 from aniso_rl.envs.pixels import to_model_pixels
@@ -32,8 +33,16 @@ from aniso_rl.eval import plots, tables
 def check_movable_object(env, name: str) -> None:
     """Refuse an env without the movable-object API (``object_xy`` / ``with_object_xy`` / ``resting_state``)."""
     if getattr(env, "object_xy", None) is None:
+        usable = " or ".join(n for n, spec in ENV_SPECS.items() if spec.local_cost_geometry is not None)
         raise ValueError(f"local cost geometry moves the env's object (its object_xy state slice); "
-                         f"{name!r} ({type(env).__name__}) has none: use pusht or cube")
+                         f"{name!r} ({type(env).__name__}) has none: use {usable}")
+
+
+def invert_y(name: str) -> bool:
+    """Whether the heatmaps of ``name`` are drawn with y down (its spec's ``local_cost_geometry`` hook;
+    ``False`` for an env without a spec or hook)."""
+    spec = find_env_spec(name)
+    return bool(spec is not None and spec.local_cost_geometry is not None and spec.local_cost_geometry.invert_y)
 
 
 @hydra.main(config_path="configs", config_name="local_cost_geometry", version_base=None)
@@ -61,7 +70,7 @@ def main(cfg: DictConfig) -> None:
             )
     env.close()
     out = Path(cfg.out_dir)
-    plots.plot_local_cost_geometry(grids, out / "local_cost.png", invert_y=cfg.env.name == "pusht")
+    plots.plot_local_cost_geometry(grids, out / "local_cost.png", invert_y=invert_y(cfg.env.name))
     summary = {name: {"spearman": g.spearman, "iou": g.iou} for name, g in grids.items()}
     tables.write_json({"env": cfg.env.name, "goal_state": goal, "half_width": half, "grids": summary},
                       out / "local_cost.json")

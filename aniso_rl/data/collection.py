@@ -38,6 +38,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 
+from aniso_envs.spec import ENV_SPECS
 from aniso_rl.data.lifeline import die_with_parent, make_lifeline
 from aniso_rl.data.frames import PixelStorage
 from aniso_rl.data.storage import (
@@ -61,9 +62,12 @@ __all__ = [
 ]
 
 DEFAULT_POLICY = "aniso_envs.policies:make_policy"
-# Episode rules of the reference datasets that are env options (docs/environments.md):
-# TwoRoom episodes are <= 100 steps and end early on success; the other envs run to their time limit.
-REFERENCE_ENV_KWARGS: dict[str, dict[str, Any]] = {"tworoom": {"terminate_on_success": True}}
+# Episode rules of the reference datasets that are env options (docs/environments.md), read from the env
+# specs (aniso_envs.spec): TwoRoom episodes are <= 100 steps and end early on success; the other envs run
+# to their time limit.
+REFERENCE_ENV_KWARGS: dict[str, dict[str, Any]] = {
+    name: dict(spec.reference_env_kwargs) for name, spec in ENV_SPECS.items() if spec.reference_env_kwargs
+}
 OBS_KEYS = ("pixels", "state", "proprio", "goal_state")
 ROW_KEYS = OBS_KEYS + ("is_success",)
 
@@ -75,7 +79,8 @@ def reference_env_kwargs(env_name: str) -> dict[str, Any]:
         >>> reference_env_kwargs("tworoom"), reference_env_kwargs("aniso_envs/Reacher-v0")
         ({'terminate_on_success': True}, {})
     """
-    return dict(REFERENCE_ENV_KWARGS.get(short_env_name(env_name), {}))
+    spec = ENV_SPECS.get(short_env_name(env_name))
+    return {} if spec is None else dict(spec.reference_env_kwargs)
 
 
 def episode_seeds(seed: int, episode: int) -> tuple[int, int]:

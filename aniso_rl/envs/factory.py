@@ -34,7 +34,7 @@ INFO_KEYS = ("is_success", "outcome")  # what the protocol reads from ``info`` (
 
 
 def _env_ids() -> dict[str, str]:
-    import aniso_envs  # registers the four ids with gymnasium (lazy entry points, cheap)
+    import aniso_envs  # registers the ids of aniso_envs.spec.ENV_SPECS with gymnasium (lazy entry points, cheap)
 
     return dict(aniso_envs.ENV_IDS)
 

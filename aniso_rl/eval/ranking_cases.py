@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from aniso_envs.spec import ENV_SPECS
+
 __all__ = [
     "DIAGNOSTIC_HORIZONS",
     "MIN_CANDIDATES",
@@ -40,10 +42,9 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: Diagnostic horizon H in environment steps (paper Table ``outcome_scalars``); independent of the
-#: CEM planning horizon and fixed before the compared models are loaded.
-# PointMaze is not in the paper: 20 env steps as TwoRoom (the other 2-D navigation task).
-DIAGNOSTIC_HORIZONS: dict[str, int] = {"tworoom": 20, "reacher": 25, "pusht": 25, "cube": 15, "pointmaze": 20,
-                                       "pointmaze_medium": 20}
+#: CEM planning horizon and fixed before the compared models are loaded. Read from the env specs
+#: (``aniso_envs.spec.EnvSpec.diagnostic_horizon``; PointMaze is not in the paper: 20 env steps as TwoRoom).
+DIAGNOSTIC_HORIZONS: dict[str, int] = {name: spec.diagnostic_horizon for name, spec in ENV_SPECS.items()}
 #: Cases with fewer candidates are discarded (paper App. "Latent-cost ordering diagnostic").
 MIN_CANDIDATES = 8
 

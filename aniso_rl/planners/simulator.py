@@ -63,6 +63,8 @@ import torch
 from tensordict import NestedKey, TensorDictBase
 from torch import Tensor, nn
 
+from aniso_envs.spec import ENV_SPECS
+
 from .. import keys
 from ..envs.factory import resolve_env_id, short_env_name
 from ..envs.pixels import to_model_pixels
@@ -74,8 +76,9 @@ __all__ = ["SimulatorRollout", "SimulatorOutcomeCost", "SIMULATOR_MODES"]
 
 SIMULATOR_MODES = ("outcome", "latent")
 # MuJoCo envs draw their "pixels" observation at every step unless built with pixels=False (Reacher 960
-# vs 220 us per step); the end frame comes from render() either way. TwoRoom / PushT take no such option.
-_NO_PIXELS_OPTION = ("tworoom", "pusht")
+# vs 220 us per step); the end frame comes from render() either way. TwoRoom / PushT take no such option
+# (EnvSpec.pixels_option).
+_NO_PIXELS_OPTION = tuple(name for name, spec in ENV_SPECS.items() if not spec.pixels_option)
 
 
 class SimulatorOutcomeCost(GoalCost):
