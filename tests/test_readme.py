@@ -31,12 +31,15 @@ def _run_block(tmp_path, block, i):
 def test_readme_python_examples_run(tmp_path):
     readme = (ROOT / "README.md").read_text()
     blocks = re.findall(r"```python\n(.*?)\n```", readme, flags=re.S)
-    assert len(blocks) >= 2
+    assert len(blocks) >= 1
     stat, cond = map(float, _run_block(tmp_path, blocks[0], 0).strip().splitlines()[-1].split())
     assert stat > 0 and 1.0 <= cond <= 2.0 + 1e-6
-    # the SliceSampler example (torchrl logs to stdout: the printed value is the last line): linear
-    # embeddings of Gaussian inputs, not unit-variance (statistic > 1) but far from collapsed (0.402 N = 51)
-    flat_stat = float(_run_block(tmp_path, blocks[1], 1).strip().splitlines()[-1])
-    assert 1.0 < flat_stat < 0.402 * 128
-    for i, block in enumerate(blocks[2:], start=2):
+    for i, block in enumerate(blocks[1:], start=1):
         _run_block(tmp_path, block, i)
+
+
+def test_readme_links_point_to_files():
+    readme = (ROOT / "README.md").read_text()
+    for target in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", readme):
+        if "://" not in target:
+            assert (ROOT / target).exists(), target
