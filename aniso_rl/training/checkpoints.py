@@ -20,6 +20,7 @@ import hashlib
 import json
 import logging
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -152,18 +153,35 @@ def check_finite_state(state_dict: dict[str, torch.Tensor], where: str) -> None:
             raise CorruptCheckpointError(f"{where}: parameter {name!r} has non-finite values")
 
 
-def config_diff(old: Any, new: Any, ignore: tuple[str, ...] = (), prefix: str = "") -> list[str]:
-    """Dotted keys where two nested JSON-like configs differ (``ignore``: dotted prefixes to skip)."""
+def config_diff(old: Any, new: Any, ignore: tuple[str, ...] = (), prefix: str = "",
+                defaults: Mapping[str, Any] | None = None) -> list[str]:
+    """Dotted keys where two nested JSON-like configs differ (``ignore``: dotted prefixes to skip).
+
+    ``defaults``: dotted key -> the value a key absent from ``old`` stands for (a field added to the
+    configuration after ``old`` was written, e.g. ``{"preset.model.name": "lewm"}``: every run before the
+    field existed trained LeWM).
+
+    Example:
+        >>> config_diff({"model": {"width": 16}}, {"model": {"width": 16, "name": "lewm"}},
+        ...             defaults={"model.name": "lewm"})
+        []
+        >>> config_diff({"model": {"width": 16}}, {"model": {"width": 32, "name": "frozen"}},
+        ...             defaults={"model.name": "lewm"})
+        ["model.name: 'lewm' -> 'frozen'", 'model.width: 16 -> 32']
+    """
+    defaults = defaults or {}
     if any(prefix == i or prefix.startswith(i + ".") for i in ignore if prefix):
         return []
     if isinstance(old, dict) and isinstance(new, dict):
         out = []
         for key in sorted(set(old) | set(new), key=str):
             sub = f"{prefix}.{key}" if prefix else str(key)
-            if key not in old or key not in new:
+            if key not in old and sub in defaults:
+                out.extend(config_diff(defaults[sub], new.get(key, defaults[sub]), ignore, sub, defaults))
+            elif key not in old or key not in new:
                 if not any(sub == i or sub.startswith(i + ".") for i in ignore):
                     out.append(f"{sub}: {old.get(key, '<absent>')!r} -> {new.get(key, '<absent>')!r}")
             else:
-                out.extend(config_diff(old[key], new[key], ignore, sub))
+                out.extend(config_diff(old[key], new[key], ignore, sub, defaults))
         return out
     return [] if old == new else [f"{prefix}: {old!r} -> {new!r}"]

@@ -85,6 +85,8 @@ class Trainer:
             stored one and raises :class:`ConfigMismatchError` listing the differing keys.
         config_ignore: dotted config keys that may change between a run and its resume (e.g.
             ``"evaluate"``, ``"preset.eval"``: they do not affect training).
+        config_defaults: dotted key -> the value that key has in a stored configuration that lacks it (a
+            field added after the checkpoint was written: ``{"preset.model.name": "lewm"}``).
         allow_config_change: resume even if the configuration changed (logs the differences).
         process_group: train with ``DistributedDataParallel`` over this group (global BatchNorm, rank 0's
             initial parameters broadcast, gradients averaged); ``None`` for one process.
@@ -127,6 +129,7 @@ class Trainer:
         checkpoint_every: int = 500,
         config: dict[str, Any] | None = None,
         config_ignore: tuple[str, ...] = (),
+        config_defaults: dict[str, Any] | None = None,
         allow_config_change: bool = False,
         process_group=None,
         progress: bool = True,
@@ -148,6 +151,7 @@ class Trainer:
         self.checkpoint_every = max(1, int(checkpoint_every))
         self.config = dict(config or {})
         self.config_ignore = tuple(config_ignore)
+        self.config_defaults = dict(config_defaults or {})
         self.allow_config_change = as_bool("allow_config_change", allow_config_change)
         self.process_group, self.progress = process_group, progress
         self.extra_state = dict(extra_state or {})
@@ -222,7 +226,7 @@ class Trainer:
         # generators refuse device tensors), and load_state_dict copies every parameter and optimiser
         # state onto its parameter's device.
         state = load_checkpoint(self.checkpoint_path, map_location="cpu")
-        diff = config_diff(state.get("config", {}), self.config, self.config_ignore)
+        diff = config_diff(state.get("config", {}), self.config, self.config_ignore, defaults=self.config_defaults)
         if diff:
             msg = (f"{self.checkpoint_path} was written by a run with another configuration:\n  "
                    + "\n  ".join(diff))

@@ -115,3 +115,26 @@ def test_recipe_exits_nonzero_with_the_message(tmp_path):
     run = run_recipe(_short(tmp_path / "data", tmp_path / "out", "kappa=0.5"))
     assert run.returncode != 0 and "kappa must be >= 1.0" in run.stderr
     assert not (tmp_path / "data").exists()
+
+
+def test_a_checkpoint_written_before_the_model_name_existed_resumes_as_lewm_and_not_as_another_model(
+        smoke_data, tmp_path, caplog):
+    import logging
+
+    from aniso_rl.training.checkpoints import load_checkpoint, save_checkpoint
+
+    recipe = train_recipe()
+    out = tmp_path / "run"
+    recipe.train(compose(_short(smoke_data, out, "preset.train.steps=2")))
+    path = out / "checkpoint.pt"
+    state = load_checkpoint(path, map_location="cpu")
+    del state["config"]["preset"]["model"]["name"]  # as the runs recorded before the world-model registry
+    save_checkpoint(state, path)
+    with caplog.at_level(logging.INFO, logger="train_lewm"):
+        recipe.train(compose(_short(smoke_data, out, "preset.train.steps=2")))  # resumes as LeWM
+    assert "resumed at step 2 / 2" in caplog.text
+    state = load_checkpoint(path, map_location="cpu")
+    del state["config"]["preset"]["model"]["name"]
+    save_checkpoint(state, path)
+    with pytest.raises(ConfigMismatchError, match="preset.model.name: 'lewm' -> 'frozen_encoder'"):
+        recipe.train(compose(_short(smoke_data, out, "preset.train.steps=2", "preset.model.name=frozen_encoder")))
