@@ -61,7 +61,7 @@ def main(cfg: DictConfig) -> None:
     grids = {}
     for name, path in cfg.checkpoints.items():
         model, _ = load_world_model(path, cfg.device)
-        size = model.config.image_size
+        size = model.image_size
         with torch.inference_mode():
             grids[name] = local_cost_grid(
                 model.encode, render_via_set_state(env), goal, goal, env.with_object_xy, offsets,

@@ -82,7 +82,7 @@ def main(cfg: DictConfig) -> None:
         models[name] = model
         mean, std, k = record.action_mean, record.action_std, record.frameskip
         transforms[name] = lambda u, mean=mean, std=std, k=k: action_blocks(u, k, mean, std)
-    size = models["LeWM"].config.image_size
+    size = models["LeWM"].image_size
     comparison = compare_checkpoints(
         cases, models, env=env_name, generated_sources=tags, action_transform=transforms,
         preprocess=lambda px: to_model_pixels(torch.as_tensor(np.asarray(px)), size=size),

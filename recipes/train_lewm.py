@@ -1,10 +1,12 @@
-"""Train LeWM (kappa = 1, SIGReg) or AnisoWM (kappa > 1, Lambda-Reg) on one environment, then plan.
+"""Train LeWM (kappa = 1, SIGReg) or AnisoWM (kappa > 1, Lambda-Reg) on one environment, then plan; another
+world model of ``aniso_rl.modules.WORLD_MODELS`` trains with the same loss (``preset.model.name``).
 
     python recipes/train_lewm.py                                  # TwoRoom, cpu preset, kappa 2
     python recipes/train_lewm.py env=pusht preset=paper device=cuda kappa=1
     torchrun --nproc_per_node 2 recipes/train_lewm.py preset=paper device=cuda   # DDP
     python recipes/train_lewm.py -m preset=smoke preset.model.latent_dim=32,64   # a sweep: one run dir per job
     python recipes/train_lewm.py planner=icem planner.optim_steps=20  # plan with iCEM (configs/planner/)
+    python recipes/train_lewm.py preset.model.name=frozen_encoder      # the frozen-encoder baseline
 
 Steps, top to bottom: collect the offline dataset if it is missing (scripted policy, both cores);
 build the clip replay buffer (episode-level train/val split); build the world model, the loss and
@@ -52,6 +54,11 @@ log = logging.getLogger("train_lewm")
 RESUMABLE_CHANGES = ("evaluate", "preset.eval", "preset.planning", "planner", "preset.cem", "out_dir", "workers",
                      "logger", "allow_config_change", "verify_data", "data_seed", "require_data_seed", "fit_clips",
                      "pixel_storage", "decode_threads", "sample_ahead")
+
+
+# Fields added to the configuration after runs were recorded without them, with the value those runs had:
+# every run before the world-model registry trained LeWM, so its checkpoints resume as `preset.model.name=lewm`.
+CONFIG_DEFAULTS = {"preset.model.name": "lewm"}
 
 
 # The keys the default out_dir already names (env.name, preset.name, kappa, seed): a multirun job that
@@ -236,6 +243,7 @@ def train(cfg: DictConfig) -> dict:
                       grad_clip=t.grad_clip, logger=logger, log_every=t.log_every,
                       checkpoint_path=checkpoint_path(out_dir, rank, world),
                       checkpoint_every=t.checkpoint_every, config=config, config_ignore=RESUMABLE_CHANGES,
+                      config_defaults=CONFIG_DEFAULTS,
                       allow_config_change=cfg.allow_config_change, process_group=ctx.process_group,
                       progress=ctx.is_main, callbacks=[spectrum] if spectrum else [],
                       extra_state={"replay_rng": (replay.get_rng_state, replay.set_rng_state)})

@@ -5,7 +5,6 @@ models of the planner and latent-env tests (tests/planners, tests/envs)."""
 import aniso_envs  # noqa: F401  (first: it defaults MUJOCO_GL=egl before a test module imports mujoco)
 import importlib.util
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -99,7 +98,7 @@ def smoke_checkpoint(tmp_path_factory, smoke_data, recipes) -> Path:
 # randomised LeWM, and a small CEM budget (the presets' named budgets, aniso_rl.planners.CEM_BUDGETS, are
 # tested in tests/planners/test_budgets.py) ----------------------------------------------------------------
 class LinearLatentModel(nn.Module):
-    """A Markov linear latent model with LeWorldModel's planning interface: z_{t+1} = z_t R + a_t W.
+    """A Markov linear latent model, a small real :class:`~aniso_rl.modules.LatentWorldModel`: z_{t+1} = z_t R + a_t W.
 
     The terminal state after H blocks is affine in the plan, z_H = z_0 R^H + vec(U) G, so the terminal
     cost ||z_H - z_g||^2 is a quadratic with the unique minimiser vec(U*) = (z_g - z_0 R^H) G^-1 when
@@ -119,14 +118,15 @@ class LinearLatentModel(nn.Module):
         self.register_buffer("R", q.T @ shift @ q)
         self.register_buffer("W", w @ q)
         self.latent_dim, self.history, self.horizon = d, history, horizon
-        self.config = SimpleNamespace(action_dim=action_dim, image_size=4)
+        self.action_dim, self.image_size = action_dim, 4
         self.rollout_calls: list[tuple[int, ...]] = []
 
     def encode(self, pixels: torch.Tensor) -> torch.Tensor:
         """Pixels [.., 3, 4, 4] -> the first D values (a fixed 'encoder' for the TensorDict path)."""
         return pixels.flatten(-3)[..., : self.latent_dim]
 
-    def rollout(self, embeddings, actions, context_actions=None, use_cache=True):
+    def rollout(self, embeddings, actions, context_actions=None, *, use_cache=True, compute_dtype=None):
+        """[B, c, D], [B, (N,) H, A] -> [B, (N,) H, D] from the latest latent (Markov: no context needed)."""
         self.rollout_calls.append(tuple(actions.shape))
         squeeze = actions.ndim == 3
         if squeeze:
@@ -147,7 +147,7 @@ class LinearLatentModel(nn.Module):
     def problem(self, batch: int, seed: int = 1):
         """Start latents, goals and the optimal plans [B, H, A] of B random problems (optimum ~ N(0, 0.5^2))."""
         gen = torch.Generator().manual_seed(seed)
-        d, h, a = self.latent_dim, self.horizon, self.config.action_dim
+        d, h, a = self.latent_dim, self.horizon, self.action_dim
         z0 = torch.randn(batch, d, generator=gen)
         best = 0.5 * torch.randn(batch, h, a, generator=gen)
         goal = z0 @ torch.linalg.matrix_power(self.R, h) + best.reshape(batch, -1) @ self.gain()

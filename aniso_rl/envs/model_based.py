@@ -46,21 +46,17 @@ from torchrl.envs.model_based import ModelBasedEnvBase
 from .. import keys
 from ..goal_costs import GoalCost, TerminalGoalCost
 from ..keys import LATENT_ACTIONS, LATENT_EMBEDDINGS, LATENT_LENGTH, LATENT_STEP
+from ..modules.protocol import LatentWorldModel, check_latent_world_model
 from ..modules.utils import eval_mode, module_device
 
 # eval_mode and module_device live in aniso_rl.modules.utils; re-exported here for the code importing them from here.
 __all__ = ["LatentWorldModelEnv", "eval_mode", "module_device"]
 
 
-def action_dim_of(world_model: nn.Module) -> int:
-    """The action-block dim A of a world model (``world_model.config.action_dim``)."""
-    return int(world_model.config.action_dim)
-
-
 class _LatentStep(nn.Module):
     """One latent step: window + block -> next window, predicted latent and reward (see the env)."""
 
-    def __init__(self, world_model: nn.Module, cost: GoalCost, planning_horizon: int):
+    def __init__(self, world_model: LatentWorldModel, cost: GoalCost, planning_horizon: int):
         super().__init__()
         self.world_model, self.cost = world_model, cost
         self.planning_horizon = int(planning_horizon)
@@ -92,9 +88,10 @@ class LatentWorldModelEnv(ModelBasedEnvBase):
     """A world model's latent rollout as a TorchRL env (state = predictor window, action = one block).
 
     Args:
-        world_model: a :class:`~aniso_rl.modules.LeWorldModel` (or any module with ``rollout(embeddings
-            [B, c, D], actions [B, H, A], context_actions=None) -> [B, H, D]``, ``latent_dim``,
-            ``history`` and ``config.action_dim``). Steps run it in eval mode (restored afterwards).
+        world_model: a :class:`~aniso_rl.modules.LatentWorldModel` (:class:`~aniso_rl.modules.LeWorldModel`,
+            or any object with its ``rollout``, ``encode``, ``latent_dim``, ``history``, ``action_dim`` and
+            ``image_size``; anything else is a ``TypeError``). Steps run an ``nn.Module`` in eval mode
+            (restored afterwards).
         cost: a :class:`~aniso_rl.goal_costs.GoalCost` (default
             :class:`~aniso_rl.goal_costs.TerminalGoalCost`).
         planning_horizon: H, the step whose prediction the terminal cost scores (reward at step H).
@@ -124,7 +121,7 @@ class LatentWorldModelEnv(ModelBasedEnvBase):
 
     def __init__(
         self,
-        world_model: nn.Module,
+        world_model: LatentWorldModel,
         cost: GoalCost | None = None,
         *,
         planning_horizon: int = 5,
@@ -134,12 +131,13 @@ class LatentWorldModelEnv(ModelBasedEnvBase):
         action_key: NestedKey = keys.ACTION,
         device: torch.device | str | None = None,
     ):
+        check_latent_world_model(world_model, "LatentWorldModelEnv")
         if planning_horizon < 1:
             raise ValueError(f"planning_horizon must be >= 1, got {planning_horizon}")
         if cost is None:
             cost = TerminalGoalCost()
         device = module_device(world_model) if device is None else torch.device(device)
-        d, h, a = int(world_model.latent_dim), int(world_model.history), action_dim_of(world_model)
+        d, h, a = int(world_model.latent_dim), int(world_model.history), int(world_model.action_dim)
         step_module = _LatentStep(world_model, cost, planning_horizon)
         window_keys = [LATENT_EMBEDDINGS] + ([LATENT_ACTIONS] if h > 1 else [])
         td_step = TensorDictModule(

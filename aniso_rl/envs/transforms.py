@@ -86,7 +86,7 @@ class ModelPixels(Transform):
     Args:
         in_keys: uint8 pixel entries (default ``"pixels"`` and ``("goal", "pixels")``).
         out_keys: where to write the float frames (default: in place, as the model path expects).
-        size: S, the model's image size (``world_model.config.image_size``); ``None`` keeps H x W.
+        size: S, the model's image size (``world_model.image_size``); ``None`` keeps H x W.
 
     Why not TorchRL's ``ToTensorImage`` + ``Resize`` + ``ObservationNorm``: ``Resize`` needs torchvision,
     and no torchvision imports beside the CPU torch 2.13.0 the project installs (checked: 0.28.0, the

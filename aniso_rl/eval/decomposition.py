@@ -36,8 +36,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import torch
-from torch import nn
 
+from ..modules.protocol import LatentWorldModel
 from ..planners import (CEMBudget, LatentCEMPlanner, SimulatorOutcomeCost, SimulatorRollout,
                         TerminalGoalCost)
 from ..validation import as_int
@@ -51,7 +51,7 @@ DECOMPOSITION_PLANNERS = ("simulator_outcome", "simulator_latent", "latent")
 
 def decomposition_planner(
     name: str,
-    world_model: nn.Module,
+    world_model: LatentWorldModel,
     *,
     env_name: str,
     resolution: int,
@@ -87,7 +87,7 @@ def decomposition_planner(
 
 
 def planning_decomposition(
-    world_model: nn.Module,
+    world_model: LatentWorldModel,
     pairs: EvalPairs,
     *,
     env_name: str,
@@ -106,7 +106,8 @@ def planning_decomposition(
     """Run the planners of :data:`DECOMPOSITION_PLANNERS` on the same ``pairs``, budget and seed.
 
     Args:
-        world_model: a :class:`~aniso_rl.modules.LeWorldModel` (LeWM or AnisoWM) in eval mode.
+        world_model: a :class:`~aniso_rl.modules.LatentWorldModel` (LeWM, AnisoWM, the frozen-encoder baseline) in
+            eval mode.
         pairs: from :func:`~aniso_rl.eval.protocol.sample_eval_pairs` (their ``start_state`` rows restore
             the env; the simulator planners then restore every replan's state from the env's ``"state"``).
         env_name, resolution, action_mean, action_std, frameskip: the dataset's env, render size, action
@@ -128,9 +129,9 @@ def planning_decomposition(
     unknown = [p for p in planners if p not in DECOMPOSITION_PLANNERS]
     if unknown or not planners or len(set(planners)) != len(planners):
         raise ValueError(f"planners must be distinct names of {DECOMPOSITION_PLANNERS}, got {planners}")
-    image_size = int(world_model.config.image_size)
+    image_size = int(world_model.image_size)
     frameskip = as_int("frameskip", frameskip, low=1)
-    raw_dim = int(world_model.config.action_dim) // frameskip
+    raw_dim = int(world_model.action_dim) // frameskip
     # evaluate_planning's envs de-normalise with explicit statistics: None means raw blocks (0 / 1)
     action_mean = torch.zeros(raw_dim) if action_mean is None else action_mean
     action_std = torch.ones(raw_dim) if action_std is None else action_std

@@ -18,6 +18,7 @@ import torch
 from ..data import check_dataset_compatible
 from ..data.storage import load_dataset
 from ..envs.factory import resolve_env_id, short_env_name
+from ..modules.protocol import LatentWorldModel
 from ..planners import CEMBudget, LatentMPCPlanner, PlannerConfig, make_goal_cost
 from ..precision import PRECISIONS
 from ..validation import as_bool
@@ -230,7 +231,7 @@ def _cem_budget(self: EvaluationConfig) -> CEMConfig | None:
 EvaluationConfig.cem = property(_cem_budget)
 
 
-def make_planner(model: torch.nn.Module, config: EvaluationConfig) -> LatentMPCPlanner:
+def make_planner(model: LatentWorldModel, config: EvaluationConfig) -> LatentMPCPlanner:
     """The planner of an evaluation: ``config.planner`` with ``config.seed``, ``config.precision`` and the goal
     cost ``config.cost``."""
     return config.planner.build(model, make_goal_cost(config.cost, config.cost_gamma), seed=config.seed,
@@ -252,7 +253,7 @@ class EvaluationSetup(NamedTuple):
     resolution, image size, action statistics, frameskip, budget, envs, device).
     """
 
-    model: torch.nn.Module
+    model: LatentWorldModel
     record: Any
     pairs: EvalPairs
     common: dict
@@ -278,7 +279,7 @@ def evaluation_setup(model_path, dataset_path, config: EvaluationConfig, *, env_
     val_fraction = record.val_fraction if config.val_fraction is None else config.val_fraction
     pairs = sample_eval_pairs(dataset, config.num_pairs, config.goal_offset, seed=config.seed, split=config.split,
                               val_fraction=val_fraction, split_seed=split_seed)
-    common = dict(env_name=env_name, resolution=resolution, image_size=model.config.image_size,
+    common = dict(env_name=env_name, resolution=resolution, image_size=model.image_size,
                   action_mean=record.action_mean, action_std=record.action_std, frameskip=record.frameskip,
                   budget=config.budget, num_envs=config.num_envs, parallel=config.parallel, device=device)
     return EvaluationSetup(model, record, pairs, common, split_seed, val_fraction, resolution)

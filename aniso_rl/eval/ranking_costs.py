@@ -9,19 +9,18 @@ Hb = H / k action blocks, A action-block dim (k * a), D latent dim, h w image si
 Both are the planner's own pieces, not copies: the distance and the terminal cost are
 :class:`~aniso_rl.goal_costs.GoalCost`'s, raw actions become model blocks through the planning env's
 :func:`~aniso_rl.envs.transforms.normalize_blocks`, and the model is switched to eval mode (and found on
-its device) by the planner's helpers. Every function needs only a world model with
-``encode(pixels [.., 3, h, w]) -> [.., D]`` and ``rollout(embeddings [B, c, D], actions [B, N, Hb, A]) ->
-[B, N, Hb, D]``; it need not be an ``nn.Module``.
+its device) by the planner's helpers. Every function needs only the ``encode(pixels [.., 3, h, w]) -> [.., D]``
+and ``rollout(embeddings [B, c, D], actions [B, N, Hb, A]) -> [B, N, Hb, D]`` of a
+:class:`~aniso_rl.modules.LatentWorldModel`; it need not be an ``nn.Module``.
 """
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Callable
 
 import numpy as np
 import torch
-from torch import Tensor, nn
+from torch import Tensor
 
 from ..envs.transforms import normalize_blocks
 from ..goal_costs import GoalCost, TerminalGoalCost
@@ -69,16 +68,8 @@ def action_blocks(actions, frameskip: int, mean=None, std=None) -> Tensor:
 
 
 def _device(model, device) -> torch.device:
-    """``device`` if given, else the module's (:func:`~aniso_rl.modules.module_device`), else the CPU."""
-    if device is not None:
-        return torch.device(device)
-    return module_device(model) if isinstance(model, nn.Module) else torch.device("cpu")
-
-
-def _evaluating(model):
-    """The planner's eval-mode switch (dropout off, BatchNorm on running statistics; the previous mode
-    restored), for a module; nothing for a plain object."""
-    return eval_mode(model) if isinstance(model, nn.Module) else contextlib.nullcontext()
+    """``device`` if given, else the model's (:func:`~aniso_rl.modules.module_device`: the CPU for a plain object)."""
+    return module_device(model) if device is None else torch.device(device)
 
 
 def _encode(model, pixels, preprocess, device, batch_size) -> Tensor:
@@ -106,7 +97,7 @@ def encoded_costs(model, case: RankingCase, *, preprocess: Callable | None = Non
         raise ValueError(f"case {case.case_id} has no reached_pixels: J_enc needs o_H")
     preprocess = preprocess or default_preprocess
     dev = _device(model, device)
-    with torch.inference_mode(), _evaluating(model):
+    with torch.inference_mode(), eval_mode(model):
         z_goal = model.encode(preprocess(case.goal_pixels).to(dev).unsqueeze(0))[0].double().cpu()
         z = _encode(model, case.reached_pixels, preprocess, dev, batch_size)
         return cost(z, z_goal).numpy()
@@ -134,7 +125,7 @@ def predicted_costs(model, case: RankingCase, *, action_transform: Callable | No
     dev = _device(model, device)
     actions = action_transform(case.actions) if action_transform is not None else case.actions
     actions = torch.as_tensor(actions, dtype=torch.float32)
-    with torch.inference_mode(), _evaluating(model):
+    with torch.inference_mode(), eval_mode(model):
         start = preprocess(case.start_pixels).to(dev)
         if start.ndim == 3:
             start = start.unsqueeze(0)  # c = 1

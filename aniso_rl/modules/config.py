@@ -10,6 +10,7 @@ Example:
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from typing import ClassVar
 
 __all__ = ["PRESETS", "WorldModelConfig", "world_model_config"]
 
@@ -39,13 +40,17 @@ class WorldModelConfig:
     action_hidden: int = 768
     action_conv_dim: int = 10
 
+    #: integer fields that may be 0 (every other integer field must be positive): a subclass's seeds
+    may_be_zero: ClassVar[frozenset[str]] = frozenset()
+
     def __post_init__(self):
         if self.encoder not in ("vit", "cnn"):
             raise ValueError(f"encoder must be 'vit' or 'cnn', got {self.encoder!r}")
         for f in fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, int) and value <= 0:
-                raise ValueError(f"{f.name} must be positive, got {value}")
+            zero_ok = f.name in self.may_be_zero
+            if isinstance(value, int) and (value < 0 or value == 0 and not zero_ok):
+                raise ValueError(f"{f.name} must be {'>= 0' if zero_ok else 'positive'}, got {value}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
 

@@ -21,6 +21,7 @@ the window grows; it equals recomputing every window from scratch (``use_cache=F
 from __future__ import annotations
 
 from dataclasses import asdict
+from typing import ClassVar
 
 import torch
 from tensordict.nn import TensorDictModule
@@ -35,7 +36,8 @@ from .encoders import CNNEncoder, MLPProjector, ViTEncoder
 from .lewm_layout import load_world_model_from_lewm
 from .predictors import ARPredictor, KVCache, PreparedModulation, fast_paths_enabled
 
-__all__ = ["WorldModelConfig", "PRESETS", "world_model_config", "LeWorldModel", "PixelEncoder", "LatentPredictor"]
+__all__ = ["WorldModelConfig", "PRESETS", "world_model_config", "LeWorldModel", "PixelEncoder", "LatentPredictor",
+           "make_backbone"]
 
 
 def _time_window(modulation: Tensor | PreparedModulation, start: int, stop: int | None = None):
@@ -43,6 +45,20 @@ def _time_window(modulation: Tensor | PreparedModulation, start: int, stop: int 
     if isinstance(modulation, PreparedModulation):
         return modulation.window(start, stop)
     return modulation[:, start:stop]
+
+
+def make_backbone(cfg: WorldModelConfig) -> nn.Module:
+    """The encoder backbone of ``cfg``, freshly initialised from the global RNG: a :class:`ViTEncoder`
+    (``encoder="vit"``) or a :class:`CNNEncoder`, [.., 3, S, S] -> [.., encoder_dim].
+
+    Example:
+        >>> type(make_backbone(world_model_config("smoke"))).__name__
+        'CNNEncoder'
+    """
+    if cfg.encoder == "vit":
+        return ViTEncoder(cfg.image_size, cfg.patch_size, cfg.encoder_dim, cfg.encoder_depth, cfg.encoder_heads,
+                          cfg.encoder_mlp_dim)
+    return CNNEncoder(cfg.image_size, cfg.cnn_width, cfg.cnn_depth, cfg.encoder_dim)
 
 
 class PixelEncoder(nn.Module):
@@ -83,6 +99,11 @@ class LeWorldModel(nn.Module):
     Checkpoints are ``{"config": asdict(config), "state_dict": model.state_dict()}``
     (:meth:`checkpoint` / :meth:`from_checkpoint`, loadable with ``torch.load(weights_only=True)``).
 
+    The first :class:`~aniso_rl.modules.LatentWorldModel` (``encode``, ``rollout``, ``latent_dim``,
+    ``history``, ``action_dim``, ``image_size``: what the planners and the evaluation use), registered as
+    ``"lewm"`` in :data:`~aniso_rl.modules.WORLD_MODELS`. A subclass with another configuration sets
+    :attr:`config_class` (a :class:`WorldModelConfig` subclass), which :meth:`from_checkpoint` builds.
+
     Example:
         >>> model = LeWorldModel(world_model_config("smoke")).eval()
         >>> z = model.encode(torch.randn(2, 4, 3, 32, 32))
@@ -94,6 +115,9 @@ class LeWorldModel(nn.Module):
         >>> model.encoder.out_keys, model.predictor.in_keys
         (['z'], ['z', 'action_embedding'])
     """
+
+    #: the configuration dataclass of this class (:meth:`from_checkpoint` and ``make_world_model`` build it)
+    config_class: ClassVar[type[WorldModelConfig]] = WorldModelConfig
 
     def __init__(
         self,
@@ -110,11 +134,7 @@ class LeWorldModel(nn.Module):
         self.config = cfg
         # Low-precision copies of the predictor blocks for planning (not parameters, not in the state_dict).
         self._compute_copies: dict[torch.dtype, tuple] = {}
-        if cfg.encoder == "vit":
-            backbone = ViTEncoder(cfg.image_size, cfg.patch_size, cfg.encoder_dim, cfg.encoder_depth,
-                                  cfg.encoder_heads, cfg.encoder_mlp_dim)
-        else:
-            backbone = CNNEncoder(cfg.image_size, cfg.cnn_width, cfg.cnn_depth, cfg.encoder_dim)
+        backbone = make_backbone(cfg)  # first: the global RNG draws in the order of LeWM's construction
         d = cfg.latent_dim
         self.encoder = TensorDictModule(
             PixelEncoder(backbone, MLPProjector(cfg.encoder_dim, cfg.projector_hidden, d)),
@@ -131,14 +151,26 @@ class LeWorldModel(nn.Module):
             in_keys=[embedding_key, action_embedding_key], out_keys=[predicted_key],
         )
 
-    # ---- tensor API --------------------------------------------------------------------------------
+    # ---- tensor API (the LatentWorldModel protocol) ------------------------------------------------
     @property
     def latent_dim(self) -> int:
+        """D."""
         return self.config.latent_dim
 
     @property
     def history(self) -> int:
+        """The predictor's context length (positional slots)."""
         return self.config.history
+
+    @property
+    def action_dim(self) -> int:
+        """A, the action-block size the action encoder takes (frameskip x raw action dim)."""
+        return self.config.action_dim
+
+    @property
+    def image_size(self) -> int:
+        """S: :meth:`encode` takes ``[.., 3, S, S]``."""
+        return self.config.image_size
 
     def encode(self, pixels: Tensor) -> Tensor:
         """[.., 3, H, W] normalised float pixels -> [.., D]."""
@@ -310,9 +342,10 @@ class LeWorldModel(nn.Module):
 
     @classmethod
     def from_checkpoint(cls, checkpoint: dict, **kwargs) -> "LeWorldModel":
-        """The model of :meth:`checkpoint`'s dict; a ``ValueError`` naming any NaN / inf parameter or buffer."""
-        check_finite_tensors(checkpoint["state_dict"], "LeWorldModel.from_checkpoint")
-        model = cls(WorldModelConfig(**checkpoint["config"]), **kwargs)
+        """The model of :meth:`checkpoint`'s dict (its config built as :attr:`config_class`); a ``ValueError``
+        naming any NaN / inf parameter or buffer."""
+        check_finite_tensors(checkpoint["state_dict"], f"{cls.__name__}.from_checkpoint")
+        model = cls(cls.config_class(**checkpoint["config"]), **kwargs)
         model.load_state_dict(checkpoint["state_dict"])
         return model
 

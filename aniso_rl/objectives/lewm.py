@@ -221,7 +221,10 @@ class LeWMLoss(LossModule):
         return [] if self.lambdareg is None else list(self.lambdareg.parameters())
 
     def model_parameters(self) -> list[torch.nn.Parameter]:
-        return list(self.world_model.parameters())
+        """The world model's trainable parameters (``requires_grad``; every one of LeWM's), in module order: the
+        optimiser's model group. A frozen part (the frozen-encoder baseline's backbone) is left out, so no
+        gradient step or weight decay ever changes it."""
+        return [p for p in self.world_model.parameters() if p.requires_grad]
 
     # ---- checkpoints -------------------------------------------------------------------------------
     def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys,

@@ -40,9 +40,12 @@ declares it in the primer and the output spec, carries it between steps, hands t
 to ``_optimise`` as ``carry`` (shifted by :meth:`_shift_carry`), with ``fresh`` [B] bool True where there is
 no previous plan (first call, ``is_init``), and stores what ``_optimise`` returns.
 
-A world model with a ``prepare_plan(tensordict)`` method is handed the flat rows of every TensorDict plan
-(all envs, or those replanning) before their latents are read: :class:`~aniso_rl.planners.simulator.SimulatorRollout`
-takes their simulator states from it.
+The world model is any :class:`~aniso_rl.modules.LatentWorldModel` (the planners call its ``encode`` and
+``rollout``, nothing else; an object without the protocol's members is a ``TypeError`` in
+:meth:`~LatentMPCPlanner.from_world_model` and :class:`LatentWorldModelEnv`). One with a
+``prepare_plan(tensordict)`` method is handed the flat rows of every TensorDict plan (all envs, or those
+replanning) before their latents are read: :class:`~aniso_rl.planners.simulator.SimulatorRollout` takes
+their simulator states from it.
 """
 
 from __future__ import annotations
@@ -51,7 +54,7 @@ from dataclasses import dataclass, field
 
 import torch
 from tensordict import NestedKey, TensorDictBase
-from torch import Tensor, nn
+from torch import Tensor
 from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 from torchrl.envs import TensorDictPrimer
 from torchrl.modules.planners import MPCPlannerBase
@@ -59,6 +62,7 @@ from torchrl.modules.planners import MPCPlannerBase
 from .. import keys
 from ..envs.model_based import LatentWorldModelEnv
 from ..goal_costs import GoalCost
+from ..modules.protocol import LatentWorldModel, check_latent_world_model
 from ..modules.utils import eval_mode
 from ..precision import resolve_precision
 from ..validation import as_int, as_real
@@ -75,7 +79,8 @@ class PlanProblem:
         context_actions: ``[B, c - 1, A]`` or None. horizon, action_dim: H and A.
         low, high: the action box ``[A]`` candidates are clipped into, or None (no clipping).
         generator: the planner's generator (on the latents' device).
-        model, cost_fn: the world model and the goal cost. rollout_kwargs: extra rollout arguments
+        model, cost_fn: the world model (:class:`~aniso_rl.modules.LatentWorldModel`) and the goal cost.
+            rollout_kwargs: extra rollout arguments
             (``compute_dtype`` at low precision).
     """
 
@@ -87,7 +92,7 @@ class PlanProblem:
     low: Tensor | None
     high: Tensor | None
     generator: torch.Generator
-    model: nn.Module
+    model: LatentWorldModel
     cost_fn: GoalCost
     rollout_kwargs: dict = field(default_factory=dict)
 
@@ -201,12 +206,14 @@ class LatentMPCPlanner(MPCPlannerBase):
     @classmethod
     def from_world_model(
         cls,
-        world_model: nn.Module,
+        world_model: LatentWorldModel,
         cost: GoalCost | None = None,
         action_spec: TensorSpec | None = None,
         **kwargs,
     ) -> "LatentMPCPlanner":
-        """Build the :class:`LatentWorldModelEnv` (same horizon) and the planner in one go."""
+        """Build the :class:`LatentWorldModelEnv` (same horizon) and the planner in one go; ``world_model`` is a
+        :class:`~aniso_rl.modules.LatentWorldModel` (anything else: ``TypeError`` naming what it lacks)."""
+        check_latent_world_model(world_model, f"{cls.__name__}.from_world_model")
         horizon = kwargs.get("planning_horizon", 5)
         env_kwargs = {k: kwargs[k] for k in ("embedding_key", "goal_embedding_key") if kwargs.get(k) is not None}
         env = LatentWorldModelEnv(world_model, cost, planning_horizon=horizon, action_spec=action_spec,
@@ -241,7 +248,7 @@ class LatentMPCPlanner(MPCPlannerBase):
 
     # ---- properties ---------------------------------------------------------------------------------
     @property
-    def world_model(self) -> nn.Module:
+    def world_model(self) -> LatentWorldModel:
         return self.env.latent_model
 
     @property

@@ -21,15 +21,15 @@ second list to keep in step.
 from __future__ import annotations
 
 import inspect
-import types
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
-from torch import nn
+from torch import Tensor, nn
 
 from ..envs.model_based import LatentWorldModelEnv
+from ..modules.protocol import LatentWorldModel
 from ..validation import as_bool
 from .budgets import CEMBudget
 from .cem import LatentCEMPlanner
@@ -91,7 +91,8 @@ def _check_names(name: str, given, known) -> None:
                         f"its options: {', '.join(known)}")
 
 
-def make_latent_planner(name: str, world_model: nn.Module, cost=None, action_spec=None, **kwargs) -> LatentMPCPlanner:
+def make_latent_planner(name: str, world_model: LatentWorldModel, cost=None, action_spec=None,
+                        **kwargs) -> LatentMPCPlanner:
     """Planner ``name`` of :data:`PLANNERS` on ``world_model``: ``PLANNERS[name].from_world_model(world_model, cost,
     action_spec, **kwargs)``, an unknown name or keyword refused with the known ones.
 
@@ -114,11 +115,18 @@ def make_latent_planner(name: str, world_model: nn.Module, cost=None, action_spe
 
 
 class _NoModel(nn.Module):
-    """A parameter-free stand-in world model (D = A = 1, no history): enough to construct a planner, which
-    validates every option, without a trained model (the recipes check a run's planner before training)."""
+    """A parameter-free stand-in :class:`~aniso_rl.modules.LatentWorldModel` (D = A = 1, no history, latents 0):
+    enough to construct a planner, which validates every option, without a trained model (the recipes check a
+    run's planner before training)."""
 
-    latent_dim, history = 1, 1
-    config = types.SimpleNamespace(action_dim=1)
+    latent_dim, history, action_dim, image_size = 1, 1, 1, 1
+
+    def encode(self, pixels: Tensor) -> Tensor:
+        return pixels.new_zeros(*pixels.shape[:-3], 1)
+
+    def rollout(self, embeddings: Tensor, actions: Tensor, context_actions: Tensor | None = None, *,
+                use_cache: bool = True, compute_dtype=None) -> Tensor:
+        return actions.new_zeros(*actions.shape[:-1], 1)
 
 
 @dataclass(frozen=True)
@@ -186,7 +194,7 @@ class PlannerConfig:
         """``{"name": ..., **options}`` (every option: what an evaluation record holds)."""
         return {"name": self.name, **self.options}
 
-    def build(self, world_model: nn.Module, cost=None, action_spec=None, *, seed: int = 0,
+    def build(self, world_model: LatentWorldModel, cost=None, action_spec=None, *, seed: int = 0,
               precision: str = "fp32") -> LatentMPCPlanner:
         """The planner on ``world_model`` (:func:`make_latent_planner` with these options)."""
         return make_latent_planner(self.name, world_model, cost, action_spec, seed=seed, precision=precision,

@@ -70,6 +70,7 @@ from ..envs.factory import resolve_env_id, short_env_name
 from ..envs.pixels import to_model_pixels
 from ..envs.transforms import denormalize_blocks
 from ..goal_costs import GoalCost
+from ..modules.protocol import LatentWorldModel, check_latent_world_model
 from ..validation import as_int
 
 __all__ = ["SimulatorRollout", "SimulatorOutcomeCost", "SIMULATOR_MODES"]
@@ -103,14 +104,14 @@ class SimulatorOutcomeCost(GoalCost):
 
 
 class SimulatorRollout(nn.Module):
-    """A world model's planning interface whose ``rollout`` runs the candidates in the simulator.
+    """A :class:`~aniso_rl.modules.LatentWorldModel` whose ``rollout`` runs the candidates in the simulator.
 
     Args:
-        world_model: the :class:`~aniso_rl.modules.LeWorldModel` whose encoder embeds the frames
-            (``encode``; its ``latent_dim``, ``history`` and ``config`` are this module's).
+        world_model: the :class:`~aniso_rl.modules.LatentWorldModel` whose encoder embeds the frames
+            (``encode``; its ``latent_dim``, ``history``, ``action_dim`` and ``image_size`` are this module's).
         env_name: the env (short name or gymnasium id).
         resolution: the render size of the env copy (the dataset's); frames are resized to the model's
-            ``config.image_size`` as the planning env's :class:`~aniso_rl.envs.transforms.ModelPixels` does.
+            ``image_size`` as the planning env's :class:`~aniso_rl.envs.transforms.ModelPixels` does.
         action_mean, action_std: dataset statistics per raw dim ``[R]`` or per block dim ``[A]`` (default
             0 / 1).
         frameskip: F raw steps per block (A = F x R).
@@ -127,7 +128,7 @@ class SimulatorRollout(nn.Module):
 
     def __init__(
         self,
-        world_model: nn.Module,
+        world_model: LatentWorldModel,
         env_name: str,
         *,
         resolution: int,
@@ -144,13 +145,14 @@ class SimulatorRollout(nn.Module):
 
         import aniso_envs  # noqa: F401  (registers the ids)
 
+        check_latent_world_model(world_model, "SimulatorRollout")
         if mode not in SIMULATOR_MODES:
             raise ValueError(f"mode must be one of {SIMULATOR_MODES}, got {mode!r}")
         self.world_model = world_model
         self.env_name, self.mode = env_name, mode
         self.resolution = as_int("resolution", resolution, low=16)
         self.frameskip = as_int("frameskip", frameskip, low=1)
-        action_dim = int(world_model.config.action_dim)
+        action_dim = int(world_model.action_dim)
         if action_dim % self.frameskip:
             raise ValueError(f"the model's action block ({action_dim}) is not a multiple of frameskip {self.frameskip}")
         raw = action_dim // self.frameskip
@@ -172,11 +174,7 @@ class SimulatorRollout(nn.Module):
         self._goal: np.ndarray | None = None   # [B, G] float64
         self.env_steps = 0  # raw steps run so far (the search's simulator cost)
 
-    # ---- the world model's attributes the planners read -------------------------------------------------
-    @property
-    def config(self):
-        return self.world_model.config
-
+    # ---- the world model's attributes the planners read (the LatentWorldModel protocol) -----------------
     @property
     def latent_dim(self) -> int:
         return int(self.world_model.latent_dim)
@@ -184,6 +182,14 @@ class SimulatorRollout(nn.Module):
     @property
     def history(self) -> int:
         return int(self.world_model.history)
+
+    @property
+    def action_dim(self) -> int:
+        return int(self.world_model.action_dim)
+
+    @property
+    def image_size(self) -> int:
+        return int(self.world_model.image_size)
 
     def encode(self, pixels: Tensor) -> Tensor:
         """The world model's encoder (the planner encodes the current frame and the goal with it)."""
@@ -274,7 +280,7 @@ class SimulatorRollout(nn.Module):
     def encode_frames(self, frames: Tensor) -> Tensor:
         """uint8 frames ``[..., H, W, 3]`` -> latents ``[..., D]`` (the planning env's pixel path, then ``encode``)."""
         lead = frames.shape[:-3]
-        x = to_model_pixels(frames.reshape(-1, *frames.shape[-3:]), size=int(self.config.image_size))
+        x = to_model_pixels(frames.reshape(-1, *frames.shape[-3:]), size=self.image_size)
         with torch.inference_mode():
             z = self.world_model.encode(x)
         return z.reshape(*lead, z.shape[-1])

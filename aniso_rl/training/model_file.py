@@ -2,8 +2,10 @@
 
 ``model.pt`` (written by ``recipes/train_lewm.py``, read by evaluation and the diagnostics) holds::
 
-    format                      MODEL_FORMAT (2)
-    config, state_dict          LeWorldModel architecture and weights
+    format                      MODEL_FORMAT (3)
+    model_class                 the world model's registered name (aniso_rl.modules.WORLD_MODELS: "lewm",
+                                "frozen_encoder"), whose class builds it
+    config, state_dict          its configuration (the class's config_class) and weights
     action_mean, action_std     [A] raw-action statistics of the training data (the planner's z-scoring)
     data                        what the model was trained on: env (recipe name), env_id, resolution,
                                 action_dim (raw), frameskip, history, split_seed, val_fraction,
@@ -17,10 +19,12 @@ about to be used with, refuses a mismatch (``ModelMismatchError`` listing every 
 TwoRoom model evaluated on PushT, a model trained at 64 px fed 32 px frames, or evaluation pairs drawn
 with a split seed other than the training one (they would come from training episodes).
 
-Older files (format 1: weights, action statistics and ``frameskip`` only, no env / resolution / split
-record) are refused with :class:`ModelFormatError`: what they lack cannot be recovered reliably.
-Re-save such weights with :func:`save_world_model`, giving what the model was trained with (see the
-error message).
+Format 2 files (written before other world models existed: no ``model_class``) hold a
+:class:`~aniso_rl.modules.LeWorldModel` and load as one, unchanged. A ``model_class`` that is not
+registered is refused with :class:`ModelFormatError` listing the registered names. Older files (format 1:
+weights, action statistics and ``frameskip`` only, no env / resolution / split record) are refused with
+:class:`ModelFormatError`: what they lack cannot be recovered reliably. Re-save such weights with
+:func:`save_world_model`, giving what the model was trained with (see the error message).
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from typing import Any
 
 import torch
 
-from ..modules import LeWorldModel
+from ..modules import LatentWorldModel, WORLD_MODELS, world_model_name
 from ..modules.world_model import WorldModelConfig
 from ..validation import check_device, check_finite_tensors
 from .checkpoints import CorruptCheckpointError, load_checkpoint, save_checkpoint
@@ -40,12 +44,16 @@ from .checkpoints import CorruptCheckpointError, load_checkpoint, save_checkpoin
 __all__ = ["MODEL_FORMAT", "ModelRecord", "ModelMismatchError", "ModelFormatError", "save_world_model",
            "load_world_model", "dataset_fingerprint", "dataset_identity", "check_model_matches"]
 
-MODEL_FORMAT = 2
+MODEL_FORMAT = 3
+# Format 2 files are read too: every one holds a LeWorldModel (they predate model_class).
+_READ_FORMATS = (2, 3)
+_FORMAT_2_CLASS = "lewm"
 
 # The entries of model.pt's "data" record, in the order ModelRecord lists them.
 _DATA_FIELDS = ("env", "env_id", "resolution", "action_dim", "frameskip", "history", "split_seed", "val_fraction",
                 "dataset", "dataset_fingerprint")
-_TOP_FIELDS = ("format", "config", "state_dict", "action_mean", "action_std", "data", "kappa", "run_config")
+_TOP_FIELDS = ("format", "model_class", "config", "state_dict", "action_mean", "action_std", "data", "kappa",
+               "run_config")
 
 
 class ModelMismatchError(ValueError):
@@ -66,7 +74,9 @@ class ModelRecord:
         frameskip: raw env steps per action block F. history: the predictor's context length.
         split_seed, val_fraction: the episode-level train / validation split of the training data.
         action_mean, action_std: float32 [A] raw-action statistics of the training data.
-        config: the world model's architecture.
+        config: the world model's architecture (an instance of its class's ``config_class``).
+        model_class: the world model's registered name (:data:`~aniso_rl.modules.WORLD_MODELS`; ``"lewm"``
+            for a format-2 file).
         dataset: the training dataset's path. dataset_fingerprint: what identifies it (its ``meta.json``'s
             env id, seed, episodes, frames, resolution); ``None`` if the run did not record it.
         kappa: the regulariser's bound (``None`` if not recorded). run_config: the recipe's whole config.
@@ -81,8 +91,8 @@ class ModelRecord:
         ...                      env_id="aniso_envs/TwoRoom-v0", resolution=32, action_dim=2, frameskip=5,
         ...                      split_seed=3072, val_fraction=0.2, kappa=2.0)
         >>> model, record = load_world_model(path, env="tworoom", resolution=32)
-        >>> record.frameskip, record.split_seed, record.kappa, record.config.image_size
-        (5, 3072, 2.0, 32)
+        >>> record.frameskip, record.split_seed, record.kappa, record.config.image_size, record.model_class
+        (5, 3072, 2.0, 32, 'lewm')
     """
 
     env: str
@@ -100,6 +110,7 @@ class ModelRecord:
     dataset_fingerprint: dict[str, Any] | None = None
     kappa: float | None = None
     run_config: dict[str, Any] = field(default_factory=dict)
+    model_class: str = _FORMAT_2_CLASS
     format: int = MODEL_FORMAT
 
     def data(self) -> dict[str, Any]:
@@ -126,7 +137,7 @@ def dataset_identity(meta: dict[str, Any]) -> dict[str, Any]:
 
 def save_world_model(
     path: str | os.PathLike,
-    model: LeWorldModel,
+    model: LatentWorldModel,
     *,
     action_mean: torch.Tensor,
     action_std: torch.Tensor,
@@ -142,18 +153,22 @@ def save_world_model(
     kappa: float | None = None,
     run_config: dict[str, Any] | None = None,
 ) -> Path:
-    """Atomically write ``model.pt`` (see the module docstring for the schema); returns the path."""
+    """Atomically write ``model.pt`` (see the module docstring for the schema); returns the path.
+
+    ``model``: an instance of a class registered in :data:`~aniso_rl.modules.WORLD_MODELS` (another is a
+    ``ValueError`` before anything is written)."""
+    model_class = world_model_name(model)
     record = ModelRecord(
         env=str(env), env_id=env_id, resolution=int(resolution), action_dim=int(action_dim), frameskip=int(frameskip),
-        history=int(model.config.history), split_seed=int(split_seed), val_fraction=float(val_fraction),
+        history=int(model.history), split_seed=int(split_seed), val_fraction=float(val_fraction),
         action_mean=torch.as_tensor(action_mean, dtype=torch.float32).detach().cpu().clone(),
         action_std=torch.as_tensor(action_std, dtype=torch.float32).detach().cpu().clone(),
         config=model.config, dataset=None if dataset is None else str(dataset),
         dataset_fingerprint=None if dataset_meta is None else dataset_fingerprint(dataset_meta),
-        kappa=None if kappa is None else float(kappa), run_config=run_config or {},
+        kappa=None if kappa is None else float(kappa), run_config=run_config or {}, model_class=model_class,
     )
     payload = {
-        "format": MODEL_FORMAT, **model.checkpoint(), "action_mean": record.action_mean,
+        "format": MODEL_FORMAT, "model_class": model_class, **model.checkpoint(), "action_mean": record.action_mean,
         "action_std": record.action_std, "data": record.data(),
         "kappa": record.kappa, "run_config": record.run_config,
     }
@@ -161,30 +176,37 @@ def save_world_model(
 
 
 def _record_from_file(ckpt: dict[str, Any], source: str) -> ModelRecord:
-    """The :class:`ModelRecord` of a loaded ``model.pt`` dict; refuses other formats and missing fields."""
+    """The :class:`ModelRecord` of a loaded ``model.pt`` dict; refuses other formats, missing fields and
+    unregistered model classes."""
     fmt = ckpt.get("format", 1)  # format 1 files predate the "format" entry
-    if fmt != MODEL_FORMAT:
+    if fmt not in _READ_FORMATS:
         if isinstance(fmt, int) and fmt > MODEL_FORMAT:
             raise ModelFormatError(f"{source} is a model file of format {fmt}, newer than this aniso-rl "
                                    f"reads ({MODEL_FORMAT}): upgrade aniso-rl")
         raise ModelFormatError(
             f"{source} is a model file of format {fmt}, written before model files recorded their env, resolution "
-            f"and training split (format {MODEL_FORMAT}); it is refused rather than guessed. Retrain, or re-save "
-            "its weights with what the model was trained with: model = LeWorldModel.from_checkpoint("
+            f"and training split (format {min(_READ_FORMATS)} on); it is refused rather than guessed. Retrain, or "
+            "re-save its weights with what the model was trained with: model = LeWorldModel.from_checkpoint("
             "load_checkpoint(path)); save_world_model(new_path, model, action_mean=..., action_std=..., env=..., "
             "env_id=..., resolution=..., action_dim=..., frameskip=..., split_seed=..., val_fraction=...)")
-    missing = [k for k in _TOP_FIELDS if k not in ckpt]
+    top = _TOP_FIELDS if fmt >= 3 else tuple(k for k in _TOP_FIELDS if k != "model_class")
+    missing = [k for k in top if k not in ckpt]
     missing += [f"data.{k}" for k in _DATA_FIELDS if k not in (ckpt.get("data") or {})]
     if missing:
         raise ModelFormatError(f"{source}: model file of format {fmt} without {missing}")
+    model_class = ckpt["model_class"] if fmt >= 3 else _FORMAT_2_CLASS
+    if model_class not in WORLD_MODELS:
+        raise ModelFormatError(f"{source} holds a world model of class {model_class!r}, which this aniso-rl does not "
+                               f"know; registered world models: {list(WORLD_MODELS)} "
+                               "(aniso_rl.modules.register_world_model adds one)")
     data = ckpt["data"]
     return ModelRecord(
         env=data["env"], env_id=data["env_id"], resolution=int(data["resolution"]), action_dim=int(data["action_dim"]),
         frameskip=int(data["frameskip"]), history=int(data["history"]), split_seed=int(data["split_seed"]),
         val_fraction=float(data["val_fraction"]), action_mean=ckpt["action_mean"], action_std=ckpt["action_std"],
-        config=WorldModelConfig(**ckpt["config"]), dataset=data["dataset"],
+        config=WORLD_MODELS[model_class].config_class(**ckpt["config"]), dataset=data["dataset"],
         dataset_fingerprint=data["dataset_fingerprint"], kappa=ckpt["kappa"], run_config=ckpt["run_config"],
-        format=fmt,
+        model_class=model_class, format=fmt,
     )
 
 
@@ -225,8 +247,11 @@ def check_model_matches(
 
 def load_world_model(
     path: str | os.PathLike, device: str | torch.device = "cpu", **expect
-) -> tuple[LeWorldModel, ModelRecord]:
+) -> tuple[LatentWorldModel, ModelRecord]:
     """The world model of a ``model.pt`` in eval mode on ``device``, and its :class:`ModelRecord`.
+
+    The model is built by the class its ``model_class`` names (:data:`~aniso_rl.modules.WORLD_MODELS`;
+    a format-2 file: :class:`~aniso_rl.modules.LeWorldModel`), with ``from_checkpoint``.
 
     Verifies the digest, that every parameter, buffer and action statistic is finite
     (:class:`~aniso_rl.training.CorruptCheckpointError` naming each tensor that is not) and that the
@@ -244,4 +269,4 @@ def load_world_model(
     record = _record_from_file(ckpt, str(path))
     if expect:
         check_model_matches(record, source=str(path), **expect)
-    return LeWorldModel.from_checkpoint(ckpt).to(device).eval(), record
+    return WORLD_MODELS[record.model_class].from_checkpoint(ckpt).to(device).eval(), record

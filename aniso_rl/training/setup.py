@@ -11,7 +11,7 @@ import dataclasses
 import torch
 
 from ..validation import as_int, as_real
-from ..modules import LeWorldModel, WorldModelConfig, world_model_config
+from ..modules import LatentWorldModel, LeWorldModel, world_model_class, world_model_config
 from ..objectives import LambdaReg, LeWMLoss, SIGReg
 from .optim import make_optimizer, warmup_cosine_schedule
 
@@ -24,40 +24,58 @@ _ENV_FIELDS = ("action_dim", "history")
 
 
 def make_world_model(
-    preset: str = "paper", *, action_dim: int, frameskip: int = 5, history: int = 3, device="cpu", **architecture
-) -> LeWorldModel:
-    """The world model for an env with ``action_dim``-D raw actions (blocks of ``frameskip``).
+    preset: str = "paper", *, action_dim: int, frameskip: int = 5, history: int = 3, device="cpu",
+    name: str = "lewm", **architecture
+) -> LatentWorldModel:
+    """World model ``name`` for an env with ``action_dim``-D raw actions (blocks of ``frameskip``).
 
     Args:
-        preset: the architecture to start from (``"paper"``, ``"cpu"``, ``"smoke"``).
+        preset: the architecture to start from (``"paper"``, ``"cpu"``, ``"smoke"``): the fields of
+            :data:`~aniso_rl.modules.PRESETS` that the model's configuration has.
         action_dim, frameskip: the predictor sees blocks of ``action_dim * frameskip`` values.
         history: the predictor's context (positional slots).
         device: where the model goes.
-        **architecture: any other :class:`~aniso_rl.modules.WorldModelConfig` field, replacing the
-            preset's. The recipes pass their whole ``preset.model`` node (every field):
+        name: the world model, a key of :data:`~aniso_rl.modules.WORLD_MODELS` (``"lewm"``,
+            ``"frozen_encoder"``); an unknown name is a ``ValueError`` listing them.
+        **architecture: any other field of the model's configuration (``config_class``: for ``"lewm"`` the
+            :class:`~aniso_rl.modules.WorldModelConfig` fields, ``"frozen_encoder"`` adds ``encoder_seed``),
+            replacing the preset's; a field the model does not have is a ``ValueError`` naming its fields.
+            The recipes pass their whole ``preset.model`` node (``name`` and every field):
             ``make_world_model(action_dim=..., **OmegaConf.to_container(cfg.preset.model, resolve=True))``.
             Counts must be integers (``latent_dim=48.0`` is refused).
 
     Example:
         >>> make_world_model("smoke", action_dim=2, latent_dim=48).config.latent_dim
         48
+        >>> model = make_world_model("smoke", action_dim=2, name="frozen_encoder", encoder_seed=3)
+        >>> type(model).__name__, model.config.encoder_seed
+        ('FrozenEncoderWorldModel', 3)
+        >>> make_world_model("smoke", action_dim=2, encoder_seed=3)
+        Traceback (most recent call last):
+        ...
+        ValueError: unknown world-model fields ['encoder_seed'] of 'lewm' (LeWorldModel); its architecture fields are ['action_conv_dim', 'action_hidden', 'cnn_depth', 'cnn_width', 'dropout', 'encoder', 'encoder_depth', 'encoder_dim', 'encoder_heads', 'encoder_mlp_dim', 'image_size', 'latent_dim', 'patch_size', 'predictor_depth', 'predictor_dim_head', 'predictor_heads', 'predictor_mlp_dim', 'projector_hidden']
     """
-    fields = {f.name: f for f in dataclasses.fields(WorldModelConfig)}
+    cls = world_model_class(name)
+    fields = {f.name: f for f in dataclasses.fields(cls.config_class)}
     # action_dim / history in `architecture` cannot happen: Python binds them to the named arguments (or
     # raises "got multiple values for keyword argument" when a config node repeats them).
     unknown = sorted(set(architecture) - set(fields))
     if unknown:
-        raise ValueError(f"unknown world-model fields {unknown}; the architecture fields are "
-                         f"{sorted(set(fields) - set(_ENV_FIELDS))}")
+        raise ValueError(f"unknown world-model fields {unknown} of {name!r} ({cls.__name__}); its architecture "
+                         f"fields are {sorted(set(fields) - set(_ENV_FIELDS))}")
+    may_be_zero = getattr(cls.config_class, "may_be_zero", frozenset())
     checked = {}
-    for name, value in architecture.items():
-        kind = type(fields[name].default)
+    for key, value in architecture.items():
+        kind = type(fields[key].default)
         # hydra passes what the command line says: 48.0 or "48" must not reach nn.Linear
-        checked[name] = (as_int(name, value, low=1) if kind is int else
-                         as_real(name, value) if kind is float else value)
-    cfg = world_model_config(preset, action_dim=as_int("action_dim", action_dim, low=1) * as_int(
-        "frameskip", frameskip, low=1), history=as_int("history", history, low=1), **checked)
-    return LeWorldModel(cfg).to(device)
+        checked[key] = (as_int(key, value, low=0 if key in may_be_zero else 1) if kind is int else
+                        as_real(key, value) if kind is float else value)
+    base = dataclasses.asdict(world_model_config(preset))
+    cfg = cls.config_class(**{
+        **{k: v for k, v in base.items() if k in fields},
+        "action_dim": as_int("action_dim", action_dim, low=1) * as_int("frameskip", frameskip, low=1),
+        "history": as_int("history", history, low=1), **checked})
+    return cls(cfg).to(device)
 
 
 def make_regularizer(

@@ -25,18 +25,24 @@ def position_pixels(xy) -> np.ndarray:
 
 
 class LinearWorldModel(nn.Module):
-    """Latent = W @ position; rollout integrates the action blocks (frameskip k of 2-D actions)."""
+    """Latent = W @ position; rollout integrates the action blocks (frameskip k of 2-D actions). A
+    :class:`~aniso_rl.modules.LatentWorldModel` (D = rows of W, history 1, A = 2 k, 2 x 2 "images")."""
+
+    history, image_size = 1, 2
 
     def __init__(self, weight, frameskip: int = 1):
         super().__init__()
         self.weight = nn.Parameter(torch.as_tensor(weight, dtype=torch.float32), requires_grad=False)
         self.frameskip = frameskip
+        self.latent_dim, self.action_dim = self.weight.shape[0], 2 * frameskip
 
     def encode(self, pixels: torch.Tensor) -> torch.Tensor:
         xy = pixels[..., :2, :, :].mean((-1, -2))
         return xy @ self.weight.T
 
-    def rollout(self, embeddings: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    def rollout(self, embeddings: torch.Tensor, actions: torch.Tensor, context_actions=None, *, use_cache=True,
+                compute_dtype=None) -> torch.Tensor:
+        """[B, c, D], [B, N, H, A] -> [B, N, H, D] from the latest latent."""
         b, n, h, a = actions.shape
         moves = actions.reshape(b, n, h, self.frameskip, 2).sum(3) @ self.weight.T  # [B, N, H, D]
         return embeddings[:, -1, None, None, :] + moves.cumsum(2)

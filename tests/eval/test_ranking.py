@@ -24,6 +24,7 @@ from aniso_rl.eval import (
     pairwise_ordering_accuracy,
     predicted_costs,
 )
+from aniso_rl.modules import LatentWorldModel
 
 from ._synthetic import LinearWorldModel, PointEnv, position_pixels
 
@@ -199,6 +200,7 @@ def _point_case(rng, n=16, horizon=6, frameskip=1, source="dataset"):
 def test_isotropic_model_orders_point_outcomes_perfectly_under_both_costs():
     rng = np.random.default_rng(5)
     model = LinearWorldModel(2.0 * torch.eye(2))
+    assert isinstance(model, LatentWorldModel)  # the ranking reads only the protocol's encode / rollout
     case = _point_case(rng)
     assert pairwise_ordering_accuracy(encoded_costs(model, case), case.outcomes) == 1.0
     assert pairwise_ordering_accuracy(predicted_costs(model, case), case.outcomes) == 1.0

@@ -203,7 +203,8 @@ class _RecordingModel(torch.nn.Module):
     def __init__(self, inner):
         super().__init__()
         self.inner, self.seen = inner, []
-        self.latent_dim, self.history, self.config = inner.latent_dim, inner.history, inner.config
+        self.latent_dim, self.history = inner.latent_dim, inner.history
+        self.action_dim, self.image_size = inner.action_dim, inner.image_size
 
     def encode(self, pixels):
         return self.inner.encode(pixels)

@@ -8,7 +8,7 @@ from dataclasses import asdict
 import pytest
 from omegaconf import OmegaConf
 
-from aniso_rl.modules import PRESETS, world_model_config
+from aniso_rl.modules import PRESETS, FrozenEncoderConfig, FrozenEncoderWorldModel, world_model_config
 from aniso_rl.training import load_world_model, make_world_model
 
 from .conftest import compose, smoke_overrides, train_recipe
@@ -25,6 +25,7 @@ def test_preset_nodes_are_the_library_presets(preset):
     node = OmegaConf.to_container(compose([f"preset={preset}"]).preset.model, resolve=True)
     expected = asdict(PRESETS[preset])
     del expected["action_dim"], expected["history"]  # the env's
+    assert node.pop("name") == "lewm"  # the world model (aniso_rl.modules.WORLD_MODELS), then its fields
     assert node == expected
 
 
@@ -43,6 +44,18 @@ def test_architecture_overrides_from_the_command_line():
     assert compose(["preset=cpu", "preset.resolution=128"]).preset.model.image_size == 128
 
 
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_one_override_selects_the_frozen_encoder_model(preset):
+    model = _build(compose([f"preset={preset}", "preset.model.name=frozen_encoder"]))
+    assert type(model) is FrozenEncoderWorldModel
+    assert model.config == FrozenEncoderConfig(**asdict(world_model_config(preset)), encoder_seed=0)
+
+
+def test_the_frozen_encoders_seed_is_one_more_override():
+    model = _build(compose(["preset=cpu", "preset.model.name=frozen_encoder", "+preset.model.encoder_seed=2"]))
+    assert model.config == FrozenEncoderConfig(**asdict(world_model_config("cpu")), encoder_seed=2)
+
+
 def test_override_reaches_the_trained_model(smoke_data, tmp_path):
     out = tmp_path / "run"
     train_recipe().train(compose(smoke_overrides(smoke_data, out, "preset.train.steps=2", "preset.model.latent_dim=48")))
@@ -56,6 +69,8 @@ def test_override_reaches_the_trained_model(smoke_data, tmp_path):
     ("preset.model.encoder=resnet", ValueError, "encoder must be 'vit' or 'cnn'"),
     ("+preset.model.action_dim=3", TypeError, "multiple values for keyword argument 'action_dim'"),  # the env's
     ("+preset.model.width=3", ValueError, r"unknown world-model fields \['width'\]"),
+    ("preset.model.name=dino", ValueError, r"unknown world model 'dino'; registered world models: \['lewm', "),
+    ("+preset.model.encoder_seed=3", ValueError, r"unknown world-model fields \['encoder_seed'\] of 'lewm'"),
 ])
 def test_bad_architecture_fails_before_any_data_is_collected(tmp_path, override, error, message):
     data = tmp_path / "never_collected"

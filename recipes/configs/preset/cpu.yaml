@@ -5,8 +5,11 @@ precision: auto              # auto | fp32 | bf16 (training and planning): bf16 
 name: cpu
 # The world model: a width-16 CNN at 64 px, 3-block predictor. Every WorldModelConfig field (aniso_rl/modules/
 # world_model.py) is listed, so any can be overridden on the command line (preset.model.latent_dim=64);
-# action_dim and history come from the env.
+# action_dim and history come from the env. `name` picks the world model (aniso_rl.modules.WORLD_MODELS):
+# lewm, or frozen_encoder (the same architecture, its encoder backbone frozen at a random draw; its seed:
+# +preset.model.encoder_seed=N, default 0).
 model:
+  name: lewm                    # lewm | frozen_encoder
   image_size: ${..resolution}   # input side in px: the data's resolution
   encoder: cnn                  # vit | cnn
   patch_size: 14                # vit
