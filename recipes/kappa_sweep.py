@@ -32,29 +32,19 @@ comparison's records) and the summary pools its difference over all seeds.
 
 from __future__ import annotations
 
-import hashlib
 import importlib.util
 import json
 import logging
-import subprocess
 import sys
 from pathlib import Path
 
 import hydra
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from aniso_rl.eval import (
-    check_planner_overrides,
-    condition_number_trace,
-    final_scalar,
-    paired_bootstrap_gap,
-    plots,
-    tables,
-    target_spectrum,
-    wilson_interval,
-)
-from aniso_rl.eval.comparison import compare_paired
+from aniso_rl.eval import check_planner_overrides, condition_number_trace, plots, report, tables
+from aniso_rl.eval.report import (best_kappa, cases_record, confirmation, file_sha256, flagged_kappas,  # noqa: F401
+                                  kappa_sweep_markdown as summary_markdown, paired_statistics, read_record)
 from aniso_rl.validation import check_booleans
 
 log = logging.getLogger("kappa_sweep")
@@ -69,10 +59,8 @@ def _load_recipe(name: str):
     return module
 
 
-compare = _load_recipe("compare")  # the comparison's protocol and records, not a copy of them
-
 # train_lewm.py arguments this recipe sets for every run, and the setting to use instead
-OWN_ARGUMENTS = {**compare.OWN_ARGUMENTS, "env": "envs", "kappa": "kappas", "seed": "seeds / confirm_seeds",
+OWN_ARGUMENTS = {**report.PROTOCOL_ARGUMENTS, "env": "envs", "kappa": "kappas", "seed": "seeds / confirm_seeds",
                  "out_dir": "out_dir (runs go to out_dir/<env>_<preset>/kappa<k>_seed<s>)"}
 
 
@@ -82,116 +70,61 @@ def run_dir(cfg: DictConfig, env: str, kappa: float, seed: int) -> Path:
 
 
 def train_arguments(cfg: DictConfig, env: str, kappa: float, seed: int) -> list[str]:
-    """The train_lewm.py arguments of one run: the comparison's (``compare.train_arguments``'s order)."""
-    data = [f"data_dir={cfg.data_dirs[env]}"] if env in cfg.data_dirs else []
-    return [f"env={env}", f"preset={cfg.preset.name}", f"split_seed={cfg.split_seed}",
-            f"preset.eval.num_pairs={cfg.num_pairs}", f"preset.eval.seed={cfg.pair_seed}", f"kappa={kappa:g}",
-            f"seed={seed}", f"out_dir={run_dir(cfg, env, kappa, seed)}", f"data_seed={cfg.data_seed}",
-            "require_data_seed=true", "evaluate=true", *data, *(str(o) for o in cfg.train_overrides)]
+    """The train_lewm.py arguments of one run: the comparison's (``aniso_rl.eval.report.train_arguments``)."""
+    return report.train_arguments(env, preset=cfg.preset.name, split_seed=cfg.split_seed, num_pairs=cfg.num_pairs,
+                                  pair_seed=cfg.pair_seed, kappa=f"{kappa:g}", seed=seed,
+                                  out_dir=run_dir(cfg, env, kappa, seed), data_seed=cfg.data_seed,
+                                  data_dir=cfg.data_dirs.get(env), train_overrides=cfg.train_overrides)
 
 
 def _train(cmd: list[str]) -> None:
-    print(f"[kappa_sweep] {Path(cmd[1]).name} {' '.join(cmd[2:])}", flush=True)
-    subprocess.run(cmd, check=True)
+    report.run_script(cmd, prefix="[kappa_sweep]")
 
 
 def run_one(cfg: DictConfig, env: str, kappa: float, seed: int) -> Path:
     """Train and evaluate one run (resumes if interrupted; a finished one is checked and skipped)."""
     out, args = run_dir(cfg, env, kappa, seed), train_arguments(cfg, env, kappa, seed)
     if (out / "result.json").is_file():
-        compare.check_run_arguments(out, args)  # a finished run of other arguments is refused
+        report.check_run_arguments(out, args)  # a finished run of other arguments is refused
         return out
     _train([sys.executable, str(RECIPE), *args])
     return out
 
 
 def protocol(cfg: DictConfig) -> dict:
-    return {"preset": str(cfg.preset.name), "train_overrides": [str(o) for o in cfg.train_overrides],
-            "num_pairs": int(cfg.num_pairs), "split_seed": int(cfg.split_seed), "pair_seed": int(cfg.pair_seed),
-            "data_seed": int(cfg.data_seed)}
-
-
-def _fit(fit: dict | None, final) -> dict:
-    fit = fit or {}
-    return {"final": final, "train": fit.get("train"), "held_out": fit.get("val"), "clips": fit.get("clips")}
-
-
-def _minutes(seconds) -> float | None:
-    return None if seconds is None else float(seconds) / 60
+    return report.protocol_settings(preset=cfg.preset.name, train_overrides=cfg.train_overrides,
+                                    num_pairs=cfg.num_pairs, split_seed=cfg.split_seed, pair_seed=cfg.pair_seed,
+                                    data_seed=cfg.data_seed)
 
 
 def comparison_run(cfg: DictConfig, env: str, kappa: float, seed: int) -> dict | None:
     """A run of ``record_kappas`` from the comparison's record (``None``: no record); a record of other
     settings than this sweep's protocol is refused."""
-    name = compare.run_name(env, kappa, seed)
+    name = report.run_name(env, kappa, seed)
     path = Path(cfg.comparison_dir) / "runs" / f"{name}.json"
     if not path.is_file():
         return None
-    r = compare.read_record(path, compare.RUN_KEYS)
-    if why := compare.settings_mismatch(r, OmegaConf.create({**protocol(cfg), "preset": {"name": cfg.preset.name}})):
+    r = read_record(path, report.RUN_KEYS)
+    if why := report.settings_mismatch(r, protocol(cfg)):
         raise RuntimeError(f"{path} {why}: it cannot be paired with this sweep's runs")
-    spec = r.get("spectrum") or {}
-    checkpoint = (cfg.record_checkpoints or {}).get(name)
-    return {"source": str(path), "success": [int(x) for x in r["success"]], "pairs": r["pairs"],
-            "dataset": r.get("dataset"), "steps": r.get("steps"), "train_minutes": _minutes(r.get("train_seconds")),
-            "train_note": r.get("train_note"), "eval_minutes": _minutes(r.get("eval_seconds")),
-            "prediction_loss": _fit(r.get("fit"), r.get("prediction_loss")), "compute": r.get("compute"),
-            "condition_number": 1.0 if kappa == 1 else spec.get("condition_number"),
-            "count_above_mean": 0 if kappa == 1 else spec.get("count_above_mean"),
-            "latent_dim": len(spec["variances"]) if spec.get("variances") else None,
-            "checkpoint": None if checkpoint is None else str(checkpoint),
-            "checkpoint_note": None if checkpoint is None else
-            f"J_enc / J_pred of {checkpoint}, retrained with the record's recipe (the comparison's own checkpoint is "
-            "gone); success, spectrum and losses from the comparison's record"}
+    return report.record_run_summary(r, path, kappa, (cfg.record_checkpoints or {}).get(name))
 
 
 def trained_run(cfg: DictConfig, env: str, kappa: float, seed: int) -> dict | None:
     """A run trained here, from its run directory (``None``: not finished)."""
-    d = run_dir(cfg, env, kappa, seed)
-    if not (d / "result.json").is_file():
-        return None
-    result = json.loads((d / "result.json").read_text())
-    ev_path = d / "eval" / "evaluation.json"
-    ev = json.loads(ev_path.read_text()) if ev_path.is_file() else result.get("evaluation")
-    if not ev or "per_pair" not in ev:
-        raise RuntimeError(f"{d} holds no evaluation (eval/evaluation.json): rerun it with evaluate=true")
-    per_pair = sorted(ev["per_pair"], key=lambda p: p["pair"])
-    dataset = compare.dataset_identity(result["dataset"]) if (Path(result["dataset"]) / "meta.json").is_file() else None
-    if dataset is not None and dataset["seed"] != int(cfg.data_seed):
-        raise RuntimeError(f"{d} trained on {result['dataset']}, collected with seed {dataset['seed']}, not data_seed "
-                           f"{cfg.data_seed}: it cannot be paired with the comparison's runs")
-    if kappa > 1:
-        spec = target_spectrum(d / "checkpoint.pt")
-        cond, above, dim = spec.condition_number, spec.count_above_mean, spec.dim
-    else:
-        cond, above, dim = 1.0, 0, None
-    try:
-        final = final_scalar(d / "metrics.csv", "loss_prediction", last=10)
-    except (FileNotFoundError, ValueError):
-        final = None
-    resumed = result.get("resumed_at_step") or 0
-    return {"source": str(d), "success": [int(p["success"]) for p in per_pair],
-            "pairs": [[int(p["start_row"]), int(p["goal_row"])] for p in per_pair], "dataset": dataset,
-            "steps": result.get("steps"),
-            # a resumed run's process timed only its own steps
-            "train_minutes": None if resumed else _minutes(result.get("train_seconds")),
-            "train_note": (f"resumed at step {resumed}: {result['steps'] - resumed} steps trained in "
-                           f"{result['train_seconds'] / 60:.1f} min in its last process") if resumed else None,
-            "eval_minutes": _minutes(ev.get("seconds")), "prediction_loss": _fit(result.get("prediction_loss"), final),
-            "compute": result.get("compute"), "condition_number": cond, "count_above_mean": above, "latent_dim": dim,
-            "checkpoint": str(d / "model.pt") if (d / "model.pt").is_file() else None, "checkpoint_note": None}
+    return report.run_dir_summary(run_dir(cfg, env, kappa, seed), kappa, cfg.data_seed)
 
 
 def get_run(cfg: DictConfig, env: str, kappa: float, seed: int, *, train: bool) -> tuple[dict | None, str | None]:
     """(run, None) or (None, why it is missing); trains a missing non-record run when ``train``."""
     if kappa in _floats(cfg.record_kappas):
         run = comparison_run(cfg, env, kappa, seed)
-        missing = f"no comparison record {Path(cfg.comparison_dir) / 'runs' / compare.run_name(env, kappa, seed)}.json"
+        missing = f"no comparison record {Path(cfg.comparison_dir) / 'runs' / report.run_name(env, kappa, seed)}.json"
         return (run, None) if run is not None else (None, missing)
     if train:
         run_one(cfg, env, kappa, seed)
     elif (run_dir(cfg, env, kappa, seed) / "result.json").is_file():
-        compare.check_run_arguments(run_dir(cfg, env, kappa, seed), train_arguments(cfg, env, kappa, seed))
+        report.check_run_arguments(run_dir(cfg, env, kappa, seed), train_arguments(cfg, env, kappa, seed))
     run = trained_run(cfg, env, kappa, seed)
     return (run, None) if run is not None else (None, f"not trained yet ({run_dir(cfg, env, kappa, seed)})")
 
@@ -206,37 +139,15 @@ def pair_record(cfg: DictConfig, env: str, base: dict) -> tuple[dict | None, str
         d = Path(base["source"])
         if not path.is_file() and (d / "eval" / "evaluation.json").is_file():
             data = json.loads((d / "result.json").read_text())["dataset"]
-            tables.write_json(compare.pair_record(env, d / "eval" / "evaluation.json", data), path)
+            tables.write_json(report.pair_record(env, d / "eval" / "evaluation.json", data), path)
     if not path.is_file():
         return None, f"no pair record ({Path(cfg.comparison_dir) / 'pairs' / env}.json)"
-    record = compare.read_record(path, ("pairs", "solved_at_start"))
+    record = read_record(path, ("pairs", "solved_at_start"))
     if record["pairs"] != base["pairs"]:
         raise RuntimeError(f"{path}: its pairs are not the kappa-1 run's ({base['source']})")
-    if not compare.same_data(record, base):
+    if not report.same_data(record, base):
         raise RuntimeError(f"{path} was made from another dataset than the kappa-1 run's ({base['source']})")
     return record, None
-
-
-def paired_statistics(base: dict, run: dict, solved: list | None, *, samples: int) -> dict:
-    """Success [Wilson], success on the pairs not solved at the start, and the paired comparison with kappa 1
-    (bootstrap interval of the difference over pairs, discordant pairs, exact McNemar p)."""
-    if run["pairs"] != base["pairs"]:
-        raise RuntimeError(f"{run['source']} planned other pairs than the kappa-1 run {base['source']}: not paired "
-                           "(another split, pair seed or pair count)")
-    if not compare.same_data(run, base):
-        raise RuntimeError(f"{run['source']} trained on another dataset than the kappa-1 run {base['source']}")
-    a, b = np.asarray(base["success"], dtype=bool), np.asarray(run["success"], dtype=bool)
-    c = compare_paired(a, b, num_samples=samples, seed=0)
-    out = {"success_rate": c.success_b, "success_ci": list(c.success_b_ci), "num_pairs": c.pairs,
-           "difference": c.difference, "difference_ci": list(c.difference_ci), "only_kappa1": c.only_a,
-           "only_this": c.only_b, "mcnemar_p": c.mcnemar_p, "not_solved_at_start": None}
-    if solved is not None:
-        keep = ~np.asarray(solved, dtype=bool)
-        hits = b[keep]
-        out["not_solved_at_start"] = {"num_pairs": int(keep.sum()),
-                                      "success_rate": float(hits.mean()) if hits.size else None,
-                                      "success_ci": list(wilson_interval(int(hits.sum()), int(hits.size))) if hits.size else None}
-    return out
 
 
 # ---- latent-cost ordering (J_enc, J_pred) ----------------------------------------------------------------
@@ -300,21 +211,6 @@ def build_ranking_cases(env: str, settings: dict) -> tuple[list, dict]:
     return build_cases(inputs)
 
 
-def cases_record(env: str, settings: dict, cases: list, counts: dict) -> dict:
-    """What identifies the cases (JSON; their pixels are rebuilt deterministically): ids and outcomes."""
-    items = [{"case_id": c.case_id, "outcomes": c.outcomes.tolist()} for c in cases]
-    digest = hashlib.sha256(json.dumps(items).encode()).hexdigest()
-    return {"env": env, "settings": settings, "discarded": counts, "sha256": digest, "cases": items}
-
-
-def file_sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def checkpoint_accuracies(cases: list, checkpoint, env: str, settings: dict, device: str = "cpu") -> dict:
     """Per-case pairwise ordering accuracy of one model.pt under J_enc and J_pred (rank_diagnostic's costs)."""
     import torch
@@ -348,7 +244,7 @@ class EnvCases:
         self._cases = None
 
     def record(self) -> dict | None:
-        return compare.read_record(self.path, ("sha256", "settings", "cases")) if self.path.is_file() else None
+        return read_record(self.path, ("sha256", "settings", "cases")) if self.path.is_file() else None
 
     def settings(self) -> dict:
         return ranking_settings(self.cfg, self.env)
@@ -397,23 +293,9 @@ def ordering(cfg: DictConfig, env: str, run: dict, reference: str | None, cases:
             "accuracy": acc, "mean": {k: float(np.mean(v)) for k, v in acc.items()}}
 
 
-def ordering_gaps(block: dict, base_block: dict, *, samples: int, same: bool) -> dict:
-    """J_enc / J_pred gap (this run - kappa 1) on the same cases, with the paired bootstrap interval over cases."""
-    if "missing" in block or "missing" in base_block:
-        return {"missing": block.get("missing") or base_block.get("missing")}
-    if block["cases_sha256"] != base_block["cases_sha256"]:
-        raise RuntimeError("the run's and kappa 1's ordering accuracies are on different cases")
-    out = {"reference": base_block["checkpoint"], "reference_sha256": base_block["checkpoint_sha256"]}
-    for kind in ("enc", "pred"):
-        a, b = np.asarray(base_block["accuracy"][kind]), np.asarray(block["accuracy"][kind])
-        ci = [0.0, 0.0] if same else list(paired_bootstrap_gap(a, b, num_samples=samples, seed=0))
-        out[kind] = {"kappa1": float(a.mean()), "this": float(b.mean()), "gap": float(b.mean() - a.mean()), "gap_ci": ci}
-    return out
-
-
 # ---- one env ---------------------------------------------------------------------------------------------
 def record_name(env: str, kappa: float, seed: int) -> str:
-    return compare.run_name(env, kappa, seed)
+    return report.run_name(env, kappa, seed)
 
 
 def _floats(values) -> list[float]:
@@ -444,11 +326,11 @@ def env_records(cfg: DictConfig, env: str, seeds: list[int], kappas: list[float]
             if run is None:
                 missing.append(f"{env} kappa {kappa:g} seed {seed}: {why}")
                 continue
-            if pairs is not None and not compare.same_data(pairs, run):
+            if pairs is not None and not report.same_data(pairs, run):
                 raise RuntimeError(f"{run['source']} trained on another dataset than the pair record of {env}")
             stats = paired_statistics(base, run, solved, samples=int(cfg.bootstrap_samples))  # refuses unpaired runs
             path = results / f"{record_name(env, kappa, seed)}.json"
-            old = compare.read_record(path).get("ordering") if path.is_file() else None
+            old = read_record(path).get("ordering") if path.is_file() else None
             block = ordering(cfg, env, run, reference, cases, old)
             base_block = block if kappa == 1.0 else base_block
             if stats["not_solved_at_start"] is None:
@@ -458,8 +340,8 @@ def env_records(cfg: DictConfig, env: str, seeds: list[int], kappas: list[float]
                       "success": run["success"], "pairs": run["pairs"], "dataset": run["dataset"],
                       "condition_number": run["condition_number"], "count_above_mean": run["count_above_mean"],
                       "latent_dim": run["latent_dim"], "ordering": block,
-                      "ordering_gap": ordering_gaps(block, base_block, samples=int(cfg.ranking.bootstrap_samples),
-                                                    same=kappa == 1.0),
+                      "ordering_gap": report.checkpoint_ordering_gap(block, base_block, same=kappa == 1.0,
+                                                                     samples=int(cfg.ranking.bootstrap_samples)),
                       "checkpoint_note": run["checkpoint_note"], "prediction_loss": run["prediction_loss"],
                       "steps": run["steps"], "train_minutes": run["train_minutes"], "train_note": run["train_note"],
                       "eval_minutes": run["eval_minutes"], "compute": run["compute"]}
@@ -468,146 +350,8 @@ def env_records(cfg: DictConfig, env: str, seeds: list[int], kappas: list[float]
     return records, missing
 
 
-def flagged_kappas(records: list[dict], alpha: float) -> list[float]:
-    """kappas (not 1) with McNemar p < alpha against kappa 1 at some seed."""
-    return sorted({r["kappa"] for r in records if r["kappa"] != 1.0 and r["mcnemar_p"] < alpha})
-
-
-def confirmation(records: list[dict], kappa: float, seeds: list[int], *, samples: int, alpha: float) -> dict:
-    """kappa vs kappa 1 pooled over ``seeds`` (those with both runs): the rule's verdict."""
-    by = {(r["kappa"], r["seed"]): r for r in records}
-    have = [s for s in seeds if (kappa, s) in by and (1.0, s) in by]
-    out = {"kappa": kappa, "seeds_wanted": seeds, "seeds": have, "complete": len(have) == len(seeds)}
-    if have:
-        a = np.array([by[(1.0, s)]["success"] for s in have], dtype=bool)
-        b = np.array([by[(kappa, s)]["success"] for s in have], dtype=bool)
-        c = compare_paired(a, b, num_samples=samples, seed=0)
-        out.update(difference=c.difference, difference_ci=list(c.difference_ci), only_kappa1=c.only_a,
-                   only_this=c.only_b, mcnemar_p=c.mcnemar_p, per_seed=dict(zip(map(str, have), c.per_seed_b)))
-    first = by.get((kappa, seeds[0]))
-    if not out["complete"]:
-        rest = " and ".join(str(s) for s in seeds if s not in have)
-        out["verdict"] = f"needs seeds {rest} before it is a finding"
-    elif out["mcnemar_p"] < alpha and first is not None and np.sign(out["difference"]) == np.sign(first["difference"]):
-        out["verdict"] = f"holds over seeds {', '.join(map(str, have))} (pooled McNemar p {out['mcnemar_p']:.3g})"
-    else:
-        out["verdict"] = (f"not confirmed over seeds {', '.join(map(str, have))} (pooled difference "
-                          f"{100 * out['difference']:+.1f} pp, McNemar p {out['mcnemar_p']:.3g})")
-    return out
-
-
-def best_kappa(records: list[dict], seed: int) -> dict | None:
-    """The kappa (not 1) of the highest success at ``seed`` (ties: the smaller kappa)."""
-    rows = sorted((r for r in records if r["seed"] == seed and r["kappa"] != 1.0),
-                  key=lambda r: (-r["success_rate"], r["kappa"]))
-    return rows[0] if rows else None
-
-
-# ---- summary ---------------------------------------------------------------------------------------------
-def _pct(x) -> str:
-    return "-" if x is None else f"{100 * x:.1f}"
-
-
-def _ci(rate, ci) -> str:
-    return "-" if rate is None else f"{_pct(rate)} [{_pct(ci[0])}, {_pct(ci[1])}]"
-
-
-def _gap(g: dict, kind: str, kappa: float) -> str:
-    if "missing" in g:
-        return "-"
-    x = g[kind]
-    if kappa == 1.0:
-        return f"0 (accuracy {x['kappa1']:.3f})"
-    return f"{x['gap']:+.3f} [{x['gap_ci'][0]:+.3f}, {x['gap_ci'][1]:+.3f}]"
-
-
-def _num(x, fmt: str) -> str:
-    return "-" if x is None else format(x, fmt)
-
-
-def env_table(env_summary: dict, paper: dict) -> str:
-    head = ["kappa", "seed", "success % [95 % CI]", "not solved at start % [CI]", "diff vs k=1, pp [95 % CI]",
-            "discordant (k=1 only / this only)", "McNemar p", "cond. number", "coords above mean",
-            "J_enc gap [CI]", "J_pred gap [CI]", "pred. loss final / train / held-out", "train min", "eval min",
-            f"paper % ({paper['pairs']} pairs)"]
-    rows = []
-    for r in sorted(env_summary["records"], key=lambda r: (r["seed"], r["kappa"])):
-        ns, pl, g = r["not_solved_at_start"], r["prediction_loss"], r["ordering_gap"]
-        paper_value = dict(zip(_floats(paper["kappas"]), paper.get("success", []) or [])).get(r["kappa"])
-        unsolved = ("-" if "missing" in ns or ns["success_rate"] is None
-                    else f"{_ci(ns['success_rate'], ns['success_ci'])} (of {ns['num_pairs']})")
-        lo, hi = r["difference_ci"]
-        diff = "0 (baseline)" if r["kappa"] == 1.0 else f"{100 * r['difference']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]"
-        above = ("-" if r["count_above_mean"] is None
-                 else f"{r['count_above_mean']}" + (f" (of {r['latent_dim']})" if r["latent_dim"] else ""))
-        rows.append([
-            f"{r['kappa']:g}", r["seed"], _ci(r["success_rate"], r["success_ci"]), unsolved, diff,
-            f"{r['only_kappa1']} / {r['only_this']}", f"{r['mcnemar_p']:.3g}", _num(r["condition_number"], ".2f"), above,
-            _gap(g, "enc", r["kappa"]), _gap(g, "pred", r["kappa"]),
-            " / ".join(_num(pl.get(k), ".4f") for k in ("final", "train", "held_out")),
-            _num(r["train_minutes"], ".0f"), _num(r["eval_minutes"], ".1f"),
-            "-" if paper_value is None else f"{paper_value:g}"])
-    return tables.markdown_table(head, rows)
-
-
-def readme_line(env: str, s: dict) -> str:
-    b = s.get("best")
-    if b is None:
-        return f"{env}: no kappa != 1 run yet."
-    line = (f"{env}: best kappa {b['kappa']:g}, {_pct(b['success_rate'])} % vs {_pct(s['kappa1_success'])} % at "
-            f"kappa 1 (seed {b['seed']}, {b['num_pairs']} pairs): {100 * b['difference']:+.1f} pp "
-            f"[{100 * b['difference_ci'][0]:+.1f}, {100 * b['difference_ci'][1]:+.1f}], McNemar p {b['mcnemar_p']:.2g}")
-    conf = s["confirmation"].get(str(b["kappa"]))
-    return line + (f"; {conf['verdict']}" if conf else "") + "."
-
-
-def summary_markdown(summary: dict) -> str:
-    p = summary["protocol"]
-    intro = (f"The kappa sweep on the comparison's protocol (preset `{p['preset']}`, {p['num_pairs']} pairs, split seed "
-             f"{p['split_seed']}, pair seed {p['pair_seed']}, data seed {p['data_seed']}): every run planned the pairs of "
-             "the comparison's kappa = 1 run of its seed, so the difference is paired (bootstrap over pairs; exact "
-             "McNemar on the discordant pairs). J gaps: ordering accuracy of the run minus that of the kappa-1 "
-             f"checkpoint on the same cases. Paper: single runs on {summary['paper_pairs']} pairs.")
-    parts = [intro]
-    for env, s in summary["envs"].items():
-        parts.append(f"### {env}\n\n" + env_table(s, summary["paper"][env] if env in summary["paper"] else
-                                                   {"pairs": summary["paper_pairs"], "kappas": []}))
-        notes = []
-        for k, conf in s["confirmation"].items():
-            notes.append(f"kappa {float(k):g}: McNemar p < {summary['alpha']:g} at seed {summary['seeds'][0]}: {conf['verdict']}.")
-        if s["missing"]:
-            notes.append("Missing: " + "; ".join(s["missing"]) + ".")
-        gaps = {r["ordering_gap"]["missing"] for r in s["records"] if "missing" in r["ordering_gap"]}
-        notes += [f"J gaps: {g}." for g in sorted(gaps)]
-        notes += [f"kappa {r['kappa']:g}: {r['checkpoint_note']}." for r in s["records"] if r["checkpoint_note"]]
-        notes += [f"kappa {r['kappa']:g} seed {r['seed']}: {r['train_note']}." for r in s["records"] if r["train_note"]]
-        machines = sorted({f"{c.get('name')}, {c.get('threads')} threads, {c.get('dtype')}"
-                           for r in s["records"] if (c := r["compute"])})
-        if machines:
-            notes.append("Compute: " + "; ".join(machines) + ".")
-        notes.append(f"README: {s['readme_line']}")
-        parts.append("\n".join(f"- {n}" for n in notes) + f"\n\n![{env}]({env}.png)")
-    return "\n\n".join(parts) + "\n"
-
-
 def env_figure(cfg: DictConfig, env: str, s: dict, path: Path) -> Path:
-    primary = [r for r in s["records"] if r["seed"] in [int(x) for x in cfg.seeds]]
-    base = [r for r in primary if r["kappa"] == 1.0]
-    others = sorted((r for r in primary if r["kappa"] != 1.0), key=lambda r: r["kappa"])
-    hits = sum(sum(r["success"]) for r in base)
-    n = sum(len(r["success"]) for r in base)
-    gaps = [r for r in others if "missing" not in r["ordering_gap"]]
-    paper = s["paper"]
-    missing_gap = next((r["ordering_gap"]["missing"] for r in others + base if "missing" in r["ordering_gap"]), "")
-    return plots.plot_kappa_sweep(
-        [r["kappa"] for r in others], [r["success_rate"] for r in others], [r["success_ci"] for r in others], path,
-        baseline=hits / n, baseline_ci=wilson_interval(hits, n),
-        gap_kappas=[r["kappa"] for r in gaps], gaps=[r["ordering_gap"]["pred"]["gap"] for r in gaps],
-        gap_ci=[r["ordering_gap"]["pred"]["gap_ci"] for r in gaps],
-        paper_kappas=paper["kappas"] if paper.get("success") else None,
-        paper_success=[v / 100 for v in paper["success"]] if paper.get("success") else None,
-        paper_pairs=paper["pairs"], gap_note="no J_pred gap: " + missing_gap.split(":")[0] if not gaps and missing_gap else "",
-        title=f"{env}, {cfg.preset.name} preset, {n // max(len(base), 1)} pairs, seed {', '.join(map(str, cfg.seeds))}")
+    return report.kappa_sweep_figure(s, path, seeds=[int(x) for x in cfg.seeds], title=f"{env}, {cfg.preset.name} preset")
 
 
 def sweep(cfg: DictConfig) -> dict:
@@ -634,7 +378,7 @@ def sweep(cfg: DictConfig) -> dict:
         s = {"records": records, "missing": missing, "confirmation": confirm,
              "best": best_kappa(records, seeds[0]), "kappa1_success": base[0]["success_rate"] if base else None,
              "paper": summary["paper"].get(env, {"kappas": paper_kappas, "success": [], "pairs": int(cfg.paper.pairs)})}
-        s["readme_line"] = readme_line(env, s)
+        s["readme_line"] = report.kappa_readme_line(env, s)
         if base:
             env_figure(cfg, env, s, results / f"{env}.png")
         traces = {f"kappa {r['kappa']:g} (seed {r['seed']})": condition_number_trace(log_file, kappa=r["kappa"])
@@ -656,7 +400,7 @@ def sweep(cfg: DictConfig) -> dict:
 
 def check_invocation(cfg: DictConfig) -> None:
     check_booleans(cfg, ["train"])
-    compare.check_overrides(cfg.train_overrides, "train_overrides", OWN_ARGUMENTS)
+    report.check_overrides(cfg.train_overrides, "train_overrides", OWN_ARGUMENTS)
     check_planner_overrides(cfg.train_overrides)
     for k in _floats(cfg.kappas):
         if k < 1:
@@ -667,7 +411,7 @@ def check_invocation(cfg: DictConfig) -> None:
 
     if HydraConfig.initialized():  # env= would only pick a tuned file: the sweep's envs are `envs`
         for o in HydraConfig.get().overrides.task:
-            if compare.override_key(o) == "env":
+            if report.override_key(o) == "env":
                 raise ValueError(f"{o}: kappa_sweep.py sweeps the envs of `envs` (e.g. 'envs=[pusht]'), not env=")
 
 

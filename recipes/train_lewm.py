@@ -20,6 +20,7 @@ rank 0 collects data, logs and evaluates.
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import sys
@@ -329,8 +330,28 @@ def main(cfg: DictConfig) -> None:
             lock.release()
 
 
+def finished_result(cfg: DictConfig) -> dict | None:
+    """The ``result.json`` of a finished run of exactly this configuration in ``out_dir`` (evaluated, when
+    ``evaluate``), else ``None``: a rerun of a finished run (a multirun started again) is skipped, while a
+    run interrupted before its result.json resumes from its checkpoint."""
+    out = Path(cfg.out_dir)
+    try:
+        result = json.loads((out / "result.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if result.get("run_config") != OmegaConf.to_container(cfg, resolve=True) or not (out / "model.pt").is_file():
+        return None
+    if cfg.evaluate and not (out / "eval" / "evaluation.json").is_file():
+        return None
+    return result
+
+
 def run(cfg: DictConfig) -> None:
-    """Train, evaluate, write result.json (what ``main`` runs under the run folder's lock)."""
+    """Train, evaluate, write result.json (what ``main`` runs under the run folder's lock); a finished run of
+    the same configuration is skipped (:func:`finished_result`)."""
+    if finished_result(cfg) is not None:
+        log.info("%s holds a finished run of this configuration (result.json): skipped", cfg.out_dir)
+        return
     result = train(cfg)
     if result["rank"] == 0 and cfg.evaluate:
         result["evaluation"] = evaluate(cfg, result["model_path"], result["dataset"])
@@ -345,6 +366,7 @@ def run(cfg: DictConfig) -> None:
                                          "earlier model.pt; this run did not evaluate (evaluate=false)")
             if previous is not None:
                 result["previous_evaluation"] = previous
+        result["run_config"] = OmegaConf.to_container(cfg, resolve=True)  # what a rerun must match to be skipped
         write_json(result, Path(cfg.out_dir) / "result.json")  # atomic: kappa_sweep treats it as "done"
         print(f"trained {result['steps']} steps in {result['train_seconds']:.0f} s; results in {cfg.out_dir}")
     ctx.close()

@@ -756,7 +756,8 @@ SOLVED_AT_START_SHOWN = 0.10  # envs with at least this share of pairs solved be
 
 
 def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray], path, *,
-                            evolution: tuple[str, Mapping[str, Sequence[float]]] | None = None, dpi: int = 120) -> Path:
+                            evolution: tuple[str, Mapping[str, Sequence[float]]] | None = None,
+                            names: tuple[str, str] | None = None, dpi: int = 120) -> Path:
     """One page for a LeWM vs AnisoWM comparison (``recipes/compare.py``'s ``summary.json``).
 
     Left: success per env for both kappas (pooled over seeds) with Wilson 95 % intervals, the random
@@ -773,6 +774,7 @@ def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray],
         evolution: ``(label, {"steps", "counts_above_mean", "condition_numbers"})`` of one AnisoWM run: a
             fourth panel with the number of coordinates above the mean variance and the condition number
             over training.
+        names: the legend's baseline and arm (default: LeWM (kappa 1) and AnisoWM (kappa k)).
     """
     rows = list(summary["rows"])
     if not rows:
@@ -782,8 +784,8 @@ def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray],
     ax_s, ax_d, ax_v = axes[:3]
     x = np.arange(len(rows))
     k1 = summary.get("kappas", [1.0, 2.0])[1]
-    for off, (name, key, color) in zip((-0.12, 0.12), (("LeWM (kappa 1)", "a", "tab:blue"),
-                                                       (f"AnisoWM (kappa {k1:g})", "b", "tab:red"))):
+    names = names or ("LeWM (kappa 1)", f"AnisoWM (kappa {k1:g})")
+    for off, (name, key, color) in zip((-0.12, 0.12), ((names[0], "a", "tab:blue"), (names[1], "b", "tab:red"))):
         rate = np.array([100 * r["comparison"][f"success_{key}"] for r in rows])
         ci = np.array([[100 * v for v in r["comparison"][f"success_{key}_ci"]] for r in rows])
         ax_s.errorbar(x + off, rate, yerr=[rate - ci[:, 0], ci[:, 1] - rate], fmt="o", color=color, capsize=3,
@@ -821,7 +823,7 @@ def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray],
         ax_d.errorbar(gi, g, yerr=[g - gci[:, 0], gci[:, 1] - g], fmt="D", color="tab:green", capsize=3,
                       label="J_pred ordering gap x 100")
     ax_d.set_xticks(x, [wrap(r["env"]) for r in rows], fontsize=7)
-    ax_d.set_ylabel("AnisoWM - LeWM")
+    ax_d.set_ylabel(" - ".join(n.split(" (")[0] for n in names[::-1]))  # AnisoWM - LeWM
     ax_d.legend(fontsize=7)
     ax_d.set_title("paired differences (95 % intervals)", fontsize=9)
     for label, v in spectra.items():

@@ -1,11 +1,14 @@
-# recipes/compare.py: LeWM (kappa 1) vs AnisoWM (kappa 2), paired, per env over training seeds.
+# recipes/compare.py: arms (LeWM: kappa 1, AnisoWM: kappa 2, ...) paired, per env over training seeds.
 # Each run is recipes/train_lewm.py with this preset (plus configs/tuned/<env>_<preset>.yaml, if present).
 defaults:
   - preset: cpu
   - _self_
 
 envs: [pusht, tworoom, reacher, cube]   # one seed of every env first, then the next seed
-kappas: [1.0, 2.0]                      # [1, k], k != 1: LeWM first, the difference is AnisoWM - LeWM
+arms:                  # name -> train_lewm.py overrides, each setting kappa (one more arm: '+arms.frozen=["kappa=1",
+  lewm: [kappa=1]      # "preset.model.name=frozen_encoder"]'). An arm of kappa alone records as
+  anisowm: [kappa=2]   # runs/<env>_kappa<k>_seed<s>.json, any other as runs/<env>_<name>_seed<s>.json
+baseline: lewm         # the arm every other is compared with: the difference is arm - baseline, paired
 seeds: [3072, 1234, 42]                 # the paper's training seeds
 data_seed: 3072        # every run of an env trains on the dataset collected with this seed (the first run collects it)
 split_seed: 0          # one episode split for every run: every run plans the same held-out pairs
@@ -17,9 +20,9 @@ random_repeats: 4     # the random policy also with seeds 1..4 on each env's pai
 data_dirs: {}          # env -> dataset directory (default: train_lewm.py's data/<env>_<px>px_<episodes>ep)
 train_overrides: []    # extra train_lewm.py overrides for every run (e.g. ["preset.train.steps=500"]); recorded in each
                        # run record, and a record of other overrides is refused, not reused. Not the arguments
-                       # compare.py sets (env, preset, kappa, seed, split/data seeds, out_dir, data_dir, pairs)
+                       # compare.py sets (env, preset, kappa: the arms', seed, split/data seeds, out_dir, data_dir, pairs)
 diagnostics:
-  ranking: true                      # J_enc / J_pred ordering on both checkpoints of each (env, seed)
+  ranking: true                      # J_enc / J_pred ordering of the baseline's and each arm's checkpoint per (env, seed)
   local_cost_envs: [pusht, cube]     # local cost geometry (first seed)
 summary_order:         # row and seed order of the summary, whichever subset an invocation names (the paired
   envs: [pusht, tworoom, reacher, cube]   # bootstrap resamples pairs in seed order: a subset run must not
@@ -43,7 +46,8 @@ readme_table:          # this preset, pair count and train overrides, every env 
   num_pairs: 200
   train_overrides: []
 aggregate_only: false  # true: only rebuild summary.json / .md / .png and the README block from results_dir (the
-                       # records' preset, pairs and kappas label it, whatever this invocation's are)
+                       # records' preset, pairs and arms label it, whatever this invocation's are; a multirun's
+                       # sweep dir of train_lewm.py is a results_dir: its jobs wrote their records to its runs/)
 
 hydra:
   run:

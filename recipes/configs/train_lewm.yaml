@@ -35,9 +35,14 @@ allow_config_change: false  # resume a checkpoint written with other training ar
 hydra:
   run:
     dir: ${out_dir}/hydra/${now:%Y-%m-%d_%H-%M-%S}  # one folder per invocation: a rerun keeps the first .hydra/overrides.yaml
-  sweep:  # -m: multirun.yaml here, each job's .hydra record in <job number>/; each job trains in
-    #      out_dir/<its training overrides> (recipes/train_lewm.py resolve_out_dir)
+  sweep:  # -m: multirun.yaml here, each job's .hydra record in <job number>/ and its run record in runs/ (the
+    #      dir is a results_dir: recipes/compare.py aggregate_only=true results_dir=<it>); each job trains in
+    #      out_dir/<its training overrides> (recipes/train_lewm.py resolve_out_dir). Launchers: basic (one job
+    #      after the other), hydra/launcher=joblib (hydra.launcher.n_jobs=N at once), submitit_slurm (a cluster)
     dir: outputs/train_lewm/multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  callbacks:  # multirun jobs: wait for a dataset another job collects; write the job's run record (recipes/sweep_callbacks.py)
+    run_records:
+      _target_: sweep_callbacks.RunRecords

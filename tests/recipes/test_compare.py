@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from aniso_rl.data.storage import load_dataset
-from aniso_rl.eval import EvaluationConfig, random_policy_success
+from aniso_rl.eval import EvaluationConfig, random_policy_success, report
 
 
 def _overrides(tmp_path, smoke_data, readme):
@@ -129,13 +129,20 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
     assert "| tworoom | 1 |" in readme.read_text()
 
 
-def test_compare_refuses_a_baseline_other_than_lewm(tmp_path, recipes):
-    with pytest.raises(ValueError, match="LeWM first"):
-        recipes.main("compare", [f"out_dir={tmp_path}", f"results_dir={tmp_path}", "kappas=[2.0,1.0]", "readme=null"])
+def test_compare_refuses_a_baseline_that_is_no_arm_and_an_arm_without_kappa(tmp_path, recipes, monkeypatch):
+    # arms replaced kappas=[1, k] (LeWM first): any arm may be the baseline, but it must be one of the arms
+    monkeypatch.setattr(recipes.module("compare"), "_python", lambda *a: pytest.fail(f"started {a}"))
+    common = [f"out_dir={tmp_path}", f"results_dir={tmp_path}", "readme=null"]
+    with pytest.raises(ValueError, match="baseline 'frozen' is not an arm"):
+        recipes.main("compare", [*common, "baseline=frozen"])
+    with pytest.raises(ValueError, match="an arm sets kappa once"):
+        recipes.main("compare", [*common, '+arms.frozen=["preset.model.name=frozen_encoder"]'])
+    with pytest.raises(ValueError, match="arm frozen sets seed"):
+        recipes.main("compare", [*common, '+arms.frozen=["kappa=1","seed=4"]'])
 
 
-def test_spectrum_evolution_panel_is_the_first_configured_seed_not_the_first_file(recipes):
-    module = recipes.module("compare")
+def test_spectrum_evolution_panel_is_the_first_configured_seed_not_the_first_file():
+    module = report
     evo = lambda step: {"variances": [1.0], "evolution": {"steps": [step]}}
     runs = [{"env": "tworoom", "seed": 1234, "spectrum": evo(1)},   # file order: seed1234 < seed3072 < seed42
             {"env": "tworoom", "seed": 3072, "spectrum": evo(2)},
@@ -149,8 +156,8 @@ def test_spectrum_evolution_panel_is_the_first_configured_seed_not_the_first_fil
     assert module.spectrum_evolution_run(runs, "cube", [3072]) is None
 
 
-def test_local_cost_record_without_its_seed_is_labelled_unrecorded(recipes):
-    module = recipes.module("compare")
+def test_local_cost_record_without_its_seed_is_labelled_unrecorded():
+    module = report
     grids = {"LeWM": {"spearman": 0.5, "iou": 0.25}, "AnisoWM": {"spearman": 0.75, "iou": 0.5}}
     summary = {"preset": "cpu", "num_pairs": 200, "runs_done": 0, "runs_planned": 2, "rows": [], "paper": {},
                "local_cost": {"pusht": {"seed": None, "grids": grids}, "cube": {"seed": 3072, "grids": grids}}}

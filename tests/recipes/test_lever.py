@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from aniso_rl.eval import report
+
 
 def _overrides(tmp_path, smoke_data, *extra):
     return ["preset=smoke", "lever_env=tworoom", "seed=1", "num_pairs=6", f"+data_dirs.tworoom={smoke_data}",
@@ -55,7 +57,7 @@ def test_lever_records_against_its_baseline_paired_and_is_not_rerun(tmp_path, sm
     runs.mkdir(parents=True)
     (runs / "tworoom_kappa1_seed1.json").write_text(json.dumps(baseline))
     path.unlink()
-    monkeypatch.setattr(module.compare, "_python", lambda *a: pytest.fail(f"retrained {a}"))
+    monkeypatch.setattr(module, "_python", lambda *a: pytest.fail(f"retrained {a}"))
     block = recipes.main("lever", _overrides(tmp_path, smoke_data, *lever))["lever"]
     flips = np.asarray(record["success"][:3])
     assert block["paired"] is True
@@ -73,34 +75,32 @@ def test_lever_records_against_its_baseline_paired_and_is_not_rerun(tmp_path, sm
     assert block["paired"] is False and "other evaluation pairs" in block["why"]
 
 
-def test_the_baseline_is_named_relative_to_its_checkout(tmp_path, recipes, monkeypatch):
-    module = recipes.module("lever")
+def test_the_baseline_is_named_relative_to_its_checkout(tmp_path, monkeypatch):
     checkout = tmp_path / "checkout"
     (checkout / ".git").mkdir(parents=True)
     runs = checkout / "results" / "compare_cpu" / "runs"
     runs.mkdir(parents=True)
     baseline = runs / "pusht_kappa1_seed3072.json"
     # Absolute (a run from another worktree), or relative to the working directory: the same name.
-    assert module.repository_path(baseline) == "results/compare_cpu/runs/pusht_kappa1_seed3072.json"
+    assert report.repository_path(baseline) == "results/compare_cpu/runs/pusht_kappa1_seed3072.json"
     monkeypatch.chdir(checkout / "results")
-    assert module.repository_path(Path("compare_cpu/runs/pusht_kappa1_seed3072.json")) == \
+    assert report.repository_path(Path("compare_cpu/runs/pusht_kappa1_seed3072.json")) == \
         "results/compare_cpu/runs/pusht_kappa1_seed3072.json"
     # A worktree's .git is a file.
     (checkout / ".git").rmdir()
     (checkout / ".git").write_text("gitdir: /elsewhere\n")
-    assert module.repository_path(baseline) == "results/compare_cpu/runs/pusht_kappa1_seed3072.json"
-    block = module.lever_block({}, None, baseline, ["preset.train.steps=8"], None)
+    assert report.repository_path(baseline) == "results/compare_cpu/runs/pusht_kappa1_seed3072.json"
+    block = report.lever_block({}, None, baseline, ["preset.train.steps=8"], None)
     assert block == {"overrides": ["preset.train.steps=8"], "baseline": "results/compare_cpu/runs/pusht_kappa1_seed3072.json",
                      "paired": False, "why": "no baseline record"}
 
 
-def test_another_rendering_of_the_same_episodes_is_paired_other_states_are_not(smoke_data, recipes):
+def test_another_rendering_of_the_same_episodes_is_paired_other_states_are_not(smoke_data):
     # A 96 px lever plans the rows of another dataset (its own pixels): the same tasks only where that
     # dataset holds the baseline's states at the pairs' rows, which the env's pair record tells.
     from aniso_rl.data.storage import load_dataset
     from aniso_rl.eval import start_outcomes
 
-    module = recipes.module("lever")
     state = load_dataset(smoke_data, verify=False).rows["state"].numpy()
     rows = np.array([[0, 5], [20, 25], [40, 45], [60, 65]])
     outcome, solved = start_outcomes("tworoom", state[rows[:, 0]], state[rows[:, 1]])
@@ -110,19 +110,19 @@ def test_another_rendering_of_the_same_episodes_is_paired_other_states_are_not(s
     baseline = {"pairs": rows.tolist(), "dataset": {"seed": 3072, "sha256": "64px"}, "success": [0, 0, 1, 1],
                 "success_rate": 0.5, "success_ci": [0.15, 0.85]}
     lever = {"pairs": rows.tolist(), "dataset": {"seed": 3072, "sha256": "96px"}, "success": [1, 0, 1, 1]}
-    block = module.lever_block(lever, baseline, Path("b.json"), ["preset.resolution=96"], pair_record, smoke_data)
+    block = report.lever_block(lever, baseline, Path("b.json"), ["preset.resolution=96"], pair_record, smoke_data)
     assert block["paired"] is True and block["pairing"].startswith("the same states")
     assert block["only_lever"] == 1 and block["only_baseline"] == 0 and block["difference"] == pytest.approx(0.25)
     # Other states at the same rows (another collection seed): unpaired, and says why.
     moved = {**pair_record, "start_outcome": (outcome * (1 + 1e-6)).tolist()}
-    block = module.lever_block(lever, baseline, Path("b.json"), ["preset.resolution=96"], moved, smoke_data)
+    block = report.lever_block(lever, baseline, Path("b.json"), ["preset.resolution=96"], moved, smoke_data)
     assert block["paired"] is False and "other states" in block["why"]
     # No pair record of the baseline's data: cannot tell, unpaired.
-    block = module.lever_block(lever, baseline, Path("b.json"), ["preset.resolution=96"], None, smoke_data)
+    block = report.lever_block(lever, baseline, Path("b.json"), ["preset.resolution=96"], None, smoke_data)
     assert block["paired"] is False and "no pair record" in block["why"]
     # The same dataset as the baseline's: paired without looking at the states.
     same = {**lever, "dataset": baseline["dataset"]}
-    assert module.lever_block(same, baseline, Path("b.json"), [], pair_record, None)["pairing"] == "the same dataset"
+    assert report.lever_block(same, baseline, Path("b.json"), [], pair_record, None)["pairing"] == "the same dataset"
 
 
 def test_a_committed_lever_named_before_the_hash_is_reused_for_its_command(tmp_path, recipes, monkeypatch):
@@ -133,11 +133,11 @@ def test_a_committed_lever_named_before_the_hash_is_reused_for_its_command(tmp_p
         pytest.skip("no committed lever records")
     module = recipes.module("lever")
     shutil.copytree(committed, tmp_path / "levers")
-    monkeypatch.setattr(module.compare, "_python", lambda *a: pytest.fail(f"retrained {a}"))
+    monkeypatch.setattr(module, "_python", lambda *a: pytest.fail(f"retrained {a}"))
     common = [f"levers_dir={tmp_path / 'levers'}", f"out_dir={tmp_path / 'out'}", "lever_env=pusht"]
     record = recipes.main("lever", [*common, "overrides=['preset.train.steps=16000']"])
     assert record == json.loads((committed / "pusht_steps16000_kappa1_seed3072.json").read_text())
     # another lever whose readable name is the same (steps=16000 of another config key): not that record
-    monkeypatch.setattr(module.compare, "_python", lambda *a: (_ for _ in ()).throw(RuntimeError("trains")))
+    monkeypatch.setattr(module, "_python", lambda *a: (_ for _ in ()).throw(RuntimeError("trains")))
     with pytest.raises(RuntimeError, match="trains"):
         recipes.main("lever", [*common, "overrides=['+steps=16000']"])

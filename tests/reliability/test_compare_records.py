@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from aniso_rl.eval import report
+
 
 class Trained(Exception):
     """Raised by the stub of ``_python``: the recipe was about to start a training run."""
@@ -73,7 +75,8 @@ def test_a_resumed_sweep_with_other_train_overrides_is_refused_before_any_run(tm
 @pytest.mark.parametrize("override, message", [
     ("num_pairs=6", "was recorded with num_pairs 4, but this invocation's num_pairs is 6"),
     ("preset=cpu", "was recorded with preset 'smoke', but this invocation's preset is 'cpu'"),
-    ("kappas=[1.0,3.0]", "is a kappa 2 run, but this invocation's kappas are [1.0, 3.0]"),
+    ('arms.anisowm=["kappa=3"]', "is a kappa 2 run, but this invocation's arms are lewm (kappa=1.0), anisowm "
+                                 "(kappa=3.0)"),
 ])
 def test_a_record_of_other_settings_is_not_reused(tmp_path, recipes, compare, override, message):
     _write(tmp_path / "results", _run(kappa=1.0), _run(kappa=2.0))
@@ -83,16 +86,15 @@ def test_a_record_of_other_settings_is_not_reused(tmp_path, recipes, compare, ov
 
 def test_train_overrides_of_the_recipes_own_arguments_are_refused(tmp_path, recipes, compare):
     with pytest.raises(ValueError, match=re.escape("train_overrides sets kappa ('kappa=2'), which the recipe sets "
-                                                   "for every run: set kappas instead")):
+                                                   "for every run: set arms instead")):
         recipes.main("compare", _args(tmp_path, "train_overrides=['kappa=2']"))
     with pytest.raises(ValueError, match="train_overrides sets out_dir"):
         recipes.main("compare", _args(tmp_path, "train_overrides=['+out_dir=/tmp/x']"))
 
 
-def test_kappas_must_be_two_different_values(tmp_path, recipes, compare):
-    with pytest.raises(ValueError, match=re.escape("kappas must be [1, k] with k != 1 (LeWM first, then AnisoWM), "
-                                                   "got [1, 1]")):
-        recipes.main("compare", _args(tmp_path, "kappas=[1,1]", "aggregate_only=true"))
+def test_two_arms_must_be_different_runs(tmp_path, recipes, compare):
+    with pytest.raises(ValueError, match=re.escape("arms lewm and anisowm are the same run (kappa=1.0)")):
+        recipes.main("compare", _args(tmp_path, 'arms.anisowm=["kappa=1"]', "aggregate_only=true"))
 
 
 def test_a_finished_run_directory_of_other_arguments_is_not_recorded(tmp_path, compare):
@@ -100,11 +102,11 @@ def test_a_finished_run_directory_of_other_arguments_is_not_recorded(tmp_path, c
     (run / "hydra" / "2026-01-01_00-00-00" / ".hydra").mkdir(parents=True)
     (run / "hydra" / "2026-01-01_00-00-00" / ".hydra" / "overrides.yaml").write_text(
         "- kappa=1.0\n- out_dir=elsewhere\n- preset.train.steps=6\n")
-    compare.check_run_arguments(run, ["kappa=1.0", f"out_dir={run}", "preset.train.steps=6"])  # paths aside: the same
+    report.check_run_arguments(run, ["kappa=1.0", f"out_dir={run}", "preset.train.steps=6"])  # paths aside: the same
     with pytest.raises(RuntimeError, match=re.escape(f"{run} holds a finished run of other arguments (kappa=1.0 "
                                                      "preset.train.steps=6) than this invocation's (kappa=1.0 "
                                                      "preset.train.steps=30)")):
-        compare.check_run_arguments(run, ["kappa=1.0", f"out_dir={run}", "preset.train.steps=30"])
+        report.check_run_arguments(run, ["kappa=1.0", f"out_dir={run}", "preset.train.steps=30"])
 
 
 # ---- aggregation: labels and counts from the records, mixed records refused --------------------------------
@@ -142,7 +144,7 @@ def test_runs_of_one_env_with_other_planners_are_refused_and_an_older_cem_block_
     # a record written before planners had names (its `cem` budget) and one of the same CEM: one comparison
     _write(results, _run(kappa=1.0, cem={**budget, "precision": "fp32"}), _run(kappa=2.0, planner=cem))
     recipes.main("compare", _args(tmp_path, "aggregate_only=true"))
-    assert compare.run_settings(_run(cem=budget))["planner"] == compare.run_settings(_run(planner=cem))["planner"]
+    assert report.run_settings(_run(cem=budget))["planner"] == report.run_settings(_run(planner=cem))["planner"]
     # another planner (or another option of the same one) is another evaluation: refused, both files named
     a, b = _write(results, _run(kappa=1.0, cem=budget), _run(kappa=2.0, planner={**cem, "name": "icem"}))
     with pytest.raises(RuntimeError, match=re.escape(f"{a} and {b} differ in planner")):
@@ -153,24 +155,30 @@ def test_runs_of_one_env_with_other_planners_are_refused_and_an_older_cem_block_
 
 
 def test_the_harder_variant_plans_with_the_runs_planner_and_preset_cem_is_refused(tmp_path, recipes, compare):
-    assert compare.evaluation_overrides(["planner=mppi", "planner.temperature=0.5", "preset.planning.top_k=8",
+    assert report.evaluation_overrides(["planner=mppi", "planner.temperature=0.5", "preset.planning.top_k=8",
                                          "preset.train.steps=6", "+preset.planningx=1"]) == [
         "planner=mppi", "planner.temperature=0.5", "preset.planning.top_k=8"]
     with pytest.raises(ValueError, match="preset.cem is no setting"):
         recipes.main("compare", _args(tmp_path, "train_overrides=['preset.cem.optim_steps=30']"))
 
 
-def test_one_summary_is_one_preset_pair_count_and_treatment_kappa(tmp_path, recipes, compare):
+def test_one_summary_is_one_preset_and_pair_count_and_a_run_of_another_arm_is_not_reused(tmp_path, recipes, compare):
     results = tmp_path / "results"
     a, _ = _write(results, _run(kappa=1.0), _run(kappa=2.0))
     b, = _write(results, _run(env="pusht", kappa=1.0, success=(1, 0, 1, 0, 1, 0)))
     with pytest.raises(RuntimeError, match=re.escape(f"{b} and {a} differ in num_pairs (6 vs 4)")):
         recipes.main("compare", _args(tmp_path, "aggregate_only=true"))
     b.unlink()
+    # Before arms one summary held one AnisoWM kappa; now each recorded arm is compared with the baseline,
+    # and a run of an arm the invocation does not name is still refused, not reused beside its arms
     c, = _write(results, _run(env="pusht", kappa=3.0))
-    with pytest.raises(RuntimeError, match=re.escape(f"{c} and {results / 'runs' / 'tworoom_kappa2_seed1.json'} "
-                                                     "differ in kappa (3 vs 2)")):
-        recipes.main("compare", _args(tmp_path, "aggregate_only=true"))
+    with pytest.raises(RuntimeError, match=re.escape(f"{c} is a kappa 3 run, but this invocation's arms are lewm "
+                                                     "(kappa=1.0), anisowm (kappa=2.0)")):
+        recipes.main("compare", _args(tmp_path, "envs=[pusht]"))
+    recipes.main("compare", _args(tmp_path, "aggregate_only=true"))
+    summary = json.loads((results / "summary.json").read_text())
+    assert [a["id"] for a in summary["arms"]] == ["kappa1", "kappa2", "kappa3"] and summary["kappas"] == [1.0, 2.0, 3.0]
+    assert [(r["env"], r["arm"]) for r in summary["rows"]] == [("tworoom", "kappa2")]  # pusht: no baseline run
 
 
 def test_a_duplicated_record_is_refused_not_counted(tmp_path, recipes, compare):
@@ -239,7 +247,7 @@ def _lever_record(overrides, kappa=1.0) -> dict:
 @pytest.fixture
 def lever(recipes, monkeypatch):
     module = recipes.module("lever")
-    monkeypatch.setattr(module.compare, "_python", _no_training)
+    monkeypatch.setattr(module, "_python", _no_training)
     return module
 
 
