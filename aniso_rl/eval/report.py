@@ -54,7 +54,7 @@ __all__ = [
     "run_settings", "harder_settings", "load_records", "read_record", "train_arguments", "check_run_arguments",
     "run_script", "evaluation_overrides", "dataset_identity", "same_data", "run_preset", "record_run", "pair_record",
     "pair_states_match", "check_pair_record", "ensure_pair_records", "add_random_repeats", "random_repeats_missing",
-    "SummarySpec", "summarize", "summary_markdown", "unsolved_at_start", "by_difficulty", "ordering_gaps",
+    "SummarySpec", "summarize", "summary_markdown", "readme_markdown", "unsolved_at_start", "by_difficulty", "ordering_gaps",
     "ranking_name", "find_ranking", "spectrum_evolution_run", "readme_refusal", "update_readme", "aggregate",
     "local_cost_record", "harder_record", "lever_name", "legacy_lever_name", "lever_mismatch",
     "repository_path", "lever_block", "describe_lever", "record_run_summary", "run_dir_summary", "paired_statistics",
@@ -958,6 +958,39 @@ def summary_markdown(summary: Mapping) -> str:
             f"{summary['runs_done']} of {summary['runs_planned']} runs done.\n\n" + table + geometry)
 
 
+def readme_markdown(summary: Mapping, folder: str) -> str:
+    """The README's block: the summary's main table with the columns a reader needs first (success of the
+    baseline and each arm with Wilson 95 % intervals, the paired difference and McNemar p, the random policy,
+    the paper's numbers), and a link to ``folder/summary.md`` (relative to the README) for the rest."""
+    arms = _summary_arms(summary)
+    base, treats = arms[0], arms[1:]
+    by_id = {a["id"]: a for a in arms}
+    multi = len(treats) > 1
+    head_of = lambda a: f"{a['label']} (k={a['kappa']:g})"
+    b_head = "arm" if multi or not treats else head_of(treats[0])
+    ci = lambda rate, bounds: f"{_pct(rate)} [{_pct(bounds[0])}, {_pct(bounds[1])}]"
+    rows = []
+    for r in summary["rows"]:
+        c = r["comparison"]
+        rows.append([r["env"], *([head_of(by_id[r["arm"]])] if multi else []), len(r["seeds"]),
+                     ci(c["success_a"], c["success_a_ci"]), ci(c["success_b"], c["success_b_ci"]),
+                     f"{100 * c['difference']:+.1f} [{100 * c['difference_ci'][0]:+.1f}, {100 * c['difference_ci'][1]:+.1f}]",
+                     f"{c['mcnemar_p']:.3f}", _pct(r["random_success_rate"]),
+                     " / ".join(f"{v:g}" for v in summary["paper"].get(r["env"], [])) or "-"])
+    a_label = base["label"]
+    b_label = "arm" if multi or not treats else treats[0]["label"]
+    head = ["env", *(["arm"] if multi else []), "seeds", f"{head_of(base)} [95 % CI]",
+            f"{'success' if multi else b_head} [95 % CI]", f"{b_label} - {a_label} [95 % CI]", "McNemar p", "random",
+            "paper LeWM / AnisoWM"]
+    preset = "-" if summary["preset"] is None else summary["preset"]
+    pairs = "-" if summary["num_pairs"] is None else summary["num_pairs"]
+    return (f"Preset `{preset}`, {pairs} held-out pairs per run, the same pairs for every arm and seed (paired "
+            f"differences: bootstrap over pairs), success in %; {summary['runs_done']} of {summary['runs_planned']} "
+            "runs done.\n\n" + tables.markdown_table(head, rows)
+            + f"\n\nThe pairs not solved at the start, success by distance to the goal, the ordering gaps, spectra "
+              f"and figures: [{folder}/summary.md]({folder}/summary.md).")
+
+
 def spectrum_evolution_run(runs: list[Mapping], env: str, seeds: list) -> tuple[str, dict] | None:
     """(label, evolution) of the summary figure's spectrum-over-training panel: ``env``'s AnisoWM run of the
     first of ``seeds`` that logged one (then any other seed, lowest first), not whichever file sorts first."""
@@ -1051,10 +1084,8 @@ def aggregate(results, spec: SummarySpec, *, out_dir, spectrum_evolution_env: st
                                          seeds=spec.order_seeds)):
         log.warning("%s not updated: %s", readme, why)
     elif readme:
-        figure = results / "summary.png"
-        folder = os.path.relpath(results.resolve(), Path(readme).resolve().parent)
-        block = md.replace("](local_cost_", f"]({folder}/local_cost_")  # links relative to the README
-        block += f"\n\n![LeWM vs AnisoWM]({folder}/summary.png)" if figure.is_file() else ""
+        folder = os.path.relpath(results.resolve(), Path(readme).resolve().parent)  # links relative to the README
+        block = readme_markdown(summary, folder)
         if not update_readme(readme, block):
             log.warning("%s has no %s ... %s block; not updated", readme, README_BEGIN, README_END)
     return summary

@@ -83,7 +83,7 @@ def test_compare_runs_both_kappas_on_the_same_pairs_and_regenerates_the_readme(t
     assert (results / "summary.png").stat().st_size > 10_000
     text = readme.read_text()
     assert "old table" not in text and "| tworoom | 1 |" in text and text.endswith("after\n")
-    assert "![LeWM vs AnisoWM](results/summary.png)" in text
+    assert "[results/summary.md](results/summary.md)" in text and "Success by how far" not in text
 
     # A rerun finds every result and starts nothing.
     module = recipes.module("compare")
