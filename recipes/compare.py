@@ -38,7 +38,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from aniso_rl.eval import check_planner_overrides, report, tables
-from aniso_rl.eval.report import pair_record, read_record  # noqa: F401  (recipes/planner_sweep.py reads them here)
+from aniso_rl.eval.report import read_record
 from aniso_rl.validation import check_booleans
 
 log = logging.getLogger("compare")

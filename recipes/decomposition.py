@@ -36,6 +36,7 @@ from omegaconf import DictConfig, OmegaConf
 from aniso_rl.data.storage import load_dataset
 from aniso_rl.eval import (DECOMPOSITION_PLANNERS, EvaluationConfig, decompose_checkpoint, evaluation_setup,
                            start_outcomes, tables, wilson_interval)
+from aniso_rl.eval import report
 from aniso_rl.eval.comparison import mcnemar_exact
 from aniso_rl.planners import CEMBudget
 from aniso_rl.training.model_file import dataset_identity
@@ -124,7 +125,7 @@ def existing(results: Path, label: str, digest: str) -> dict | None:
     for path in sorted(Path(results).glob(f"{label}_*.json")):
         if not re.fullmatch(re.escape(label) + r"_[0-9a-f]{8}", path.stem):
             continue
-        record = sweep.compare.read_record(path, RECORD_KEYS)
+        record = report.read_record(path, RECORD_KEYS)
         if record["settings_sha256"] != digest:
             raise RuntimeError(f"{path} records {label} with other settings ({record['settings_sha256'][:8]} vs "
                                f"{digest[:8]}): move it aside to rerun it")
@@ -210,7 +211,7 @@ def tuned_baselines(sweep_dir) -> dict[tuple[str, float], dict]:
     (env, kappa): today's latent planner at its full budget, beside (iii) at the decomposition's."""
     out = {}
     for path in sorted(Path(sweep_dir).glob("*_cem_tuned_replan*_*.json")):
-        r = sweep.compare.read_record(path, sweep.RECORD_KEYS)
+        r = report.read_record(path, sweep.RECORD_KEYS)
         if r.get("baseline"):
             out[(r["env"], float(r["kappa"]))] = r
     return out
@@ -282,7 +283,7 @@ def plot_decomposition(records: list[dict], path, *, dpi: int = 120):
 
 def aggregate(cfg: DictConfig) -> None:
     results = Path(cfg.results_dir)
-    records = [sweep.compare.read_record(p, RECORD_KEYS) for p in sorted(results.glob("*.json"))]
+    records = [report.read_record(p, RECORD_KEYS) for p in sorted(results.glob("*.json"))]
     if not records:
         log.warning("%s: no records to aggregate", results)
         return

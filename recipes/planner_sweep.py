@@ -39,7 +39,7 @@ from omegaconf import DictConfig, OmegaConf
 from aniso_rl.data.storage import load_dataset
 from aniso_rl.eval import EvaluationConfig, evaluate_checkpoint, load_world_model, wilson_interval
 from aniso_rl.eval.evaluate import cost_record
-from aniso_rl.eval import tables
+from aniso_rl.eval import report, tables
 from aniso_rl.eval.comparison import mcnemar_exact
 from aniso_rl.planners import PlannerConfig, cem_budget, make_goal_cost
 from aniso_rl.planners.registry import planner_options
@@ -58,7 +58,6 @@ def _load(name: str, path: Path):
     return module
 
 
-compare = _load("compare_recipe", RECIPES / "compare.py")   # its pair record: which pairs are solved at the start
 machine = _load("benchmarks_machine", RECIPES.parent / "benchmarks" / "machine.py")  # count_flops, cpu_description
 
 
@@ -195,7 +194,7 @@ POOLED = "pooled.json"  # the aggregate's pooled comparisons, beside the records
 
 
 def read_records(results: Path) -> list[tuple[Path, dict]]:
-    return [(p, compare.read_record(p, RECORD_KEYS)) for p in sorted(Path(results).glob("*.json")) if p.name != POOLED]
+    return [(p, report.read_record(p, RECORD_KEYS)) for p in sorted(Path(results).glob("*.json")) if p.name != POOLED]
 
 
 def settings_hash(settings: dict) -> str:
@@ -208,7 +207,7 @@ def existing(results: Path, label: str, digest: str) -> dict | None:
     for path in sorted(Path(results).glob(f"{label}_*.json")):
         if not re.fullmatch(re.escape(label) + r"_[0-9a-f]{8}", path.stem):
             continue  # another label that starts with this one
-        record = compare.read_record(path, RECORD_KEYS)
+        record = report.read_record(path, RECORD_KEYS)
         if record["settings_sha256"] != digest:
             raise RuntimeError(
                 f"{path} records {label} with other settings ({record['settings_sha256'][:8]} vs {digest[:8]}: e.g. "
@@ -285,7 +284,7 @@ def sweep_env(cfg: DictConfig, plan: dict, cpu: dict) -> None:
             per_pair = sorted(ev["per_pair"], key=lambda r: r["pair"])
             success = np.array([bool(r["success"]) for r in per_pair])
             if solved is None:  # the pairs are the same in every run of (env, kappa): compare.py's pair record
-                pairs = compare.pair_record(env, out / "evaluation.json", data)
+                pairs = report.pair_record(env, out / "evaluation.json", data)
                 solved = np.asarray(pairs["solved_at_start"], dtype=bool)
             if model is None:
                 model, _ = load_world_model(ckpt, cfg.device)  # search_seconds: where the evaluation planned
