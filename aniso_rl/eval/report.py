@@ -1062,6 +1062,8 @@ def _figures(summary: Mapping, runs: list[Mapping], results: Path, evolution_env
                                                      f"{arm['label']} (kappa {arm['kappa']:g})")
         path = results / ("summary.png" if len(treats) == 1 else f"summary_{arm['id']}.png")
         written.append(plots.plot_comparison_summary(view, spectra, path, evolution=evolution, names=names))
+    if len(treats) > 1:  # summary.png of an earlier two-arm aggregation would show a subset as the whole
+        (results / "summary.png").unlink(missing_ok=True)
     return written
 
 
