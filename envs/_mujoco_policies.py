@@ -46,12 +46,18 @@ class ReacherRandomPolicy:
         action_space: a gymnasium Box (2-D for Reacher; any Box works).
         seed: seed of the policy's own generator (salted, :func:`aniso_envs.policies.policy_rng`: with the
             env's seed unsalted, the first action was the reset's start angles over their limits).
+        salted: ``False``: ``numpy.random.default_rng(seed)``, the generator of the Reacher datasets the
+            committed cpu comparison trained on (:func:`aniso_envs.policies.make_unsalted_policy`). In a
+            collection the env's and the policy's seeds are different words of one ``SeedSequence``
+            (``aniso_rl.data.episode_seeds``), so there the unsalted draws are independent of the reset's.
     """
 
-    def __init__(self, action_space: Any, seed: int | None = None):
+    def __init__(self, action_space: Any, seed: int | None = None, *, salted: bool = True):
+        if not isinstance(salted, bool):
+            raise TypeError(f"salted must be a bool, got {salted!r}")
         self.low = np.asarray(action_space.low, dtype=np.float64)
         self.high = np.asarray(action_space.high, dtype=np.float64)
-        self.rng = policy_rng(seed)
+        self.rng = policy_rng(seed) if salted else np.random.default_rng(seed)
 
     def reset(self, obs: dict[str, np.ndarray] | None = None) -> None:
         """Nothing to reset: actions are independent of the observation."""

@@ -40,7 +40,7 @@ from . import pusht as _pusht
 from . import tworoom as _tworoom
 from .spec import ENV_SPECS, find_env_spec
 
-__all__ = ["TwoRoomExpertPolicy", "PushTPushingPolicy", "make_policy"]
+__all__ = ["TwoRoomExpertPolicy", "PushTPushingPolicy", "make_policy", "make_unsalted_policy"]
 
 _SEED_SALT = 0x5EED_9017
 
@@ -297,3 +297,23 @@ def make_policy(env_name: str, action_space: spaces.Box, seed: int | None = None
     if spec is None:
         raise ValueError(f"make_policy: unknown env {env_name!r}; expected {', '.join(ENV_SPECS)} (or their ids)")
     return spec.make_policy(action_space, seed=seed, **kwargs)
+
+
+def make_unsalted_policy(env_name: str, action_space: spaces.Box, seed: int | None = None, **kwargs: Any) -> Any:
+    """:func:`make_policy`, with Reacher's generator unsalted (``ReacherRandomPolicy(salted=False)``).
+
+    The data policy of the Reacher datasets in ``results/compare_cpu`` (and the kappa sweep paired with it):
+    ``collect_dataset(..., policy="aniso_envs.policies:make_unsalted_policy")`` with ``seed=3072`` writes
+    rows bit-identical to theirs (the recorded dataset digest), which the salted default does not. The other
+    envs' policies were salted from the start: they are :func:`make_policy`'s.
+
+    Example:
+        >>> from gymnasium import spaces
+        >>> box = spaces.Box(-1.0, 1.0, (2,))
+        >>> bool((make_unsalted_policy("reacher", box, 3)() == make_policy("reacher", box, 3)()).all())
+        False
+    """
+    spec = find_env_spec(env_name)
+    if spec is not None and spec.name == "reacher":
+        kwargs = {"salted": False, **kwargs}
+    return make_policy(env_name, action_space, seed=seed, **kwargs)

@@ -79,6 +79,7 @@ def main(cfg: DictConfig) -> None:
         resolution=cfg.resolution,
         workers=cfg.workers,
         seed=cfg.seed,
+        policy=cfg.policy,
         max_steps=cfg.max_steps,
         progress=cfg.progress,
         episodes_per_shard=cfg.episodes_per_shard,

@@ -51,9 +51,9 @@ log = logging.getLogger("train_lewm")
 # Config keys that do not change what is trained: a resume may differ in these (out_dir: a run directory
 # moved elsewhere resumes there; preset.eval / preset.planning / planner: the evaluation only; preset.cem: the
 # planning budget's key in the configs of checkpoints written before the planner group, which resume).
-# data_seed only matters when a collection runs: a resumed run trains on the dataset it started on.
+# data_seed / data_policy only matter when a collection runs: a resumed run trains on the dataset it started on.
 RESUMABLE_CHANGES = ("evaluate", "preset.eval", "preset.planning", "planner", "preset.cem", "out_dir", "workers",
-                     "logger", "allow_config_change", "verify_data", "data_seed", "require_data_seed", "fit_clips",
+                     "logger", "allow_config_change", "verify_data", "data_seed", "data_policy", "preset.data.policy", "require_data_seed", "fit_clips",
                      "pixel_storage", "decode_threads", "sample_ahead")
 
 
@@ -124,7 +124,7 @@ def collect_if_missing(cfg: DictConfig, ctx) -> Path:
                  cfg.preset.resolution, data_dir)
         collect_dataset(cfg.env.name, data_dir, episodes=cfg.preset.data.episodes,
                         resolution=cfg.preset.resolution, workers=cfg.workers, seed=cfg.data_seed,
-                        backend="gymnasium", env_kwargs=reference_env_kwargs(cfg.env.name),
+                        policy=cfg.data_policy, backend="gymnasium", env_kwargs=reference_env_kwargs(cfg.env.name),
                         pixel_storage=cfg.get("pixel_storage"))
     ctx.barrier()
     return data_dir

@@ -8,6 +8,8 @@ episodes: 1000
 resolution: 64        # 224 = reference size
 workers: 2            # processes (one per core)
 seed: 0               # episode e uses seeds derived from (seed, e): same data for any workers/shards
+policy: aniso_envs.policies:make_policy   # "module:function" building the data policy; Reacher as in the cpu
+                      # comparison's datasets: aniso_envs.policies:make_unsalted_policy (docs/data.md)
 max_steps: null       # null: the env's registered episode limit
 episodes_per_shard: null   # resume granularity; null: ceil(episodes / 16), at most 50
 # gymnasium: step the gymnasium env directly (3-7x faster on TwoRoom / PushT);

@@ -17,6 +17,9 @@ num_directions: 1024  # SIGReg projections
 workers: 2            # data-collection processes
 data_seed: 3072       # seed of the episodes collected when data_dir holds no dataset: independent of `seed`, so every
                       # training seed of an env trains on the same data (an existing dataset is used as it is)
+# "module:function" building the data policy of that collection (a tuned file may set preset.data.policy:
+# Reacher at the cpu preset collects with make_unsalted_policy, the comparison's data; docs/data.md)
+data_policy: ${oc.select:preset.data.policy,'aniso_envs.policies:make_policy'}
 require_data_seed: false  # true: refuse (before training) a dataset on disk collected with another seed
 pixel_storage: null   # frames of a dataset this run collects: null = zstd (lossless chunks) | raw (docs/data.md)
 decode_threads: 1     # threads decoding a batch's compressed frames (more on a GPU machine's spare cores)

@@ -218,3 +218,30 @@ def test_reflections_option_changes_only_the_look():
     assert 0 < diff.mean() < 5  # dm_control's floor reflection: a small visual difference only
     plain.close()
     mirrored.close()
+
+
+def test_unsalted_policy_collects_the_committed_comparisons_rows(tmp_path):
+    """The committed Reacher records (results/compare_cpu, data seed 3072) trained on rows of the unsalted
+    policy: episode 1 of that dataset, frozen here (its actions' SHA-256 and its start state, read from the
+    dataset whose digest the records name), is what make_unsalted_policy collects; the salted default differs."""
+    import hashlib
+
+    from aniso_envs.policies import make_policy, make_unsalted_policy
+    from aniso_rl.data import collect_dataset
+
+    ds = collect_dataset("reacher", tmp_path / "unsalted", episodes=2, resolution=16, seed=3072, backend="gymnasium",
+                         policy="aniso_envs.policies:make_unsalted_policy", progress=False)
+    rows = np.flatnonzero(ds.rows["episode"].numpy() == 1)
+    actions, start = ds.rows["action"].numpy()[rows][:-1], ds.rows["state"].numpy()[rows[0]]
+    assert hashlib.sha256(np.ascontiguousarray(actions).tobytes()).hexdigest() == \
+        "451047851692008b5839893e5f79f9fa62bbba4d594c2fb0f87d9cf3411b464b"
+    np.testing.assert_allclose(start, [2.8597716, 2.02022999, 0.0, 0.0], rtol=1e-7)
+    assert ds.meta["policy"] == "aniso_envs.policies:make_unsalted_policy"
+
+    box = ReacherEnv(resolution=16, pixels=False).action_space
+    salted, unsalted = make_policy("reacher", box, seed=7), make_unsalted_policy("reacher", box, seed=7)
+    assert not np.array_equal(salted(None), unsalted(None))
+    np.testing.assert_array_equal(unsalted(None), np.random.default_rng(7).uniform(box.low, box.high, size=(2, 2))[1]
+                                  .astype(np.float32))
+    with pytest.raises(TypeError, match="salted"):
+        make_policy("reacher", box, seed=1, salted=0)

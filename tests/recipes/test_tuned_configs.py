@@ -55,3 +55,15 @@ def test_reacher_trains_on_its_96_px_dataset_and_other_envs_keep_64_px(recipes):
     assert recipes.compose("train_lewm", ["env=reacher", "preset=cpu"]).data_dir == "data/reacher_96px_2000ep"
     for env in ("pusht", "tworoom", "cube"):
         assert recipes.compose("train_lewm", [f"env={env}", "preset=cpu"]).preset.resolution == 64
+
+
+@pytest.mark.parametrize("recipe", ["train_lewm", "evaluate", "rank_diagnostic", "local_cost_geometry", "kappa_sweep"])
+def test_reacher_at_the_cpu_preset_collects_the_comparisons_data(recipes, recipe):
+    # The committed Reacher records trained on data of the unsalted policy (tests/envs/test_reacher.py
+    # checks its rows); any other env or preset collects with the default policy.
+    cfg = recipes.compose(recipe, ["env=reacher", "preset=cpu"])
+    assert cfg.preset.data.policy == "aniso_envs.policies:make_unsalted_policy"
+    assert recipes.compose("train_lewm", ["env=reacher", "preset=cpu"]).data_policy == cfg.preset.data.policy
+    for env, preset in (("pusht", "cpu"), ("cube", "cpu"), ("reacher", "smoke")):
+        assert recipes.compose("train_lewm", [f"env={env}", f"preset={preset}"]).data_policy == \
+            "aniso_envs.policies:make_policy"
