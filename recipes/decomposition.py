@@ -33,10 +33,18 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from aniso_rl import machine
 from aniso_rl.data.storage import load_dataset
-from aniso_rl.eval import (DECOMPOSITION_PLANNERS, EvaluationConfig, decompose_checkpoint, evaluation_setup,
-                           start_outcomes, tables, wilson_interval)
-from aniso_rl.eval import report
+from aniso_rl.eval import (
+    DECOMPOSITION_PLANNERS,
+    EvaluationConfig,
+    decompose_checkpoint,
+    evaluation_setup,
+    report,
+    start_outcomes,
+    tables,
+    wilson_interval,
+)
 from aniso_rl.eval.comparison import mcnemar_exact
 from aniso_rl.planners import CEMBudget
 from aniso_rl.training.model_file import dataset_identity
@@ -58,7 +66,6 @@ def _load(name: str, path: Path):
 
 
 sweep = _load("planner_sweep_recipe", RECIPES / "planner_sweep.py")  # checkpoints, datasets, digests, records
-machine = sweep.machine
 
 
 def env_budget(cfg: DictConfig, env: str) -> CEMBudget:

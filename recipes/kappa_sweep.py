@@ -32,7 +32,6 @@ comparison's records) and the summary pools its difference over all seeds.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import logging
 import sys
@@ -42,21 +41,29 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig
 
-from aniso_rl.eval import check_planner_overrides, condition_number_trace, plots, report, tables
-from aniso_rl.eval.report import (best_kappa, cases_record, confirmation, file_sha256, flagged_kappas,  # noqa: F401
-                                  kappa_sweep_markdown as summary_markdown, paired_statistics, read_record)
+from aniso_rl.eval import (
+    check_planner_overrides,
+    condition_number_trace,
+    dataset_windows,
+    plots,
+    report,
+    tables,
+)
+from aniso_rl.eval.report import (  # noqa: F401
+    best_kappa,
+    cases_record,
+    confirmation,
+    file_sha256,
+    flagged_kappas,
+    paired_statistics,
+    read_record,
+)
+from aniso_rl.eval.report import kappa_sweep_markdown as summary_markdown
 from aniso_rl.validation import check_booleans
 
 log = logging.getLogger("kappa_sweep")
 RECIPES = Path(__file__).parent
 RECIPE = RECIPES / "train_lewm.py"
-
-
-def _load_recipe(name: str):
-    spec = importlib.util.spec_from_file_location(f"{name}_recipe", RECIPES / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 # train_lewm.py arguments this recipe sets for every run, and the setting to use instead
@@ -191,7 +198,6 @@ def build_ranking_cases(env: str, settings: dict) -> tuple[list, dict]:
         sample_eval_pairs,
     )
 
-    rank = _load_recipe("rank_diagnostic")
     s = settings
     dataset = load_dataset(s["data_dir"], verify=False)
     pairs = sample_eval_pairs(dataset, s["num_pairs"], s["goal_offset"], seed=s["pair_seed"], split=s["split"],
@@ -202,7 +208,7 @@ def build_ranking_cases(env: str, settings: dict) -> tuple[list, dict]:
     inputs = []
     for i in range(len(pairs)):
         start = pairs.start_state[i].numpy().astype(np.float64)
-        windows = rank.dataset_windows(dataset, s["horizon"], s["dataset_candidates"], int(pairs.start_rows[i]), gen)
+        windows = dataset_windows(dataset, s["horizon"], s["dataset_candidates"], int(pairs.start_rows[i]), gen)
         inputs.append({"case_id": f"{int(pairs.start_rows[i])}_{int(pairs.goal_rows[i])}",
                        "start_pixels": pairs.start_pixels[i].numpy(), "goal_pixels": pairs.goal_pixels[i].numpy(),
                        "candidates": [execute_candidate(sim, start, goals[i], w, horizon=s["horizon"], source="dataset")

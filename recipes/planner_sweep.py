@@ -25,7 +25,6 @@ both kappas) are rebuilt from the records alone.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import json
 import logging
 import re
@@ -36,11 +35,18 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from aniso_rl import machine
 from aniso_rl.data.storage import load_dataset
-from aniso_rl.eval import EvaluationConfig, evaluate_checkpoint, load_world_model, wilson_interval
-from aniso_rl.eval.evaluate import cost_record
-from aniso_rl.eval import report, tables
+from aniso_rl.eval import (
+    EvaluationConfig,
+    evaluate_checkpoint,
+    load_world_model,
+    report,
+    tables,
+    wilson_interval,
+)
 from aniso_rl.eval.comparison import mcnemar_exact
+from aniso_rl.eval.evaluate import cost_record
 from aniso_rl.planners import PlannerConfig, cem_budget, make_goal_cost
 from aniso_rl.planners.registry import planner_options
 from aniso_rl.training.model_file import dataset_identity
@@ -49,16 +55,6 @@ from aniso_rl.validation import check_booleans
 log = logging.getLogger("planner_sweep")
 RECIPES = Path(__file__).parent
 BASELINE = "tuned"  # the budget label of the tuned CEM baseline
-
-
-def _load(name: str, path: Path):
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-machine = _load("benchmarks_machine", RECIPES.parent / "benchmarks" / "machine.py")  # count_flops, cpu_description
 
 
 # ---------------------------------------------------------------- the grid

@@ -17,35 +17,30 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import aniso_envs  # noqa: F401  (registers the env ids)
 import gymnasium as gym
 import hydra
 import numpy as np
 import torch
 from omegaconf import DictConfig
 
-import aniso_envs  # noqa: F401  (registers the env ids)
 from aniso_rl.data import load_dataset
 from aniso_rl.envs.factory import resolve_env_id
 from aniso_rl.envs.pixels import to_model_pixels
 from aniso_rl.eval import (
-    DIAGNOSTIC_HORIZONS, action_blocks, build_cases, compare_checkpoints, execute_candidate,
-    goal_states_for_pairs, load_world_model, sample_eval_pairs,
+    DIAGNOSTIC_HORIZONS,
+    action_blocks,
+    build_cases,
+    compare_checkpoints,
+    dataset_windows,
+    execute_candidate,
+    goal_states_for_pairs,
+    load_world_model,
+    plots,
+    sample_eval_pairs,
+    tables,
 )
-from aniso_rl.eval import plots, tables
 from aniso_rl.planners import TerminalGoalCost
-
-
-def dataset_windows(dataset, horizon: int, count: int, start_row: int, gen: np.random.Generator) -> list[np.ndarray]:
-    """The recorded continuation of ``start_row`` plus ``count - 1`` random H-step action windows."""
-    ids, offsets, lengths = (t.numpy() for t in dataset.episode_bounds())
-    actions = dataset.rows["action"]
-    windows = [actions[start_row : start_row + horizon].numpy()]
-    ok = lengths > horizon + 1
-    while len(windows) < count:
-        e = gen.choice(np.flatnonzero(ok))
-        s = offsets[e] + gen.integers(0, lengths[e] - horizon - 1)  # the last row's action is NaN
-        windows.append(actions[s : s + horizon].numpy())
-    return [np.nan_to_num(w) for w in windows]
 
 
 @hydra.main(config_path="configs", config_name="rank_diagnostic", version_base=None)

@@ -3,7 +3,7 @@ below it (module-level and function-level imports, read with ``ast`` from the so
 
 The layers, bottom first (the table ``LAYERS`` restates docs/architecture.md's):
 
-* the base modules ``aniso_rl.keys``, ``validation``, ``precision``, ``files``, ``folder_lock``,
+* the base modules ``aniso_rl.keys``, ``validation``, ``precision``, ``machine``, ``files``, ``folder_lock``,
   ``goal_costs``: no subpackage;
 * ``objectives`` and ``modules``: the base only (LeWMLoss takes the world model as an argument);
 * ``theory``: ``objectives``; ``envs`` (the TorchRL glue): ``modules``;
@@ -23,7 +23,7 @@ from typing import NamedTuple
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-BASE = frozenset({"aniso_rl", "keys", "validation", "precision", "files", "folder_lock", "goal_costs"})
+BASE = frozenset({"aniso_rl", "keys", "validation", "precision", "machine", "files", "folder_lock", "goal_costs"})
 #: package -> the packages it may import (besides its own modules and the base)
 LAYERS: dict[str, frozenset[str]] = {
     **{base: frozenset() for base in BASE},

@@ -55,6 +55,7 @@ from .ranking_cases import (
     build_case,
     build_cases,
     candidate_from_rollout,
+    dataset_windows,
     execute_candidate,
 )
 from .ranking_costs import (
@@ -86,7 +87,7 @@ __all__ = [
     "write_episode_media", "EvalPairs", "sample_eval_pairs", "wilson_interval",
     # ranking
     "DIAGNOSTIC_HORIZONS", "MIN_CANDIDATES", "Candidate", "OrderingComparison", "RankingCase",
-    "action_blocks", "build_case", "build_cases", "candidate_from_rollout", "compare_checkpoints",
+    "action_blocks", "build_case", "build_cases", "candidate_from_rollout", "compare_checkpoints", "dataset_windows",
     "encoded_costs", "execute_candidate", "ordering_accuracies", "paired_bootstrap_gap",
     "pairwise_ordering_accuracy", "predicted_costs", "squared_distance", "terminal_cost",
     # geometry

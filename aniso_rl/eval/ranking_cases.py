@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
 from aniso_envs.spec import ENV_SPECS
 
 __all__ = [
@@ -37,6 +36,7 @@ __all__ = [
     "execute_candidate",
     "build_case",
     "build_cases",
+    "dataset_windows",
 ]
 
 log = logging.getLogger(__name__)
@@ -243,3 +243,29 @@ def build_cases(
             cases.append(case)
     log.info("ordering cases: %s", counts)
     return cases, counts
+
+
+def dataset_windows(dataset, horizon: int, count: int, start_row: int, gen: np.random.Generator) -> list[np.ndarray]:
+    """The dataset candidates of one ordering case: the recorded continuation of ``start_row`` (its next
+    ``horizon`` action blocks) plus ``count - 1`` random ``horizon``-step action windows drawn with ``gen``
+    from episodes longer than ``horizon + 1`` rows (the last row's action is NaN). Each [horizon, A], NaN
+    read as 0.
+
+    Example:
+        >>> import torch
+        >>> from types import SimpleNamespace
+        >>> rows = {"action": torch.arange(20.0).reshape(10, 2)}
+        >>> ds = SimpleNamespace(rows=rows, episode_bounds=lambda: (torch.tensor([0]), torch.tensor([0]), torch.tensor([10])))
+        >>> w = dataset_windows(ds, 3, 4, 2, np.random.default_rng(0))
+        >>> len(w), w[0].tolist()
+        (4, [[4.0, 5.0], [6.0, 7.0], [8.0, 9.0]])
+    """
+    _, offsets, lengths = (t.numpy() for t in dataset.episode_bounds())
+    actions = dataset.rows["action"]
+    windows = [actions[start_row : start_row + horizon].numpy()]
+    ok = lengths > horizon + 1
+    while len(windows) < count:
+        e = gen.choice(np.flatnonzero(ok))
+        s = offsets[e] + gen.integers(0, lengths[e] - horizon - 1)  # the last row's action is NaN
+        windows.append(actions[s : s + horizon].numpy())
+    return [np.nan_to_num(w) for w in windows]
