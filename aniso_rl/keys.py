@@ -42,6 +42,7 @@ EVAL_PAIR = "eval_pair"  # int64 [.., 1]: index of the evaluation pair the episo
 
 LOSS_PREDICTION = "loss_prediction"
 LOSS_LAMBDAREG = "loss_lambdareg"
+LOSS_OPEN_LOOP = "loss_open_loop"  # LeWMLoss with open_loop_steps > 0: the multi-step rollout term
 
 # ImageNet statistics: LeWM normalises uint8 RGB -> float with these (docs/lewm.md, Model).
 IMAGENET_MEAN = (0.485, 0.456, 0.406)

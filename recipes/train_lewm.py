@@ -44,7 +44,7 @@ from aniso_rl.folder_lock import FolderLock
 from aniso_rl.precision import describe_compute, resolve_precision
 from aniso_rl.training.checkpoints import check_process_count, checkpoint_path
 from aniso_rl.training.model_file import dataset_identity
-from aniso_rl.validation import as_bool, as_int, check_booleans, check_device
+from aniso_rl.validation import as_bool, as_int, as_real, check_booleans, check_device
 
 log = logging.getLogger("train_lewm")
 
@@ -177,6 +177,27 @@ def check_splits_before_training(dataset, cfg: DictConfig, evaluation) -> None:
                           split=evaluation.split, val_fraction=t.val_fraction, split_seed=cfg.split_seed)
 
 
+def open_loop_settings(t: DictConfig) -> tuple[int, float]:
+    """``preset.train.open_loop_steps`` / ``open_loop_coeff`` (absent: 0 / 1, LeWM's loss; set them with ``+``),
+    checked against the clip length before any data is read.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> open_loop_settings(OmegaConf.create({"num_frames": 4}))
+        (0, 1.0)
+        >>> open_loop_settings(OmegaConf.create({"num_frames": 4, "open_loop_steps": 5}))
+        Traceback (most recent call last):
+        ...
+        ValueError: preset.train.open_loop_steps=5 needs clips of at least 6 frames: set preset.train.num_frames=6 (it is 4)
+    """
+    steps = as_int("preset.train.open_loop_steps", t.get("open_loop_steps", 0), low=0)
+    coeff = as_real("preset.train.open_loop_coeff", t.get("open_loop_coeff", 1.0), low=0.0)
+    if steps and int(t.num_frames) < steps + 1:
+        raise ValueError(f"preset.train.open_loop_steps={steps} needs clips of at least {steps + 1} frames: set "
+                         f"preset.train.num_frames={steps + 1} (it is {t.num_frames})")
+    return steps, coeff
+
+
 def train(cfg: DictConfig) -> dict:
     # 1. Everything that can be checked without data first: a bad kappa, device or logger must not wait
     #    for a collection that takes minutes (cpu preset) to hours (paper preset).
@@ -204,8 +225,10 @@ def train(cfg: DictConfig) -> dict:
     frameskip = cfg.env.frameskip
     model = make_world_model(action_dim=cfg.env.action_dim, frameskip=frameskip, history=cfg.env.history,
                              device=device, **OmegaConf.to_container(cfg.preset.model, resolve=True))
+    open_loop_steps, open_loop_coeff = open_loop_settings(t)
     loss = make_lewm_loss(model, kappa=cfg.kappa, coeff=cfg.coeff, num_directions=cfg.num_directions,
-                          seed=cfg.seed, process_group=ctx.process_group)
+                          seed=cfg.seed, process_group=ctx.process_group, open_loop_steps=open_loop_steps,
+                          open_loop_coeff=open_loop_coeff)
     # out_dir/metrics.csv (every logger but "none"), plus TensorBoard / W&B event files if chosen
     logger = make_logger(cfg.logger, out_dir, f"{cfg.env.name}_kappa{cfg.kappa}", create=ctx.is_main)
 

@@ -33,7 +33,9 @@ def teacher_forced_loss(world_model: LeWorldModel, sample: Callable[[], TensorDi
     Args:
         world_model: a :class:`~aniso_rl.modules.LeWorldModel`.
         sample: returns a clip batch ``[B, T]`` with ``pixels_key`` ``[B, T, 3, H, W]`` and ``action_key``
-            ``[B, T, A]`` (e.g. ``make_clip_replay_buffer(..., split="val").sample``); 2 <= T <= history + 1.
+            ``[B, T, A]`` (e.g. ``make_clip_replay_buffer(..., split="val").sample``); T >= 2. A longer clip
+            than LeWM's window (a run trained with the open-loop term) is scored on its first history + 1
+            frames, so the number compares across runs.
         num_batches: how many batches to average (>= 1).
 
     Returns:
@@ -55,6 +57,7 @@ def teacher_forced_loss(world_model: LeWorldModel, sample: Callable[[], TensorDi
     with eval_mode(world_model):
         for _ in range(int(num_batches)):
             td = sample()
+            td = td[:, :world_model.history + 1]  # LeWM's window
             # fp32 inputs; the model's own keys, so that its modules read and write where they do in training
             loss, _ = prediction_loss(world_model, td.get(pixels_key).float(), td.get(action_key).float())
             total += float(loss)

@@ -12,6 +12,7 @@ from .functional import (
 )
 from .lambdareg import LambdaRegLoss, check_one_trajectory_per_slice, slice_embeddings, unflatten_slices
 from .lewm import LeWMLoss, prediction_loss
+from .open_loop import open_loop_loss
 from .regularizers import GaussianTarget, LambdaReg, SIGReg
 
 __all__ = [
@@ -26,6 +27,7 @@ __all__ = [
     "LambdaRegLoss",
     "LeWMLoss",
     "prediction_loss",
+    "open_loop_loss",
     "check_one_trajectory_per_slice",
     "slice_embeddings",
     "unflatten_slices",

@@ -31,8 +31,9 @@ from torch import Tensor
 from torchrl.objectives import LossModule
 
 from .. import keys
-from ..validation import as_real
+from ..validation import as_int, as_real
 from .lambdareg import LambdaRegLoss
+from .open_loop import open_loop_loss
 from .regularizers import SIGReg
 
 __all__ = ["LeWMLoss", "prediction_loss"]
@@ -76,6 +77,13 @@ class LeWMLoss(LossModule):
             ``loss_lambdareg`` is a scalar whatever the reduction: the statistic is a property of the
             whole batch, not a sum over samples. The :class:`~aniso_rl.training.Trainer` needs scalar
             terms (``"mean"`` or ``"sum"``).
+        open_loop_steps: S > 0 adds ``loss_open_loop`` = ``open_loop_coeff`` x the MSE of the model's own
+            S-block rollout from each clip's first latent (:func:`~aniso_rl.objectives.open_loop_loss`, the
+            computation a plan runs) against the clip's next S latents; clips then need T >= S + 1 frames,
+            of which the teacher-forced term and the regulariser read the first ``history + 1`` (LeWM's
+            window: the same terms as without the option, their BatchNorm batch holding all T frames).
+            0 (default): LeWM's loss exactly, no ``loss_open_loop`` key. Needs ``reduction="mean"``.
+        open_loop_coeff: its weight (>= 0; default 1: the teacher-forced term's).
 
     Keys (``set_keys``; the defaults are the world model's keys when the loss is built):
     ``pixels`` (float [B, T, 3, H, W]) and ``action`` (z-scored blocks [B, T, A]) are read from the
@@ -84,7 +92,8 @@ class LeWMLoss(LossModule):
     world model's modules and in the regulariser term (which reads ``embedding``), so the keys always
     meet. The caller's TensorDict is not modified.
 
-    Output: ``loss_prediction`` (see ``reduction``), ``loss_lambdareg`` (0 without regulariser) and
+    Output: ``loss_prediction`` (see ``reduction``), ``loss_lambdareg`` (0 without regulariser),
+    ``loss_open_loop`` (only with ``open_loop_steps``) and
     detached scalars ``embedding_std`` (mean per-dim std of z, a collapse monitor),
     ``lambdareg_statistic`` (at kappa = 1, SIGReg's statistic) and, with a ``LambdaReg``,
     ``target_condition_number``, ``target_variance_min/max`` (``out_keys`` lists exactly the keys
@@ -145,7 +154,7 @@ class LeWMLoss(LossModule):
 
     def __init__(
         self, world_model, regularizer: SIGReg | None = LEWM_REGULARIZER, *, coeff: float = 0.09,
-        reduction: str = "mean",
+        reduction: str = "mean", open_loop_steps: int = 0, open_loop_coeff: float = 1.0,
     ):
         super().__init__()
         if regularizer is LEWM_REGULARIZER:
@@ -156,6 +165,10 @@ class LeWMLoss(LossModule):
         if reduction not in _REDUCTIONS:
             raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}")
         coeff = as_real("coeff", coeff, low=0.0)  # < 0 rewards collapse
+        self.open_loop_steps = as_int("open_loop_steps", open_loop_steps, low=0)
+        self.open_loop_coeff = as_real("open_loop_coeff", open_loop_coeff, low=0.0)
+        if self.open_loop_steps and reduction != "mean":
+            raise ValueError(f"open_loop_steps needs reduction='mean' (its term is a mean), got {reduction!r}")
         self.reduction = reduction
         self.world_model = world_model
         # time_dim=-2: one statistic per time step over the B clips of [B, T, D] embeddings, mean over T.
@@ -182,7 +195,7 @@ class LeWMLoss(LossModule):
 
     @property
     def out_keys(self):
-        out = [keys.LOSS_PREDICTION, keys.EMBEDDING_STD]
+        out = [keys.LOSS_PREDICTION, keys.EMBEDDING_STD] + ([keys.LOSS_OPEN_LOOP] if self.open_loop_steps else [])
         return out + (self.lambdareg.out_keys if self.lambdareg is not None
                       else [keys.LOSS_LAMBDAREG, keys.LAMBDAREG_STATISTIC])
 
@@ -251,11 +264,20 @@ class LeWMLoss(LossModule):
         actions = tensordict.get(k.action, None)
         if pixels is None or actions is None:
             raise KeyError(f"LeWMLoss needs keys {k.pixels!r} and {k.action!r}")
+        # With the open-loop term the clip is longer than LeWM's window: teacher forcing and the regulariser
+        # read its first history + 1 frames, the rollout term all of them (one encoder pass).
+        window = min(pixels.shape[1], self.world_model.history + 1) if self.open_loop_steps else None
         loss_pred, td = prediction_loss(self.world_model, pixels, actions, reduction=self.reduction,
-                                        tensordict_keys=self._module_keys())
+                                        tensordict_keys=self._module_keys(), teacher_frames=window)
+        if window is not None:
+            loss_open = self.open_loop_coeff * open_loop_loss(self.world_model, td.get(k.embedding),
+                                                              td.get(k.action), self.open_loop_steps)
+            td = td[:, :window]
         z = td.get(k.embedding)
         out = TensorDict({keys.LOSS_PREDICTION: loss_pred,
                           keys.EMBEDDING_STD: z.detach().float().std(0).mean(0).mean()}, batch_size=[])
+        if window is not None:
+            out.set(keys.LOSS_OPEN_LOOP, loss_open)
         if self.lambdareg is None:
             out.set(keys.LOSS_LAMBDAREG, torch.zeros((), device=loss_pred.device))
             out.set(keys.LAMBDAREG_STATISTIC, torch.zeros((), device=loss_pred.device))
@@ -270,7 +292,8 @@ class LeWMLoss(LossModule):
 
 
 def prediction_loss(world_model, pixels: Tensor, actions: Tensor, *, reduction: str = "mean",
-                    tensordict_keys: dict[str, NestedKey] | None = None) -> tuple[Tensor, TensorDictBase]:
+                    tensordict_keys: dict[str, NestedKey] | None = None,
+                    teacher_frames: int | None = None) -> tuple[Tensor, TensorDictBase]:
     """LeWM's teacher-forced prediction term, through the world model's TensorDictModules: the MSE between
     ``pred_proj(predictor(z_{1..T-1}, a_{1..T-1}))`` and ``z_{2..T}`` (``loss_prediction`` of
     :class:`LeWMLoss`, which calls it; so does :func:`aniso_rl.eval.teacher_forced_loss`).
@@ -282,6 +305,8 @@ def prediction_loss(world_model, pixels: Tensor, actions: Tensor, *, reduction: 
         reduction: ``"mean"``, ``"sum"`` or ``"none"`` (the squared errors ``[B, T - 1, D]``), in fp32.
         tensordict_keys: the keys the modules read and write (the names of
             ``world_model.tensordict_keys()``; ``None``: the model's own).
+        teacher_frames: the loss over the first this many frames only (2 <= it <= ``history + 1``), every
+            frame of the clip still encoded (``LeWMLoss``'s open-loop term reads the rest); ``None``: all T.
 
     Returns:
         ``(loss, td)``: the loss and the ``[B, T]`` TensorDict the modules wrote into (its embedding key
@@ -298,10 +323,11 @@ def prediction_loss(world_model, pixels: Tensor, actions: Tensor, *, reduction: 
     if pixels.ndim != 5 or actions.ndim != 3 or pixels.shape[:2] != actions.shape[:2]:
         raise ValueError(f"expected {k['pixels']!r} [B, T, 3, H, W] and {k['action']!r} [B, T, A] with the same "
                          f"B, T; got {tuple(pixels.shape)} and {tuple(actions.shape)}")
-    t = pixels.shape[1]
+    t = pixels.shape[1] if teacher_frames is None else as_int("teacher_frames", teacher_frames, low=2)
     ctx = t - 1
-    if not 1 <= ctx <= world_model.history:
-        raise ValueError(f"clips of T = {t} frames need 2 <= T <= history + 1 = {world_model.history + 1}")
+    if not 1 <= ctx <= world_model.history or t > pixels.shape[1]:
+        raise ValueError(f"clips of T = {t} frames need 2 <= T <= history + 1 = {world_model.history + 1}"
+                         + ("" if teacher_frames is None else f" and <= the clip's {pixels.shape[1]} frames"))
     # A [B, T] TensorDict of its own: the modules write into it, not into the caller's batch, and
     # NaN actions (the last row of every episode in the reference data) are replaced by 0 there.
     td = TensorDict(batch_size=pixels.shape[:2])
@@ -312,4 +338,4 @@ def prediction_loss(world_model, pixels: Tensor, actions: Tensor, *, reduction: 
     context = td[:, :ctx]  # frames 1 .. T-1 and their action blocks predict frames 2 .. T
     world_model.predictor(context)  # predicted_embedding [B, T-1, D]
     z, pred = td.get(k["embedding"]), context.get(k["predicted_embedding"])
-    return F.mse_loss(pred.float(), z[:, 1:].float(), reduction=reduction), td
+    return F.mse_loss(pred.float(), z[:, 1:t].float(), reduction=reduction), td

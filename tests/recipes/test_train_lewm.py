@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -177,3 +178,22 @@ def test_multirun_subdir_names_the_overrides_that_change_training(recipes):
     cfg = recipes.compose("train_lewm", ["preset=smoke"])
     mod.resolve_out_dir(cfg)
     assert cfg.out_dir == "outputs/train_lewm/tworoom_smoke_kappa2.0_seed3072"
+
+
+def test_the_open_loop_term_trains_on_longer_clips_and_reports_lewms_terms(tmp_path, smoke_data, recipes):
+    """``+preset.train.open_loop_steps=5 preset.train.num_frames=6``: 6-frame clips, the rollout term logged
+    beside LeWM's two, the fit measured on LeWM's 4-frame window; too short clips are refused before data."""
+    train = recipes.module("train_lewm").train
+    with pytest.raises(ValueError, match="num_frames=6"):
+        train(recipes.compose("train_lewm", _overrides(tmp_path / "short", tmp_path / "no_data",
+                                                        "+preset.train.open_loop_steps=5")))
+    out = tmp_path / "open_loop"
+    result = train(recipes.compose("train_lewm", _overrides(
+        out, smoke_data, "evaluate=false", "fit_clips=64", "+preset.train.open_loop_steps=5",
+        "+preset.train.open_loop_coeff=0.5", "preset.train.num_frames=6")))
+    metrics = read_metrics(out / "metrics.csv")
+    logged = metrics["loss_open_loop"][~np.isnan(metrics["loss_open_loop"])]
+    assert logged.size and (logged > 0).all()
+    assert not np.isnan(metrics["loss_prediction"]).all() and not np.isnan(metrics["loss_lambdareg"]).all()
+    fit = result["prediction_loss"]
+    assert result["steps"] == 6 and fit["train"] > 0 and fit["val"] > 0
