@@ -57,8 +57,9 @@ def teacher_forced_loss(world_model: LeWorldModel, sample: Callable[[], TensorDi
     with eval_mode(world_model):
         for _ in range(int(num_batches)):
             td = sample()
-            td = td[:, :world_model.history + 1]  # LeWM's window
+            window = world_model.history + 1  # LeWM's window, whatever the clip length
             # fp32 inputs; the model's own keys, so that its modules read and write where they do in training
-            loss, _ = prediction_loss(world_model, td.get(pixels_key).float(), td.get(action_key).float())
+            loss, _ = prediction_loss(world_model, td.get(pixels_key)[:, :window].float(),
+                                      td.get(action_key)[:, :window].float())
             total += float(loss)
     return total / int(num_batches)

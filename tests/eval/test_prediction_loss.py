@@ -64,12 +64,14 @@ def test_restores_the_mode_and_is_deterministic(model):
     assert not model.training
 
 
-def test_bad_input(model):
+def test_bad_input_and_long_clips(model):
     batch = _batches(1)[0]
     with pytest.raises(ValueError, match="num_batches"):
         teacher_forced_loss(model, lambda: batch, num_batches=0)
     with pytest.raises(ValueError, match="same B, T"):
         teacher_forced_loss(model, lambda: {"pixels": batch["pixels"], "action": torch.randn(6, 3)}, num_batches=1)
-    long = TensorDict({"pixels": torch.randn(2, 5, 3, 32, 32), "action": torch.randn(2, 5, 2)}, [2, 5])
-    with pytest.raises(ValueError, match="history"):
-        teacher_forced_loss(model, lambda: long, num_batches=1)
+    # a longer clip (a run with the open-loop term) is scored on LeWM's window: its first history + 1 frames
+    long = TensorDict({"pixels": torch.randn(2, 6, 3, 32, 32), "action": torch.randn(2, 6, 2)}, [2, 6])
+    window = long[:, :model.history + 1]
+    assert teacher_forced_loss(model, lambda: long, num_batches=1) == teacher_forced_loss(model, lambda: window,
+                                                                                          num_batches=1)
