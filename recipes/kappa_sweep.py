@@ -313,10 +313,34 @@ def sweep_kappas(cfg: DictConfig) -> list[float]:
     return [1.0] + [k for k in dict.fromkeys(_floats(cfg.kappas)) if k != 1.0]
 
 
+def recorded_runs(results: Path) -> dict[str, set[tuple[float, int]]]:
+    """env -> the (kappa, seed) of every run record in ``results`` (``<env>_kappa<k>_seed<s>.json``)."""
+    out: dict[str, set[tuple[float, int]]] = {}
+    for path in sorted(Path(results).glob("*_kappa*_seed*.json")):
+        r = read_record(path)
+        if {"env", "kappa", "seed"} <= set(r) and path.stem == record_name(r["env"], float(r["kappa"]), int(r["seed"])):
+            out.setdefault(r["env"], set()).add((float(r["kappa"]), int(r["seed"])))
+    return out
+
+
+def stored_record(cfg: DictConfig, env: str, kappa: float, seed: int) -> dict | None:
+    """The record of a run whose directory is not on this machine (a fresh clone): used as it is, when it was
+    made with this invocation's protocol."""
+    path = Path(cfg.results_dir) / f"{record_name(env, kappa, seed)}.json"
+    if not path.is_file():
+        return None
+    record = read_record(path)
+    return record if record.get("protocol") == protocol(cfg) else None
+
+
 def env_records(cfg: DictConfig, env: str, seeds: list[int], kappas: list[float], *, train: bool,
-                cases: EnvCases) -> tuple[list[dict], list[str]]:
-    """Records of ``env`` for (kappa, seed) (written to results_dir) and the missing runs with the reason."""
+                cases: EnvCases, train_kappas: list[float] | None = None) -> tuple[list[dict], list[str]]:
+    """Records of ``env`` for (kappa, seed) (written to results_dir) and the missing runs with the reason.
+
+    ``train``: train the missing runs of ``train_kappas`` (default: all of ``kappas``); the others are
+    summarised from their run directories, or from their stored records where the directories are gone."""
     results = Path(cfg.results_dir)
+    trainable = set(kappas if train_kappas is None else train_kappas)
     records, missing = [], []
     for seed in seeds:
         base, why = get_run(cfg, env, 1.0, seed, train=train)
@@ -328,9 +352,13 @@ def env_records(cfg: DictConfig, env: str, seeds: list[int], kappas: list[float]
         reference = base["checkpoint"] if base["checkpoint"] and Path(base["checkpoint"]).is_file() else None
         base_block = None
         for kappa in [1.0] + [k for k in kappas if k != 1.0]:
-            run, why = (base, None) if kappa == 1.0 else get_run(cfg, env, kappa, seed, train=train)
+            run, why = (base, None) if kappa == 1.0 else get_run(cfg, env, kappa, seed, train=train and kappa in trainable)
             if run is None:
-                missing.append(f"{env} kappa {kappa:g} seed {seed}: {why}")
+                stored = stored_record(cfg, env, kappa, seed)
+                if stored is not None:
+                    records.append(stored)
+                else:
+                    missing.append(f"{env} kappa {kappa:g} seed {seed}: {why}")
                 continue
             if pairs is not None and not report.same_data(pairs, run):
                 raise RuntimeError(f"{run['source']} trained on another dataset than the pair record of {env}")
@@ -370,12 +398,20 @@ def sweep(cfg: DictConfig) -> dict:
                "paper_pairs": int(cfg.paper.pairs),
                "paper": {env: {"kappas": paper_kappas, "success": list(v), "pairs": int(cfg.paper.pairs)}
                          for env, v in cfg.paper.success.items()}, "envs": {}}
-    for env in cfg.envs:
+    # The summary covers every env and kappa with a record in results_dir; this invocation trains only its
+    # `envs` x `kappas` (a run of one kappa or one env must not drop the others from summary.md).
+    recorded = recorded_runs(results)
+    envs = list(cfg.envs) + [e for e in sorted(recorded) if e not in cfg.envs]
+    for env in envs:
         cases = EnvCases(cfg, env)
-        records, missing = env_records(cfg, env, seeds, kappas, train=bool(cfg.train), cases=cases)
+        own = kappas if env in cfg.envs else [1.0]
+        extra = sorted({k for k, s in recorded.get(env, set()) if s in seeds and k not in own})
+        records, missing = env_records(cfg, env, seeds, own + extra, train=bool(cfg.train) and env in cfg.envs,
+                                       cases=cases, train_kappas=own)
         confirm, extra = {}, [s for s in confirm_seeds if s not in seeds]
         for kappa in flagged_kappas(records, alpha):  # the rule: rerun it (and use kappa 1) at confirm_seeds
-            more, gone = env_records(cfg, env, extra, [1.0, kappa], train=bool(cfg.train), cases=cases)
+            more, gone = env_records(cfg, env, extra, [1.0, kappa], train=bool(cfg.train) and env in cfg.envs,
+                                     cases=cases)
             have = {(r["kappa"], r["seed"]) for r in records}
             records += [r for r in more if (r["kappa"], r["seed"]) not in have]
             missing += [m for m in gone if m not in missing]

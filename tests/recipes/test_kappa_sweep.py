@@ -171,6 +171,30 @@ def test_a_rerun_trains_and_ranks_nothing_again(setup, ks):
     assert (setup.results / "pusht_kappa4_seed3072.json").read_text() == first
 
 
+def test_a_subset_invocation_keeps_every_recorded_kappa_and_a_fresh_clone_keeps_the_records(setup, ks):
+    """kappas=[4] after [2, 4, 8]-style work: the summary still lists kappa 2 and 4 (an invocation of one kappa
+    once wrote a summary of that kappa alone); with the run directory gone (a fresh clone), kappa 4's stored
+    record is summarised as it is, and nothing is trained for it."""
+    fake_run(setup.out / "pusht_cpu" / "kappa4_seed3072", KAPPA4)
+    ks.sweep(setup.cfg("train=false", kappas="[2,4]"))
+    record4 = (setup.results / "pusht_kappa4_seed3072.json").read_text()
+    summary = ks.sweep(setup.cfg("train=false", kappas="[2]"))
+    assert [r["kappa"] for r in summary["envs"]["pusht"]["records"]] == [1.0, 2.0, 4.0]
+    import shutil
+
+    shutil.rmtree(setup.out / "pusht_cpu" / "kappa4_seed3072")
+    summary = ks.sweep(setup.cfg(kappas="[2]"))  # train=true: kappa 4 is not in this invocation's kappas
+    assert setup.calls["train"] == []
+    assert [r["kappa"] for r in summary["envs"]["pusht"]["records"]] == [1.0, 2.0, 4.0]
+    assert (setup.results / "pusht_kappa4_seed3072.json").read_text() == record4
+    assert "| 4 | 3072 |" in (setup.results / "summary.md").read_text()
+    other = setup.cfg("train=false", kappas="[2]")
+    other.envs = ["reacher"]  # another env's invocation (no Reacher records here): PushT stays in the summary
+    summary = ks.sweep(other)
+    assert [r["kappa"] for r in summary["envs"]["pusht"]["records"]] == [1.0, 2.0, 4.0]
+    assert summary["envs"]["reacher"]["records"] == [] and "| 4 | 3072 |" in (setup.results / "summary.md").read_text()
+
+
 def test_an_env_without_a_kappa1_checkpoint_records_the_gaps_as_missing(setup, ks):
     fake_run(setup.out / "pusht_cpu" / "kappa4_seed3072", KAPPA4)
     ks.sweep(setup.cfg("train=false", "record_checkpoints=null"))
