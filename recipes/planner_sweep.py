@@ -448,12 +448,53 @@ def plot_success_vs_time(records: list[dict], path, *, dpi: int = 120) -> Path:
     return plots._save(fig, path, dpi)
 
 
+def cost_levers(records: list[dict], *, num_samples: int = 10_000) -> dict[str, dict]:
+    """A lever record (``results/levers/``) per run with another goal cost than LeWM's terminal one, against
+    the run of the same env, kappa, checkpoint, planner, budget and pairs with the terminal cost: the paired
+    difference with its bootstrap interval, the discordant pairs and the exact McNemar p, overall and on the
+    pairs not solved at the start. Name -> record; a run without its terminal-cost twin has none."""
+    from aniso_rl.eval.comparison import compare_paired
+
+    def twin_key(r: dict) -> tuple:
+        settings = {k: v for k, v in r["settings"].items() if k != "cost"}
+        return json.dumps(settings, sort_keys=True), json.dumps(r["pairs"])
+
+    terminal = {twin_key(r): r for r in records if (r.get("cost") or {"name": "terminal"})["name"] == "terminal"}
+    out = {}
+    for r in records:
+        cost = r.get("cost") or {"name": "terminal"}
+        base = terminal.get(twin_key(r))
+        if cost["name"] == "terminal" or base is None:
+            continue
+        a, b = np.asarray([base["success"]], dtype=bool), np.asarray([r["success"]], dtype=bool)
+        keep = ~np.asarray(r["solved_at_start"], dtype=bool)
+        blocks = {}
+        for part, mask in (("all", np.ones_like(keep)), ("unsolved_at_start", keep)):
+            c = compare_paired(a[:, mask], b[:, mask], num_samples=num_samples, seed=0)
+            blocks[part] = {"num_pairs": int(mask.sum()), "baseline_success_rate": c.success_a,
+                            "lever_success_rate": c.success_b, "difference": c.difference,
+                            "difference_ci": list(c.difference_ci), "only_baseline": c.only_a, "only_lever": c.only_b,
+                            "mcnemar_p": c.mcnemar_p}
+        costname = "-".join(f"{k}{v:g}" if k == "gamma" else str(v) for k, v in cost.items())
+        name = f"{r['env']}_cost-{costname}_{r['planner']['name']}_{r['budget']}_replan{r['planner']['replan_every']}" \
+               f"_kappa{r['kappa']:g}_seed{r['seed']}"
+        out[name] = {"env": r["env"], "kappa": r["kappa"], "seed": r["seed"],
+                     "lever": {"kind": "planning", "setting": {"cost": cost}, "record": r["label"] + "_" + r["settings_sha256"][:8],
+                               "baseline": base["label"] + "_" + base["settings_sha256"][:8], "paired": True,
+                               "planner": r["planner"], "budget": r["budget"], "checkpoint": r["checkpoint"]},
+                     **blocks["all"], "unsolved_at_start": blocks["unsolved_at_start"], "cpu": r["cpu"]}
+    return out
+
+
 def aggregate(cfg: DictConfig) -> None:
     results = Path(cfg.results_dir)
     records = [r for _, r in read_records(results)]
     if not records:
         log.warning("%s: no records to aggregate", results)
         return
+    if cfg.get("levers_dir"):
+        for name, lever in cost_levers(records).items():
+            tables.write_json(lever, Path(cfg.levers_dir) / f"{name}.json")
     rows = pooled_rows(records)
     tables.write_markdown(summary_table(records) + (pooled_table(rows) if rows else ""), results / "summary.md")
     tables.write_json({"margin": NONINFERIORITY_MARGIN, "rows": rows}, results / POOLED)

@@ -42,6 +42,7 @@ cost: terminal           # every run's goal cost: terminal (LeWM) | cumulative; 
 cost_gamma: null         # cumulative: weight gamma^(H-1-t) of step t (null: 1)
 media_episodes: 0        # episodes.png / .mp4 per evaluation (0: none; the sweep needs the outcomes only)
 results_dir: results/planners                      # one JSON record per run, summary.md, <env>.png (committed)
+levers_dir: ${results_dir}/../levers   # a run with another cost is also a lever record there (results/levers), against its terminal-cost twin (null: none)
 out_dir: outputs/planner_sweep/${preset.name}       # the evaluation folders (not committed)
 aggregate_only: false    # true: only rebuild summary.md and the figures from results_dir
 

@@ -159,6 +159,18 @@ def test_another_cost_runs_beside_the_terminal_cost_baseline(swept, recipes, smo
     assert r["planner"] == [x for x in records.values() if x["baseline"]][0]["planner"]  # the tuned budget itself
     assert r["vs_baseline"]["record"].startswith("tworoom_kappa2_cem_tuned_replan5_")
     assert all("cost" not in x["settings"] for x in records.values())
+    # the cost as a lever: paired with the terminal-cost run of the same settings (here the tuned baseline)
+    (lever_path,) = sorted((tmp / "levers").glob("*.json"))
+    lever = json.loads(lever_path.read_text())
+    base = [x for x in records.values() if x["baseline"]][0]
+    assert lever_path.name.startswith("tworoom_cost-cumulative-gamma1_cem_") and lever_path.name.endswith("_kappa2_seed3072.json")
+    assert lever["lever"]["baseline"] == f"{base['label']}_{base['settings_sha256'][:8]}" and lever["lever"]["paired"]
+    assert lever["lever"]["setting"] == {"cost": {"name": "cumulative", "gamma": 1.0}}
+    a, b = base["success"], r["success"]
+    assert lever["difference"] == pytest.approx(sum(b) / len(b) - sum(a) / len(a))
+    assert (lever["only_baseline"], lever["only_lever"]) == (sum(x and not y for x, y in zip(a, b)),
+                                                              sum(y and not x for x, y in zip(a, b)))
+    assert lever["unsolved_at_start"]["num_pairs"] == len(a) - sum(base["solved_at_start"])
 
 
 def test_pooled_rows_pair_each_setting_with_its_baseline(recipes):
