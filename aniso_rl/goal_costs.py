@@ -15,6 +15,12 @@ A cost is a per-step weighted goal distance ``J = sum_t w_t(H) * d(z_hat_t, z_g)
 * :class:`CumulativeGoalCost`: ``J = sum_t gamma^(H-1-t) ||z_hat_{t+1} - z_g||^2`` (``gamma = 0`` is the
   terminal cost; ``gamma = 1`` weighs every step equally), a denser alternative for long horizons.
 
+Either takes ``metric``: positive weights ``m`` [D] of a diagonal metric, ``d = sum_i m_i (z_i - g_i)^2``
+instead of the Euclidean one. ``metric = 1 / v`` with ``v`` the learned Lambda-Reg target's variances is the
+Mahalanobis distance of the target ``N(0, diag(v))`` (the latent's own scale: a coordinate the target
+gives half the variance counts twice); :func:`target_metric` builds it, and ``v = 1`` (LeWM's isotropic
+target) is the Euclidean cost.
+
 :data:`GOAL_COSTS` names them (``"terminal"``, ``"cumulative"``) for the evaluation's and the recipes'
 ``cost`` setting; :func:`make_goal_cost` builds one by name.
 """
@@ -27,20 +33,36 @@ from types import MappingProxyType
 import torch
 from torch import Tensor, nn
 
-__all__ = ["GoalCost", "TerminalGoalCost", "CumulativeGoalCost", "GOAL_COSTS", "make_goal_cost"]
+__all__ = ["GoalCost", "TerminalGoalCost", "CumulativeGoalCost", "GOAL_COSTS", "make_goal_cost", "target_metric"]
 
 
 class GoalCost(nn.Module, metaclass=abc.ABCMeta):
     """Base class: ``J = sum_t step_weights(t, H) * distance(z_hat_{t+1}, z_g)``.
 
     Subclasses define :meth:`step_weights`; :meth:`distance` is the squared Euclidean distance summed
-    over the latent dims (LeWM's planning cost).
+    over the latent dims (LeWM's planning cost), or with ``metric`` (positive finite weights [D], a buffer:
+    it follows the cost's device) the diagonal-metric one ``sum_i metric_i (z_i - g_i)^2``.
     """
 
-    @staticmethod
-    def distance(z: Tensor, goal: Tensor) -> Tensor:
+    def __init__(self, metric: Tensor | None = None):
+        super().__init__()
+        if metric is not None:
+            metric = torch.as_tensor(metric, dtype=torch.float32)
+            if metric.dim() != 1 or metric.numel() == 0:
+                raise ValueError(f"metric must be a 1-D tensor of D weights, got shape {tuple(metric.shape)}")
+            if not bool(torch.isfinite(metric).all()) or not bool((metric > 0).all()):
+                raise ValueError("metric must hold positive finite weights (a diagonal metric)")
+            metric = metric.detach().clone()
+        self.register_buffer("metric", metric)
+
+    def distance(self, z: Tensor, goal: Tensor) -> Tensor:
         """Squared distance summed over the last dim: ``[..., D]`` x ``[..., D]`` -> ``[...]``."""
-        return (z - goal).pow(2).sum(-1)
+        diff = (z - goal).pow(2)
+        if self.metric is None:
+            return diff.sum(-1)
+        if self.metric.shape[0] != diff.shape[-1]:
+            raise ValueError(f"the cost's metric has {self.metric.shape[0]} weights, the latents {diff.shape[-1]} dims")
+        return (diff * self.metric.to(diff.dtype)).sum(-1)
 
     @abc.abstractmethod
     def step_weights(self, step: Tensor, horizon: int) -> Tensor:
@@ -73,6 +95,8 @@ class TerminalGoalCost(GoalCost):
         torch.Size([2, 4])
         >>> float(cost(pred, torch.ones(2, 3))[0, 0])
         3.0
+        >>> float(TerminalGoalCost(metric=torch.tensor([1.0, 2.0, 0.5]))(pred, torch.ones(2, 3))[0, 0])
+        3.5
     """
 
     def step_weights(self, step: Tensor, horizon: int) -> Tensor:
@@ -88,6 +112,7 @@ class CumulativeGoalCost(GoalCost):
 
     Args:
         gamma: geometric weight towards the start of the plan, in [0, 1] (0 = terminal only).
+        metric: diagonal metric weights [D] (:class:`GoalCost`); ``None``: Euclidean.
 
     Example:
         >>> cost = CumulativeGoalCost(gamma=0.5)
@@ -95,8 +120,8 @@ class CumulativeGoalCost(GoalCost):
         1.75
     """
 
-    def __init__(self, gamma: float = 1.0):
-        super().__init__()
+    def __init__(self, gamma: float = 1.0, metric: Tensor | None = None):
+        super().__init__(metric)
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must be in [0, 1], got {gamma}")
         self.gamma = float(gamma)
@@ -114,9 +139,23 @@ GOAL_COSTS: MappingProxyType[str, type[GoalCost]] = MappingProxyType({
 })
 
 
-def make_goal_cost(name: str = "terminal", gamma: float | None = None) -> GoalCost:
+def target_metric(variances: Tensor) -> Tensor:
+    """The metric weights ``1 / v`` [D] of a Gaussian target ``N(0, diag(v))`` (the Mahalanobis distance's).
+
+    Example:
+        >>> target_metric(torch.tensor([2.0, 1.0, 0.5]))
+        tensor([0.5000, 1.0000, 2.0000])
+    """
+    v = torch.as_tensor(variances, dtype=torch.float32)
+    if v.dim() != 1 or not bool(torch.isfinite(v).all()) or not bool((v > 0).all()):
+        raise ValueError("target variances must be a 1-D tensor of positive finite values")
+    return 1.0 / v
+
+
+def make_goal_cost(name: str = "terminal", gamma: float | None = None, metric: Tensor | None = None) -> GoalCost:
     """The goal cost ``name`` of :data:`GOAL_COSTS`; ``gamma``: :class:`CumulativeGoalCost`'s (default 1: every
-    step weighs the same), refused for the terminal cost (it has no such option).
+    step weighs the same), refused for the terminal cost (it has no such option); ``metric``: diagonal metric
+    weights [D] (:class:`GoalCost`; ``None``: Euclidean).
 
     Example:
         >>> type(make_goal_cost("cumulative", gamma=0.5)).__name__, make_goal_cost("cumulative").gamma
@@ -131,9 +170,9 @@ def make_goal_cost(name: str = "terminal", gamma: float | None = None) -> GoalCo
     if name == "terminal":
         if gamma is not None:
             raise ValueError("the terminal cost has no gamma (only 'cumulative' does)")
-        return TerminalGoalCost()
+        return TerminalGoalCost(metric)
     if gamma is None:
-        return CumulativeGoalCost()
+        return CumulativeGoalCost(metric=metric)
     if isinstance(gamma, bool) or not isinstance(gamma, (int, float)):
         raise TypeError(f"gamma must be a number in [0, 1], got {gamma!r}")
-    return CumulativeGoalCost(float(gamma))
+    return CumulativeGoalCost(float(gamma), metric)

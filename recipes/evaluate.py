@@ -25,7 +25,8 @@ def evaluation_config(cfg: DictConfig) -> EvaluationConfig:
     is given."""
     return EvaluationConfig.from_preset(cfg.preset, cfg.env, planner=cfg.planner, split_seed=cfg.split_seed,
                                         random_baseline=bool(cfg.random_baseline), cost=str(cfg.cost),
-                                        cost_gamma=None if cfg.cost_gamma is None else float(cfg.cost_gamma))
+                                        cost_gamma=None if cfg.cost_gamma is None else float(cfg.cost_gamma),
+                                        cost_metric=str(cfg.cost_metric))
 
 
 @hydra.main(config_path="configs", config_name="evaluate", version_base=None)

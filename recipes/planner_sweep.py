@@ -46,7 +46,7 @@ from aniso_rl.eval import (
     wilson_interval,
 )
 from aniso_rl.eval.comparison import mcnemar_exact
-from aniso_rl.eval.evaluate import cost_record
+from aniso_rl.eval.evaluate import cost_metric_weights, cost_record
 from aniso_rl.planners import PlannerConfig, cem_budget, make_goal_cost
 from aniso_rl.planners.registry import planner_options
 from aniso_rl.training.model_file import dataset_identity
@@ -87,8 +87,9 @@ def grid(cfg: DictConfig, env: str) -> list[tuple[str, str, PlannerConfig]]:
     a bad option is refused before any evaluation)."""
     tuned = cem_budget(str(cfg.preset.name), env)
     runs = [("cem", BASELINE, PlannerConfig.from_budget(tuned))]
-    # the baseline plans with LeWM's terminal cost: with another `cost`, the tuned CEM budget is a run of its own
-    seen = {runs[0][2]} if str(cfg.cost) == "terminal" else set()
+    # the baseline plans with LeWM's terminal Euclidean cost: with another `cost` / `cost_metric`, the tuned CEM
+    # budget is a run of its own
+    seen = {runs[0][2]} if str(cfg.cost) == "terminal" and str(cfg.cost_metric) == "euclidean" else set()
     for name in cfg.run_planners:
         if name not in cfg.planners:
             raise ValueError(f"run_planners names {name!r}, which planners has no entry for: {list(cfg.planners)}")
@@ -243,7 +244,8 @@ def planned_runs(cfg: DictConfig, env: str, kappa: float) -> dict:
     runs = []
     for planner_name, budget, planner in grid(cfg, env):
         cost = {"cost": "terminal"} if budget == BASELINE else {
-            "cost": str(cfg.cost), "cost_gamma": None if cfg.cost_gamma is None else float(cfg.cost_gamma)}
+            "cost": str(cfg.cost), "cost_gamma": None if cfg.cost_gamma is None else float(cfg.cost_gamma),
+            "cost_metric": str(cfg.cost_metric)}
         ev_cfg = EvaluationConfig.from_preset(
             preset, env_cfg, planner=planner, split_seed=cfg.split_seed, random_baseline=False,
             media_episodes=int(cfg.media_episodes), num_pairs=int(cfg.num_pairs), seed=int(cfg.pair_seed), **cost)
@@ -253,7 +255,7 @@ def planned_runs(cfg: DictConfig, env: str, kappa: float) -> dict:
                     "split_seed": ev_cfg.split_seed, "goal_offset": ev_cfg.goal_offset, "budget": ev_cfg.budget,
                     "num_envs": ev_cfg.num_envs}
         label = run_label(env, kappa, planner_name, budget, planner.options["replan_every"])
-        if ev_cfg.cost != "terminal":  # LeWM's cost is not named: the records of terminal-cost runs keep their hash
+        if not is_lewm_cost(cost_record(ev_cfg)):  # LeWM's cost is not named: its runs' records keep their hash
             settings["cost"] = cost_record(ev_cfg)
             label += "_cost-" + "-".join(f"{k}{v:g}" if k == "gamma" else str(v) for k, v in settings["cost"].items())
         digest = settings_hash(settings)
@@ -283,9 +285,10 @@ def sweep_env(cfg: DictConfig, plan: dict, cpu: dict) -> None:
                 pairs = report.pair_record(env, out / "evaluation.json", data)
                 solved = np.asarray(pairs["solved_at_start"], dtype=bool)
             if model is None:
-                model, _ = load_world_model(ckpt, cfg.device)  # search_seconds: where the evaluation planned
+                model, model_record = load_world_model(ckpt, cfg.device)  # search_seconds: where the evaluation planned
+            metric = cost_metric_weights(ev_cfg, model_record)
             flops, search_seconds = plan_cost(model, planner, ev_cfg.precision,
-                                              cost=make_goal_cost(ev_cfg.cost, ev_cfg.cost_gamma))
+                                              cost=make_goal_cost(ev_cfg.cost, ev_cfg.cost_gamma, metric))
             record = {
                 "env": env, "kappa": kappa, "seed": int(cfg.seed), "label": label, "settings_sha256": run["digest"],
                 "settings": run["settings"], "checkpoint": checkpoint, "dataset": {"path": str(data), **plan["dataset"]},
@@ -329,7 +332,7 @@ def summary_table(records: list[dict]) -> str:
                                             r["search_seconds"])):
         u, b = r["unsolved_at_start"], r["vs_baseline"]
         cost = r.get("cost") or {"name": "terminal"}
-        budget = r["budget"] if cost["name"] == "terminal" else f"{r['budget']}, {cost['name']} cost"
+        budget = r["budget"] if is_lewm_cost(cost) else f"{r['budget']}, {cost_label(cost)}"
         rows.append([r["env"], f"{r['kappa']:g}", r["planner"]["name"], budget, r["planner"]["replan_every"],
                      _ci(r["success_rate"], r["success_ci"]), _ci(u["success_rate"], u["success_ci"]),
                      f"{r['search_seconds']:.3g}", f"{r['seconds_per_plan']:.3g}", f"{r['flops_per_plan']:.3g}",
@@ -398,7 +401,7 @@ def pooled_rows(records: list[dict], *, num_samples: int = 10_000) -> list[dict]
 def pooled_table(rows: list[dict]) -> str:
     table = []
     for r in rows:
-        cost = "" if r["cost"]["name"] == "terminal" else f", {r['cost']['name']} cost"
+        cost = "" if is_lewm_cost(r["cost"]) else f", {cost_label(r['cost'])}"
         lo, hi = r["difference_ci"]
         ulo, uhi = r["unsolved_difference_ci"]
         table.append([r["env"], r["planner"], f"{r['budget']}{cost}", r["replan_every"],
@@ -448,6 +451,16 @@ def plot_success_vs_time(records: list[dict], path, *, dpi: int = 120) -> Path:
     return plots._save(fig, path, dpi)
 
 
+def is_lewm_cost(cost: dict | None) -> bool:
+    """Whether a record's cost block is LeWM's (the terminal latent, Euclidean; records without one planned so)."""
+    return cost is None or cost == {"name": "terminal"}
+
+
+def cost_label(cost: dict) -> str:
+    """``"cumulative cost"``, ``"terminal cost, target metric"``: a cost block in a table."""
+    return f"{cost['name']} cost" + (f", {cost['metric']} metric" if cost.get("metric", "euclidean") != "euclidean" else "")
+
+
 def cost_levers(records: list[dict], *, num_samples: int = 10_000) -> dict[str, dict]:
     """A lever record (``results/levers/``) per run with another goal cost than LeWM's terminal one, against
     the run of the same env, kappa, checkpoint, planner, budget and pairs with the terminal cost: the paired
@@ -459,12 +472,12 @@ def cost_levers(records: list[dict], *, num_samples: int = 10_000) -> dict[str, 
         settings = {k: v for k, v in r["settings"].items() if k != "cost"}
         return json.dumps(settings, sort_keys=True), json.dumps(r["pairs"])
 
-    terminal = {twin_key(r): r for r in records if (r.get("cost") or {"name": "terminal"})["name"] == "terminal"}
+    terminal = {twin_key(r): r for r in records if is_lewm_cost(r.get("cost"))}
     out = {}
     for r in records:
         cost = r.get("cost") or {"name": "terminal"}
         base = terminal.get(twin_key(r))
-        if cost["name"] == "terminal" or base is None:
+        if is_lewm_cost(cost) or base is None:
             continue
         a, b = np.asarray([base["success"]], dtype=bool), np.asarray([r["success"]], dtype=bool)
         keep = ~np.asarray(r["solved_at_start"], dtype=bool)

@@ -287,7 +287,7 @@ def train(cfg: DictConfig) -> dict:
                          env=cfg.env.name, env_id=env_id, resolution=cfg.preset.resolution,
                          action_dim=cfg.env.action_dim, frameskip=frameskip, split_seed=cfg.split_seed,
                          val_fraction=t.val_fraction, dataset=dataset.path, dataset_meta=dataset.meta,
-                         kappa=cfg.kappa, run_config=config)
+                         kappa=cfg.kappa, run_config=config, target_variances=loss.target_variances())
     fit = None
     if ctx.is_main and cfg.fit_clips > 0:
         fit = fit_losses(model, dataset, cfg, device=device)

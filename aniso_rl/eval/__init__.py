@@ -14,8 +14,9 @@ One concept per module:
 """
 
 from ..training.model_file import load_world_model
-from .evaluate import (CEMConfig, EvaluationConfig, EvaluationSetup, check_planner_overrides, evaluate_checkpoint,
-                       evaluation_setup, make_planner, random_policy_success, recorded_planner)
+from .evaluate import (COST_METRICS, CEMConfig, EvaluationConfig, EvaluationSetup, check_planner_overrides,
+                       cost_metric_weights, evaluate_checkpoint, evaluation_setup, make_planner, random_policy_success,
+                       recorded_planner)
 from .decomposition import DECOMPOSITION_PLANNERS, decompose_checkpoint, decomposition_planner, planning_decomposition
 from .feature_spectra import (
     FeatureSpectrum,
@@ -79,7 +80,7 @@ from .target_spectra import (
 __all__ = [
     # planning evaluation
     "evaluate_checkpoint", "random_policy_success", "EvaluationConfig", "EvaluationSetup", "evaluation_setup",
-    "CEMConfig", "make_planner",
+    "CEMConfig", "make_planner", "COST_METRICS", "cost_metric_weights",
     "recorded_planner", "check_planner_overrides", "load_world_model", "RandomBlockPolicy",
     "teacher_forced_loss",
     "PairLabel", "evaluate_planning", "goal_states_for_pairs", "start_outcomes",

@@ -19,7 +19,7 @@ from ..data import check_dataset_compatible
 from ..data.storage import load_dataset
 from ..envs.factory import resolve_env_id, short_env_name
 from ..modules.protocol import LatentWorldModel
-from ..planners import CEMBudget, LatentMPCPlanner, PlannerConfig, make_goal_cost
+from ..planners import CEMBudget, LatentMPCPlanner, PlannerConfig, make_goal_cost, target_metric
 from ..precision import PRECISIONS
 from ..validation import as_bool
 from ..training.model_file import load_world_model
@@ -33,7 +33,11 @@ from .planning import (
 from .protocol import EvalPairs, sample_eval_pairs
 from .tables import write_json
 
-__all__ = ["CEMConfig", "EvaluationConfig", "EvaluationSetup", "evaluate_checkpoint", "evaluation_setup", "make_planner",
+#: The goal cost's latent distances (``EvaluationConfig.cost_metric``): LeWM's Euclidean one, or the learned
+#: target's Mahalanobis one (:func:`cost_metric_weights`).
+COST_METRICS = ("euclidean", "target")
+
+__all__ = ["COST_METRICS", "CEMConfig", "cost_metric_weights", "EvaluationConfig", "EvaluationSetup", "evaluate_checkpoint", "evaluation_setup", "make_planner",
            "load_world_model", "recorded_planner", "check_planner_overrides"]
 
 log = logging.getLogger(__name__)
@@ -106,6 +110,10 @@ class EvaluationConfig:
             (LeWM: the last predicted latent only) or ``"cumulative"`` (every step of the horizon,
             weights ``cost_gamma^(H-1-t)``). cost_gamma: the cumulative cost's gamma (``None``: 1, every
             step alike; refused for the terminal cost).
+        cost_metric: the cost's latent distance, one of :data:`COST_METRICS`: ``"euclidean"`` (LeWM) or
+            ``"target"``: the Mahalanobis distance of the model's learned Lambda-Reg target ``N(0, diag(v))``
+            (weights ``1 / v``, :func:`~aniso_rl.planners.target_metric`; ``model.pt`` records ``v``), which
+            is the Euclidean one for a model trained with SIGReg (kappa 1).
         cem: (init only) a CEM budget (``CEMConfig``): the planner becomes CEM with it, its other options
             kept; refused beside a planner of another name. ``config.cem`` reads a CEM planner's budget
             (``None`` for another planner).
@@ -139,6 +147,7 @@ class EvaluationConfig:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     cost: str = "terminal"
     cost_gamma: float | None = None
+    cost_metric: str = "euclidean"
     cem: InitVar[CEMConfig | Mapping | None] = None
 
     def __post_init__(self, cem):
@@ -155,6 +164,8 @@ class EvaluationConfig:
         if self.val_fraction is not None and not 0.0 < self.val_fraction < 1.0:
             raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction!r}")
         make_goal_cost(self.cost, self.cost_gamma)  # an unknown cost or a gamma it does not take: refused here
+        if self.cost_metric not in COST_METRICS:
+            raise ValueError(f"cost_metric must be one of {COST_METRICS}, got {self.cost_metric!r}")
         planner = self.planner if isinstance(self.planner, PlannerConfig) else PlannerConfig.from_dict(self.planner)
         if cem is not None:
             budget = cem if isinstance(cem, CEMConfig) else CEMConfig(**cem)
@@ -215,7 +226,7 @@ class EvaluationConfig:
         config = cls(num_pairs=c["num_pairs"], goal_offset=c["goal_offset"], budget=c["budget"], seed=c["seed"],
                      split=c["split"], split_seed=c["split_seed"], val_fraction=c.get("val_fraction"),
                      num_envs=c.get("num_envs", 2), resolution=c.get("resolution"), precision=precision,
-                     cost=cost["name"], cost_gamma=cost.get("gamma"),
+                     cost=cost["name"], cost_gamma=cost.get("gamma"), cost_metric=cost.get("metric", "euclidean"),
                      **({"planner": planner} if planner is not None else {}))
         return replace(config, **overrides)
 
@@ -231,19 +242,49 @@ def _cem_budget(self: EvaluationConfig) -> CEMConfig | None:
 EvaluationConfig.cem = property(_cem_budget)
 
 
-def make_planner(model: LatentWorldModel, config: EvaluationConfig) -> LatentMPCPlanner:
+def cost_metric_weights(config: EvaluationConfig, record) -> torch.Tensor | None:
+    """The diagonal metric weights [D] of ``config.cost_metric`` for the model a ``model.pt`` record describes
+    (:class:`~aniso_rl.training.ModelRecord`): ``None`` (Euclidean) for ``"euclidean"`` and for ``"target"`` on a
+    model trained with SIGReg (kappa 1: the target is N(0, I)); ``1 / v`` of the recorded target variances
+    otherwise. A kappa > 1 model whose file has no variances (written before they were recorded) is refused.
+
+    Example:
+        >>> from types import SimpleNamespace
+        >>> config = EvaluationConfig(cost_metric="target")
+        >>> cost_metric_weights(config, SimpleNamespace(kappa=2.0, target_variances=torch.tensor([2.0, 0.5])))
+        tensor([0.5000, 2.0000])
+        >>> cost_metric_weights(config, SimpleNamespace(kappa=1.0, target_variances=None)) is None
+        True
+    """
+    if config.cost_metric == "euclidean":
+        return None
+    variances = getattr(record, "target_variances", None)
+    if variances is not None:
+        return target_metric(variances)
+    kappa = getattr(record, "kappa", None)
+    if kappa is not None and float(kappa) == 1.0:
+        return None
+    raise ValueError(f"cost_metric='target' needs the learned target's variances, and this model file (kappa "
+                     f"{kappa}) has none: it was written before model.pt recorded them; retrain it to plan in its "
+                     "target's metric")
+
+
+def make_planner(model: LatentWorldModel, config: EvaluationConfig, metric: torch.Tensor | None = None) -> LatentMPCPlanner:
     """The planner of an evaluation: ``config.planner`` with ``config.seed``, ``config.precision`` and the goal
-    cost ``config.cost``."""
-    return config.planner.build(model, make_goal_cost(config.cost, config.cost_gamma), seed=config.seed,
+    cost ``config.cost`` with the metric weights ``metric`` (:func:`cost_metric_weights`; ``None``: Euclidean)."""
+    return config.planner.build(model, make_goal_cost(config.cost, config.cost_gamma, metric), seed=config.seed,
                                 precision=config.precision)
 
 
 def cost_record(config: EvaluationConfig) -> dict[str, Any]:
-    """``{"name": ..., "gamma": ...}``: the goal cost an evaluation record names (gamma only for the cumulative
-    cost, resolved: 1 when not given)."""
-    if config.cost == "terminal":
-        return {"name": "terminal"}
-    return {"name": config.cost, "gamma": make_goal_cost(config.cost, config.cost_gamma).gamma}
+    """``{"name": ..., "gamma": ..., "metric": ...}``: the goal cost an evaluation record names (gamma only for
+    the cumulative cost, resolved: 1 when not given; metric only when not Euclidean)."""
+    out = {"name": config.cost}
+    if config.cost != "terminal":
+        out["gamma"] = make_goal_cost(config.cost, config.cost_gamma).gamma
+    if config.cost_metric != "euclidean":
+        out["metric"] = config.cost_metric
+    return out
 
 
 class EvaluationSetup(NamedTuple):
@@ -338,7 +379,7 @@ def evaluate_checkpoint(
     out_dir = Path(out_dir)
     model, record, pairs, common, split_seed, val_fraction, resolution = evaluation_setup(
         model_path, dataset_path, config, env_name=env_name, device=device)
-    planner = make_planner(model, config)
+    planner = make_planner(model, config, cost_metric_weights(config, record))
     plans = max(1, config.budget // (record.frameskip * planner.replan_every))
     result = evaluate_planning(planner, pairs, primer=planner.make_primer(), plans_per_episode=plans, **common)
     summary = summarize(result, pairs)

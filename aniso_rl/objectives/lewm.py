@@ -229,6 +229,12 @@ class LeWMLoss(LossModule):
         without a regulariser: nothing to clip)."""
         return None if self.lambdareg is None else self.lambdareg.attach(optimizer)
 
+    def target_variances(self) -> torch.Tensor | None:
+        """The learned target's variances v [D] (detached, latent-coordinate order; ``model.pt`` records them),
+        ``None`` without a learned target (SIGReg: LeWM's fixed N(0, I), or no regulariser)."""
+        target = None if self.lambdareg is None else self.lambdareg.target
+        return None if target is None else target.variances().detach()
+
     def target_parameters(self) -> list[torch.nn.Parameter]:
         """The regulariser's parameters (the target logits): their own group, weight decay 0."""
         return [] if self.lambdareg is None else list(self.lambdareg.parameters())

@@ -15,7 +15,7 @@ from .budgets import CEM_BUDGETS, CEMBudget, cem_budget
 from .cem import LatentCEMPlanner
 from .gradient import LatentCEMGradPlanner, LatentGradientPlanner
 from .icem import LatentICEMPlanner, colored_noise
-from .costs import GOAL_COSTS, CumulativeGoalCost, GoalCost, TerminalGoalCost, make_goal_cost
+from .costs import GOAL_COSTS, CumulativeGoalCost, GoalCost, TerminalGoalCost, make_goal_cost, target_metric
 from .latent_reset import LatentStateFromPixels
 from .mpc import LatentMPCPlanner, PlanProblem
 from .mppi import LatentMPPIPlanner
@@ -27,7 +27,7 @@ __all__ = [
     "LatentICEMPlanner", "colored_noise", "LatentMPPIPlanner", "LatentGradientPlanner", "LatentCEMGradPlanner",
     "PLANNERS", "PlannerConfig", "make_latent_planner", "planner_class", "planner_options",
     "CEMBudget", "CEM_BUDGETS", "cem_budget",
-    "GoalCost", "TerminalGoalCost", "CumulativeGoalCost", "GOAL_COSTS", "make_goal_cost",
+    "GoalCost", "TerminalGoalCost", "CumulativeGoalCost", "GOAL_COSTS", "make_goal_cost", "target_metric",
     "LatentWorldModelEnv", "LatentStateFromPixels",
     "SimulatorRollout", "SimulatorOutcomeCost", "SIMULATOR_MODES",
 ]

@@ -11,6 +11,9 @@
                                 action_dim (raw), frameskip, history, split_seed, val_fraction,
                                 dataset (path) and dataset_fingerprint (env id, seed, episodes, frames)
     kappa, run_config           the regulariser's bound and the whole recipe configuration
+    target_variances            [D] the learned Lambda-Reg target's variances v at the end of training, in
+                                latent-coordinate order (sum D); None for SIGReg (LeWM's fixed N(0, I)) and
+                                in files written before it was recorded. Optional: its absence is no error
 
 :func:`save_world_model` and :func:`load_world_model` are the only code that knows this layout: the
 loader returns a :class:`ModelRecord` (typed fields, no dict look-ups with defaults elsewhere). It
@@ -80,6 +83,8 @@ class ModelRecord:
         dataset: the training dataset's path. dataset_fingerprint: what identifies it (its ``meta.json``'s
             env id, seed, episodes, frames, resolution); ``None`` if the run did not record it.
         kappa: the regulariser's bound (``None`` if not recorded). run_config: the recipe's whole config.
+        target_variances: float32 [D] the learned target's variances (coordinate order), ``None`` when the
+            regulariser had no learned target (SIGReg, kappa 1) or the file predates the field.
         format: the file's schema version.
 
     Example:
@@ -112,6 +117,7 @@ class ModelRecord:
     run_config: dict[str, Any] = field(default_factory=dict)
     model_class: str = _FORMAT_2_CLASS
     format: int = MODEL_FORMAT
+    target_variances: torch.Tensor | None = None
 
     def data(self) -> dict[str, Any]:
         """The ``"data"`` record as stored in the file (JSON-able)."""
@@ -152,12 +158,21 @@ def save_world_model(
     dataset_meta: dict[str, Any] | None = None,
     kappa: float | None = None,
     run_config: dict[str, Any] | None = None,
+    target_variances: torch.Tensor | None = None,
 ) -> Path:
     """Atomically write ``model.pt`` (see the module docstring for the schema); returns the path.
 
     ``model``: an instance of a class registered in :data:`~aniso_rl.modules.WORLD_MODELS` (another is a
-    ``ValueError`` before anything is written)."""
+    ``ValueError`` before anything is written). ``target_variances``: the learned target's variances [D]
+    (``GaussianTarget.variances()``), positive and finite, one per latent dim (else a ``ValueError``)."""
     model_class = world_model_name(model)
+    if target_variances is not None:
+        target_variances = torch.as_tensor(target_variances, dtype=torch.float32).detach().cpu().clone()
+        dim = int(model.latent_dim)
+        if tuple(target_variances.shape) != (dim,):
+            raise ValueError(f"target_variances must be [{dim}] (one per latent dim), got {tuple(target_variances.shape)}")
+        if not bool(torch.isfinite(target_variances).all()) or not bool((target_variances > 0).all()):
+            raise ValueError("target_variances must be positive and finite")
     record = ModelRecord(
         env=str(env), env_id=env_id, resolution=int(resolution), action_dim=int(action_dim), frameskip=int(frameskip),
         history=int(model.history), split_seed=int(split_seed), val_fraction=float(val_fraction),
@@ -166,11 +181,12 @@ def save_world_model(
         config=model.config, dataset=None if dataset is None else str(dataset),
         dataset_fingerprint=None if dataset_meta is None else dataset_fingerprint(dataset_meta),
         kappa=None if kappa is None else float(kappa), run_config=run_config or {}, model_class=model_class,
+        target_variances=target_variances,
     )
     payload = {
         "format": MODEL_FORMAT, "model_class": model_class, **model.checkpoint(), "action_mean": record.action_mean,
         "action_std": record.action_std, "data": record.data(),
-        "kappa": record.kappa, "run_config": record.run_config,
+        "kappa": record.kappa, "run_config": record.run_config, "target_variances": record.target_variances,
     }
     return save_checkpoint(payload, path)
 
@@ -206,7 +222,7 @@ def _record_from_file(ckpt: dict[str, Any], source: str) -> ModelRecord:
         val_fraction=float(data["val_fraction"]), action_mean=ckpt["action_mean"], action_std=ckpt["action_std"],
         config=WORLD_MODELS[model_class].config_class(**ckpt["config"]), dataset=data["dataset"],
         dataset_fingerprint=data["dataset_fingerprint"], kappa=ckpt["kappa"], run_config=ckpt["run_config"],
-        model_class=model_class, format=fmt,
+        model_class=model_class, format=fmt, target_variances=ckpt.get("target_variances"),
     )
 
 
@@ -264,7 +280,8 @@ def load_world_model(
     ckpt = load_checkpoint(path, map_location="cpu")
     if "config" not in ckpt or "state_dict" not in ckpt:
         raise ModelFormatError(f"{path} is not a world-model file (no 'config' / 'state_dict')")
-    stats = {k: ckpt[k] for k in ("action_mean", "action_std") if isinstance(ckpt.get(k), torch.Tensor)}
+    stats = {k: ckpt[k] for k in ("action_mean", "action_std", "target_variances")
+             if isinstance(ckpt.get(k), torch.Tensor)}
     check_finite_tensors({**ckpt["state_dict"], **stats}, str(path), error=CorruptCheckpointError)
     record = _record_from_file(ckpt, str(path))
     if expect:

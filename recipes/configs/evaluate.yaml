@@ -13,6 +13,8 @@ device: cpu
 random_baseline: true
 cost: terminal        # the planner's goal cost: terminal (LeWM: the last predicted latent) | cumulative (every step)
 cost_gamma: null      # cumulative: weight gamma^(H-1-t) of step t (null: 1, every step alike)
+cost_metric: euclidean  # the cost's latent distance: euclidean (LeWM) | target (the learned target's Mahalanobis
+                        # distance, weights 1 / v of model.pt's target_variances; a kappa-1 model: euclidean)
 out_dir: outputs/evaluate/${env.name}_${preset.name}
 
 hydra:

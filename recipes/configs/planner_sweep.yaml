@@ -40,6 +40,8 @@ planners:
 replan_every: [1, H]
 cost: terminal           # every run's goal cost: terminal (LeWM) | cumulative; a record names it when not terminal
 cost_gamma: null         # cumulative: weight gamma^(H-1-t) of step t (null: 1)
+cost_metric: euclidean   # the cost's latent distance: euclidean (LeWM) | target (the learned target's Mahalanobis
+                         # distance, weights 1 / v of model.pt's target_variances; kappa 1: euclidean)
 media_episodes: 0        # episodes.png / .mp4 per evaluation (0: none; the sweep needs the outcomes only)
 results_dir: results/planners                      # one JSON record per run, summary.md, <env>.png (committed)
 levers_dir: ${results_dir}/../levers   # a run with another cost is also a lever record there (results/levers), against its terminal-cost twin (null: none)

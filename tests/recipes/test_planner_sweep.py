@@ -173,6 +173,27 @@ def test_another_cost_runs_beside_the_terminal_cost_baseline(swept, recipes, smo
     assert lever["unsolved_at_start"]["num_pairs"] == len(a) - sum(base["solved_at_start"])
 
 
+def test_the_target_metric_runs_as_a_cost_lever(recipes, smoke_data, smoke_checkpoint, tmp_path):
+    """cost_metric=target: the tuned budget plans again in the learned target's metric (the smoke checkpoint is
+    kappa 2: model.pt records its target), named in label, settings and table, and paired as a lever with the
+    Euclidean baseline."""
+    grid = ["run_planners=[cem]", "planners.cem.budgets=[{optim_steps: 2}]", "replan_every=[5]", "cost_metric=target"]
+    recipes.main("planner_sweep", overrides(smoke_data, smoke_checkpoint, tmp_path, grid))
+    records = [json.loads(p.read_text()) for p in sorted((tmp_path / "results").glob("*.json")) if p.name != "pooled.json"]
+    (base,) = [r for r in records if r["baseline"]]
+    (r,) = [r for r in records if not r["baseline"]]
+    assert "cost" not in base["settings"] and base["cost"] == {"name": "terminal"}
+    assert r["label"] == "tworoom_kappa2_cem_optim_steps2_replan5_cost-terminal-target"
+    assert r["cost"] == r["settings"]["cost"] == {"name": "terminal", "metric": "target"}
+    assert r["planner"] == base["planner"]
+    (lever_path,) = sorted((tmp_path / "levers").glob("*.json"))
+    lever = json.loads(lever_path.read_text())
+    assert lever_path.name.startswith("tworoom_cost-terminal-target_cem_")
+    assert lever["lever"]["setting"] == {"cost": {"name": "terminal", "metric": "target"}}
+    assert lever["lever"]["baseline"] == f"{base['label']}_{base['settings_sha256'][:8]}"
+    assert "terminal cost, target metric" in (tmp_path / "results" / "summary.md").read_text()
+
+
 def test_pooled_rows_pair_each_setting_with_its_baseline(recipes):
     """Two kappas pooled: the difference over the 2 x P episodes, its interval, the not-solved pairs alone, and the
     time ratio, from records alone."""
