@@ -33,7 +33,19 @@ from types import MappingProxyType
 import torch
 from torch import Tensor, nn
 
-__all__ = ["GoalCost", "TerminalGoalCost", "CumulativeGoalCost", "GOAL_COSTS", "make_goal_cost", "target_metric"]
+__all__ = ["GoalCost", "TerminalGoalCost", "CumulativeGoalCost", "GOAL_COSTS", "make_goal_cost", "target_metric",
+           "squared_distance"]
+
+
+def squared_distance(z: Tensor, goal: Tensor) -> Tensor:
+    """LeWM's latent distance, the squared Euclidean one summed over the last dim: ``[..., D]`` x ``[..., D]``
+    -> ``[...]``.
+
+    Example:
+        >>> float(squared_distance(torch.zeros(3), torch.ones(3)))
+        3.0
+    """
+    return (z - goal).pow(2).sum(-1)
 
 
 class GoalCost(nn.Module, metaclass=abc.ABCMeta):
@@ -57,9 +69,9 @@ class GoalCost(nn.Module, metaclass=abc.ABCMeta):
 
     def distance(self, z: Tensor, goal: Tensor) -> Tensor:
         """Squared distance summed over the last dim: ``[..., D]`` x ``[..., D]`` -> ``[...]``."""
-        diff = (z - goal).pow(2)
         if self.metric is None:
-            return diff.sum(-1)
+            return squared_distance(z, goal)
+        diff = (z - goal).pow(2)
         if self.metric.shape[0] != diff.shape[-1]:
             raise ValueError(f"the cost's metric has {self.metric.shape[0]} weights, the latents {diff.shape[-1]} dims")
         return (diff * self.metric.to(diff.dtype)).sum(-1)

@@ -23,16 +23,12 @@ import torch
 from torch import Tensor
 
 from ..envs.transforms import normalize_blocks
-from ..goal_costs import GoalCost, TerminalGoalCost
+from ..goal_costs import GoalCost, TerminalGoalCost, squared_distance
 from ..modules.utils import eval_mode, module_device
 from ._model_input import default_preprocess
 from .ranking_cases import RankingCase
 
 __all__ = ["action_blocks", "squared_distance", "terminal_cost", "encoded_costs", "predicted_costs"]
-
-#: ||z - z_g||^2 over the last dim: [.., D], [..., D] -> [..] (the planner's distance, paper Eq.
-#: ``ranking_costs``).
-squared_distance = GoalCost.distance
 
 #: LeWM's planning cost ||z^_Hb - z_g||^2: predicted [B, N, Hb, D], goal [B, D] -> [B, N] (the planner's
 #: :class:`~aniso_rl.planners.TerminalGoalCost`). Any ``aniso_rl.planners.GoalCost`` (e.g. a cumulative

@@ -32,6 +32,7 @@ record_checkpoints:
   pusht_kappa1_seed3072: results/planners/checkpoints/pusht_kappa1_seed3072.pt
   pusht_kappa2_seed3072: results/planners/checkpoints/pusht_kappa2_seed3072.pt
   reacher_kappa1_seed3072: results/planners/checkpoints/reacher_kappa1_seed3072.pt
+  reacher_kappa2_seed3072: results/planners/checkpoints/reacher_kappa2_seed3072.pt
 bootstrap_samples: 10000
 ranking:               # the ordering cases (recipes/rank_diagnostic.py's defaults, dataset candidates only)
   num_pairs: 50        # evaluation starts (sampled as the runs' pairs are)
