@@ -15,7 +15,8 @@ from .budgets import CEM_BUDGETS, CEMBudget, cem_budget
 from .cem import LatentCEMPlanner
 from .gradient import LatentCEMGradPlanner, LatentGradientPlanner
 from .icem import LatentICEMPlanner, colored_noise
-from .costs import GOAL_COSTS, CumulativeGoalCost, GoalCost, TerminalGoalCost, make_goal_cost, target_metric
+from .costs import (GOAL_COSTS, CumulativeGoalCost, GoalCost, TerminalGoalCost, make_goal_cost, squared_distance,
+                    target_metric)
 from .latent_reset import LatentStateFromPixels
 from .mpc import LatentMPCPlanner, PlanProblem
 from .mppi import LatentMPPIPlanner
@@ -28,6 +29,7 @@ __all__ = [
     "PLANNERS", "PlannerConfig", "make_latent_planner", "planner_class", "planner_options",
     "CEMBudget", "CEM_BUDGETS", "cem_budget",
     "GoalCost", "TerminalGoalCost", "CumulativeGoalCost", "GOAL_COSTS", "make_goal_cost", "target_metric",
+    "squared_distance",
     "LatentWorldModelEnv", "LatentStateFromPixels",
     "SimulatorRollout", "SimulatorOutcomeCost", "SIMULATOR_MODES",
 ]

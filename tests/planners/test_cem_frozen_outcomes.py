@@ -6,9 +6,14 @@ The digests below were produced by ``LatentCEMPlanner`` before it was split into
 the same sequence of float32 operations on one machine, so any change in the sampling order, the elite
 refit or the receding-horizon bookkeeping changes the digest; the sums beside them (to 1e-5 relative) say
 by how much when it does, and stay meaningful on another CPU whose kernels round differently.
+
+Kernels round differently per instruction set and vendor, so the digests are kept per CPU family
+(vendor and torch's CPU capability: AMD AVX2 is a Zen 3, AMD AVX512 a Zen 5); on a family without a
+recorded digest only the sums are checked.
 """
 
 import hashlib
+from pathlib import Path
 
 import pytest
 import torch
@@ -31,10 +36,26 @@ def _frames(batch: int, seed: int) -> TensorDict:
                        ("goal", "pixels"): torch.randn(batch, 3, 32, 32, generator=gen)}, [batch])
 
 
-FROZEN_PLAN = {"digest": "74d78358148f5b47", "mean_sum": 16.69780731201172, "std_sum": 147.81851196289062,
+def _cpu_family() -> str:
+    """``"<vendor_id>-<capability>"``, e.g. ``"AuthenticAMD-AVX2"``."""
+    vendor = "unknown"
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        for line in cpuinfo.read_text().splitlines():
+            if line.startswith("vendor_id"):
+                vendor = line.split(":", 1)[1].strip()
+                break
+    return f"{vendor}-{torch.backends.cpu.get_cpu_capability()}"
+
+
+# The same plans' digests on each CPU family they were recorded on (the sums below hold on all of them).
+PLAN_DIGESTS = {"AuthenticAMD-AVX2": "74d78358148f5b47", "AuthenticAMD-AVX512": "8b25ef61d9110317"}
+ROLLOUT_DIGESTS = {"AuthenticAMD-AVX2": "694f9ce78f1b42da", "AuthenticAMD-AVX512": "90cbf11751a6bf0f"}
+
+FROZEN_PLAN = {"digest": PLAN_DIGESTS.get(_cpu_family()), "mean_sum": 16.69780731201172, "std_sum": 147.81851196289062,
                "cost": [106.68394470214844, 106.65375518798828, 125.34286499023438, 107.20360565185547,
                         106.84182739257812, 126.53180694580078]}
-FROZEN_ROLLOUT = {"digest": "694f9ce78f1b42da", "action_abs_sum": 107.1368408203125, "cost_sum": 1391.3692626953125}
+FROZEN_ROLLOUT = {"digest": ROLLOUT_DIGESTS.get(_cpu_family()), "action_abs_sum": 107.1368408203125, "cost_sum": 1391.3692626953125}
 
 
 def test_plan_outcome_is_frozen(smoke_model):
@@ -52,7 +73,8 @@ def test_plan_outcome_is_frozen(smoke_model):
     assert got["mean_sum"] == pytest.approx(FROZEN_PLAN["mean_sum"], rel=1e-5)
     assert got["std_sum"] == pytest.approx(FROZEN_PLAN["std_sum"], rel=1e-5)
     assert got["cost"] == pytest.approx(FROZEN_PLAN["cost"], rel=1e-5)
-    assert got["digest"] == FROZEN_PLAN["digest"]
+    if FROZEN_PLAN["digest"] is not None:
+        assert got["digest"] == FROZEN_PLAN["digest"]
 
 
 def test_receding_horizon_rollout_is_frozen(smoke_model):
@@ -78,4 +100,5 @@ def test_receding_horizon_rollout_is_frozen(smoke_model):
            "cost_sum": float(torch.stack(costs).sum())}
     assert got["action_abs_sum"] == pytest.approx(FROZEN_ROLLOUT["action_abs_sum"], rel=1e-5)
     assert got["cost_sum"] == pytest.approx(FROZEN_ROLLOUT["cost_sum"], rel=1e-5)
-    assert got["digest"] == FROZEN_ROLLOUT["digest"]
+    if FROZEN_ROLLOUT["digest"] is not None:
+        assert got["digest"] == FROZEN_ROLLOUT["digest"]
