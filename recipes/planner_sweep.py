@@ -131,11 +131,13 @@ def checkpoint_path(cfg: DictConfig, env: str, kappa: float) -> Path:
 def env_settings(cfg: DictConfig, env: str) -> tuple[DictConfig, DictConfig]:
     """The env's config (configs/env/) and the preset with its tuned file (configs/tuned/<env>_<preset>.yaml)."""
     env_cfg = OmegaConf.load(RECIPES / "configs" / "env" / f"{env}.yaml")
-    preset = cfg.preset
     tuned = RECIPES / "configs" / "tuned" / f"{env}_{cfg.preset.name}.yaml"
-    if tuned.is_file():
-        preset = OmegaConf.merge(preset, OmegaConf.load(tuned).get("preset", {}))
-    return env_cfg, preset
+    if not tuned.is_file():
+        return env_cfg, cfg.preset
+    # a tuned file may add keys the preset does not declare (reacher_cpu: preset.data.policy): merge into an
+    # unstructured copy, as hydra's composition of `+tuned=...` does for train_lewm.py
+    preset = OmegaConf.create(OmegaConf.to_container(cfg.preset, resolve=False))
+    return env_cfg, OmegaConf.merge(preset, OmegaConf.load(tuned).get("preset", {}))
 
 
 def data_dir(cfg: DictConfig, env: str, preset: DictConfig) -> Path:

@@ -215,3 +215,16 @@ def test_pooled_rows_pair_each_setting_with_its_baseline(recipes):
     records[2]["pairs"] = records[2]["pairs"][::-1]
     with pytest.raises(RuntimeError, match="other pairs than its baseline"):
         sweep.pooled_rows(records)
+
+
+@pytest.mark.parametrize("env", ["pusht", "tworoom", "reacher", "cube"])
+def test_every_env_settings_compose_with_its_tuned_file(recipes, env):
+    """The tuned file may add keys the preset does not declare (reacher_cpu's preset.data.policy): the sweep and
+    the decomposition read them instead of failing on hydra's struct config."""
+    sweep = recipes.module("planner_sweep")
+    _, preset = sweep.env_settings(recipes.compose("planner_sweep"), env)
+    tuned = {"reacher": (96, "aniso_envs.policies:make_unsalted_policy")}
+    resolution, policy = tuned.get(env, (64, None))
+    assert preset.resolution == resolution
+    assert preset.data.get("policy") == policy
+    assert preset.planning.optim_steps == (10 if env == "tworoom" else 30)
