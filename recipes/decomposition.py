@@ -219,7 +219,7 @@ def tuned_baselines(sweep_dir) -> dict[tuple[str, float], dict]:
     out = {}
     for path in sorted(Path(sweep_dir).glob("*_cem_tuned_replan*_*.json")):
         r = report.read_record(path, sweep.RECORD_KEYS)
-        if r.get("baseline"):
+        if r.get("baseline") and r.get("planner_seed") is None:  # the draw the decomposition's pairs were planned with
             out[(r["env"], float(r["kappa"]))] = r
     return out
 

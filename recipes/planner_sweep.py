@@ -244,19 +244,24 @@ def planned_runs(cfg: DictConfig, env: str, kappa: float) -> dict:
     dataset = dataset_identity(load_dataset(data, verify=False).meta)
     checkpoint = {"path": str(ckpt), "sha256": file_digest(ckpt)}
     runs = []
+    planner_seed = None if cfg.get("planner_seed") is None else int(cfg.planner_seed)
     for planner_name, budget, planner in grid(cfg, env):
         cost = {"cost": "terminal"} if budget == BASELINE else {
             "cost": str(cfg.cost), "cost_gamma": None if cfg.cost_gamma is None else float(cfg.cost_gamma),
             "cost_metric": str(cfg.cost_metric)}
         ev_cfg = EvaluationConfig.from_preset(
             preset, env_cfg, planner=planner, split_seed=cfg.split_seed, random_baseline=False,
-            media_episodes=int(cfg.media_episodes), num_pairs=int(cfg.num_pairs), seed=int(cfg.pair_seed), **cost)
+            media_episodes=int(cfg.media_episodes), num_pairs=int(cfg.num_pairs), seed=int(cfg.pair_seed),
+            planner_seed=planner_seed, **cost)
         settings = {"env": env, "kappa": kappa, "seed": int(cfg.seed), "checkpoint_sha256": checkpoint["sha256"],
                     "dataset": dataset, "planner": planner.as_dict(), "precision": ev_cfg.precision,
                     "num_pairs": ev_cfg.num_pairs, "pair_seed": ev_cfg.seed, "split": ev_cfg.split,
                     "split_seed": ev_cfg.split_seed, "goal_offset": ev_cfg.goal_offset, "budget": ev_cfg.budget,
                     "num_envs": ev_cfg.num_envs}
         label = run_label(env, kappa, planner_name, budget, planner.options["replan_every"])
+        if planner_seed is not None:  # another draw of every search on the same pairs: its own baseline, its own
+            settings["planner_seed"] = planner_seed  # records (the default's keep their names and hashes)
+            label += f"_pseed{planner_seed}"
         if not is_lewm_cost(cost_record(ev_cfg)):  # LeWM's cost is not named: its runs' records keep their hash
             settings["cost"] = cost_record(ev_cfg)
             label += "_cost-" + "-".join(f"{k}{v:g}" if k == "gamma" else str(v) for k, v in settings["cost"].items())
@@ -264,13 +269,15 @@ def planned_runs(cfg: DictConfig, env: str, kappa: float) -> dict:
         runs.append({"label": label, "name": f"{label}_{digest[:8]}", "digest": digest, "settings": settings,
                      "budget": budget, "planner": planner, "config": ev_cfg,
                      "stored": existing(Path(cfg.results_dir), label, digest)})
-    return {"env": env, "kappa": kappa, "checkpoint": checkpoint, "data": data, "dataset": dataset, "runs": runs}
+    return {"env": env, "kappa": kappa, "checkpoint": checkpoint, "data": data, "dataset": dataset, "runs": runs,
+            "planner_seed": planner_seed}
 
 
 def sweep_env(cfg: DictConfig, plan: dict, cpu: dict) -> None:
     """The runs of ``plan`` (:func:`planned_runs`) without a stored record, each written as it finishes."""
     results = Path(cfg.results_dir)
     env, kappa, checkpoint, data = plan["env"], plan["kappa"], plan["checkpoint"], plan["data"]
+    planner_seed = plan["planner_seed"]
     ckpt = Path(checkpoint["path"])
     model = None
     baseline, baseline_name, solved = None, None, None
@@ -295,7 +302,7 @@ def sweep_env(cfg: DictConfig, plan: dict, cpu: dict) -> None:
                 "env": env, "kappa": kappa, "seed": int(cfg.seed), "label": label, "settings_sha256": run["digest"],
                 "settings": run["settings"], "checkpoint": checkpoint, "dataset": {"path": str(data), **plan["dataset"]},
                 "preset": str(cfg.preset.name), "planner": planner.as_dict(), "cost": cost_record(ev_cfg), "budget": budget,
-                "baseline": budget == BASELINE, "num_pairs": ev["num_pairs"], "split_seed": ev["config"]["split_seed"],
+                "baseline": budget == BASELINE, "planner_seed": planner_seed, "num_pairs": ev["num_pairs"], "split_seed": ev["config"]["split_seed"],
                 "success_rate": ev["success_rate"], "success_ci": list(ev["success_ci"]),
                 "unsolved_at_start": unsolved_block(success, solved),
                 "seconds_per_plan": ev["seconds_per_plan"],  # episode wall time / plans (env steps included)
@@ -335,6 +342,8 @@ def summary_table(records: list[dict]) -> str:
         u, b = r["unsolved_at_start"], r["vs_baseline"]
         cost = r.get("cost") or {"name": "terminal"}
         budget = r["budget"] if is_lewm_cost(cost) else f"{r['budget']}, {cost_label(cost)}"
+        if r.get("planner_seed") is not None:
+            budget += f", planner seed {r['planner_seed']}"
         rows.append([r["env"], f"{r['kappa']:g}", r["planner"]["name"], budget, r["planner"]["replan_every"],
                      _ci(r["success_rate"], r["success_ci"]), _ci(u["success_rate"], u["success_ci"]),
                      f"{r['search_seconds']:.3g}", f"{r['seconds_per_plan']:.3g}", f"{r['flops_per_plan']:.3g}",
@@ -368,15 +377,18 @@ def pooled_rows(records: list[dict], *, num_samples: int = 10_000) -> list[dict]
     bound above -:data:`NONINFERIORITY_MARGIN`."""
     from aniso_rl.eval.comparison import paired_bootstrap_difference
 
-    base = {(r["env"], r["kappa"]): r for r in records if r["baseline"]}
+    def draw(r: dict) -> tuple:  # a run is paired with the baseline of its env, kappa and planner seed
+        return r["env"], r["kappa"], r.get("planner_seed")
+
+    base = {draw(r): r for r in records if r["baseline"]}
     groups: dict[tuple, list[dict]] = {}
     for r in records:
-        if not r["baseline"] and (r["env"], r["kappa"]) in base:
+        if not r["baseline"] and draw(r) in base:
             groups.setdefault(setting_key(r), []).append(r)
     rows = []
     for key, runs in sorted(groups.items(), key=lambda kv: str(kv[0])):
-        runs = sorted(runs, key=lambda r: r["kappa"])
-        bases = [base[(r["env"], r["kappa"])] for r in runs]
+        runs = sorted(runs, key=lambda r: (r["kappa"], r.get("planner_seed") or 0))
+        bases = [base[draw(r)] for r in runs]
         for r, b in zip(runs, bases):
             if r["pairs"] != b["pairs"]:
                 raise RuntimeError(f"{r['label']} planned other pairs than its baseline {b['label']}")
@@ -387,7 +399,8 @@ def pooled_rows(records: list[dict], *, num_samples: int = 10_000) -> list[dict]
         ulo, uhi = paired_bootstrap_difference(that[open_], this[open_], num_samples=num_samples)
         rows.append({
             "env": key[0], "planner": key[1], "budget": key[2], "replan_every": key[3], "cost": dict(key[4]),
-            "kappas": [r["kappa"] for r in runs], "episodes": int(this.size),
+            "kappas": sorted({r["kappa"] for r in runs}), "planner_seeds": sorted({r.get("planner_seed") or 0 for r in runs}),
+            "episodes": int(this.size),
             "success_rate": float(this.mean()), "baseline_success_rate": float(that.mean()),
             "difference": float(this.mean() - that.mean()), "difference_ci": [lo, hi],
             "unsolved_episodes": int(open_.sum()), "unsolved_success_rate": float(this[open_].mean()),
@@ -407,7 +420,9 @@ def pooled_table(rows: list[dict]) -> str:
         lo, hi = r["difference_ci"]
         ulo, uhi = r["unsolved_difference_ci"]
         table.append([r["env"], r["planner"], f"{r['budget']}{cost}", r["replan_every"],
-                      ", ".join(f"{k:g}" for k in r["kappas"]), r["episodes"],
+                      ", ".join(f"{k:g}" for k in r["kappas"]) + (
+                          "" if r["planner_seeds"] == [0] else f" x planner seeds {', '.join(map(str, r['planner_seeds']))}"),
+                      r["episodes"],
                       f"{100 * r['success_rate']:.1f} vs {100 * r['baseline_success_rate']:.1f}",
                       f"{100 * r['difference']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]",
                       "yes" if r["non_inferior"] else "no",
@@ -417,7 +432,7 @@ def pooled_table(rows: list[dict]) -> str:
     headers = ["env", "planner", "budget", "replan every", "kappas", "episodes", "success % (vs tuned CEM)",
                "difference pp [95 % CI]", "non-inferior (-3 pp)", "not solved at start %", "difference pp [CI]",
                "plan time / CEM's", "FLOPs / CEM's"]
-    return ("\n## Pooled over kappas: each setting against the tuned CEM on the same episodes\n\n"
+    return ("\n## Pooled over kappas (and planner seeds): each setting against the tuned CEM on the same episodes\n\n"
             "Paired bootstrap over the pooled episodes (10,000 draws); non-inferior: the interval's lower bound above "
             f"-{100 * NONINFERIORITY_MARGIN:.0f} points. Plan time: the search's seconds per plan over the baseline's "
             "(mean over kappas; a setting that replans every block plans H times as often per episode).\n\n"

@@ -97,6 +97,7 @@ class EvaluationConfig:
     Attributes:
         num_pairs: P start / goal pairs (LeWM: 50). goal_offset: env steps from start to goal (25).
         budget: raw env steps per pair (50). seed: the pair-sampling, planner and random-policy seed.
+        planner_seed: the planner's own seed (``None``: ``seed``): other draws of the search on the same pairs.
         split: ``"val"`` (held-out episodes), ``"train"`` (LeWM's behaviour) or ``"all"``.
         split_seed, val_fraction: the episode split the pairs are drawn from; ``None``: the training
             split recorded in ``model.pt`` (another value is refused on the training dataset).
@@ -135,6 +136,7 @@ class EvaluationConfig:
     goal_offset: int = 25
     budget: int = 50
     seed: int = 0
+    planner_seed: int | None = None
     split: str = "val"
     split_seed: int | None = None
     val_fraction: float | None = None
@@ -155,6 +157,9 @@ class EvaluationConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.planner_seed is not None and (isinstance(self.planner_seed, bool)
+                                              or not isinstance(self.planner_seed, int) or self.planner_seed < 0):
+            raise ValueError(f"planner_seed must be None or an integer >= 0, got {self.planner_seed!r}")
         for name in ("parallel", "random_baseline"):  # "no" is a true string
             as_bool(name, getattr(self, name))
         if self.split not in SPLITS:
@@ -226,6 +231,7 @@ class EvaluationConfig:
         config = cls(num_pairs=c["num_pairs"], goal_offset=c["goal_offset"], budget=c["budget"], seed=c["seed"],
                      split=c["split"], split_seed=c["split_seed"], val_fraction=c.get("val_fraction"),
                      num_envs=c.get("num_envs", 2), resolution=c.get("resolution"), precision=precision,
+                     planner_seed=c.get("planner_seed"),
                      cost=cost["name"], cost_gamma=cost.get("gamma"), cost_metric=cost.get("metric", "euclidean"),
                      **({"planner": planner} if planner is not None else {}))
         return replace(config, **overrides)
@@ -270,9 +276,11 @@ def cost_metric_weights(config: EvaluationConfig, record) -> torch.Tensor | None
 
 
 def make_planner(model: LatentWorldModel, config: EvaluationConfig, metric: torch.Tensor | None = None) -> LatentMPCPlanner:
-    """The planner of an evaluation: ``config.planner`` with ``config.seed``, ``config.precision`` and the goal
-    cost ``config.cost`` with the metric weights ``metric`` (:func:`cost_metric_weights`; ``None``: Euclidean)."""
-    return config.planner.build(model, make_goal_cost(config.cost, config.cost_gamma, metric), seed=config.seed,
+    """The planner of an evaluation: ``config.planner`` with ``config.planner_seed`` (``None``: ``config.seed``),
+    ``config.precision`` and the goal cost ``config.cost`` with the metric weights ``metric``
+    (:func:`cost_metric_weights`; ``None``: Euclidean)."""
+    seed = config.seed if config.planner_seed is None else config.planner_seed
+    return config.planner.build(model, make_goal_cost(config.cost, config.cost_gamma, metric), seed=seed,
                                 precision=config.precision)
 
 
@@ -394,6 +402,8 @@ def evaluate_checkpoint(
         "resolution": resolution, "frameskip": record.frameskip, "kappa": record.kappa, "split_seed": split_seed,
         "val_fraction": val_fraction,
     }
+    if config.planner_seed is not None:  # records without it planned with `seed`
+        summary["config"]["planner_seed"] = config.planner_seed
     if config.random_baseline:
         random_policy = RandomBlockPolicy(seed=config.seed)  # the block spec: set by the collector from the env
         # On the CPU whatever the planner's device: the policy draws from its own CPU RNG stream (and

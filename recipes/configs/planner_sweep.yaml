@@ -11,6 +11,8 @@ checkpoints: {}         # "<env>_kappa<k>" -> a model.pt (overrides the pattern,
 data_dirs: {}           # env -> dataset directory (default: data/<env>_<px>px_<episodes>ep, the preset's with its tuned file)
 num_pairs: 200          # compare.py's pairs: the same pair seed and the checkpoint's split
 pair_seed: 0
+planner_seed: null      # the searches' seed (null: pair_seed); another value draws every run again on the same pairs,
+                        # with its own tuned-CEM baseline (records *_pseed<N>); the pooled rows pool over the draws
 split_seed: null        # null: the checkpoint's split (recorded in model.pt; compare.py's split_seed 0)
 device: cpu
 # The grid. Every planner entry runs each of its budgets at every replan_every (an int, or H: the whole plan,

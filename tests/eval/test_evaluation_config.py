@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -86,6 +87,8 @@ def test_defaults_are_lewms_protocol():
     ({"split": "test"}, "split must be one of"),
     ({"precision": "fp16"}, "precision must be one of"),
     ({"val_fraction": 1.0}, "val_fraction must be in"),
+    ({"planner_seed": -1}, "planner_seed must be None or an integer >= 0"),
+    ({"planner_seed": 1.5}, "planner_seed must be None or an integer >= 0"),
     ({"cem": {"top_k": 500}}, r"2 <= top_k <= num_candidates .*got top_k=500, num_candidates=300"),
     ({"cem": {"top_k": 1}}, r"2 <= top_k <= num_candidates .*got top_k=1, num_candidates=300"),
     ({"cem": {"replan_every": 6}}, r"replan_every \(6\) must be <= planning_horizon"),
@@ -149,6 +152,11 @@ def test_make_planner_uses_the_budget_seed_and_precision():
     assert (planner.num_candidates, planner.top_k, planner.optim_steps, planner.planning_horizon,
             planner.replan_every, planner.seed, planner.precision) == (16, 4, 2, 4, 2, 3, "fp32")
     assert type(planner).__name__ == "LatentCEMPlanner" and planner.keep_mean and planner.init_std == 1.0
+    # planner_seed: another draw of the search on the pairs of `seed`
+    assert make_planner(make_world_model("smoke", action_dim=2), replace(config, planner_seed=7)).seed == 7
+    record = {"num_pairs": 4, "goal_offset": 25, "budget": 50, "seed": 3, "split": "val", "split_seed": 0}
+    assert EvaluationConfig.from_record({**record, "planner_seed": 7}).planner_seed == 7
+    assert EvaluationConfig.from_record(record).planner_seed is None
 
 
 def test_from_record_replays_an_evaluation(smoke_data, smoke_checkpoint, tmp_path):

@@ -228,3 +228,44 @@ def test_every_env_settings_compose_with_its_tuned_file(recipes, env):
     assert preset.resolution == resolution
     assert preset.data.get("policy") == policy
     assert preset.planning.optim_steps == (10 if env == "tworoom" else 30)
+
+
+def test_another_planner_seed_draws_again_beside_its_own_baseline(swept, recipes, smoke_data, smoke_checkpoint, tmp_path):
+    """planner_seed=1: the tuned CEM and each run plan again on the same pairs (records *_pseed1, the seed in their
+    settings and evaluation config), each paired with the seed-1 baseline; the pooled row pools both draws."""
+    import shutil
+
+    tmp, _, records = swept
+    shutil.copytree(tmp / "results", tmp_path / "results")
+    grid = ["run_planners=[cem]", "planners.cem.budgets=[{optim_steps: 1}]", "replan_every=[1]", "planner_seed=1"]
+    recipes.main("planner_sweep", overrides(smoke_data, smoke_checkpoint, tmp_path, grid))
+    new = {p.name: json.loads(p.read_text()) for p in (tmp_path / "results").glob("*_pseed1_*.json")}
+    assert sorted(r["label"] for r in new.values()) == ["tworoom_kappa2_cem_optim_steps1_replan1_pseed1",
+                                                       "tworoom_kappa2_cem_tuned_replan5_pseed1"]
+    for name, r in new.items():
+        assert r["planner_seed"] == 1 and r["settings"]["planner_seed"] == 1
+        assert r["vs_baseline"]["record"].startswith("tworoom_kappa2_cem_tuned_replan5_pseed1_")
+        ev = json.loads((tmp_path / "out" / name.removesuffix(".json") / "evaluation.json").read_text())
+        assert ev["config"]["planner_seed"] == 1 and ev["config"]["seed"] == 0  # same pairs, another draw
+        assert r["pairs"] == next(iter(records.values()))["pairs"]
+    assert all(r.get("planner_seed") is None for r in records.values())  # the default draw's records: unchanged
+    rows = json.loads((tmp_path / "results" / "pooled.json").read_text())["rows"]
+    (row,) = [r for r in rows if (r["planner"], r["budget"]) == ("cem", "optim_steps1")]
+    assert (row["episodes"], row["planner_seeds"]) == (8, [0, 1])
+    assert "x planner seeds 0, 1" in (tmp_path / "results" / "summary.md").read_text()
+
+
+def test_pooled_rows_pair_each_planner_seed_with_its_own_baseline(recipes):
+    sweep = recipes.module("planner_sweep")
+
+    def record(seed, budget, success):
+        return {"env": "pusht", "kappa": 1.0, "baseline": budget == "tuned", "budget": budget, "planner_seed": seed,
+                "planner": {"name": "cem", "replan_every": 5}, "pairs": [[0, 25], [1, 26]], "label": f"{seed}{budget}",
+                "success": success, "solved_at_start": [0, 0], "search_seconds": 1.0, "flops_per_plan": 1.0}
+
+    # seed None's run equals its baseline, seed 1's gains one pair over its own (not over seed None's)
+    records = [record(None, "tuned", [1, 0]), record(None, "six", [1, 0]),
+               record(1, "tuned", [0, 0]), record(1, "six", [0, 1])]
+    (row,) = sweep.pooled_rows(records, num_samples=500)
+    assert (row["episodes"], row["planner_seeds"], row["kappas"]) == (4, [0, 1], [1.0])
+    assert row["difference"] == pytest.approx(1 / 4)
