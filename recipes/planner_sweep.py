@@ -134,8 +134,8 @@ def env_settings(cfg: DictConfig, env: str) -> tuple[DictConfig, DictConfig]:
     tuned = RECIPES / "configs" / "tuned" / f"{env}_{cfg.preset.name}.yaml"
     if not tuned.is_file():
         return env_cfg, cfg.preset
-    # a tuned file may add keys the preset does not declare (reacher_cpu: preset.data.policy): merge into an
-    # unstructured copy, as hydra's composition of `+tuned=...` does for train_lewm.py
+    # a tuned file may add keys the preset does not declare (reacher_cpu: preset.data.policy), which a merge into
+    # the struct-mode preset refuses: merge into an unstructured copy
     preset = OmegaConf.create(OmegaConf.to_container(cfg.preset, resolve=False))
     return env_cfg, OmegaConf.merge(preset, OmegaConf.load(tuned).get("preset", {}))
 

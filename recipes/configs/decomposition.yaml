@@ -16,7 +16,8 @@ split_seed: null        # null: the checkpoint's split (recorded in model.pt)
 device: cpu
 planners: [simulator_outcome, simulator_latent, latent]   # (i), (ii), (iii); (i) does not use the model: one record per env
 # The CEM budget of all three (the simulator runs each candidate: 100 x 6 candidates per plan is ~4-8 s on PushT,
-# ~2.4 s on Reacher (AMD EPYC Zen 5), ~8 s on Cube; the tuned latent CEM is 300 x 30). `budgets.<env>` overrides fields per env.
+# ~1.6 s on Reacher and ~1.3 s on TwoRoom (AMD EPYC Zen 5), ~8 s on Cube (13 ms per candidate on a Zen 3);
+# the tuned latent CEM is 300 x 30). `budgets.<env>` overrides fields per env.
 budget: {num_candidates: 100, top_k: 10, optim_steps: 6, planning_horizon: 5, replan_every: 5}
 budgets: {}
 planner_seed: 0
