@@ -805,10 +805,13 @@ def summarize(results, spec: SummarySpec) -> dict:
     base = recorded.get(spec.baseline_arm().id, spec.baseline_arm())
     arms = _union(list(spec.arms), [a for i, a in recorded.items() if i not in {c.id for c in spec.arms}])
     treatments = [recorded[a.id] for a in arms if a.id != base.id and a.id in recorded]
-    # the arms the summary counts runs of: the invocation's and the recorded ones; aggregating only, the
-    # recorded ones (the invocation's where none is recorded beside the baseline)
-    counted = 1 + len([a for a in arms if a.id != base.id and (a.id in recorded or not spec.aggregate_only
-                                                               or not treatments)])
+    # The runs the summary counts as planned: every env x seed of the baseline and of the invocation's arms
+    # (aggregating only, of those recorded; all of them where none is recorded beside the baseline); an arm
+    # found only in the records was planned where it was run (e.g. one env's frozen-encoder control).
+    configured = {a.id for a in spec.arms}
+    counted = 1 + len([a for a in arms if a.id != base.id and a.id in configured
+                       and (a.id in recorded or not spec.aggregate_only or not treatments)])
+    record_only = {a.id for a in arms if a.id not in configured}
     # Every recorded env and seed, not only this invocation's (a subset run must not shrink the summary):
     # the configured ones (those being run; none for aggregate_only) and those found in results_dir.
     envs = _in_summary_order(spec.order_envs, spec.envs, [r["env"] for r in runs])
@@ -831,7 +834,8 @@ def summarize(results, spec: SummarySpec) -> dict:
                            for a in [base, *treatments]]
     summary.update({"num_pairs": next((int(r["num_pairs"]) for r in runs + harder), None), "rows": rows,
                     "paper": dict(spec.paper or {}), "local_cost": local, "runs_done": len(runs),
-                    "runs_planned": len(envs) * len(all_seeds) * counted})
+                    "runs_planned": len(envs) * len(all_seeds) * counted
+                    + len({(r["env"], r["seed"], record_arm(r).id) for r in runs if record_arm(r).id in record_only})})
     return summary
 
 

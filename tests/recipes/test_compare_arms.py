@@ -105,6 +105,22 @@ def test_three_arms_give_one_row_per_arm_against_the_baseline(tmp_path, recipes,
     assert "| env | arm | seeds | frozen (k=1) [95 % CI] |" in (results / "summary.md").read_text()
 
 
+def test_an_arm_found_only_in_the_records_is_planned_where_it_was_run(tmp_path, recipes, compare):
+    # LeWM and AnisoWM on two seeds, a frozen-encoder control on one; aggregated without the control configured
+    results = tmp_path / "results"
+    frozen_model = {"name": "frozen_encoder", "latent_dim": 32}
+    _write(results, _record(1.0, seed=1), _record(2.0, seed=1), _record(1.0, seed=2), _record(2.0, seed=2),
+           _record(1.0, seed=1, arm="frozen", model=frozen_model))
+    recipes.main("compare", _args(tmp_path, "aggregate_only=true"))
+    summary = json.loads((results / "summary.json").read_text())
+    assert (summary["runs_done"], summary["runs_planned"]) == (5, 5)
+    assert "5 of 5 runs done" in (results / "summary.md").read_text()
+    # configured, the control is planned on every seed: one run is still to do
+    recipes.main("compare", _args(tmp_path, FROZEN_ARM, "aggregate_only=true"))
+    summary = json.loads((results / "summary.json").read_text())
+    assert (summary["runs_done"], summary["runs_planned"]) == (5, 6)
+
+
 def test_two_arms_one_named_keep_the_two_column_table(tmp_path, recipes, compare):
     results = tmp_path / "results"
     _write(results, _record(1.0, success=(1, 0, 0, 0)),
