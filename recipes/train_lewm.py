@@ -177,14 +177,16 @@ def check_splits_before_training(dataset, cfg: DictConfig, evaluation) -> None:
                           split=evaluation.split, val_fraction=t.val_fraction, split_seed=cfg.split_seed)
 
 
-def open_loop_settings(t: DictConfig) -> tuple[int, float]:
-    """``preset.train.open_loop_steps`` / ``open_loop_coeff`` (absent: 0 / 1, LeWM's loss; set them with ``+``),
-    checked against the clip length before any data is read.
+def open_loop_settings(t: DictConfig) -> tuple[int, float, bool]:
+    """``preset.train.open_loop_steps`` / ``open_loop_coeff`` / ``open_loop_stop_gradient`` (absent: 0 / 1 / false,
+    LeWM's loss; set them with ``+``), checked against the clip length before any data is read.
 
     Example:
         >>> from omegaconf import OmegaConf
         >>> open_loop_settings(OmegaConf.create({"num_frames": 4}))
-        (0, 1.0)
+        (0, 1.0, False)
+        >>> open_loop_settings(OmegaConf.create({"num_frames": 6, "open_loop_steps": 5, "open_loop_stop_gradient": True}))
+        (5, 1.0, True)
         >>> open_loop_settings(OmegaConf.create({"num_frames": 4, "open_loop_steps": 5}))
         Traceback (most recent call last):
         ...
@@ -192,10 +194,13 @@ def open_loop_settings(t: DictConfig) -> tuple[int, float]:
     """
     steps = as_int("preset.train.open_loop_steps", t.get("open_loop_steps", 0), low=0)
     coeff = as_real("preset.train.open_loop_coeff", t.get("open_loop_coeff", 1.0), low=0.0)
+    stop = t.get("open_loop_stop_gradient", False)
+    if not isinstance(stop, bool):
+        raise ValueError(f"preset.train.open_loop_stop_gradient must be true or false, got {stop!r}")
     if steps and int(t.num_frames) < steps + 1:
         raise ValueError(f"preset.train.open_loop_steps={steps} needs clips of at least {steps + 1} frames: set "
                          f"preset.train.num_frames={steps + 1} (it is {t.num_frames})")
-    return steps, coeff
+    return steps, coeff, stop
 
 
 def train(cfg: DictConfig) -> dict:
@@ -225,10 +230,10 @@ def train(cfg: DictConfig) -> dict:
     frameskip = cfg.env.frameskip
     model = make_world_model(action_dim=cfg.env.action_dim, frameskip=frameskip, history=cfg.env.history,
                              device=device, **OmegaConf.to_container(cfg.preset.model, resolve=True))
-    open_loop_steps, open_loop_coeff = open_loop_settings(t)
+    open_loop_steps, open_loop_coeff, open_loop_stop_gradient = open_loop_settings(t)
     loss = make_lewm_loss(model, kappa=cfg.kappa, coeff=cfg.coeff, num_directions=cfg.num_directions,
                           seed=cfg.seed, process_group=ctx.process_group, open_loop_steps=open_loop_steps,
-                          open_loop_coeff=open_loop_coeff)
+                          open_loop_coeff=open_loop_coeff, open_loop_stop_gradient=open_loop_stop_gradient)
     # out_dir/metrics.csv (every logger but "none"), plus TensorBoard / W&B event files if chosen
     logger = make_logger(cfg.logger, out_dir, f"{cfg.env.name}_kappa{cfg.kappa}", create=ctx.is_main)
 

@@ -84,6 +84,8 @@ class LeWMLoss(LossModule):
             window: the same terms as without the option, their BatchNorm batch holding all T frames).
             0 (default): LeWM's loss exactly, no ``loss_open_loop`` key. Needs ``reduction="mean"``.
         open_loop_coeff: its weight (>= 0; default 1: the teacher-forced term's).
+        open_loop_stop_gradient: detach the term's targets (the encoded next frames): the encoder then learns
+            from it only through the rollout's first latent (default False: gradient through both sides).
 
     Keys (``set_keys``; the defaults are the world model's keys when the loss is built):
     ``pixels`` (float [B, T, 3, H, W]) and ``action`` (z-scored blocks [B, T, A]) are read from the
@@ -155,6 +157,7 @@ class LeWMLoss(LossModule):
     def __init__(
         self, world_model, regularizer: SIGReg | None = LEWM_REGULARIZER, *, coeff: float = 0.09,
         reduction: str = "mean", open_loop_steps: int = 0, open_loop_coeff: float = 1.0,
+        open_loop_stop_gradient: bool = False,
     ):
         super().__init__()
         if regularizer is LEWM_REGULARIZER:
@@ -167,6 +170,9 @@ class LeWMLoss(LossModule):
         coeff = as_real("coeff", coeff, low=0.0)  # < 0 rewards collapse
         self.open_loop_steps = as_int("open_loop_steps", open_loop_steps, low=0)
         self.open_loop_coeff = as_real("open_loop_coeff", open_loop_coeff, low=0.0)
+        if not isinstance(open_loop_stop_gradient, bool):
+            raise TypeError(f"open_loop_stop_gradient must be a bool, got {open_loop_stop_gradient!r}")
+        self.open_loop_stop_gradient = open_loop_stop_gradient
         if self.open_loop_steps and reduction != "mean":
             raise ValueError(f"open_loop_steps needs reduction='mean' (its term is a mean), got {reduction!r}")
         self.reduction = reduction
@@ -276,8 +282,9 @@ class LeWMLoss(LossModule):
         loss_pred, td = prediction_loss(self.world_model, pixels, actions, reduction=self.reduction,
                                         tensordict_keys=self._module_keys(), teacher_frames=window)
         if window is not None:
-            loss_open = self.open_loop_coeff * open_loop_loss(self.world_model, td.get(k.embedding),
-                                                              td.get(k.action), self.open_loop_steps)
+            loss_open = self.open_loop_coeff * open_loop_loss(
+                self.world_model, td.get(k.embedding), td.get(k.action), self.open_loop_steps,
+                stop_gradient_targets=self.open_loop_stop_gradient)
             td = td[:, :window]
         z = td.get(k.embedding)
         out = TensorDict({keys.LOSS_PREDICTION: loss_pred,

@@ -9,7 +9,9 @@ A planner never sees those: from one real frame it feeds the predictor's outputs
     z_hat_1 .. z_hat_S = world_model.rollout(z_0, a_0 .. a_{S-1})        (c = 1 real frame, as a plan)
     loss_open_loop     = coeff * mean((z_hat_{1..S} - z_{1..S})^2)        (over batch, steps and features)
 
-with gradient into the encoder, the action encoder and the predictor (no stop-gradient, as LeWM's term).
+with gradient into the encoder, the action encoder and the predictor (no stop-gradient, as LeWM's term);
+``stop_gradient_targets=True`` detaches the targets z_1 .. z_S, so the encoder learns from the term only
+through the rollout's start z_0 (the targets no longer move towards what the predictor finds easy to reach).
 It is an option of :class:`~aniso_rl.objectives.LeWMLoss` (``open_loop_steps``, default 0: LeWM's loss
 exactly), a lever on the dynamics where planning on the latent rollout loses most against the same search
 on the true simulator with the latent cost (docs/planning.md, "Where planning fails").
@@ -27,7 +29,7 @@ __all__ = ["open_loop_loss"]
 
 
 def open_loop_loss(world_model, embeddings: Tensor, actions: Tensor, steps: int, *,
-                   reduction: str = "mean") -> Tensor:
+                   reduction: str = "mean", stop_gradient_targets: bool = False) -> Tensor:
     """MSE between the rollout of ``steps`` action blocks from each clip's first latent and the next latents.
 
     Args:
@@ -36,6 +38,7 @@ def open_loop_loss(world_model, embeddings: Tensor, actions: Tensor, steps: int,
         actions: z-scored action blocks ``[B, T, A]`` (block t is taken from frame t; NaN read as 0).
         steps: S >= 1, the blocks rolled out (a plan's horizon H: 5 at the cpu and paper presets).
         reduction: ``"mean"`` (a scalar) or ``"none"`` (the squared errors ``[B, S, D]``), in fp32.
+        stop_gradient_targets: detach z_1 .. z_S (the value is the same; only the gradient changes).
 
     Example:
         >>> from aniso_rl.modules import LeWorldModel, world_model_config
@@ -56,4 +59,7 @@ def open_loop_loss(world_model, embeddings: Tensor, actions: Tensor, steps: int,
                          f"T = {embeddings.shape[1]} (preset.train.num_frames)")
     blocks = torch.nan_to_num(actions[:, :steps], nan=0.0)
     predicted = world_model.rollout(embeddings[:, :1], blocks)  # [B, S, D]
-    return F.mse_loss(predicted.float(), embeddings[:, 1:steps + 1].float(), reduction=reduction)
+    targets = embeddings[:, 1:steps + 1]
+    if stop_gradient_targets:
+        targets = targets.detach()
+    return F.mse_loss(predicted.float(), targets.float(), reduction=reduction)

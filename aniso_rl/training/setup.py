@@ -90,7 +90,7 @@ def make_regularizer(
 
 def make_lewm_loss(
     model: LeWorldModel, *, kappa: float, coeff: float = 0.09, num_directions: int = 1024, seed: int = 0,
-    process_group=None, open_loop_steps: int = 0, open_loop_coeff: float = 1.0,
+    process_group=None, open_loop_steps: int = 0, open_loop_coeff: float = 1.0, open_loop_stop_gradient: bool = False,
 ) -> LeWMLoss:
     """LeWM's loss (kappa 1) or AnisoWM's (kappa > 1); ``open_loop_steps`` > 0 adds the open-loop rollout
     term (:class:`~aniso_rl.objectives.LeWMLoss`; 0: LeWM's loss exactly)."""
@@ -98,7 +98,7 @@ def make_lewm_loss(
                            process_group=process_group)
     device = next(model.parameters()).device
     return LeWMLoss(model, reg.to(device), coeff=coeff, open_loop_steps=open_loop_steps,
-                    open_loop_coeff=open_loop_coeff)
+                    open_loop_coeff=open_loop_coeff, open_loop_stop_gradient=open_loop_stop_gradient)
 
 
 def training_steps(

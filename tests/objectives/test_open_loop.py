@@ -89,3 +89,26 @@ def test_bad_settings_are_refused(model):
         LeWMLoss(model, open_loop_steps=3, open_loop_coeff=-1.0)
     with pytest.raises(ValueError, match="at least 6 frames"):
         LeWMLoss(model, SIGReg(num_directions=64), open_loop_steps=5)(_clip(t=4))
+
+
+def test_the_stop_gradient_keeps_the_value_and_cuts_the_targets_gradient(model):
+    model.eval()
+    z0 = torch.randn(4, 6, model.latent_dim)
+    a = torch.randn(4, 6, 2)
+    grads = {}
+    for stop in (False, True):
+        z = z0.clone().requires_grad_(True)
+        value = open_loop_loss(model, z, a, 5, stop_gradient_targets=stop)
+        value.backward()
+        grads[stop] = (value.detach(), z.grad)
+    torch.testing.assert_close(grads[True][0], grads[False][0], rtol=0, atol=0)
+    start, targets = (grads[True][1][:, 0], grads[True][1][:, 1:])
+    assert start.abs().sum() > 0 and targets.abs().sum() == 0  # only through the rollout's start
+    assert grads[False][1][:, 1:].abs().sum() > 0
+    # through LeWMLoss: the same value, the option recorded
+    td = _clip(t=6)
+    on = LeWMLoss(model, SIGReg(num_directions=64), open_loop_steps=5, open_loop_stop_gradient=True)
+    off = LeWMLoss(model, SIGReg(num_directions=64), open_loop_steps=5)
+    torch.testing.assert_close(on(td)[keys.LOSS_OPEN_LOOP], off(td)[keys.LOSS_OPEN_LOOP])
+    with pytest.raises(TypeError, match="open_loop_stop_gradient must be a bool"):
+        LeWMLoss(model, SIGReg(num_directions=64), open_loop_steps=5, open_loop_stop_gradient="yes")

@@ -187,6 +187,10 @@ def test_the_open_loop_term_trains_on_longer_clips_and_reports_lewms_terms(tmp_p
     with pytest.raises(ValueError, match="num_frames=6"):
         train(recipes.compose("train_lewm", _overrides(tmp_path / "short", tmp_path / "no_data",
                                                         "+preset.train.open_loop_steps=5")))
+    with pytest.raises(ValueError, match="open_loop_stop_gradient must be true or false"):
+        train(recipes.compose("train_lewm", _overrides(tmp_path / "bad", tmp_path / "no_data",
+                                                        "+preset.train.open_loop_steps=5", "preset.train.num_frames=6",
+                                                        "+preset.train.open_loop_stop_gradient=maybe")))
     out = tmp_path / "open_loop"
     result = train(recipes.compose("train_lewm", _overrides(
         out, smoke_data, "evaluate=false", "fit_clips=64", "+preset.train.open_loop_steps=5",
