@@ -101,13 +101,17 @@ def grid(cfg: DictConfig, env: str) -> list[tuple[str, str, PlannerConfig]]:
             raise ValueError(f"planners.{name}: no budgets (a list of option mappings)")
         for budget in budgets:
             budget = dict(OmegaConf.to_container(budget) if OmegaConf.is_config(budget) else budget)
-            options = {**base, **dict(entry.get("options") or {}), **budget}
+            entry_options = dict(OmegaConf.to_container(entry.options) if OmegaConf.is_config(entry.get("options"))
+                                 else entry.get("options") or {})
+            options = {**base, **entry_options, **budget}
             horizon = int(options["planning_horizon"])
+            # the label names the entry's options too: iCEM x 30 with population_decay 1 is not iCEM x 30
+            label = budget_label({**entry_options, **budget})
             for r in cfg.replan_every:
                 planner = PlannerConfig(name, {**options, "replan_every": _replan(r, horizon)})
                 if planner not in seen:  # e.g. CEM at the tuned budget: the baseline's run, not a second one
                     seen.add(planner)
-                    runs.append((name, budget_label(budget), planner))
+                    runs.append((name, label, planner))
     return runs
 
 

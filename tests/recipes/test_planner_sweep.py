@@ -31,8 +31,8 @@ def test_records(swept, smoke_checkpoint):
     tmp, _, records = swept
     labels = sorted(r["label"] for r in records.values())
     assert labels == ["tworoom_kappa2_cem_optim_steps1_replan1", "tworoom_kappa2_cem_optim_steps2_replan1",
-                      "tworoom_kappa2_cem_tuned_replan5", "tworoom_kappa2_grad_optim_steps1_replan1",
-                      "tworoom_kappa2_grad_optim_steps2_replan1"]
+                      "tworoom_kappa2_cem_tuned_replan5", "tworoom_kappa2_grad_num_restarts2_optim_steps1_replan1",
+                      "tworoom_kappa2_grad_num_restarts2_optim_steps2_replan1"]  # the entry's options, then its budget
     for name, r in records.items():
         assert name == f"{r['label']}_{r['settings_sha256'][:8]}.json"
         assert (r["env"], r["kappa"], r["seed"], r["num_pairs"], r["preset"]) == ("tworoom", 2.0, 3072, 4, "smoke")
@@ -75,7 +75,8 @@ def test_flops(swept, recipes, smoke_checkpoint):
     by = {r["label"]: r["flops_per_plan"] for r in records.values()}
     # one CEM iteration of 16 candidates costs half of two (the rollouts' matmuls); Adam steps likewise add up
     assert by["tworoom_kappa2_cem_optim_steps2_replan1"] == 2 * by["tworoom_kappa2_cem_optim_steps1_replan1"]
-    assert by["tworoom_kappa2_grad_optim_steps2_replan1"] > by["tworoom_kappa2_grad_optim_steps1_replan1"]
+    grad = "tworoom_kappa2_grad_num_restarts2_optim_steps{}_replan1"
+    assert by[grad.format(2)] > by[grad.format(1)]
     model, _ = load_world_model(smoke_checkpoint)
     for r in records.values():  # equal settings, equal FLOPs: counted again from the record's planner
         again, _ = recipes.module("planner_sweep").plan_cost(model, PlannerConfig.from_dict(r["planner"]), "fp32", 1)
@@ -90,9 +91,10 @@ def test_rerun_skips_and_changed_entry_refused(swept, recipes, smoke_data, smoke
     recipes.main("planner_sweep", args)
     assert {p: p.stat().st_mtime_ns for p in paths} == before
     assert sorted((tmp / "out").iterdir()) == evaluations  # no evaluation ran
-    changed = ["run_planners=[cem]", "+planners.cem.options.top_k=3", "planners.cem.budgets=[{optim_steps: 3}, {optim_steps: 1}]",
-               "replan_every=[1]"]
-    with pytest.raises(RuntimeError, match="cem_optim_steps1_replan1 with other settings"):
+    # the same labels on other pairs (pair_seed): refused before any evaluation, the new budget's included
+    changed = ["run_planners=[cem]", "planners.cem.budgets=[{optim_steps: 3}, {optim_steps: 1}]", "replan_every=[1]",
+               "pair_seed=1"]
+    with pytest.raises(RuntimeError, match="cem_tuned_replan5 with other settings"):
         recipes.main("planner_sweep", overrides(smoke_data, smoke_checkpoint, tmp, changed))
     assert sorted((tmp / "out").iterdir()) == evaluations  # refused before optim_steps 3 (no record) ran
 
@@ -139,8 +141,23 @@ def test_default_grid(recipes):
     assert len({planner for _, _, planner in runs}) == len(runs)
     assert ("cem", "optim_steps30") not in [(n, b) for n, b, p in runs if p.options["replan_every"] == 5]
     assert {p.options["replan_every"] for _, _, p in runs} == {1, 5}
-    grad = [p for n, _, p in runs if n == "grad"]
-    assert {p.options["num_restarts"] for p in grad} == {32}
+    grad = [(b, p) for n, b, p in runs if n == "grad"]
+    assert {p.options["num_restarts"] for _, p in grad} == {32}
+    assert {b for b, _ in grad} == {"num_restarts32_optim_steps10", "num_restarts32_optim_steps30",
+                                    "num_restarts32_optim_steps100"}
+
+
+def test_an_entrys_options_are_in_its_label(recipes):
+    """iCEM x 30 with a constant population is another setting than iCEM x 30: its label (and so its record
+    name and its pooled row) says so; an entry without options keeps the budget's label."""
+    sweep = recipes.module("planner_sweep")
+    cfg = recipes.compose("planner_sweep", ["run_planners=[icem, cem]", "+planners.icem.options.population_decay=1.0",
+                                            "planners.icem.budgets=[{optim_steps: 30}]",
+                                            "planners.cem.budgets=[{optim_steps: 6}]", "replan_every=[H]"])
+    runs = sweep.grid(cfg, "pusht")
+    assert [(n, b) for n, b, _ in runs] == [("cem", "tuned"), ("icem", "population_decay1.0_optim_steps30"),
+                                           ("cem", "optim_steps6")]
+    assert runs[1][2].options["population_decay"] == 1.0 and runs[1][2].options["optim_steps"] == 30
 
 
 def test_another_cost_runs_beside_the_terminal_cost_baseline(swept, recipes, smoke_data, smoke_checkpoint):
