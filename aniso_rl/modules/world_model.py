@@ -269,7 +269,9 @@ class LeWorldModel(nn.Module):
         if cached is None or cached[0] != version:
             import copy
 
-            with torch.no_grad():
+            # built outside inference mode even when the first caller plans inside it (a collector): its
+            # weights must stay usable by a later rollout with autograd on (cem_grad's descent after its CEM)
+            with torch.inference_mode(False), torch.no_grad():
                 low = copy.deepcopy(transformer).to(dtype).eval()
             cached = self._compute_copies[dtype] = (version, low)
         return cached[1]

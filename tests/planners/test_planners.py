@@ -346,6 +346,19 @@ def test_a_non_finite_rollout_is_refused(linear_model, name):
         planner.plan(z0, goal[:, :3])
 
 
+@pytest.mark.parametrize("name", ["grad", "cem_grad"])
+def test_a_bf16_gradient_plan_inside_inference_mode_after_an_inference_rollout(smoke_model, name):
+    # a collector plans inside inference mode, and cem_grad's CEM phase builds the bf16 copy of the predictor
+    # there before its descent needs it with autograd on: that copy must not hold inference tensors
+    model = copy.deepcopy(smoke_model)
+    gen = torch.Generator().manual_seed(0)
+    z0, goal = torch.randn(2, model.latent_dim, generator=gen), torch.randn(2, model.latent_dim, generator=gen)
+    with torch.inference_mode():
+        model.rollout(z0[:, None], torch.zeros(2, 1, 5, 10), compute_dtype=torch.bfloat16)  # the copy, built here
+        mean, _, cost = _smoke_planner(name, model, precision="bf16").plan(z0, goal)
+    assert mean.shape == (2, 5, 10) and torch.isfinite(cost).all()
+
+
 def test_the_rollout_is_differentiable_in_the_actions_on_its_fast_and_reference_kernels(smoke_model):
     # the gradient planners run world_model.rollout with autograd on: its inference kernels (fused oneDNN
     # linears, prepared modulations) must give the training kernels' gradient, and the true one
