@@ -2,7 +2,8 @@
 
 Subpackages: ``objectives`` (SIGReg / Lambda-Reg and the losses), ``modules`` (encoders, predictor,
 world model), ``planners`` (latent MPC: CEM, iCEM, MPPI, gradient), ``data`` (datasets, clip replay),
-``envs`` (TorchRL glue), ``eval`` (planning evaluation and diagnostics), ``theory`` (closed forms), ``training`` (the loop).
+``envs`` (TorchRL glue), ``eval`` (planning evaluation and diagnostics), ``theory`` (closed forms),
+``training`` (the loop).
 """
 
 # First, before any subpackage imports torchrl.envs (which imports mujoco, and mujoco picks its GL backend

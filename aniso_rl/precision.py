@@ -24,8 +24,8 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["PRECISIONS", "cpu_has_bf16_matmul", "cpuinfo_has_bf16_matmul", "cpu_model_name", "describe_compute", "resolve_precision", "autocast",
-           "fp32_attention_region"]
+__all__ = ["PRECISIONS", "cpu_has_bf16_matmul", "cpuinfo_has_bf16_matmul", "cpu_model_name", "describe_compute",
+           "resolve_precision", "autocast", "fp32_attention_region"]
 
 PRECISIONS = ("auto", "fp32", "bf16")
 

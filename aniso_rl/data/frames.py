@@ -304,7 +304,8 @@ class CompressedFrames:
             def fill(lo: int, hi: int) -> None:
                 decompress, blob = self._decompressor().decompress, self._view
                 for i in range(lo, hi):
-                    out[i] = np.frombuffer(decompress(blob[starts[i]:ends[i]]), dtype=np.uint8).reshape(self.frame_shape)
+                    out[i] = np.frombuffer(decompress(blob[starts[i]:ends[i]]),
+                                           dtype=np.uint8).reshape(self.frame_shape)
 
             self._run(fill, flat.size)
         else:  # each needed chunk decoded once, its rows copied out

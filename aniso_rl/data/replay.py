@@ -50,7 +50,8 @@ from aniso_rl.data.storage import OfflineDataset, load_dataset
 from aniso_rl.data.validation import check_int
 from aniso_rl.envs.pixels import to_model_pixels
 
-__all__ = ["make_clip_replay_buffer", "split_episodes", "episodes_of_split", "EpisodeSliceSampler", "ClipTransform", "ClipReplayBuffer"]
+__all__ = ["make_clip_replay_buffer", "split_episodes", "episodes_of_split", "EpisodeSliceSampler", "ClipTransform",
+           "ClipReplayBuffer"]
 
 PASSTHROUGH_KEYS = ("state", "proprio", "goal_state", "is_success", "episode", "step")
 

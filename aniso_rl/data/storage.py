@@ -292,7 +292,8 @@ def _open_frames(path: Path, meta: dict[str, Any]) -> CompressedFrames | None:
     try:
         storage = pixel_storage_of(meta)
     except (ValueError, TypeError) as err:
-        raise CorruptDatasetError(f"{path}: {META} 'pixel_storage' is {_short(meta.get('pixel_storage'))}: {err}") from err
+        raise CorruptDatasetError(f"{path}: {META} 'pixel_storage' is {_short(meta.get('pixel_storage'))}: "
+                                  f"{err}") from err
     if not storage.compressed:
         return None
     info = meta["columns"].get("pixels")
@@ -300,7 +301,8 @@ def _open_frames(path: Path, meta: dict[str, Any]) -> CompressedFrames | None:
     missing = [name for name in FRAME_FILES if not (folder / name).is_file()]
     if info is None or missing:
         raise CorruptDatasetError(f"{path} is marked complete but its compressed frames are damaged: "
-                                  + (f"{FRAMES_DIR}/{missing[0]} is missing" if missing else f"{META} lists no pixels column"))
+                                  + (f"{FRAMES_DIR}/{missing[0]} is missing" if missing
+                                     else f"{META} lists no pixels column"))
     recorded = meta["pixel_storage"].get("bytes")
     size = (folder / FRAME_FILES[0]).stat().st_size
     try:
@@ -312,7 +314,8 @@ def _open_frames(path: Path, meta: dict[str, Any]) -> CompressedFrames | None:
     except (OSError, ValueError, IndexError) as err:
         raise CorruptDatasetError(f"{path}: its compressed frames are damaged: {err}") from err
     if len(frames) != meta.get("num_frames"):
-        raise CorruptDatasetError(f"{path}: {FRAMES_DIR}/ holds {len(frames)} frames, {META} says {meta.get('num_frames')}")
+        raise CorruptDatasetError(f"{path}: {FRAMES_DIR}/ holds {len(frames)} frames, "
+                                  f"{META} says {meta.get('num_frames')}")
     return frames
 
 
@@ -528,7 +531,8 @@ def prepare_dataset_dir(
     if path.exists() and any(child.name != LOCK_FILE for child in path.iterdir()):
         old_plan = _read_plan(path)
         # a complete dataset is used in the storage it has (a raw one from before compression existed too)
-        same = old_plan is not None and (old_plan == plan or (is_complete(path) and _drop_storage(old_plan) == _drop_storage(plan)))
+        same = old_plan is not None and (old_plan == plan
+                                         or (is_complete(path) and _drop_storage(old_plan) == _drop_storage(plan)))
         if overwrite or not same:
             if not _looks_like_dataset(path):
                 # never delete a directory we did not write (e.g. a mistyped out_dir=$HOME)

@@ -209,7 +209,8 @@ def _read_chunk(path, settings_sha256: str, positions: torch.Tensor, pairs: Eval
     chunk = json.loads(path.read_text())
     rows = torch.stack([pairs.start_rows[positions], pairs.goal_rows[positions]], 1).tolist()
     if chunk.get("settings_sha256") != settings_sha256 or chunk.get("pairs") != rows:
-        raise RuntimeError(f"{path} holds a chunk of other settings or pairs ({str(chunk.get('settings_sha256'))[:8]} vs "
+        raise RuntimeError(f"{path} holds a chunk of other settings or pairs "
+                           f"({str(chunk.get('settings_sha256'))[:8]} vs "
                            f"{settings_sha256[:8]}): move the folder aside to rerun, or resume with its settings")
     return chunk
 
@@ -305,7 +306,8 @@ def decompose_checkpoint(
     ordered = [done[i] for i in range(len(chunks))]
     return {"pairs": [p for c in ordered for p in c["pairs"]],
             "success": torch.tensor([bool(s) for c in ordered for s in c["success"]]),
-            "first_success_step": torch.tensor([s for c in ordered for s in c["first_success_step"]], dtype=torch.int64),
+            "first_success_step": torch.tensor([s for c in ordered for s in c["first_success_step"]],
+                                               dtype=torch.int64),
             "min_outcome": torch.tensor([m for c in ordered for m in c["min_outcome"]], dtype=torch.float64),
             "simulator_steps": int(sum(c["simulator_steps"] for c in ordered)),
             "seconds": float(sum(c["seconds"] for c in ordered)), "chunks": len(ordered)}

@@ -37,8 +37,9 @@ from .tables import write_json
 #: target's Mahalanobis one (:func:`cost_metric_weights`).
 COST_METRICS = ("euclidean", "target")
 
-__all__ = ["COST_METRICS", "CEMConfig", "cost_metric_weights", "EvaluationConfig", "EvaluationSetup", "evaluate_checkpoint", "evaluation_setup", "make_planner",
-           "load_world_model", "recorded_planner", "check_planner_overrides"]
+__all__ = ["COST_METRICS", "CEMConfig", "cost_metric_weights", "EvaluationConfig", "EvaluationSetup",
+           "evaluate_checkpoint", "evaluation_setup", "make_planner", "load_world_model", "recorded_planner",
+           "check_planner_overrides"]
 
 log = logging.getLogger(__name__)
 
@@ -180,8 +181,8 @@ class EvaluationConfig:
         object.__setattr__(self, "planner", planner)
 
     @classmethod
-    def from_preset(cls, preset: Mapping[str, Any], env: Mapping[str, Any], planner: Mapping | PlannerConfig | None = None,
-                    **overrides) -> EvaluationConfig:
+    def from_preset(cls, preset: Mapping[str, Any], env: Mapping[str, Any],
+                    planner: Mapping | PlannerConfig | None = None, **overrides) -> EvaluationConfig:
         """The recipes' evaluation settings: ``preset.eval`` (pairs, envs, split, seed), ``preset.precision``,
         the env's ``eval_offset`` / ``eval_budget`` and ``planner``, the recipe's ``planner`` node (hydra nodes or
         dicts); ``planner=None``: CEM on the preset's ``planning`` budget (what the default ``planner=cem``
@@ -275,7 +276,8 @@ def cost_metric_weights(config: EvaluationConfig, record) -> torch.Tensor | None
                      "target's metric")
 
 
-def make_planner(model: LatentWorldModel, config: EvaluationConfig, metric: torch.Tensor | None = None) -> LatentMPCPlanner:
+def make_planner(model: LatentWorldModel, config: EvaluationConfig,
+                 metric: torch.Tensor | None = None) -> LatentMPCPlanner:
     """The planner of an evaluation: ``config.planner`` with ``config.planner_seed`` (``None``: ``config.seed``),
     ``config.precision`` and the goal cost ``config.cost`` with the metric weights ``metric``
     (:func:`cost_metric_weights`; ``None``: Euclidean)."""
@@ -351,7 +353,8 @@ def random_policy_success(
     tighten it. Returns ``{"seeds": [S], "pairs": [[start_row, goal_row]] * P, "success": [S][P] bool}``.
 
     Example (a trained ``model.pt``; :func:`evaluate_checkpoint`'s pairs for ``config``):
-        >>> random_policy_success("model.pt", "data/cube_64px_2000ep", config, env_name="cube", seeds=[1, 2])  # doctest: +SKIP
+        >>> random_policy_success("model.pt", "data/cube_64px_2000ep", config, env_name="cube",
+        ...                       seeds=[1, 2])  # doctest: +SKIP
     """
     seeds = [int(s) for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):

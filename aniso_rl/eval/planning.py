@@ -339,7 +339,8 @@ def _video_frame(frame: np.ndarray, goal: np.ndarray, scale: int, *, title: str,
     cv2.putText(bar, step, (4, 2 * _LINE - 3), _FONT, _FONT_SCALE, _WHITE, 1, cv2.LINE_AA)
     if status:
         (tw, _), _ = cv2.getTextSize(status, _FONT, _FONT_SCALE, 1)
-        cv2.putText(bar, status, (max(4, width - tw - 4), 2 * _LINE - 3), _FONT, _FONT_SCALE, status_color, 1, cv2.LINE_AA)
+        cv2.putText(bar, status, (max(4, width - tw - 4), 2 * _LINE - 3), _FONT, _FONT_SCALE, status_color, 1,
+                    cv2.LINE_AA)
     for caption, center in (("current", width // 4), ("goal", 3 * width // 4)):
         (tw, _), _ = cv2.getTextSize(caption, _FONT, _FONT_SCALE, 1)
         cv2.putText(bar, caption, (center - tw // 2, 3 * _LINE), _FONT, _FONT_SCALE, _WHITE, 1, cv2.LINE_AA)

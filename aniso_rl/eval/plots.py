@@ -205,7 +205,8 @@ def plot_feature_spectra(spectra: Mapping[str, FeatureSpectrum], path, *, mark_i
 
 
 # ---- local cost geometry ----------------------------------------------------------------------------------
-def plot_local_cost_geometry(grids: Mapping[str, LocalCostGrid], path, *, colors: Sequence[str] = ("tab:blue", "tab:red"),
+def plot_local_cost_geometry(grids: Mapping[str, LocalCostGrid], path, *,
+                             colors: Sequence[str] = ("tab:blue", "tab:red"),
                              arena_pixels=None, invert_y: bool = False, log_cost: bool = True,
                              dpi: int = 120) -> Path:
     """Local latent cost around the goal for one or more checkpoints side by side.
@@ -484,7 +485,8 @@ def toy_separation_figure(system: ToySystem, rows: Sequence[Mapping], runs: Mapp
     circle = torch.stack([theta.cos(), theta.sin()])
     eye = torch.eye(2, dtype=torch.float64)
     ax.plot(*_level_set(eye, task, goal, circle), color="tab:green", lw=1.2, label="Euclidean task cost")
-    ax.plot(*_level_set(sigma_inv, ref, goal, circle), "--", color="tab:red", lw=1.2, label=r"$\Sigma^{-1}$ reference cost")
+    ax.plot(*_level_set(sigma_inv, ref, goal, circle), "--", color="tab:red", lw=1.2,
+            label=r"$\Sigma^{-1}$ reference cost")
     ax.plot(*task.tolist(), "o", color="tab:green", ms=8, label="task optimum")
     ax.plot(*ref.tolist(), "s", color="tab:red", ms=8, mfc="none", label=r"$\Sigma^{-1}$ optimum")
     # Every learned quantity of panel (a) at the one sigma of its title (drawn at another noise, the
@@ -595,7 +597,8 @@ def plot_toy_separation(system: ToySystem, rows: Sequence[Mapping], runs: Mappin
         >>> runs = {"sigreg/noise=0.03/seed=0": {"noise_std": 0.03, "kappa": 1.0, "metric": [[0.6, 0.0], [0.0, 2.5]],
         ...                                       "chosen_actions": [[0.45, 0.2]]}}
         >>> with tempfile.TemporaryDirectory() as tmp:
-        ...     p = plot_toy_separation(ToySystem(), rows, runs, Path(tmp) / "toy.png", noise_scales=[0.3, 0.03], seeds=1)
+        ...     p = plot_toy_separation(ToySystem(), rows, runs, Path(tmp) / "toy.png", noise_scales=[0.3, 0.03],
+        ...                             seeds=1)
         ...     p.stat().st_size > 10_000
         True
     """
@@ -638,7 +641,8 @@ def plot_training_curves(metrics, path, *, kappa: float | None = None, title: st
     if steps.size == 0:
         raise ValueError("no logged steps to plot")
     reg = _regularizer_column(list(metrics))
-    panels = [("loss_prediction", "prediction loss", True), (reg, f"regulariser ({reg})" if reg else "regulariser", False),
+    panels = [("loss_prediction", "prediction loss", True),
+              (reg, f"regulariser ({reg})" if reg else "regulariser", False),
               ("target_condition_number", "target condition number", False), ("lr", "learning rate", False)]
     fig = _figure(9.0, 6.0)
     axes = fig.subplots(2, 2, squeeze=False).ravel()
@@ -700,7 +704,8 @@ def episode_strips_figure(frames, goals, *, success, first_success_step, pair_id
     """
     frames, goals = np.asarray(frames), np.asarray(goals)
     if frames.ndim != 5 or goals.ndim != 4 or len(frames) != len(goals) or len(frames) == 0:
-        raise ValueError(f"frames [N, T+1, H, W, 3] and goals [N, H, W, 3] with N >= 1, got {frames.shape}, {goals.shape}")
+        raise ValueError(f"frames [N, T+1, H, W, 3] and goals [N, H, W, 3] with N >= 1, got {frames.shape}, "
+                         f"{goals.shape}")
     n = len(frames)
     success = np.asarray(success, dtype=bool).reshape(n)
     first = np.asarray(first_success_step, dtype=np.int64).reshape(n)
@@ -762,10 +767,10 @@ def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray],
 
     Left: success per env for both kappas (pooled over seeds) with Wilson 95 % intervals, the random
     policy on the same pairs as a grey tick; where >= 10 % of the pairs pass the success test before any
-    action (the row's ``unsolved_at_start``), hollow markers give the success on the other pairs. Middle: the paired difference AnisoWM - LeWM in success
-    points (bootstrap 95 % interval over seeds and pairs) and the J_pred ordering-accuracy gap x 100
-    (paired-bootstrap interval over cases), per env. Right: the learned target spectra (sorted
-    variances; mean 1 by construction) of the AnisoWM runs.
+    action (the row's ``unsolved_at_start``), hollow markers give the success on the other pairs. Middle:
+    the paired difference AnisoWM - LeWM in success points (bootstrap 95 % interval over seeds and pairs)
+    and the J_pred ordering-accuracy gap x 100 (paired-bootstrap interval over cases), per env. Right: the
+    learned target spectra (sorted variances; mean 1 by construction) of the AnisoWM runs.
 
     Args:
         summary: ``{"rows": [{"env", "comparison": PairedComparison.to_dict(), "random_success_rate",
@@ -800,12 +805,14 @@ def plot_comparison_summary(summary: Mapping, spectra: Mapping[str, np.ndarray],
         for i, u in hard:
             rate, (lo, hi) = 100 * u[key]["rate"], (100 * v for v in u[key]["ci"])
             ax_s.errorbar(i + off, rate, yerr=[[rate - lo], [hi - rate]], fmt="o", mfc="white", color=color,
-                          capsize=2, label=f"pairs not solved at the start" if (i, key) == (hard[0][0], "LeWM") else None)
+                          capsize=2,
+                          label=f"pairs not solved at the start" if (i, key) == (hard[0][0], "LeWM") else None)
         if key == "LeWM" and hard:
             ax_s.scatter([i + 0.32 for i, u in hard if u.get("random")],
                          [100 * u["random"]["rate"] for _, u in hard if u.get("random")], marker="_", s=80, color="0.5")
     wrap = lambda env: env.replace(" (", "\n(")  # "tworoom (50-step goal)" on two lines
-    ax_s.set_xticks(x, [f"{wrap(r['env'])}\n({len(r['seeds'])} seed{'s' * (len(r['seeds']) != 1)})" for r in rows], fontsize=7)
+    ax_s.set_xticks(x, [f"{wrap(r['env'])}\n({len(r['seeds'])} seed{'s' * (len(r['seeds']) != 1)})" for r in rows],
+                    fontsize=7)
     ax_s.set_ylabel("planning success (%)")
     ax_s.set_ylim(0, 100)
     ax_s.legend(fontsize=7)

@@ -28,7 +28,8 @@ def teacher_forced_loss(world_model: LeWorldModel, sample: Callable[[], TensorDi
     """Mean over ``num_batches`` sampled clip batches of LeWM's prediction loss
     (:func:`aniso_rl.objectives.prediction_loss`, ``LeWMLoss``'s ``loss_prediction``: the MSE between
     ``pred_proj(predictor(z_{1..T-1}, a_{1..T-1}))`` and ``z_{2..T}``), the model in eval mode (no dropout,
-    BatchNorm running statistics), in fp32. Each module's train / eval mode is restored (:func:`~aniso_rl.modules.eval_mode`).
+    BatchNorm running statistics), in fp32. Each module's train / eval mode is restored
+    (:func:`~aniso_rl.modules.eval_mode`).
 
     Args:
         world_model: a :class:`~aniso_rl.modules.LeWorldModel`.

@@ -54,7 +54,8 @@ class EvalPairs:
             >>> import torch
             >>> n = torch.arange(4)
             >>> pairs = EvalPairs(n, n + 25, n[:, None].double(), n[:, None].double(),
-            ...                   torch.zeros(4, 8, 8, 3, dtype=torch.uint8), torch.zeros(4, 8, 8, 3, dtype=torch.uint8), n)
+            ...                   torch.zeros(4, 8, 8, 3, dtype=torch.uint8),
+            ...                   torch.zeros(4, 8, 8, 3, dtype=torch.uint8), n)
             >>> pairs.subset(torch.tensor([3, 1])).goal_rows.tolist()
             [28, 26]
         """

@@ -214,7 +214,8 @@ def compare_checkpoints(
                                           else action_transform)
             else:
                 kw["cost"] = encoded_cost
-            accuracy[kind][name] = ordering_accuracies(cases, lambda case, m=model, k=kind, kw=kw: _COSTS[k](m, case, **kw))
+            accuracy[kind][name] = ordering_accuracies(cases,
+                                                       lambda case, m=model, k=kind, kw=kw: _COSTS[k](m, case, **kw))
     return OrderingComparison(env, names, [c.case_id for c in cases], accuracy, dict(discarded or {}))
 
 

@@ -255,7 +255,8 @@ def dataset_windows(dataset, horizon: int, count: int, start_row: int, gen: np.r
         >>> import torch
         >>> from types import SimpleNamespace
         >>> rows = {"action": torch.arange(20.0).reshape(10, 2)}
-        >>> ds = SimpleNamespace(rows=rows, episode_bounds=lambda: (torch.tensor([0]), torch.tensor([0]), torch.tensor([10])))
+        >>> ds = SimpleNamespace(rows=rows,
+        ...                      episode_bounds=lambda: (torch.tensor([0]), torch.tensor([0]), torch.tensor([10])))
         >>> w = dataset_windows(ds, 3, 4, 2, np.random.default_rng(0))
         >>> len(w), w[0].tolist()
         (4, [[4.0, 5.0], [6.0, 7.0], [8.0, 9.0]])

@@ -129,7 +129,8 @@ def predicted_costs(model, case: RankingCase, *, action_transform: Callable | No
         z_goal = model.encode(preprocess(case.goal_pixels).to(dev).unsqueeze(0)).double().cpu()  # [1, D]
         kwargs = {}
         if z0.shape[1] > 1:
-            kwargs["context_actions"] = torch.as_tensor(case.context_actions, dtype=torch.float32, device=dev).unsqueeze(0)
+            kwargs["context_actions"] = torch.as_tensor(case.context_actions, dtype=torch.float32,
+                                                        device=dev).unsqueeze(0)
         out = []
         for i in range(0, actions.shape[0], batch_size):
             chunk = actions[i : i + batch_size].to(dev).unsqueeze(0)  # [1, n, Hb, A]

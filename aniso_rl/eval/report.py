@@ -54,11 +54,13 @@ __all__ = [
     "run_settings", "harder_settings", "load_records", "read_record", "train_arguments", "check_run_arguments",
     "run_script", "evaluation_overrides", "dataset_identity", "same_data", "run_preset", "record_run", "pair_record",
     "pair_states_match", "check_pair_record", "ensure_pair_records", "add_random_repeats", "random_repeats_missing",
-    "SummarySpec", "summarize", "summary_markdown", "readme_markdown", "unsolved_at_start", "by_difficulty", "ordering_gaps",
+    "SummarySpec", "summarize", "summary_markdown", "readme_markdown", "unsolved_at_start", "by_difficulty",
+    "ordering_gaps",
     "ranking_name", "find_ranking", "spectrum_evolution_run", "readme_refusal", "update_readme", "aggregate",
     "local_cost_record", "harder_record", "lever_name", "legacy_lever_name", "lever_mismatch",
     "repository_path", "lever_block", "describe_lever", "record_run_summary", "run_dir_summary", "paired_statistics",
-    "checkpoint_ordering_gap", "flagged_kappas", "confirmation", "best_kappa", "kappa_readme_line", "kappa_sweep_markdown",
+    "checkpoint_ordering_gap", "flagged_kappas", "confirmation", "best_kappa", "kappa_readme_line",
+    "kappa_sweep_markdown",
     "kappa_sweep_figure", "cases_record", "file_sha256",
 ]
 
@@ -160,7 +162,8 @@ def _describe(record: Mapping) -> str:
 
 
 def _readable(overrides) -> str:
-    """Each override's last key component and its value, file-name safe (``preset.train.steps=16000``: ``steps16000``)."""
+    """Each override's last key component and its value, file-name safe
+    (``preset.train.steps=16000``: ``steps16000``)."""
     parts = []
     for item in overrides:
         key, sep, value = str(item).partition("=")
@@ -293,11 +296,13 @@ def run_settings(record: Mapping) -> dict:
     of the records written before presets named it."""
     preset = record.get("preset") or {}
     train = {k: v for k, v in (preset.get("train") or {}).items() if k not in ("log_every", "checkpoint_every")}
-    dtype = (record.get("compute") or {}).get("dtype") or {"fp32": "float32", "bf16": "bfloat16"}.get(preset.get("precision"))
+    dtype = ((record.get("compute") or {}).get("dtype")
+             or {"fp32": "float32", "bf16": "bfloat16"}.get(preset.get("precision")))
     model = preset.get("model")
     if isinstance(model, dict) and model.get("name") == "lewm":
         model = {k: v for k, v in model.items() if k != "name"}
-    return {"preset": preset.get("name"), "train_overrides": record.get("train_overrides"), "steps": record.get("steps"),
+    return {"preset": preset.get("name"), "train_overrides": record.get("train_overrides"),
+            "steps": record.get("steps"),
             "num_pairs": record.get("num_pairs"), "split_seed": record.get("split_seed"),
             "pair_seed": record.get("pair_seed"), "resolution": preset.get("resolution"),
             "episodes": (preset.get("data") or {}).get("episodes"), "model": model,
@@ -306,7 +311,8 @@ def run_settings(record: Mapping) -> dict:
 
 
 # run_settings fields an override may change (an arm's overrides differ from the baseline's there)
-_FIELDS_SET_BY = (("preset.model", ("model",)), ("preset.train.steps", ("steps", "train")), ("preset.train", ("train",)),
+_FIELDS_SET_BY = (("preset.model", ("model",)), ("preset.train.steps", ("steps", "train")),
+                  ("preset.train", ("train",)),
                   ("preset.resolution", ("resolution", "model")), ("preset.data.episodes", ("episodes",)),
                   ("preset.precision", ("precision",)), ("preset.planning", ("planner",)), ("planner", ("planner",)))
 
@@ -360,7 +366,8 @@ def load_records(results, kind: str = "runs") -> list[tuple[Path, dict]]:
         seen[key] = path
     for path, r in named:
         if path.stem != (name := run_name(r["env"], record_arm(r), r["seed"])):
-            raise RuntimeError(f"{path} records {_describe(r)}, whose record is {name}.json: rename it or move it aside")
+            raise RuntimeError(f"{path} records {_describe(r)}, whose record is {name}.json: "
+                               "rename it or move it aside")
     for env in dict.fromkeys(r["env"] for _, r in named):
         pool = [(p, r) for p, r in named if r["env"] == env]
         if kind == "runs":
@@ -506,7 +513,8 @@ def record_run(run_dir, *, env: str, arm: Arm, seed: int, split_seed: int, pair_
         "train_overrides": [str(o) for o in train_overrides],  # what defines the run beside its preset and arm
     }
     if result.get("resumed_at_step"):
-        record["train_note"] = (f"resumed at step {result['resumed_at_step']}: {result['steps'] - result['resumed_at_step']} "
+        record["train_note"] = (f"resumed at step {result['resumed_at_step']}: "
+                                f"{result['steps'] - result['resumed_at_step']} "
                                 f"steps trained in {result['train_seconds']:.0f} s in this process")
     if kappa > 1:
         spec = target_spectrum(run_dir / "checkpoint.pt")
@@ -549,7 +557,8 @@ def pair_record(env: str, evaluation, data_dir) -> dict:
     rows = np.array([[r["start_row"], r["goal_row"]] for r in per_pair], dtype=np.int64)
     outcome, solved = _pair_states(env, rows, data_dir)
     rnd = ev.get("random", {}).get("per_pair_success")
-    return {"env": env, "dataset": dataset_identity(data_dir), "pairs": rows.tolist(), "start_outcome": outcome.tolist(),
+    return {"env": env, "dataset": dataset_identity(data_dir), "pairs": rows.tolist(),
+            "start_outcome": outcome.tolist(),
             "solved_at_start": solved.astype(int).tolist(),
             "random_success": None if rnd is None else [int(x) for x in rnd]}
 
@@ -590,8 +599,8 @@ def check_pair_record(results, label: str, data_dir) -> None:
 
 def _run_dir(record: Mapping, out_dir) -> Path:
     """Where a record's run lies: the ``run_dir`` it names (a multirun's), else ``out_dir/<its name>``."""
-    return Path(record["run_dir"]) if record.get("run_dir") else Path(out_dir) / run_name(record["env"], record_arm(record),
-                                                                                        record["seed"])
+    return (Path(record["run_dir"]) if record.get("run_dir")
+            else Path(out_dir) / run_name(record["env"], record_arm(record), record["seed"]))
 
 
 def ensure_pair_records(results, out_dir) -> None:
@@ -630,7 +639,8 @@ def add_random_repeats(results, env: str, run_dir, repeats: int) -> None:
     log.info("%s: the random policy with seeds %s on the %d pairs", env, seeds, c["num_pairs"])
     rnd = random_policy_success(run_dir / "model.pt", c["dataset_path"], config, env_name=c["env"], seeds=seeds)
     if rnd["pairs"] != record["pairs"]:
-        raise RuntimeError(f"{path}: the random repeats drew other pairs than the record's (another split or pair seed)")
+        raise RuntimeError(f"{path}: the random repeats drew other pairs than the record's "
+                           "(another split or pair seed)")
     record["random_repeats"] = {"seeds": rnd["seeds"], "success": [[int(x) for x in row] for row in rnd["success"]]}
     tables.write_json(record, path)
 
@@ -819,7 +829,8 @@ def summarize(results, spec: SummarySpec) -> dict:
     offsets = {r["env"]: harder_settings(r)["offset"] for r in harder}
     rows = []
     for label, pool, record in [(e, [r for r in runs if r["env"] == e], records.get(e)) for e in envs] + \
-            [(f"{e} ({offsets[e]}-step goal)", [r for r in harder if r["env"] == e], records.get(f"{e}_offset{offsets[e]}"))
+            [(f"{e} ({offsets[e]}-step goal)", [r for r in harder if r["env"] == e],
+              records.get(f"{e}_offset{offsets[e]}"))
              for e in _in_summary_order(spec.order_envs, [], list(offsets))]:
         by = {(record_arm(r).id, r["seed"]): r for r in pool}
         for arm in treatments:
@@ -930,7 +941,8 @@ def summary_markdown(summary: Mapping) -> str:
             f"{r['train_minutes']:.0f}" if np.isfinite(r["train_minutes"]) else "-",
             " / ".join(f"{v:g}" for v in summary["paper"].get(r["env"], [])) or "-"])
     table = tables.markdown_table(head, rows)
-    ci = lambda x: "-" if x is None or x["ci"] is None else f"{_pct(x['rate'])} [{_pct(x['ci'][0])}, {_pct(x['ci'][1])}]"
+    ci = lambda x: ("-" if x is None or x["ci"] is None
+                    else f"{_pct(x['rate'])} [{_pct(x['ci'][0])}, {_pct(x['ci'][1])}]")
     unsolved = [[r["env"], *arm_cell(r), _pct(u["solved_at_start"]), u["num_pairs"], ci(u[keys(r)[0]]),
                  ci(u[keys(r)[1]]), ci(u["random"]), (u["random"] or {}).get("seeds", 1 if u["random"] else "-")]
                 for r in summary["rows"] if (u := r.get("unsolved_at_start"))]
@@ -943,17 +955,19 @@ def summary_markdown(summary: Mapping) -> str:
     ranked = [r for r in summary["rows"] if r.get("by_difficulty")]
     if ranked:
         table += (f"\n\nSuccess by how far each start is from its goal: the pairs in {len(ranked[0]['by_difficulty'])} "
-                  "equal-count bins of their start outcome (the success test's scalar before any action, 1 = the success "
-                  "boundary; bin 1 is the nearest), pooled over the seeds, in % with Wilson 95 % intervals (the random "
-                  "policy over its policy seeds):\n\n" + tables.markdown_table(
+                  "equal-count bins of their start outcome (the success test's scalar before any action, 1 = the "
+                  "success boundary; bin 1 is the nearest), pooled over the seeds, in % with Wilson 95 % intervals "
+                  "(the random policy over its policy seeds):\n\n" + tables.markdown_table(
                       ["env", *(["arm"] if multi else []), "bin", "start outcome", "pairs", a_label, b_label, "random"],
                       [[r["env"], *arm_cell(r), i + 1, f"{b['range'][0]:.2f} - {b['range'][1]:.2f}", b["pairs"],
                         *(ci(b["rates"].get(name)) for name in (*keys(r), "random"))]
                        for r in ranked for i, b in enumerate(r["by_difficulty"])]))
     geometry = "".join(
-        f"\n\nLocal cost geometry ({env}, {'seed not recorded' if lc['seed'] is None else 'seed %s' % lc['seed']}; lowest-10 % latent-cost region around the goal vs the "
+        f"\n\nLocal cost geometry ({env}, {'seed not recorded' if lc['seed'] is None else 'seed %s' % lc['seed']}; "
+        f"lowest-10 % latent-cost region around the goal vs the "
         f"physical neighbourhood): " + ", ".join(f"{name} Spearman rho {g['spearman']:.2f}, IoU {g['iou']:.2f}"
-                                                 for name, g in lc["grids"].items()) + f" ([figure](local_cost_{env}.png))."
+                                                 for name, g in lc["grids"].items())
+        + f" ([figure](local_cost_{env}.png))."
         for env, lc in summary.get("local_cost", {}).items())
     preset = "-" if summary["preset"] is None else summary["preset"]
     pairs = "-" if summary["num_pairs"] is None else summary["num_pairs"]
@@ -978,7 +992,8 @@ def readme_markdown(summary: Mapping, folder: str) -> str:
         c = r["comparison"]
         rows.append([r["env"], *([head_of(by_id[r["arm"]])] if multi else []), len(r["seeds"]),
                      ci(c["success_a"], c["success_a_ci"]), ci(c["success_b"], c["success_b_ci"]),
-                     f"{100 * c['difference']:+.1f} [{100 * c['difference_ci'][0]:+.1f}, {100 * c['difference_ci'][1]:+.1f}]",
+                     f"{100 * c['difference']:+.1f} [{100 * c['difference_ci'][0]:+.1f}, "
+                     f"{100 * c['difference_ci'][1]:+.1f}]",
                      f"{c['mcnemar_p']:.3f}", _pct(r["random_success_rate"]),
                      " / ".join(f"{v:g}" for v in summary["paper"].get(r["env"], [])) or "-"])
     a_label = base["label"]
@@ -1060,7 +1075,8 @@ def _figures(summary: Mapping, runs: list[Mapping], results: Path, evolution_env
         if not view["rows"]:
             continue
         mine = [r for r in runs if record_arm(r).id == arm["id"]]
-        spectra = {f"{r['env']} seed {r['seed']}": np.asarray(r["spectrum"]["variances"]) for r in mine if "spectrum" in r}
+        spectra = {f"{r['env']} seed {r['seed']}": np.asarray(r["spectrum"]["variances"])
+                   for r in mine if "spectrum" in r}
         evolution = spectrum_evolution_run(mine, evolution_env, seeds)
         names = None if not summary.get("arms") else (f"{base['label']} (kappa {base['kappa']:g})",
                                                      f"{arm['label']} (kappa {arm['kappa']:g})")
@@ -1124,7 +1140,8 @@ def lever_name(env: str, overrides, kappa: float, seed: int) -> str:
     the SHA-256 of the exact override list, which tells them apart.
 
     Example:
-        >>> lever_name("pusht", ["preset.train.lr=1e-2"], 1.0, 3072) != lever_name("pusht", ["preset.train.lr=1e+2"], 1.0, 3072)
+        >>> (lever_name("pusht", ["preset.train.lr=1e-2"], 1.0, 3072)
+        ...  != lever_name("pusht", ["preset.train.lr=1e+2"], 1.0, 3072))
         True
     """
     return f"{env}_{_readable(overrides)}_{_digest(overrides)}_{run_name(env, kappa, seed).split('_', 1)[1]}"
@@ -1295,7 +1312,8 @@ def paired_statistics(base: Mapping, run: Mapping, solved: list | None, *, sampl
         hits = b[keep]
         out["not_solved_at_start"] = {"num_pairs": int(keep.sum()),
                                       "success_rate": float(hits.mean()) if hits.size else None,
-                                      "success_ci": list(wilson_interval(int(hits.sum()), int(hits.size))) if hits.size else None}
+                                      "success_ci": (list(wilson_interval(int(hits.sum()), int(hits.size)))
+                                                     if hits.size else None)}
     return out
 
 
@@ -1311,7 +1329,8 @@ def checkpoint_ordering_gap(block: Mapping, base_block: Mapping, *, samples: int
     for kind in ("enc", "pred"):
         a, b = np.asarray(base_block["accuracy"][kind]), np.asarray(block["accuracy"][kind])
         ci = [0.0, 0.0] if same else list(paired_bootstrap_gap(a, b, num_samples=samples, seed=0))
-        out[kind] = {"kappa1": float(a.mean()), "this": float(b.mean()), "gap": float(b.mean() - a.mean()), "gap_ci": ci}
+        out[kind] = {"kappa1": float(a.mean()), "this": float(b.mean()), "gap": float(b.mean() - a.mean()),
+                     "gap_ci": ci}
     return out
 
 
@@ -1383,13 +1402,14 @@ def _kappa_env_table(env_summary: Mapping, paper: Mapping) -> str:
         unsolved = ("-" if "missing" in ns or ns["success_rate"] is None
                     else f"{_ci(ns['success_rate'], ns['success_ci'])} (of {ns['num_pairs']})")
         lo, hi = r["difference_ci"]
-        diff = "0 (baseline)" if r["kappa"] == 1.0 else f"{100 * r['difference']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]"
+        diff = ("0 (baseline)" if r["kappa"] == 1.0
+                else f"{100 * r['difference']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]")
         above = ("-" if r["count_above_mean"] is None
                  else f"{r['count_above_mean']}" + (f" (of {r['latent_dim']})" if r["latent_dim"] else ""))
         rows.append([
             f"{r['kappa']:g}", r["seed"], _ci(r["success_rate"], r["success_ci"]), unsolved, diff,
-            f"{r['only_kappa1']} / {r['only_this']}", f"{r['mcnemar_p']:.3g}", _num(r["condition_number"], ".2f"), above,
-            _gap(g, "enc", r["kappa"]), _gap(g, "pred", r["kappa"]),
+            f"{r['only_kappa1']} / {r['only_this']}", f"{r['mcnemar_p']:.3g}", _num(r["condition_number"], ".2f"),
+            above, _gap(g, "enc", r["kappa"]), _gap(g, "pred", r["kappa"]),
             " / ".join(_num(pl.get(k), ".4f") for k in ("final", "train", "held_out")),
             _num(r["train_minutes"], ".0f"), _num(r["eval_minutes"], ".1f"),
             "-" if paper_value is None else f"{paper_value:g}"])
@@ -1403,7 +1423,8 @@ def kappa_readme_line(env: str, s: Mapping) -> str:
         return f"{env}: no kappa != 1 run yet."
     line = (f"{env}: best kappa {b['kappa']:g}, {_pct_or_dash(b['success_rate'])} % vs "
             f"{_pct_or_dash(s['kappa1_success'])} % at kappa 1 (seed {b['seed']}, {b['num_pairs']} pairs): "
-            f"{100 * b['difference']:+.1f} pp [{100 * b['difference_ci'][0]:+.1f}, {100 * b['difference_ci'][1]:+.1f}], "
+            f"{100 * b['difference']:+.1f} pp [{100 * b['difference_ci'][0]:+.1f}, "
+            f"{100 * b['difference_ci'][1]:+.1f}], "
             f"McNemar p {b['mcnemar_p']:.2g}")
     conf = s["confirmation"].get(str(b["kappa"]))
     return line + (f"; {conf['verdict']}" if conf else "") + "."
@@ -1412,18 +1433,19 @@ def kappa_readme_line(env: str, s: Mapping) -> str:
 def kappa_sweep_markdown(summary: Mapping) -> str:
     """The kappa sweep's ``summary.md``: the protocol, one table per env beside the paper's values, and notes."""
     p = summary["protocol"]
-    intro = (f"The kappa sweep on the comparison's protocol (preset `{p['preset']}`, {p['num_pairs']} pairs, split seed "
-             f"{p['split_seed']}, pair seed {p['pair_seed']}, data seed {p['data_seed']}): every run planned the pairs of "
-             "the comparison's kappa = 1 run of its seed, so the difference is paired (bootstrap over pairs; exact "
-             "McNemar on the discordant pairs). J gaps: ordering accuracy of the run minus that of the kappa-1 "
-             f"checkpoint on the same cases. Paper: single runs on {summary['paper_pairs']} pairs.")
+    intro = (f"The kappa sweep on the comparison's protocol (preset `{p['preset']}`, {p['num_pairs']} pairs, "
+             f"split seed {p['split_seed']}, pair seed {p['pair_seed']}, data seed {p['data_seed']}): every run "
+             "planned the pairs of the comparison's kappa = 1 run of its seed, so the difference is paired (bootstrap "
+             "over pairs; exact McNemar on the discordant pairs). J gaps: ordering accuracy of the run minus that of "
+             f"the kappa-1 checkpoint on the same cases. Paper: single runs on {summary['paper_pairs']} pairs.")
     parts = [intro]
     for env, s in summary["envs"].items():
         parts.append(f"### {env}\n\n" + _kappa_env_table(s, summary["paper"][env] if env in summary["paper"] else
                                                           {"pairs": summary["paper_pairs"], "kappas": []}))
         notes = []
         for k, conf in s["confirmation"].items():
-            notes.append(f"kappa {float(k):g}: McNemar p < {summary['alpha']:g} at seed {summary['seeds'][0]}: {conf['verdict']}.")
+            notes.append(f"kappa {float(k):g}: McNemar p < {summary['alpha']:g} at seed {summary['seeds'][0]}: "
+                         f"{conf['verdict']}.")
         if s["missing"]:
             notes.append("Missing: " + "; ".join(s["missing"]) + ".")
         gaps = {r["ordering_gap"]["missing"] for r in s["records"] if "missing" in r["ordering_gap"]}
@@ -1458,7 +1480,8 @@ def kappa_sweep_figure(env_summary: Mapping, path, *, seeds: Sequence[int], titl
         gap_ci=[r["ordering_gap"]["pred"]["gap_ci"] for r in gaps],
         paper_kappas=paper["kappas"] if paper.get("success") else None,
         paper_success=[v / 100 for v in paper["success"]] if paper.get("success") else None,
-        paper_pairs=paper["pairs"], gap_note="no J_pred gap: " + missing_gap.split(":")[0] if not gaps and missing_gap else "",
+        paper_pairs=paper["pairs"],
+        gap_note="no J_pred gap: " + missing_gap.split(":")[0] if not gaps and missing_gap else "",
         title=f"{title}, {n // max(len(base), 1)} pairs, seed {', '.join(map(str, seeds))}")
 
 

@@ -77,7 +77,8 @@ def retire_evaluation(eval_dir, *, reason: str) -> dict[str, Any] | None:
     Example:
         >>> import tempfile
         >>> with tempfile.TemporaryDirectory() as tmp:
-        ...     _ = write_json({"success_rate": 0.5, "success_ci": [0.2, 0.8], "num_pairs": 4}, Path(tmp, "eval", "evaluation.json"))
+        ...     _ = write_json({"success_rate": 0.5, "success_ci": [0.2, 0.8], "num_pairs": 4},
+        ...                    Path(tmp, "eval", "evaluation.json"))
         ...     prev = retire_evaluation(Path(tmp, "eval"), reason="an earlier run's")
         ...     Path(tmp, "eval").exists(), Path(prev["path"]).is_file(), prev["success_rate"]
         (False, True, 0.5)
@@ -166,8 +167,8 @@ def ranking_table(comparisons: Sequence[OrderingComparison], *, kinds: Sequence[
     return markdown_table(headers, rows)
 
 
-def kappa_sweep_table(success: Mapping[str, Mapping[float, float]], *, condition: Mapping[str, Mapping[float, float]] | None = None,
-                      floatfmt: str = ".1f") -> str:
+def kappa_sweep_table(success: Mapping[str, Mapping[float, float]], *,
+                      condition: Mapping[str, Mapping[float, float]] | None = None, floatfmt: str = ".1f") -> str:
     """kappa rows x env columns of success (e.g. %); with ``condition``, a ``(cond)`` column per env
     holding the realised target condition number.
 

@@ -68,7 +68,8 @@ class ActionEncoder(nn.Module):
         return onednn_linear(h, last.weight, last.bias, "none")
 
     def _folded_first_layer(self) -> tuple[Tensor, Tensor]:
-        """Conv1d(k=1) then Linear as one Linear: W' = W1 Wc, b' = W1 bc + b1 (float64; cached until a weight changes)."""
+        """Conv1d(k=1) then Linear as one Linear: W' = W1 Wc, b' = W1 bc + b1 (float64; cached until a weight
+        changes)."""
         first = self.mlp[0]
         tensors = (self.conv.weight, self.conv.bias, first.weight, first.bias)
         version = tuple((t.data_ptr(), t._version) for t in tensors if t is not None)
@@ -77,7 +78,8 @@ class ActionEncoder(nn.Module):
             with torch.no_grad():
                 conv_w = self.conv.weight.double()[:, :, 0]  # [conv_dim, A]
                 weight = first.weight.double() @ conv_w  # [hidden, A]
-                bias = first.bias.double() if first.bias is not None else torch.zeros(weight.shape[0], dtype=torch.float64)
+                bias = (first.bias.double() if first.bias is not None
+                        else torch.zeros(weight.shape[0], dtype=torch.float64))
                 if self.conv.bias is not None:
                     bias = bias + first.weight.double() @ self.conv.bias.double()
                 cached = self._folded = (version, weight.to(first.weight.dtype), bias.to(first.weight.dtype))

@@ -126,7 +126,8 @@ class ViTEncoder(nn.Module):
     def forward(self, pixels: Tensor) -> Tensor:
         x, lead = flatten_leading(pixels, 3)
         if x.shape[-1] != self.image_size or x.shape[-2] != self.image_size:
-            raise ValueError(f"ViTEncoder expects {self.image_size} x {self.image_size} images, got {tuple(x.shape[-2:])}")
+            raise ValueError(f"ViTEncoder expects {self.image_size} x {self.image_size} images, "
+                             f"got {tuple(x.shape[-2:])}")
         x = self.patch_embed(x).flatten(2).transpose(1, 2)  # [B, P, dim]
         x = torch.cat([self.cls_token.expand(x.shape[0], -1, -1), x], dim=1) + self.pos_embed
         for block in self.blocks:
@@ -163,7 +164,8 @@ class CNNEncoder(nn.Module):
     def forward(self, pixels: Tensor) -> Tensor:
         x, lead = flatten_leading(pixels, 3)
         if x.shape[-1] != self.image_size or x.shape[-2] != self.image_size:
-            raise ValueError(f"CNNEncoder expects {self.image_size} x {self.image_size} images, got {tuple(x.shape[-2:])}")
+            raise ValueError(f"CNNEncoder expects {self.image_size} x {self.image_size} images, "
+                             f"got {tuple(x.shape[-2:])}")
         return self.head(self.convs(x)).reshape(*lead, self.out_dim)
 
 
@@ -223,8 +225,9 @@ class MLPProjector(nn.Module):
         return onednn_linear(h, last.weight, last.bias, "none").reshape(*lead, self.out_dim)
 
     def _folded_first_layer(self) -> tuple[Tensor, Tensor]:
-        """``Linear -> BatchNorm`` (eval) as one Linear: W' = s W, b' = s (b - mean) + beta, s = gamma / sqrt(var + eps);
-        computed in float64, cached until any of its tensors changes (in place, as an optimizer does)."""
+        """``Linear -> BatchNorm`` (eval) as one Linear: W' = s W, b' = s (b - mean) + beta,
+        s = gamma / sqrt(var + eps); computed in float64, cached until any of its tensors changes (in place, as an
+        optimizer does)."""
         first, norm = self.net[0], self.net[1]
         tensors = (first.weight, first.bias, norm.weight, norm.bias, norm.running_mean, norm.running_var)
         version = tuple((t.data_ptr(), t._version) for t in tensors if t is not None)

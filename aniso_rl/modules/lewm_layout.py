@@ -228,7 +228,8 @@ def _as_config(config, state_dict, prefix) -> WorldModelConfig:
         return config
     if isinstance(config, Mapping):
         return world_model_config_from_lewm(config)
-    raise TypeError(f"config must be a WorldModelConfig, a LeWM config.json mapping or None, got {type(config).__name__}")
+    raise TypeError(f"config must be a WorldModelConfig, a LeWM config.json mapping or None, "
+                    f"got {type(config).__name__}")
 
 
 def convert_state_dict_from_lewm(

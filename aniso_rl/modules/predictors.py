@@ -126,7 +126,8 @@ class CausalAttention(nn.Module):
 
         ``last_only``: y of the last token only ([B, 1, D]; keys / values of all n tokens are still made)."""
         b, n, _ = x.shape
-        q, k, v = fused_linear(self.norm(x), self.to_qkv).view(b, n, 3, self.heads, self.dim_head).permute(2, 0, 3, 1, 4)
+        q, k, v = (fused_linear(self.norm(x), self.to_qkv).view(b, n, 3, self.heads, self.dim_head)
+                   .permute(2, 0, 3, 1, 4))
         if past is not None:
             k, v = torch.cat([past[0], k], dim=2), torch.cat([past[1], v], dim=2)
         if last_only:  # the last token sees every key: no mask

@@ -12,10 +12,11 @@ D latent dim, A action-block dim (frameskip x raw action dim), C H W image.
 Each is a ``TensorDictModule`` with explicit keys (``model.encoder(td)`` works on TensorDicts, and
 ``model.encode(x)`` on tensors). The keys are set at construction and renamed with ``set_keys``;
 :class:`~aniso_rl.objectives.LeWMLoss` trains through these modules and renames them with its own
-``set_keys``, so the loss and the model always read and write the same keys. ``rollout`` is the batched autoregressive rollout used for planning: it
-feeds at most the last ``history`` latents to the predictor, computes tokens shared by all candidates
-(context frames with executed actions) once per environment, and reuses keys/values (KV cache) while
-the window grows; it equals recomputing every window from scratch (``use_cache=False``).
+``set_keys``, so the loss and the model always read and write the same keys. ``rollout`` is the
+batched autoregressive rollout used for planning: it feeds at most the last ``history`` latents to
+the predictor, computes tokens shared by all candidates (context frames with executed actions) once
+per environment, and reuses keys/values (KV cache) while the window grows; it equals recomputing
+every window from scratch (``use_cache=False``).
 """
 
 from __future__ import annotations
@@ -236,7 +237,8 @@ class LeWorldModel(nn.Module):
         # Shared tokens (z_j, executed a_j), j < c-1: only the last h-1 can ever be in a window.
         n_shared = min(c - 1, h - 1)
         shared_z = embeddings[:, c - 1 - n_shared : c - 1].to(cdtype)
-        shared_mod = (blocks.modulations(act_encoder.inference(context_actions)[:, c - 1 - n_shared :].to(cdtype), prepared=prepared)
+        shared_mod = (blocks.modulations(act_encoder.inference(context_actions)[:, c - 1 - n_shared :].to(cdtype),
+                                         prepared=prepared)
                       if n_shared else None)
         # Per-candidate tokens, the first is the latest real frame with candidate block 0.
         cand_z = [embeddings[:, c - 1].repeat_interleave(n, dim=0).to(cdtype)]

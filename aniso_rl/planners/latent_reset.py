@@ -52,7 +52,8 @@ class _EncodeAndReset(nn.Module):
                 raise TypeError(f"LatentStateFromPixels: the {name} pixels are uint8 [.., H, W, 3]; convert them "
                                 "with aniso_rl.envs.transforms.ModelPixels (float, normalised [.., 3, S, S]) first")
             if x.ndim < 3 or x.shape[-3] != 3:
-                raise ValueError(f"LatentStateFromPixels: the {name} pixels must be [.., 3, S, S], got {tuple(x.shape)}")
+                raise ValueError(f"LatentStateFromPixels: the {name} pixels must be [.., 3, S, S], "
+                                 f"got {tuple(x.shape)}")
         model, device = self.latent_env.latent_model, self.latent_env.device
         # no_grad, not inference_mode: a Collector writes these into its buffers in place afterwards.
         # Eval mode: running statistics (a BatchNorm projector in train mode fails on one frame per env).

@@ -250,7 +250,8 @@ class SimulatorRollout(nn.Module):
                                "TensorDict API with the env's 'state')")
         if actions.requires_grad:
             raise TypeError("SimulatorRollout is not differentiable (the env steps numpy actions): plan on it with a "
-                            "sampling planner (LatentCEMPlanner, LatentICEMPlanner, LatentMPPIPlanner), not a gradient one")
+                            "sampling planner (LatentCEMPlanner, LatentICEMPlanner, LatentMPPIPlanner), "
+                            "not a gradient one")
         squeeze = actions.ndim == 3
         cand = actions.unsqueeze(1) if squeeze else actions
         if cand.ndim != 4:

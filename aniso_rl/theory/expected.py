@@ -169,12 +169,14 @@ def sphere_rule(
             w = (np.repeat(wz / 2, 2 * order) / (2 * order)).reshape(-1)
         else:
             raise ValueError(f"no deterministic sphere rule for D = {dim} > 3: use method='monte_carlo'")
-        return SphereRule(torch.as_tensor(v, dtype=dtype, device=device), torch.as_tensor(w, dtype=dtype, device=device))
+        return SphereRule(torch.as_tensor(v, dtype=dtype, device=device),
+                          torch.as_tensor(w, dtype=dtype, device=device))
     if method == "monte_carlo":
         gen = torch.Generator().manual_seed(int(seed))
         g = torch.randn(order, dim, generator=gen, dtype=torch.float64)
         v = g / g.norm(dim=1, keepdim=True)
-        return SphereRule(v.to(dtype=dtype, device=device), torch.full((order,), 1.0 / order, dtype=dtype, device=device))
+        return SphereRule(v.to(dtype=dtype, device=device),
+                          torch.full((order,), 1.0 / order, dtype=dtype, device=device))
     raise ValueError(f"method must be 'auto', 'deterministic' or 'monte_carlo', got {method!r}")
 
 

@@ -84,7 +84,8 @@ class LinearGaussianModel:
             raise ValueError("sigma and noise_shape must be [D, D]")
         if self.control.shape != (d,) or self.residual.shape != (d,):
             raise ValueError("control and residual must be [D]")
-        if bool((torch.linalg.eigvalsh(self.sigma) <= 0).any()) or bool((torch.linalg.eigvalsh(self.noise_shape) <= 0).any()):
+        if (bool((torch.linalg.eigvalsh(self.sigma) <= 0).any())
+                or bool((torch.linalg.eigvalsh(self.noise_shape) <= 0).any())):
             raise ValueError("sigma and noise_shape must be positive definite")
         gsg = float(self.control @ torch.linalg.solve(self.sigma, self.control))
         if not 0 < self.action_var * gsg < 1:

@@ -165,7 +165,8 @@ def fit_linear_model(
     def objective(x: Tensor):
         a, p, h, v = unpack(x)
         return expected_objective(
-            model, a, p, h, v, eta=eta, lam=lam, n=n, quadrature=quadrature, rule=rule, transition=f_eta, noise_cov=w_eta
+            model, a, p, h, v, eta=eta, lam=lam, n=n, quadrature=quadrature, rule=rule, transition=f_eta,
+            noise_cov=w_eta
         )
 
     x0 = torch.cat([a0.reshape(-1), p0.reshape(-1), h0] + ([target.alpha.detach().clone()] if learn_target else []))
@@ -206,7 +207,9 @@ def fit_linear_model(
     elif optimizer == "adam":
         x = x0.clone().requires_grad_(True)
         opt = torch.optim.Adam([x], lr=lr)
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda i: 0.001 + 0.999 * 0.5 * (1 + math.cos(math.pi * i / max_iter)))
+        sched = torch.optim.lr_scheduler.LambdaLR(
+            opt, lambda i: 0.001 + 0.999 * 0.5 * (1 + math.cos(math.pi * i / max_iter))
+        )
         for _ in range(max_iter):
             opt.zero_grad()
             objective(x)[0].backward()

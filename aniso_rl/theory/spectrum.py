@@ -223,7 +223,8 @@ def aligned_target(sigma: Tensor, task_metric: Tensor | None = None) -> Tensor:
     The target geometry whose limiting metric q Sigma^(-1/2) L Sigma^(-1/2) is proportional to Q.
     """
     sigma = torch.as_tensor(sigma, dtype=torch.float64)
-    q_mat = torch.eye(sigma.shape[-1], dtype=torch.float64) if task_metric is None else torch.as_tensor(task_metric, dtype=torch.float64)
+    q_mat = (torch.eye(sigma.shape[-1], dtype=torch.float64) if task_metric is None
+             else torch.as_tensor(task_metric, dtype=torch.float64))
     s = sym_sqrt(sigma)
     return sigma.shape[-1] * s @ q_mat @ s / torch.trace(sigma @ q_mat)
 

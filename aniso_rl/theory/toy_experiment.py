@@ -180,7 +180,8 @@ def conditional_mean_error(
     err = ((pred - m_hat).square().sum(-1) - mc_var).mean()
     scale = z.var(0, unbiased=True).sum()
     mse = (pred - model.encode(x_next)).square().sum(-1).mean()
-    return {"conditional_mean_error": float(err / scale), "prediction_mse": float(mse / scale), "latent_variance": float(scale)}
+    return {"conditional_mean_error": float(err / scale), "prediction_mse": float(mse / scale),
+            "latent_variance": float(scale)}
 
 
 @torch.no_grad()

@@ -165,7 +165,8 @@ class ToySystem:
     def reference_regret(self, metric: Tensor | None = None) -> float:
         """The analytic normalised regret of a planner with state metric M (mean over goals); default
         M = Sigma^(-1), the metric isotropic SIGReg selects (Prop. ``isotropic_joint_metric``)."""
-        metric = torch.linalg.inv(self.stationary_covariance()) if metric is None else torch.as_tensor(metric, dtype=torch.float64)
+        metric = (torch.linalg.inv(self.stationary_covariance()) if metric is None
+                  else torch.as_tensor(metric, dtype=torch.float64))
         value = float(self.normalized_regret(self.metric_choice(metric), self.goals()).mean())
         return max(value, 0.0)  # exact optimum vs itself: round-off (~1e-16) can be negative
 

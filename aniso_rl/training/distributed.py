@@ -138,7 +138,8 @@ class GlobalBatchNorm1d(nn.BatchNorm1d):
 
 
 def convert_global_batchnorm(module: nn.Module, process_group=None) -> nn.Module:
-    """Replace every ``BatchNorm1d`` of ``module`` by a :class:`GlobalBatchNorm1d` sharing its parameters and buffers."""
+    """Replace every ``BatchNorm1d`` of ``module`` by a :class:`GlobalBatchNorm1d` sharing its parameters and
+    buffers."""
     for name, child in list(module.named_children()):
         if type(child) is nn.BatchNorm1d:
             new = GlobalBatchNorm1d(child.num_features, child.eps, child.momentum, child.affine,

@@ -157,7 +157,8 @@ class MetricsCSV:
         return out.getvalue()
 
     def _rewrite(self, rows: list[dict]) -> None:
-        atomic_write_bytes(self.path, (self._line({c: c for c in self.columns}) + "".join(self._line(r) for r in rows)).encode())
+        atomic_write_bytes(self.path, (self._line({c: c for c in self.columns})
+                                       + "".join(self._line(r) for r in rows)).encode())
 
     def _committed_rows(self) -> list[dict]:
         """The rows on disk before the one being filled (as text cells)."""

@@ -170,7 +170,8 @@ def save_world_model(
         target_variances = torch.as_tensor(target_variances, dtype=torch.float32).detach().cpu().clone()
         dim = int(model.latent_dim)
         if tuple(target_variances.shape) != (dim,):
-            raise ValueError(f"target_variances must be [{dim}] (one per latent dim), got {tuple(target_variances.shape)}")
+            raise ValueError(f"target_variances must be [{dim}] (one per latent dim), "
+                             f"got {tuple(target_variances.shape)}")
         if not bool(torch.isfinite(target_variances).all()) or not bool((target_variances > 0).all()):
             raise ValueError("target_variances must be positive and finite")
     record = ModelRecord(

@@ -1,12 +1,12 @@
 """The training loop: LeWM's recipe around any ``LossModule`` whose ``loss_*`` terms are summed.
 
-One step: sample a batch, (bf16 autocast where ``precision`` resolves to bf16), sum the ``loss_*`` keys, backward (under a process
-group through ``DistributedDataParallel``, which averages the gradients), clip the gradient norm at 1.0,
-AdamW step (the post-hook registered by ``loss.attach(optimizer)`` clips the Lambda-Reg logits),
-scheduler step. Logs every term with a TorchRL
-logger, shows a progress bar, writes atomic, digest-verified checkpoints (state_dicts + optimiser +
-scheduler + every RNG + config) and resumes from the latest one: an interrupted run resumes to the
-same parameters as an uninterrupted one, bit for bit (``tests/reliability/test_resume.py``).
+One step: sample a batch, (bf16 autocast where ``precision`` resolves to bf16), sum the ``loss_*`` keys,
+backward (under a process group through ``DistributedDataParallel``, which averages the gradients), clip
+the gradient norm at 1.0, AdamW step (the post-hook registered by ``loss.attach(optimizer)`` clips the
+Lambda-Reg logits), scheduler step. Logs every term with a TorchRL logger, shows a progress bar, writes
+atomic, digest-verified checkpoints (state_dicts + optimiser + scheduler + every RNG + config) and
+resumes from the latest one: an interrupted run resumes to the same parameters as an uninterrupted one,
+bit for bit (``tests/reliability/test_resume.py``).
 
 Host syncs: the step's metrics stay tensors; they are read (one sync) only at logging steps and before
 a checkpoint, where a non-finite loss of any step since the last check raises ``FloatingPointError``
@@ -105,7 +105,8 @@ class Trainer:
         >>> loss = LeWMLoss(model, LambdaReg(32, kappa=2.0, num_directions=16))
         >>> opt = make_optimizer(loss.model_parameters(), loss.target_parameters())
         >>> handle = loss.attach(opt)  # the logits stay in the kappa box after every step
-        >>> batch = lambda: TensorDict({"pixels": torch.randn(4, 4, 3, 32, 32), "action": torch.randn(4, 4, 10)}, [4, 4])
+        >>> batch = lambda: TensorDict({"pixels": torch.randn(4, 4, 3, 32, 32), "action": torch.randn(4, 4, 10)},
+        ...                            [4, 4])
         >>> trainer = Trainer(loss, opt, batch, total_steps=2, progress=False)
         >>> metrics = trainer.train()
         >>> trainer.step, sorted(k for k in metrics if k.startswith("loss_"))
