@@ -374,11 +374,12 @@ def setting_key(r: dict) -> tuple:
 
 
 def pooled_rows(records: list[dict], *, num_samples: int = 10_000) -> list[dict]:
-    """Each setting against the tuned CEM over the episodes of every kappa it ran (pooled: kappa k's pairs, then
-    the next kappa's), paired: the difference of success rates with a paired-bootstrap 95 % interval over the
-    pooled episodes, the same on the pairs not solved at the start, and the ratios of plan time
-    (``search_seconds``) and FLOPs to the baseline's (mean over kappas). ``non_inferior``: the interval's lower
-    bound above -:data:`NONINFERIORITY_MARGIN`."""
+    """Each setting against the tuned CEM over the episodes of every kappa (and planner seed) it ran, each run paired
+    with the baseline of its own kappa and draw: the difference of success rates with a 95 % interval from a
+    bootstrap over the pairs (a drawn pair brings its episodes of every run: the runs plan the same pairs, and a
+    hard pair is hard in each of them, so its episodes are not independent), the same on the pairs not solved at
+    the start, and the ratios of plan time (``search_seconds``) and FLOPs to the baseline's (mean over runs).
+    ``non_inferior``: the interval's lower bound above -:data:`NONINFERIORITY_MARGIN`."""
     from aniso_rl.eval.comparison import paired_bootstrap_difference
 
     def draw(r: dict) -> tuple:  # a run is paired with the baseline of its env, kappa and planner seed
@@ -396,20 +397,23 @@ def pooled_rows(records: list[dict], *, num_samples: int = 10_000) -> list[dict]
         for r, b in zip(runs, bases):
             if r["pairs"] != b["pairs"]:
                 raise RuntimeError(f"{r['label']} planned other pairs than its baseline {b['label']}")
-        this = np.concatenate([np.asarray(r["success"], bool) for r in runs])
-        that = np.concatenate([np.asarray(b["success"], bool) for b in bases])
-        open_ = ~np.concatenate([np.asarray(b["solved_at_start"], bool) for b in bases])
-        lo, hi = paired_bootstrap_difference(that, this, num_samples=num_samples)
-        ulo, uhi = paired_bootstrap_difference(that[open_], this[open_], num_samples=num_samples)
+            if r["pairs"] != runs[0]["pairs"] or b["solved_at_start"] != bases[0]["solved_at_start"]:
+                raise RuntimeError(f"{r['label']} and {runs[0]['label']} planned other pairs: they cannot be pooled")
+        this = np.stack([np.asarray(r["success"], bool) for r in runs])  # [R, P]: runs x the shared pairs
+        that = np.stack([np.asarray(b["success"], bool) for b in bases])
+        open_ = ~np.asarray(bases[0]["solved_at_start"], bool)  # [P]
+        lo, hi = paired_bootstrap_difference(that, this, num_samples=num_samples, resample_seeds=False)
+        ulo, uhi = paired_bootstrap_difference(that[:, open_], this[:, open_], num_samples=num_samples,
+                                               resample_seeds=False)
         rows.append({
             "env": key[0], "planner": key[1], "budget": key[2], "replan_every": key[3], "cost": dict(key[4]),
             "kappas": sorted({r["kappa"] for r in runs}), "planner_seeds": sorted({r.get("planner_seed") or 0 for r in runs}),
             "episodes": int(this.size),
             "success_rate": float(this.mean()), "baseline_success_rate": float(that.mean()),
             "difference": float(this.mean() - that.mean()), "difference_ci": [lo, hi],
-            "unsolved_episodes": int(open_.sum()), "unsolved_success_rate": float(this[open_].mean()),
-            "unsolved_baseline_success_rate": float(that[open_].mean()),
-            "unsolved_difference": float(this[open_].mean() - that[open_].mean()), "unsolved_difference_ci": [ulo, uhi],
+            "unsolved_episodes": int(open_.sum()) * len(runs), "unsolved_success_rate": float(this[:, open_].mean()),
+            "unsolved_baseline_success_rate": float(that[:, open_].mean()),
+            "unsolved_difference": float(this[:, open_].mean() - that[:, open_].mean()), "unsolved_difference_ci": [ulo, uhi],
             "time_ratio": float(np.mean([r["search_seconds"] / b["search_seconds"] for r, b in zip(runs, bases)])),
             "flops_ratio": float(np.mean([r["flops_per_plan"] / b["flops_per_plan"] for r, b in zip(runs, bases)])),
             "non_inferior": bool(lo > -NONINFERIORITY_MARGIN),
@@ -437,7 +441,7 @@ def pooled_table(rows: list[dict]) -> str:
                "difference pp [95 % CI]", "non-inferior (-3 pp)", "not solved at start %", "difference pp [CI]",
                "plan time / CEM's", "FLOPs / CEM's"]
     return ("\n## Pooled over kappas (and planner seeds): each setting against the tuned CEM on the same episodes\n\n"
-            "Paired bootstrap over the pooled episodes (10,000 draws); non-inferior: the interval's lower bound above "
+            "Paired bootstrap over the pairs, each drawn pair with its episodes of every run (10,000 draws); non-inferior: the interval's lower bound above "
             f"-{100 * NONINFERIORITY_MARGIN:.0f} points. Plan time: the search's seconds per plan over the baseline's "
             "(mean over kappas; a setting that replans every block plans H times as often per episode).\n\n"
             + tables.markdown_table(headers, table) + "\n")

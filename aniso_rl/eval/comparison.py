@@ -9,7 +9,10 @@ paired: most pairs are solved by both or by neither, and only the discordant one
 
 - :func:`paired_bootstrap_difference`: the success difference ``mean(b) - mean(a)`` with a percentile
   bootstrap interval that resamples seeds and pairs (two-stage: a seed drawn twice counts twice; the pair
-  draw is shared by the drawn seeds, because pair ``p`` is the same start/goal in every seed).
+  draw is shared by the drawn seeds, because pair ``p`` is the same start/goal in every seed). With
+  ``resample_seeds=False`` the rows are fixed runs (both kappas, several planner draws) and only the pairs
+  are resampled, each pair with all of its rows: episodes of one pair are not independent (a hard pair is
+  hard in every run), so resampling them one by one makes the interval too narrow.
 - :func:`mcnemar_exact`: the exact (binomial) McNemar test on the pooled discordant pairs,
   ``p = P(|X - n/2| >= |n_b - n/2|)`` for ``X ~ Binomial(n, 1/2)``, ``n = n_a + n_b``.
 
@@ -56,12 +59,14 @@ def _check_pair(a, b) -> tuple[np.ndarray, np.ndarray]:
 
 
 def paired_bootstrap_difference(a, b, *, num_samples: int = 10_000, confidence: float = 0.95,
-                                seed: int = 0) -> tuple[float, float]:
+                                seed: int = 0, resample_seeds: bool = True) -> tuple[float, float]:
     """Percentile interval of ``mean(b) - mean(a)`` under a seeds-then-pairs bootstrap.
 
     Args:
         a, b: bool ``[S, P]`` successes of the baseline and the treatment (``[P]`` = one seed).
         num_samples: bootstrap draws. confidence: interval level. seed: the draw's generator seed.
+        resample_seeds: draw the ``S`` rows too (training seeds: a random factor); ``False`` keeps every row
+            once (fixed runs, e.g. both kappas) and resamples the pairs only, shared by all rows.
 
     With one seed this is the ordinary paired bootstrap over pairs.
     """
@@ -71,7 +76,10 @@ def paired_bootstrap_difference(a, b, *, num_samples: int = 10_000, confidence: 
     d = b.astype(np.float64) - a.astype(np.float64)  # [S, P]
     s, p = d.shape
     rng = np.random.default_rng(seed)
-    seeds = rng.integers(0, s, size=(num_samples, s))  # [N, S]
+    if resample_seeds:
+        seeds = rng.integers(0, s, size=(num_samples, s))  # [N, S]
+    else:  # every row once in every draw
+        seeds = np.broadcast_to(np.arange(s), (num_samples, s))
     pairs = rng.integers(0, p, size=(num_samples, p))  # [N, P]
     # Mean over the drawn (seed, pair) grid, d[seeds[n]][:, pairs[n]].mean() for every draw n at once.
     per_seed = d[:, pairs].mean(axis=2).T  # [S, N, P] -> [N, S]

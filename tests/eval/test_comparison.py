@@ -60,6 +60,23 @@ def test_seed_resampling_widens_the_interval_when_seeds_disagree():
     assert hi - lo > 3 * (hi_pairs - lo_pairs)
 
 
+def test_fixed_rows_resample_the_pairs_with_all_of_their_rows():
+    # Two runs that repeat each other's pairs carry no more information than one: with the rows fixed and each
+    # drawn pair bringing both rows, the interval is the single run's, not sqrt(2) narrower as over 2P episodes.
+    a, b = _pairs(300, 80, 12, 30)
+    one = paired_bootstrap_difference(a, b, num_samples=4000, resample_seeds=False)
+    two = paired_bootstrap_difference(np.stack([a, a]), np.stack([b, b]), num_samples=4000, resample_seeds=False)
+    assert two == one
+    lo_ep, hi_ep = paired_bootstrap_difference(np.concatenate([a, a]), np.concatenate([b, b]), num_samples=4000)
+    assert (hi_ep - lo_ep) / (one[1] - one[0]) == pytest.approx(2 ** -0.5, abs=0.08)
+    # fixed rows whose effects cancel on every pair: no draw picks one row alone, so every draw's mean is 0
+    a1, b1 = _pairs(400, 100, 0, 60)
+    a2, b2 = _pairs(400, 100, 60, 0)
+    lo, hi = paired_bootstrap_difference(np.stack([a1, a2]), np.stack([b1, b2]), num_samples=4000,
+                                         resample_seeds=False)
+    assert (lo, hi) == (0.0, 0.0)
+
+
 def test_compare_paired_reports_rates_intervals_and_per_seed_rates():
     a, b = _pairs(200, 40, 6, 14)
     c = compare_paired(np.stack([a, a]), np.stack([b, b]), num_samples=2000)

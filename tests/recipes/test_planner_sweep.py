@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 # 2 planners x 2 tiny budgets at replan_every 1, plus the tuned (smoke) CEM baseline at H: 5 evaluations of 4 pairs
@@ -232,6 +233,35 @@ def test_pooled_rows_pair_each_setting_with_its_baseline(recipes):
     records[2]["pairs"] = records[2]["pairs"][::-1]
     with pytest.raises(RuntimeError, match="other pairs than its baseline"):
         sweep.pooled_rows(records)
+
+
+def test_pooled_interval_resamples_pairs_not_episodes(recipes):
+    """A second draw that repeats the first one's outcomes on the same pairs adds episodes but no information: the
+    pooled interval stays the one-draw interval (a bootstrap over episodes would shrink it by sqrt(2)); runs that
+    planned other pairs than each other are refused."""
+    sweep = recipes.module("planner_sweep")
+    rng = np.random.default_rng(0)
+    pairs = [[i, i + 25] for i in range(120)]
+    base_success = rng.random(120) < 0.4
+    this_success = np.where(rng.random(120) < 0.15, ~base_success, base_success)
+
+    def record(seed, budget, success):
+        return {"env": "reacher", "kappa": 1.0, "baseline": budget == "tuned", "budget": budget, "planner_seed": seed,
+                "planner": {"name": "mppi", "replan_every": 5}, "pairs": pairs, "label": f"{seed}{budget}",
+                "success": success.tolist(), "solved_at_start": [False] * 120, "search_seconds": 1.0,
+                "flops_per_plan": 1.0}
+
+    one = [record(None, "tuned", base_success), record(None, "six", this_success)]
+    two = one + [record(1, "tuned", base_success), record(1, "six", this_success)]
+    (row_one,) = sweep.pooled_rows(one, num_samples=3000)
+    (row_two,) = sweep.pooled_rows(two, num_samples=3000)
+    assert row_two["episodes"] == 2 * row_one["episodes"] == 240
+    assert row_two["difference_ci"] == row_one["difference_ci"]
+    assert row_two["unsolved_difference_ci"] == row_one["unsolved_difference_ci"]
+    assert row_two["unsolved_episodes"] == 240
+    two[2]["pairs"] = two[3]["pairs"] = pairs[::-1]
+    with pytest.raises(RuntimeError, match="cannot be pooled"):
+        sweep.pooled_rows(two)
 
 
 @pytest.mark.parametrize("env", ["pusht", "tworoom", "reacher", "cube"])
