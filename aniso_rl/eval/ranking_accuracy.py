@@ -220,13 +220,17 @@ def compare_checkpoints(
 
 
 def paired_bootstrap_gap(acc_a, acc_b, *, num_samples: int = 10_000, confidence: float = 0.95,
-                         seed: int = 0) -> tuple[float, float]:
+                         seed: int = 0, clusters=None) -> tuple[float, float]:
     """Percentile bootstrap interval of mean(acc_b - acc_a) resampling cases (paired).
 
     ``scipy.stats.bootstrap(paired=True, method="percentile")``: one level, the cases. Evaluation pairs
     vary a lot (docs/environments.md): a gap of a few hundredths over ~40 cases needs an interval.
     (Success over several training seeds needs two levels, seeds then pairs, which scipy does not
     resample: :func:`~aniso_rl.eval.comparison.paired_bootstrap_difference`.)
+
+    ``clusters``: one label per case (the case id, where the cases of several seeds are pooled): the
+    bootstrap then draws labels, each with all of its cases, since one pair's cases in several seeds are
+    not independent; the interval is of the pooled mean ``sum(b - a) / n`` over the drawn cases.
 
     Example:
         >>> lo, hi = paired_bootstrap_gap(np.full(30, 0.5), np.full(30, 0.6))
@@ -241,6 +245,18 @@ def paired_bootstrap_gap(acc_a, acc_b, *, num_samples: int = 10_000, confidence:
                          f"and {b.shape}")
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    if clusters is not None:
+        labels = np.asarray(clusters)
+        if labels.shape != a.shape:
+            raise ValueError(f"need one cluster label per case, got shape {labels.shape} for {a.shape[0]} cases")
+        _, index = np.unique(labels, return_inverse=True)
+        sums = np.bincount(index, weights=b - a)  # [U] per label
+        counts = np.bincount(index).astype(np.float64)
+        drawn = np.random.default_rng(seed).integers(0, sums.size, size=(int(num_samples), sums.size))
+        means = sums[drawn].sum(axis=1) / counts[drawn].sum(axis=1)
+        alpha = (1.0 - confidence) / 2
+        lo, hi = np.quantile(means, [alpha, 1.0 - alpha])
+        return float(lo), float(hi)
     result = bootstrap((a, b), lambda x, y, axis: np.mean(y - x, axis=axis), paired=True, vectorized=True,
                        n_resamples=int(num_samples), confidence_level=confidence, method="percentile",
                        rng=np.random.default_rng(seed))

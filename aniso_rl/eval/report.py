@@ -701,7 +701,8 @@ def unsolved_at_start(pools: Mapping[str, list[Mapping]], record: Mapping | None
 
 def ordering_gaps(comparisons: list[Mapping], labels: tuple[str, str] = ("LeWM", "AnisoWM")) -> dict:
     """J_enc / J_pred pairwise-ordering accuracy of both checkpoints (``labels``: baseline, arm), pooled over the
-    seeds' cases, with the paired-bootstrap interval of the gap (arm - baseline)."""
+    seeds' cases, with the paired-bootstrap interval of the gap (arm - baseline) over the case ids (a case id
+    is one start/goal pair, the same in every seed: a drawn id brings its cases of every seed)."""
     from .ranking_accuracy import paired_bootstrap_gap
 
     if not comparisons:
@@ -711,7 +712,8 @@ def ordering_gaps(comparisons: list[Mapping], labels: tuple[str, str] = ("LeWM",
         base, treat = comparisons[0]["names"]
         a = np.concatenate([c["accuracy"][kind][base] for c in comparisons])
         b = np.concatenate([c["accuracy"][kind][treat] for c in comparisons])
-        lo, hi = paired_bootstrap_gap(a, b, num_samples=10_000, seed=0)
+        ids = np.concatenate([np.asarray(c["case_ids"], dtype=str) for c in comparisons])
+        lo, hi = paired_bootstrap_gap(a, b, num_samples=10_000, seed=0, clusters=ids)
         out[kind] = {labels[0]: float(a.mean()), labels[1]: float(b.mean()), "gap": float(b.mean() - a.mean()),
                      "gap_ci": [lo, hi]}
     return out

@@ -313,3 +313,34 @@ def test_paired_bootstrap_gap_is_scipys_paired_percentile_bootstrap():
         paired_bootstrap_gap(a, b[:-1])
     with pytest.raises(ValueError, match="confidence"):
         paired_bootstrap_gap(a, b, confidence=95)
+
+
+def test_clustered_gap_counts_one_pairs_cases_of_several_seeds_once():
+    """Three seeds that score the same 40 pairs identically carry one seed's information: drawing case ids (each
+    with its cases of every seed) gives the one-seed interval, where resampling the 120 cases one by one would
+    narrow it by sqrt(3)."""
+    rng = np.random.default_rng(4)
+    a = rng.uniform(0.4, 0.7, size=40)
+    b = a + rng.normal(0.02, 0.05, size=40)
+    ids = np.arange(40).astype(str)
+    one = paired_bootstrap_gap(a, b, num_samples=4000, clusters=ids)
+    three = paired_bootstrap_gap(np.tile(a, 3), np.tile(b, 3), num_samples=4000, clusters=np.tile(ids, 3))
+    assert three == pytest.approx(one, abs=1e-12)
+    lo, hi = paired_bootstrap_gap(np.tile(a, 3), np.tile(b, 3), num_samples=4000)
+    assert (hi - lo) / (one[1] - one[0]) == pytest.approx(3 ** -0.5, abs=0.1)
+    assert one[0] < (b - a).mean() < one[1]
+    with pytest.raises(ValueError, match="one cluster label per case"):
+        paired_bootstrap_gap(a, b, clusters=ids[:-1])
+
+
+def test_ordering_gaps_pool_the_seeds_over_case_ids():
+    from aniso_rl.eval.report import ordering_gaps
+
+    rng = np.random.default_rng(5)
+    a, b = rng.uniform(0.4, 0.7, size=30), rng.uniform(0.45, 0.75, size=30)
+    comparison = {"names": ["LeWM", "AnisoWM"], "case_ids": [str(i) for i in range(30)],
+                  "accuracy": {"enc": {"LeWM": a.tolist(), "AnisoWM": b.tolist()}}}
+    one, three = ordering_gaps([comparison]), ordering_gaps([comparison] * 3)
+    assert (one["cases"], three["cases"], three["seeds"]) == (30, 90, 3)
+    assert three["enc"]["gap"] == pytest.approx(one["enc"]["gap"])
+    assert three["enc"]["gap_ci"] == pytest.approx(one["enc"]["gap_ci"], abs=1e-12)
