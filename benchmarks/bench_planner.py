@@ -22,7 +22,10 @@ benchmarks/results/planner.json and prints a table.
 ``--compare NAME:OPTION=VALUE,...`` (repeatable) also times other planners of ``aniso_rl.planners.PLANNERS``
 against our fp32 CEM at each preset's budget (the listed options on top of it, e.g. ``cem:optim_steps=6`` or
 ``icem:optim_steps=3``): whole plans, alternated with the CEM's plans (order swapped every round), the ratio of
-median seconds per plan and the FLOPs of each (``compare`` in the JSON).
+median seconds per plan and the FLOPs of each (``compare`` in the JSON). ``--baseline NAME:OPTION=VALUE,...``
+sets the plan the ratios are to (default ``cem``: the preset's CEM budget; ``cem:optim_steps=30`` the tuned
+CEM of PushT, Reacher and Cube at the cpu preset). ``--envs E`` plans E environments per call, as the
+evaluation does (the cpu preset's ``eval.num_envs`` is 10): seconds are per call, so per plan of all E envs.
 """
 
 from __future__ import annotations
@@ -142,9 +145,11 @@ def parse_planner(text: str) -> tuple[str, dict]:
     return name.strip(), options
 
 
-def bench_against_cem(preset: str, planners: list[tuple[str, dict]], repeats: int, envs: int, quick: bool) -> dict:
-    """Seconds and FLOPs per plan of each planner in ``planners`` (its options on top of ``preset``'s CEM budget)
-    and of the fp32 CEM at that budget, whole plans alternated in the same run; ratios to the CEM's median."""
+def bench_against_cem(preset: str, planners: list[tuple[str, dict]], repeats: int, envs: int, quick: bool,
+                      baseline: tuple[str, dict] = ("cem", {})) -> dict:
+    """Seconds and FLOPs per plan of each planner in ``planners`` and of ``baseline`` (each: its options on top of
+    ``preset``'s CEM budget; default the fp32 CEM at that budget), whole plans alternated in the same run, all in
+    fp32; ratios to the baseline's median (``ratio_to_cem``, ``flops_ratio_to_cem``; ``baseline``: its label)."""
     from aniso_rl.planners import PlannerConfig, planner_options
 
     budget = cem_budget(preset)
@@ -154,11 +159,19 @@ def bench_against_cem(preset: str, planners: list[tuple[str, dict]], repeats: in
     gen = torch.Generator().manual_seed(1)
     z0 = torch.randn(envs, model.latent_dim, generator=gen)
     goal = torch.randn(envs, model.latent_dim, generator=gen)
-    configs = {"cem": PlannerConfig.from_budget(budget)}
-    for name, options in planners:
+
+    def label_of(name: str, options: dict) -> str:
+        return name if not options else f"{name}:" + ",".join(f"{k}={v}" for k, v in options.items())
+
+    configs = {}
+    for name, options in [baseline, *planners]:
         known = planner_options(name)
-        config = PlannerConfig(name, {**{k: v for k, v in budget.items() if k in known}, **options})
-        configs[f"{name}:" + ",".join(f"{k}={v}" for k, v in options.items())] = config
+        label = label_of(name, options)
+        while label in configs:  # a second copy of a plan (the timing noise between equal plans)
+            label += "'"
+        configs[label] = PlannerConfig(name, {**{k: v for k, v in budget.items() if k in known},
+                                                                **options})
+    base = label_of(*baseline)
     built = {label: c.build(model, seed=0) for label, c in configs.items()}
     runs = {label: (lambda p=p: p.plan(z0, goal)) for label, p in built.items()}
     flops = {label: count_flops(fn) for label, fn in runs.items()}
@@ -172,10 +185,11 @@ def bench_against_cem(preset: str, planners: list[tuple[str, dict]], repeats: in
             fn()
             times[label].append(time.perf_counter() - t0)
     med = {label: statistics.median(v) for label, v in times.items()}
-    return {"budget": budget, "envs": envs, "planners": {label: c.as_dict() for label, c in configs.items()},
+    return {"budget": budget, "envs": envs, "baseline": base,
+            "planners": {label: c.as_dict() for label, c in configs.items()},
             "seconds_per_plan": times, "median_seconds_per_plan": med,
-            "ratio_to_cem": {label: med[label] / med["cem"] for label in med},
-            "flops_per_plan": flops, "flops_ratio_to_cem": {label: flops[label] / flops["cem"] for label in flops}}
+            "ratio_to_cem": {label: med[label] / med[base] for label in med},
+            "flops_per_plan": flops, "flops_ratio_to_cem": {label: flops[label] / flops[base] for label in flops}}
 
 
 def ranking_agreement(model, z0, goal, budget, top_k: int) -> dict:
@@ -205,6 +219,8 @@ def main() -> None:
                         help="time the bf16 planner even without bf16 matrix hardware (hours: the emulation)")
     parser.add_argument("--compare", action="append", default=[], metavar="NAME:OPTION=VALUE,...",
                         help="also time this planner against our fp32 CEM (whole plans, same run); repeatable")
+    parser.add_argument("--baseline", default="cem", metavar="NAME:OPTION=VALUE,...",
+                        help="the plan --compare's ratios are to (default: the preset's CEM budget)")
     parser.add_argument("--compare-only", action="store_true", help="only the --compare timings (not the kernels')")
     parser.add_argument("--out", type=Path, default=None,
                         help="default: results/planner.json, or planner_no_bf16_hardware.json without bf16 hardware")
@@ -224,7 +240,8 @@ def main() -> None:
         if not args.compare_only:
             results[preset] = bench_preset(preset, repeats, args.envs, args.quick, bf16=skipped is None)
         if compare:
-            compared[preset] = bench_against_cem(preset, compare, max(3, repeats), args.envs, args.quick)
+            compared[preset] = bench_against_cem(preset, compare, max(3, repeats), args.envs, args.quick,
+                                                 baseline=parse_planner(args.baseline))
     machine_end = machine_record(args.threads)
     # the less loaded of the two peak measurements: do not flatter the fractions
     peak = {k: max(machine["matmul_peak_gflops"][k], machine_end["matmul_peak_gflops"][k]) for k in ("fp32", "bf16")}
@@ -244,7 +261,7 @@ def main() -> None:
     print_machine(machine)
     for preset, c in compared.items():
         for label, ratio in c["ratio_to_cem"].items():
-            print(f"{preset:<7} {label:<40} {c['median_seconds_per_plan'][label]:>9.3f} s/plan  {ratio:>6.3f}x of CEM "
+            print(f"{preset:<7} {label:<40} {c['median_seconds_per_plan'][label]:>9.3f} s/plan  {ratio:>6.3f}x of {c['baseline']} "
                   f"({c['flops_ratio_to_cem'][label]:.3f}x its FLOPs)")
     if not results:
         print(f"wrote {out}")

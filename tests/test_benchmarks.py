@@ -42,6 +42,19 @@ def test_compare_option_parsing(bench):
         bench_planner.parse_planner("cem:optim_steps")
 
 
+def test_compare_against_a_baseline(bench):
+    """Ratios are to ``baseline``'s plan; a repeated plan is kept as a second copy, not dropped."""
+    _, bench_planner = bench
+    out = bench_planner.bench_against_cem("smoke", [("cem", {}), ("icem", {"optim_steps": 1}), ("cem", {})], repeats=1,
+                                          envs=2, quick=True, baseline=("cem", {"optim_steps": 1}))
+    assert out["baseline"] == "cem:optim_steps=1" and out["envs"] == 2
+    assert list(out["ratio_to_cem"]) == ["cem:optim_steps=1", "cem", "icem:optim_steps=1", "cem'"]
+    assert out["ratio_to_cem"]["cem:optim_steps=1"] == 1.0
+    # --quick plans 2 iterations; the baseline 1 of the same population: twice its FLOPs (less a per-plan term)
+    assert out["flops_ratio_to_cem"]["cem"] == pytest.approx(2.0, rel=0.01) == out["flops_ratio_to_cem"]["cem'"]
+    assert out["planners"]["icem:optim_steps=1"]["name"] == "icem"
+
+
 @pytest.fixture(scope="module")
 def gpu_check():
     sys.path.insert(0, str(BENCHMARKS))

@@ -52,7 +52,8 @@ __all__ = [
     "README_END",
     "PROTOCOL_ARGUMENTS", "RUN_KEYS", "override_key", "check_overrides", "protocol_settings", "settings_mismatch",
     "run_settings", "harder_settings", "load_records", "read_record", "train_arguments", "check_run_arguments",
-    "run_script", "evaluation_overrides", "dataset_identity", "same_data", "run_preset", "record_run", "pair_record",
+    "run_script", "evaluation_overrides", "protocol_planner", "PROTOCOL_PLANNER", "dataset_identity", "same_data",
+    "run_preset", "record_run", "pair_record",
     "pair_states_match", "check_pair_record", "ensure_pair_records", "add_random_repeats", "random_repeats_missing",
     "SummarySpec", "summarize", "summary_markdown", "readme_markdown", "unsolved_at_start", "by_difficulty",
     "ordering_gaps",
@@ -383,10 +384,29 @@ def load_records(results, kind: str = "runs") -> list[tuple[Path, dict]]:
     return named
 
 
+PROTOCOL_PLANNER = "planner=cem"
+
+
+def protocol_planner(overrides) -> list[str]:
+    """``["planner=cem"]``, unless ``overrides`` choose the planner themselves (``planner=...``).
+
+    The comparison's protocol plans with LeWM's CEM on the tuned budget, whatever the preset's default planner
+    is (iCEM at the cpu preset). Its runs and re-evaluations say so on the command line: compare.py,
+    kappa_sweep.py, lever.py and the harder variant.
+
+    Example:
+        >>> protocol_planner(["preset.train.steps=6"]), protocol_planner(["planner=icem", "planner.top_k=8"])
+        (['planner=cem'], [])
+    """
+    chosen = any(override_key(o) == "planner" for o in overrides)
+    return [] if chosen else [PROTOCOL_PLANNER]
+
+
 def train_arguments(env: str, *, preset: str, split_seed: int, num_pairs: int, pair_seed: int, kappa, seed: int,
                     out_dir, data_seed: int, data_dir=None, train_overrides=(), extra=()) -> list[str]:
     """The ``train_lewm.py`` arguments of one run of the comparison's protocol (``kappa`` as it is to be
-    written, ``extra``: an arm's or a lever's overrides, last).
+    written, ``extra``: an arm's or a lever's overrides, last; ``planner=cem`` unless they choose the planner:
+    :func:`protocol_planner`).
 
     Example:
         >>> train_arguments("pusht", preset="cpu", split_seed=0, num_pairs=200, pair_seed=0, kappa=1.0, seed=42,
@@ -397,21 +417,26 @@ def train_arguments(env: str, *, preset: str, split_seed: int, num_pairs: int, p
     return [f"env={env}", f"preset={preset}", f"split_seed={split_seed}", f"preset.eval.num_pairs={num_pairs}",
             f"preset.eval.seed={pair_seed}", f"kappa={kappa}", f"seed={seed}", f"out_dir={out_dir}",
             f"data_seed={data_seed}", "require_data_seed=true", "evaluate=true", *data,
-            *(str(o) for o in train_overrides), *(str(o) for o in extra)]
+            *protocol_planner([*train_overrides, *extra]), *(str(o) for o in train_overrides),
+            *(str(o) for o in extra)]
 
 
 def check_run_arguments(run_dir, args: Sequence[str]) -> None:
     """Refuse a finished run directory whose last train_lewm.py process had other arguments than ``args``
     (its result would be recorded under this invocation's settings); paths (``out_dir``, ``data_dir``: the
-    dataset is identified by its checksums) are not compared, and a directory without hydra records passes."""
+    dataset is identified by its checksums) are not compared, and a directory without hydra records passes.
+    A run whose arguments choose no planner was started before the protocol named its planner, when every
+    preset's default was CEM: it matches ``args`` with ``planner=cem``."""
     from omegaconf import OmegaConf
 
     records = sorted(Path(run_dir).glob("hydra/*/.hydra/overrides.yaml"))
     if not records:
         return
     keep = lambda items: [str(a) for a in items if not str(a).startswith(("out_dir=", "data_dir="))]
-    ran = keep(OmegaConf.load(records[-1]))
-    if ran != keep(args):
+    ran, now = keep(OmegaConf.load(records[-1])), keep(args)
+    if not any(override_key(a) == "planner" for a in ran):
+        now = [a for a in now if a != PROTOCOL_PLANNER]
+    if ran != now:
         raise RuntimeError(f"{run_dir} holds a finished run of other arguments ({' '.join(ran)}) than this "
                            f"invocation's ({' '.join(keep(args))}): move it aside to train it anew")
 
@@ -428,16 +453,20 @@ def run_script(cmd: Sequence[str], *, prefix: str | None = None) -> None:
 
 
 def evaluation_overrides(overrides) -> list[str]:
-    """The train overrides that set the evaluation's planner (``planner``, ``planner.*``, ``preset.planning.*``):
-    a re-evaluation of the run's checkpoint (the harder variant) plans with the run's planner.
+    """The train overrides that set the evaluation's planner (``planner``, ``planner.*``, ``preset.planning.*``),
+    after the protocol's ``planner=cem`` where they choose none (:func:`protocol_planner`): a re-evaluation of
+    the run's checkpoint (the harder variant) plans with the run's planner.
 
     Example:
         >>> evaluation_overrides(["planner=icem", "preset.train.steps=6", "preset.planning.optim_steps=3"])
         ['planner=icem', 'preset.planning.optim_steps=3']
+        >>> evaluation_overrides(["preset.train.steps=6", "planner.top_k=8"])
+        ['planner=cem', 'planner.top_k=8']
     """
     keys = [(str(o), override_key(o)) for o in overrides]
-    return [o for o, k in keys if k.split(".")[0] == "planner" or k.startswith("preset.planning.")
-            or k == "preset.planning"]
+    return [*protocol_planner(overrides),
+            *(o for o, k in keys if k.split(".")[0] == "planner" or k.startswith("preset.planning.")
+              or k == "preset.planning")]
 
 
 def dataset_identity(path) -> dict:

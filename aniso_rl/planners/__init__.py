@@ -3,8 +3,9 @@ optimiser), LeWM's latent CEM (a TorchRL MPC planner), iCEM, MPPI, gradient desc
 same batched rollout, the planners by name (:data:`PLANNERS`, :class:`PlannerConfig`,
 :func:`make_latent_planner`: :mod:`aniso_rl.planners.registry`), the costs, the simulator stand-in for the
 world model (:mod:`aniso_rl.planners.simulator`: search on the true env), the named CEM budgets (those of the
-recipes' presets, :mod:`aniso_rl.planners.budgets`), and the module that resets the latent env from pixels (to put
-before TorchRL's stock ``CEMPlanner`` / ``MPPIPlanner``).
+recipes' presets, :mod:`aniso_rl.planners.budgets`), each preset's default planner
+(:mod:`aniso_rl.planners.defaults`), and the module that resets the latent env from pixels (to put before
+TorchRL's stock ``CEMPlanner`` / ``MPPIPlanner``).
 
 ``LatentWorldModelEnv`` lives in :mod:`aniso_rl.envs.model_based` (beside TorchRL's
 ``torchrl.envs.model_based``); it is re-exported here because the planners are built on it.
@@ -13,6 +14,7 @@ before TorchRL's stock ``CEMPlanner`` / ``MPPIPlanner``).
 from ..envs.model_based import LatentWorldModelEnv
 from .budgets import CEM_BUDGETS, CEMBudget, cem_budget
 from .cem import LatentCEMPlanner
+from .defaults import DEFAULT_PLANNER_NAMES, ICEM_BUDGETS, default_planner
 from .gradient import LatentCEMGradPlanner, LatentGradientPlanner
 from .icem import LatentICEMPlanner, colored_noise
 from .costs import (GOAL_COSTS, CumulativeGoalCost, GoalCost, TerminalGoalCost, make_goal_cost, squared_distance,
@@ -27,7 +29,7 @@ __all__ = [
     "LatentMPCPlanner", "PlanProblem", "LatentCEMPlanner",
     "LatentICEMPlanner", "colored_noise", "LatentMPPIPlanner", "LatentGradientPlanner", "LatentCEMGradPlanner",
     "PLANNERS", "PlannerConfig", "make_latent_planner", "planner_class", "planner_options",
-    "CEMBudget", "CEM_BUDGETS", "cem_budget",
+    "CEMBudget", "CEM_BUDGETS", "cem_budget", "DEFAULT_PLANNER_NAMES", "ICEM_BUDGETS", "default_planner",
     "GoalCost", "TerminalGoalCost", "CumulativeGoalCost", "GOAL_COSTS", "make_goal_cost", "target_metric",
     "squared_distance",
     "LatentWorldModelEnv", "LatentStateFromPixels",

@@ -2,7 +2,8 @@
 defaults:
   - env: tworoom
   - preset: cpu
-  - planner: cem                       # the planner (configs/planner/<name>.yaml) on the preset's planning budget
+  - planner: ${preset}_default        # the preset's default planner (configs/planner/<preset>_default.yaml; cpu: iCEM,
+                                       # paper / smoke: CEM); planner=cem|icem|mppi|grad|cem_grad picks another
   - optional tuned: ${env}_${preset}   # per-env settings of the preset (configs/tuned/)
   - _self_
 

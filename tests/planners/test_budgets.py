@@ -1,5 +1,5 @@
-"""The named CEM budgets of the library are exactly the recipes' (every preset x env config composed, with the
-default planner=cem)."""
+"""The named CEM budgets and default planners of the library are exactly the recipes' (every preset x env config
+composed, with the preset's default planner and with planner=cem)."""
 
 import dataclasses
 from pathlib import Path
@@ -8,7 +8,8 @@ import pytest
 from omegaconf import OmegaConf
 
 from aniso_rl.eval import CEMConfig, EvaluationConfig
-from aniso_rl.planners import CEM_BUDGETS, CEMBudget, LatentCEMPlanner, PlannerConfig, cem_budget
+from aniso_rl.planners import (CEM_BUDGETS, DEFAULT_PLANNER_NAMES, ICEM_BUDGETS, CEMBudget, LatentCEMPlanner,
+                               PlannerConfig, cem_budget, default_planner)
 
 CONFIGS = Path(__file__).resolve().parents[2] / "recipes" / "configs"
 PRESETS = sorted(p.stem for p in (CONFIGS / "preset").glob("*.yaml"))
@@ -20,15 +21,47 @@ ENVS = sorted(p.stem for p in (CONFIGS / "env").glob("*.yaml"))
 def test_every_composed_recipe_config_plans_with_the_librarys_budget(recipes, recipe, preset):
     extra = ["checkpoint=m.pt", "data_dir=d"] if recipe == "evaluate" else []
     for env in ENVS:
-        cfg = recipes.compose(recipe, [f"env={env}", f"preset={preset}", *extra])
+        default = recipes.compose(recipe, [f"env={env}", f"preset={preset}", *extra])
+        assert PlannerConfig.from_dict(default.planner) == default_planner(preset, env=env), (env, preset)
+        assert default.planner.name == DEFAULT_PLANNER_NAMES[preset]
+        cfg = recipes.compose(recipe, [f"env={env}", f"preset={preset}", "planner=cem", *extra])
         budget = cem_budget(preset, env=env)
-        assert CEMBudget(**cfg.preset.planning) == budget, (env, preset)
-        # the default planner is CEM with exactly that budget and LeWM's other options
-        assert cfg.planner.name == "cem"
+        assert CEMBudget(**cfg.preset.planning) == budget == CEMBudget(**default.preset.planning), (env, preset)
+        # planner=cem is CEM with exactly that budget and LeWM's other options
         assert PlannerConfig.from_dict(cfg.planner) == PlannerConfig.from_budget(budget), (env, preset)
         config = EvaluationConfig.from_preset(cfg.preset, cfg.env, planner=cfg.planner)
         assert config.cem == budget and config.planner.options["keep_mean"] is True
         assert config.planner.options["init_std"] == 1.0 and config.planner.options["clamp_candidates"] is True
+
+
+def test_the_cpu_presets_default_is_icem_at_a_fifth_of_the_tuned_cems_flops(recipes):
+    """iCEM's budget per env: 220 x 30 (top 16) where the tuned CEM is 300 x 30, 130 x 8 (top 10) where it is
+    300 x 10, the settings docs/planning.md measured non-inferior; iCEM's other options its defaults."""
+    for env in ENVS:
+        cfg = recipes.compose("train_lewm", [f"env={env}", "preset=cpu"])
+        p = cfg.planner
+        want = (220, 16, 30) if cem_budget("cpu", env=env).optim_steps == 30 else (130, 10, 8)
+        assert (p.name, p.num_candidates, p.top_k, p.optim_steps) == ("icem", *want), env
+        assert (p.noise_beta, p.population_decay, p.keep_elites, p.momentum) == (2.0, 1.25, 0.3, 0.1)
+        assert (p.planning_horizon, p.replan_every) == (5, 5)
+        assert CEMBudget(**{**cfg.preset.icem_planning, "planning_horizon": 5, "replan_every": 5}) == \
+            ICEM_BUDGETS.get(f"{env}_cpu", ICEM_BUDGETS["cpu"])
+        # one option on the command line beats the budget, the rest stays
+        p = recipes.compose("train_lewm", [f"env={env}", "preset=cpu", "planner.optim_steps=4"]).planner
+        assert (p.name, p.num_candidates, p.optim_steps) == ("icem", want[0], 4)
+    # planner=icem is iCEM on the CEM's budget, as the planner sweep runs it
+    p = recipes.compose("train_lewm", ["env=pusht", "preset=cpu", "planner=icem"]).planner
+    assert (p.num_candidates, p.top_k, p.optim_steps) == (300, 30, 30)
+
+
+def test_every_preset_has_a_default_planner():
+    assert set(DEFAULT_PLANNER_NAMES) == set(PRESETS) == {p.stem.removesuffix("_default")
+                                                          for p in (CONFIGS / "planner").glob("*_default.yaml")}
+    tuned = {p.stem for p in (CONFIGS / "tuned").glob("*.yaml")
+             if "icem_planning" in OmegaConf.load(p).get("preset", {})}
+    assert set(ICEM_BUDGETS) == {"cpu"} | tuned
+    with pytest.raises(KeyError, match="no default planner for preset 'tiny'"):
+        default_planner("tiny")
 
 
 def test_the_presets_budgets_are_todays_numbers(recipes):
@@ -37,7 +70,7 @@ def test_the_presets_budgets_are_todays_numbers(recipes):
         b = CEMBudget(**recipes.compose("train_lewm", [f"preset={preset}"]).preset.planning)
         assert (b.num_candidates, b.top_k, b.optim_steps, b.planning_horizon, b.replan_every) == numbers, preset
     for env in ("pusht", "reacher", "cube"):  # their tuned files: the paper's 30 iterations
-        assert recipes.compose("train_lewm", [f"env={env}", "preset=cpu"]).planner.optim_steps == 30, env
+        assert recipes.compose("train_lewm", [f"env={env}", "preset=cpu", "planner=cem"]).planner.optim_steps == 30
 
 
 def test_every_library_budget_is_a_preset_or_a_tuned_file():

@@ -109,7 +109,7 @@ def test_run_one_builds_the_comparisons_command(recipes, ks, monkeypatch, tmp_pa
     assert ks.run_one(cfg, "pusht", 4.0, 3072) == Path("outputs/kappa_sweep/pusht_cpu/kappa4_seed3072")
     command = ("env=pusht preset=cpu split_seed=0 preset.eval.num_pairs=200 preset.eval.seed=0 kappa=4 seed=3072 "
                "out_dir=outputs/kappa_sweep/pusht_cpu/kappa4_seed3072 data_seed=3072 require_data_seed=true "
-               "evaluate=true")  # the lead's command line, verbatim
+               "evaluate=true planner=cem")  # the lead's command line, verbatim, with the comparison's planner named
     expected = command.split(" ")
     assert seen == [[sys.executable, str(ROOT / "recipes" / "train_lewm.py"), *expected]]
     assert ks.train_arguments(cfg, "pusht", 1.25, 3072)[5:8] == [

@@ -23,7 +23,9 @@ def test_untuned_pairs_keep_the_preset(recipes, env, preset):
     cfg = recipes.compose("train_lewm", [f"env={env}", f"preset={preset}"])
     base = OmegaConf.load(TUNED.parent / "preset" / f"{preset}.yaml")
     assert cfg.preset.train.steps == base.train.steps and cfg.preset.planning.optim_steps == base.planning.optim_steps
-    assert cfg.planner.optim_steps == base.planning.optim_steps
+    # the preset's default planner on the preset's own budget (cpu: iCEM's icem_planning, else CEM's planning)
+    budget = base.icem_planning if preset == "cpu" else base.planning
+    assert cfg.planner.optim_steps == budget.optim_steps and cfg.planner.num_candidates == budget.num_candidates
 
 
 def test_a_command_line_override_beats_the_tuned_file(recipes):

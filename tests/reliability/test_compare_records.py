@@ -107,6 +107,28 @@ def test_a_finished_run_directory_of_other_arguments_is_not_recorded(tmp_path, c
                                                      "preset.train.steps=6) than this invocation's (kappa=1.0 "
                                                      "preset.train.steps=30)")):
         report.check_run_arguments(run, ["kappa=1.0", f"out_dir={run}", "preset.train.steps=30"])
+    # a run that chose no planner planned with CEM, every preset's default when it ran: planner=cem matches it
+    report.check_run_arguments(run, ["kappa=1.0", "planner=cem", f"out_dir={run}", "preset.train.steps=6"])
+    with pytest.raises(RuntimeError, match="other arguments"):
+        report.check_run_arguments(run, ["kappa=1.0", "planner=icem", f"out_dir={run}", "preset.train.steps=6"])
+    (run / "hydra" / "2026-01-02_00-00-00" / ".hydra").mkdir(parents=True)
+    (run / "hydra" / "2026-01-02_00-00-00" / ".hydra" / "overrides.yaml").write_text("- kappa=1.0\n- planner=cem\n")
+    with pytest.raises(RuntimeError, match="other arguments"):  # a run that named CEM is not a default run
+        report.check_run_arguments(run, ["kappa=1.0"])
+
+
+def test_the_comparisons_runs_plan_with_cem_whatever_the_presets_default(recipes):
+    """compare.py / kappa_sweep.py / lever.py runs and their re-evaluations name LeWM's CEM unless an override
+    chooses a planner; the cpu preset's default (iCEM) never enters the comparison."""
+    args = report.train_arguments("pusht", preset="cpu", split_seed=0, num_pairs=200, pair_seed=0, kappa=1.0,
+                                  seed=42, out_dir="o", data_seed=3072, train_overrides=["preset.train.steps=6"])
+    assert args.count("planner=cem") == 1 and args[-1] == "preset.train.steps=6"
+    assert recipes.compose("train_lewm", [a for a in args if not a.startswith("out_dir=")]).planner.name == "cem"
+    assert recipes.compose("train_lewm", ["env=pusht", "preset=cpu"]).planner.name == "icem"  # the default
+    chosen = report.train_arguments("pusht", preset="cpu", split_seed=0, num_pairs=200, pair_seed=0, kappa=1.0,
+                                    seed=42, out_dir="o", data_seed=3072, extra=["planner=mppi"])
+    assert "planner=cem" not in chosen and chosen[-1] == "planner=mppi"
+    assert report.evaluation_overrides(["preset.train.steps=6"]) == ["planner=cem"]
 
 
 # ---- aggregation: labels and counts from the records, mixed records refused --------------------------------

@@ -1,4 +1,5 @@
-# LeWM's latent CEM (aniso_rl.planners.LatentCEMPlanner; planner=cem, the default). The budget fields come from
+# LeWM's latent CEM (aniso_rl.planners.LatentCEMPlanner; the default of the paper and smoke presets,
+# configs/planner/<preset>_default.yaml). The budget fields come from
 # the preset's planning: section (per env from configs/tuned/); any option can be set for one run
 # (planner.optim_steps=30). The other planners: planner=icem | mppi | grad | cem_grad.
 name: cem

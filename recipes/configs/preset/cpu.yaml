@@ -59,3 +59,10 @@ planning:
   optim_steps: 10
   planning_horizon: 5
   replan_every: 5
+# The default planner's budget (configs/planner/cpu_default.yaml: iCEM, a fifth of the tuned CEM's FLOPs and
+# plan time, non-inferior in every env: docs/planning.md; exactly aniso_rl.planners.ICEM_BUDGETS["cpu"]).
+# planner=cem plans LeWM's CEM on `planning:` instead; the tuned files set both per env.
+icem_planning:
+  num_candidates: 130
+  top_k: 10
+  optim_steps: 8

@@ -9,3 +9,7 @@ preset:
     steps: 4000            # at 96 px 4,000 steps fit better than 8,000 at 64 px (loss 0.024 vs 0.027) in ~34 min here
   planning:                # planner=cem: aniso_rl.planners.CEM_BUDGETS["reacher_cpu"] (tests/planners/test_budgets.py)
     optim_steps: 30        # the paper's 30 iterations (10: the cpu preset)
+  icem_planning:           # the default planner (iCEM): aniso_rl.planners.ICEM_BUDGETS["reacher_cpu"], a fifth of the
+    num_candidates: 220    # tuned CEM's FLOPs (0.197x): the population shrinks 1.25x per iteration to 2K = 32
+    top_k: 16
+    optim_steps: 30
