@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from aniso_rl.eval import CEMConfig, EvaluationConfig, make_planner, recorded_planner
-from aniso_rl.planners import PLANNERS, PlannerConfig
+from aniso_rl.planners import PLANNERS, PlannerConfig, default_planner
 from aniso_rl.training import make_world_model
 
 CONFIGS = Path(__file__).resolve().parents[2] / "recipes" / "configs"
@@ -19,14 +19,17 @@ PRESETS = sorted(p.stem for p in (CONFIGS / "preset").glob("*.yaml"))
 @pytest.mark.parametrize("recipe", ["evaluate", "train_lewm"])
 def test_from_preset_takes_every_setting_of_the_hydra_config(recipes, recipe, preset):
     overrides = [f"preset={preset}", "env=pusht"] + (["checkpoint=m.pt", "data_dir=d"] if recipe == "evaluate" else [])
-    cfg = recipes.compose(recipe, overrides)
+    default = recipes.compose(recipe, overrides)  # the preset's default planner (cpu: iCEM)
+    assert EvaluationConfig.from_preset(default.preset, default.env, planner=default.planner).planner == \
+        default_planner(preset, env="pusht")
+    cfg = recipes.compose(recipe, [*overrides, "planner=cem"])
     config = EvaluationConfig.from_preset(cfg.preset, cfg.env, planner=cfg.planner, split_seed=7)
     e = cfg.preset.eval
     assert (config.num_pairs, config.num_envs, config.parallel, config.split, config.seed) == (
         e.num_pairs, e.num_envs, e.parallel, e.split, e.seed)
     assert (config.goal_offset, config.budget) == (cfg.env.eval_offset, cfg.env.eval_budget)
     assert config.precision == cfg.preset.precision and config.cem == CEMConfig(**cfg.preset.planning)
-    # the default planner=cem composes to exactly what from_preset plans without a planner: CEM on the budget
+    # planner=cem composes to exactly what from_preset plans without a planner: CEM on the budget
     assert config == EvaluationConfig.from_preset(cfg.preset, cfg.env, split_seed=7)
     assert config.split_seed == 7 and config.val_fraction is None and config.random_baseline
 
