@@ -42,6 +42,9 @@ def main(rank: int, world: int, init_file: str, out_file: str, masked: bool = Fa
         dist.all_reduce(p.grad)
         p.grad /= world
     torch.save({"stat": stat.detach(), "enc_grad": enc.weight.grad, "alpha_grad": reg.target.alpha.grad}, out_file)
+    # Both ranks reach teardown before either leaves: a gloo rank that destroys its group while its peer is
+    # still writing its result can leave the peer waiting in its own destroy (seen once under a full CI run).
+    dist.barrier()
     dist.destroy_process_group()
 
 

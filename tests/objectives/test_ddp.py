@@ -36,8 +36,12 @@ def _run_ranks(tmp_path, *extra):
                          env=env)
         for r in range(2)
     ]
-    for p in procs:
-        assert p.wait(timeout=120) == 0
+    try:
+        for p in procs:
+            assert p.wait(timeout=120) == 0
+    finally:  # a rank left waiting for its peer must not outlive the test
+        for p in procs:
+            p.kill()
     return [torch.load(tmp_path / f"out{r}.pt", weights_only=True) for r in range(2)]
 
 

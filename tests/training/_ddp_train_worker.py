@@ -27,6 +27,9 @@ def main(rank: int, world: int, init_file: str, out_file: str) -> None:
     metrics = trainer.train()
     flat = torch.cat([p.detach().reshape(-1) for p in loss.parameters()])
     torch.save({"params": flat, "loss": metrics["loss_total"], "alpha": loss.regularizer.target.alpha.detach()}, out_file)
+    # Both ranks reach teardown before either leaves: a gloo rank that destroys its group while its peer is
+    # still writing its result can leave the peer waiting in its own destroy (seen once under a full CI run).
+    dist.barrier()
     dist.destroy_process_group()
 
 
