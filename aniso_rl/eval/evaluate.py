@@ -186,7 +186,8 @@ class EvaluationConfig:
         """The recipes' evaluation settings: ``preset.eval`` (pairs, envs, split, seed), ``preset.precision``,
         the env's ``eval_offset`` / ``eval_budget`` and ``planner``, the recipe's ``planner`` node (hydra nodes or
         dicts); ``planner=None``: CEM on the preset's ``planning`` budget (what ``planner=cem`` composes to;
-        the recipes' default at the cpu preset is iCEM: :func:`aniso_rl.planners.default_planner`). ``overrides``: any other field (``split_seed=...``, ``random_baseline=...``).
+        the recipes' default at the cpu preset is iCEM: :func:`aniso_rl.planners.default_planner`).
+        ``overrides``: any other field (``split_seed=...``, ``random_baseline=...``).
 
         A preset with a ``cem`` section is refused, naming its replacement, and so is a ``planning`` field
         other than the budget's (``num_candidates``, ``top_k``, ``optim_steps``, ``planning_horizon``,

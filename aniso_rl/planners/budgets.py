@@ -3,7 +3,8 @@ per-env tuned settings (``<env>_<preset>``), so a library user plans with the re
 
 The recipes' yaml holds the same numbers (the ``planning:`` section of ``recipes/configs/preset/<preset>.yaml``,
 overridden per env by ``recipes/configs/tuned/<env>_<preset>.yaml``, which ``planner=cem`` plans with: the
-default at the paper and smoke presets; the cpu preset's default is iCEM, :mod:`aniso_rl.planners.defaults`): the library never reads the yaml, and ``tests/planners/test_budgets.py`` checks that every composed
+default at the paper and smoke presets; the cpu preset's default is iCEM, :mod:`aniso_rl.planners.defaults`):
+the library never reads the yaml, and ``tests/planners/test_budgets.py`` checks that every composed
 recipe config and this table agree exactly. Other planners by name: :mod:`aniso_rl.planners.registry`.
 
     name            N candidates  K elites  iterations  H blocks  replan every

@@ -7,8 +7,9 @@ difference over both kappas, in points [95 % CI] (docs/planning.md):
   (1,200), all at 220 x 30 with 16 elites;
 * TwoRoom -0.9 [-2.9, +1.3] (1,200) at 130 x 8 with 10 elites.
 
-Planning the cpu preset's 10 envs per call, its plans take 0.19x / 0.15x of the tuned CEM's time. So the
-per-env budget is a fifth of that env's tuned CEM budget (``cem_budget``):
+Planning the cpu preset's 10 envs per call, its plans take 0.157-0.163x (220 x 30) and 0.144-0.166x (130 x 8)
+of the tuned CEM's time at one and two threads. The per-env budget is a fifth of that env's tuned CEM budget
+(``cem_budget``):
 
     preset  env                  planner  N candidates  K elites  iterations  FLOPs / tuned CEM's
     paper   every env            cem      300           30        30          1

@@ -1,13 +1,11 @@
 """DDP: the all-reduced statistic over two gloo ranks equals the single-process full-batch one."""
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import torch
 
 from aniso_rl.objectives import LambdaReg
+from tests.ranks import run_ranks
 
 from ._ddp_worker import global_mask
 
@@ -29,19 +27,7 @@ def _single_process(mask=None):
 
 
 def _run_ranks(tmp_path, *extra):
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    init = tmp_path / "init"
-    procs = [
-        subprocess.Popen([sys.executable, str(WORKER), str(r), "2", str(init), str(tmp_path / f"out{r}.pt"), *extra],
-                         env=env)
-        for r in range(2)
-    ]
-    try:
-        for p in procs:
-            assert p.wait(timeout=120) == 0
-    finally:  # a rank left waiting for its peer must not outlive the test
-        for p in procs:
-            p.kill()
+    run_ranks(WORKER, [[r, 2, tmp_path / "init", tmp_path / f"out{r}.pt", *extra] for r in range(2)], timeout=120)
     return [torch.load(tmp_path / f"out{r}.pt", weights_only=True) for r in range(2)]
 
 

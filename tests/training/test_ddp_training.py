@@ -1,26 +1,17 @@
 """A DDP smoke run: 2 gloo CPU processes, all-reduced statistic and gradients keep the ranks in sync."""
 
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import torch
+
+from tests.ranks import run_ranks
 
 WORKER = Path(__file__).with_name("_ddp_train_worker.py")
 
 
 def test_two_process_training_steps_stay_in_sync(tmp_path):
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    procs = [subprocess.Popen([sys.executable, str(WORKER), str(r), "2", str(tmp_path / "init"),
-                               str(tmp_path / f"r{r}.pt")], env=env) for r in range(2)]
-    try:
-        for p in procs:
-            assert p.wait(timeout=180) == 0
-    finally:  # a rank left waiting for its peer must not outlive the test
-        for p in procs:
-            p.kill()
+    run_ranks(WORKER, [[r, 2, tmp_path / "init", tmp_path / f"r{r}.pt"] for r in range(2)], timeout=180)
     r0, r1 = (torch.load(tmp_path / f"r{r}.pt", weights_only=True) for r in range(2))
     # Different data on each rank, yet identical parameters after 3 steps: gradients were averaged.
     assert torch.equal(r0["params"], r1["params"])  # both ranks apply the same all-reduced gradients: bit-equal
